@@ -1,0 +1,20 @@
+//! The seat-hil wire: the payloads every process exchanges over iceoryx2, the service
+//! names of a run, and the tick clock (CLOCK_MONOTONIC, shared by every process on the
+//! host, so one-way latencies are plain differences of timestamps).
+//!
+//! Every payload is `#[repr(C)]`, plain old data, carries `u64` nanosecond timestamps and
+//! has an explicit `#[type_name("seat-hil/<Name>/v<N>")]`: a peer built from another
+//! protocol version fails to open the service with `IncompatibleTypes`, which
+//! [`describe_open_error`] turns into a message that names the versions.
+//!
+//! Tick `k` is scheduled at `t_k = t_0 + k·T` with `T` = [`TICK_NS`].
+
+#![warn(missing_docs)]
+
+pub mod clock;
+pub mod names;
+pub mod wire;
+
+pub use clock::*;
+pub use names::*;
+pub use wire::*;

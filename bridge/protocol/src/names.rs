@@ -1,0 +1,106 @@
+//! Service names and per-run namespaces.
+//!
+//! Every run has a name; all of its services live under `seat-hil/<run>/…`, and its
+//! iceoryx2 files use a root path and a prefix of its own ([`run_config`]), so two runs,
+//! or two test cases, never see each other's samples and a crashed run's leftovers
+//! are confined to that namespace.
+
+use iceoryx2::config::Config;
+use iceoryx2::prelude::*;
+use iceoryx2_bb_system_types::file_name::FileName;
+use iceoryx2_bb_system_types::path::Path;
+
+/// The streams of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stream {
+    /// excitation → plant, bridge
+    Floor,
+    /// plant → controller, bridge
+    Sensors,
+    /// controller → plant, bridge
+    Command,
+    /// plant → bridge
+    Telemetry,
+    /// bridge → all
+    Control,
+    /// all → bridge
+    Hello,
+}
+
+impl Stream {
+    /// The last element of the service name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Stream::Floor => "floor",
+            Stream::Sensors => "sensors",
+            Stream::Command => "command",
+            Stream::Telemetry => "telemetry",
+            Stream::Control => "control",
+            Stream::Hello => "hello",
+        }
+    }
+}
+
+/// Error for a run name that cannot name a namespace.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BadRunName(pub String);
+
+impl std::fmt::Display for BadRunName {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "run name '{}' is not allowed: use 1 to 32 characters from [A-Za-z0-9_-]",
+            self.0
+        )
+    }
+}
+impl std::error::Error for BadRunName {}
+
+/// Checks a run name: 1–32 characters of `[A-Za-z0-9_-]`.
+pub fn check_run_name(run: &str) -> Result<(), BadRunName> {
+    let ok = !run.is_empty()
+        && run.len() <= 32
+        && run
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+    if ok {
+        Ok(())
+    } else {
+        Err(BadRunName(run.to_string()))
+    }
+}
+
+/// Service name of one stream of a run.
+pub fn service_name(run: &str, stream: Stream) -> String {
+    format!("seat-hil/{run}/{}", stream.as_str())
+}
+
+/// Root directory for a run's iceoryx2 files (below `/tmp/iceoryx2`).
+pub fn run_root_path(run: &str) -> String {
+    format!("/tmp/iceoryx2/seat-hil/{run}/")
+}
+
+/// The iceoryx2 config of a run: its own root path and shared-memory prefix.
+pub fn run_config(run: &str) -> Result<Config, BadRunName> {
+    check_run_name(run)?;
+    let mut config = Config::default();
+    let prefix = format!("sh_{run}_");
+    config.global.prefix =
+        FileName::new(prefix.as_bytes()).map_err(|_| BadRunName(run.to_string()))?;
+    config
+        .global
+        .set_root_path(&Path::new(run_root_path(run).as_bytes()).map_err(|_| BadRunName(run.to_string()))?);
+    Ok(config)
+}
+
+/// Creates the node of one process of a run, in the run's namespace.
+pub fn run_node(run: &str, role: &str) -> Result<Node<ipc::Service>, Box<dyn std::error::Error>> {
+    let config = run_config(run)?;
+    let name = format!("{role}");
+    let node = NodeBuilder::new()
+        .name(&NodeName::new(&name)?)
+        .config(&config)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()?;
+    Ok(node)
+}

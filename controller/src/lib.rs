@@ -1,0 +1,218 @@
+//! The triple feedback loop of the active seat (paper Section 2.2, Eqs 10–11):
+//!
+//! u = K1·(ẍ_set − ẍ) + K2·((ẋ − ẋ_s)_set − (ẋ − ẋ_s)) + K3·((x − x_s)_set − (x − x_s))
+//!
+//! split into the inflating-valve voltage u_I (positive part) and the exhausting-valve
+//! voltage u_E (negative part), each saturated at u_max / −u_min (Eq 11). No dead band
+//! (the paper names dead bands without a width; none is the literal reading). Passive
+//! is all gains zero. Pure: the `controller` binary is a thin loop around [`ControlLaw`].
+
+use serde::{Deserialize, Serialize};
+
+/// A config value that failed validation.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("config field `{field}` = {value}: {allowed}")]
+pub struct LawConfigError {
+    /// Dotted field path.
+    pub field: String,
+    /// Value found.
+    pub value: String,
+    /// What is allowed.
+    pub allowed: String,
+}
+
+/// Gains, set values and limits (Table A1 "Active" column by default), `[controller]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LawParams {
+    /// K1: acceleration loop gain, V·s²/m.
+    pub k1_v_s2_m: f64,
+    /// K2: relative velocity loop gain, V·s/m.
+    pub k2_v_s_m: f64,
+    /// K3: relative displacement loop gain, V/m.
+    pub k3_v_m: f64,
+    /// ẍ_set, m/s².
+    pub acc_set_m_s2: f64,
+    /// (ẋ − ẋ_s)_set, m/s.
+    pub rel_vel_set_m_s: f64,
+    /// (x − x_s)_set, m.
+    pub rel_disp_set_m: f64,
+    /// u_max, V.
+    pub u_max_v: f64,
+    /// u_min, V.
+    pub u_min_v: f64,
+}
+
+impl Default for LawParams {
+    fn default() -> Self {
+        Self {
+            k1_v_s2_m: 0.4,
+            k2_v_s_m: 2.222,
+            k3_v_m: 4.444,
+            acc_set_m_s2: 0.0,
+            rel_vel_set_m_s: 0.0,
+            rel_disp_set_m: 0.135,
+            u_max_v: 1.0,
+            u_min_v: -1.0,
+        }
+    }
+}
+
+impl LawParams {
+    /// The passive seat: all gains zero (valves stay closed).
+    pub fn passive() -> LawParams {
+        LawParams {
+            k1_v_s2_m: 0.0,
+            k2_v_s_m: 0.0,
+            k3_v_m: 0.0,
+            ..LawParams::default()
+        }
+    }
+
+    /// True when every gain is zero.
+    pub fn is_passive(&self) -> bool {
+        self.k1_v_s2_m == 0.0 && self.k2_v_s_m == 0.0 && self.k3_v_m == 0.0
+    }
+
+    /// Checks every field.
+    pub fn validate(&self) -> Result<(), LawConfigError> {
+        let check = |field: &str, v: f64, lo: f64, hi: f64, unit: &str| {
+            if v.is_finite() && v >= lo && v <= hi {
+                Ok(())
+            } else {
+                Err(LawConfigError {
+                    field: format!("controller.{field}"),
+                    value: format!("{v}"),
+                    allowed: format!("must be a finite number in [{lo}, {hi}] {unit}"),
+                })
+            }
+        };
+        check("k1_v_s2_m", self.k1_v_s2_m, 0.0, 100.0, "V·s²/m")?;
+        check("k2_v_s_m", self.k2_v_s_m, 0.0, 1000.0, "V·s/m")?;
+        check("k3_v_m", self.k3_v_m, 0.0, 10000.0, "V/m")?;
+        check("acc_set_m_s2", self.acc_set_m_s2, -50.0, 50.0, "m/s²")?;
+        check("rel_vel_set_m_s", self.rel_vel_set_m_s, -10.0, 10.0, "m/s")?;
+        check("rel_disp_set_m", self.rel_disp_set_m, 0.0, 1.0, "m")?;
+        check("u_max_v", self.u_max_v, 0.0, 100.0, "V")?;
+        check("u_min_v", self.u_min_v, -100.0, 0.0, "V")?;
+        Ok(())
+    }
+
+    /// Reads `[controller]` from a TOML document (other tables are left alone).
+    pub fn from_toml_str(text: &str) -> Result<LawParams, anyhow::Error> {
+        #[derive(Deserialize)]
+        struct Doc {
+            #[serde(default)]
+            controller: Option<toml::Value>,
+        }
+        let fold = |s: String| s.split_whitespace().collect::<Vec<_>>().join(" ");
+        let doc: Doc = toml::from_str(text).map_err(|e| anyhow::anyhow!("config: {}", fold(e.to_string())))?;
+        let params: LawParams = match doc.controller {
+            Some(v) => v
+                .try_into()
+                .map_err(|e: toml::de::Error| anyhow::anyhow!("config [controller]: {}", fold(e.to_string())))?,
+            None => LawParams::default(),
+        };
+        params.validate()?;
+        Ok(params)
+    }
+}
+
+/// What the law reads (the sensors stream).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Measurement {
+    /// ẍ, m/s².
+    pub seat_acc_m_s2: f64,
+    /// ẋ − ẋ_s, m/s.
+    pub rel_vel_m_s: f64,
+    /// x − x_s, m.
+    pub rel_disp_m: f64,
+}
+
+/// What the law answers.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Command {
+    /// u (Eq 10), V.
+    pub u_v: f64,
+    /// u_I (Eq 11), V.
+    pub u_i_v: f64,
+    /// u_E (Eq 11), V.
+    pub u_e_v: f64,
+}
+
+/// The triple-feedback-loop law.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlLaw {
+    /// Its parameters.
+    pub params: LawParams,
+}
+
+impl ControlLaw {
+    /// A law with validated parameters.
+    pub fn new(params: LawParams) -> ControlLaw {
+        ControlLaw { params }
+    }
+
+    /// u_k = g(y_k): Eq 10, then the split and saturation of Eq 11.
+    #[inline]
+    pub fn compute(&self, y: &Measurement) -> Command {
+        let p = &self.params;
+        let u = p.k1_v_s2_m * (p.acc_set_m_s2 - y.seat_acc_m_s2)
+            + p.k2_v_s_m * (p.rel_vel_set_m_s - y.rel_vel_m_s)
+            + p.k3_v_m * (p.rel_disp_set_m - y.rel_disp_m);
+        split(u, p.u_min_v, p.u_max_v)
+    }
+}
+
+/// Eq 11: u_I = clamp(u, 0, u_max) for u > 0, u_E = clamp(−u, 0, −u_min) for u < 0.
+#[inline]
+pub fn split(u_v: f64, u_min_v: f64, u_max_v: f64) -> Command {
+    let u_i_v = if u_v <= 0.0 { 0.0 } else { u_v.min(u_max_v) };
+    let u_e_v = if u_v >= 0.0 { 0.0 } else { (-u_v).min(-u_min_v) };
+    Command { u_v, u_i_v, u_e_v }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn split_follows_eq_11() {
+        assert_eq!(split(0.5, -1.0, 1.0), Command { u_v: 0.5, u_i_v: 0.5, u_e_v: 0.0 });
+        assert_eq!(split(2.0, -1.0, 1.0).u_i_v, 1.0);
+        assert_eq!(split(-0.3, -1.0, 1.0), Command { u_v: -0.3, u_i_v: 0.0, u_e_v: 0.3 });
+        assert_eq!(split(-5.0, -1.0, 1.0).u_e_v, 1.0);
+        assert_eq!(split(0.0, -1.0, 1.0), Command { u_v: 0.0, u_i_v: 0.0, u_e_v: 0.0 });
+    }
+
+    #[test]
+    fn law_signs() {
+        let law = ControlLaw::new(LawParams::default());
+        // Seat below its set height: inflate.
+        let c = law.compute(&Measurement { rel_disp_m: 0.10, ..Default::default() });
+        assert!(c.u_i_v > 0.0 && c.u_e_v == 0.0);
+        // Mass accelerating upwards: exhaust.
+        let c = law.compute(&Measurement { seat_acc_m_s2: 1.0, rel_disp_m: 0.135, ..Default::default() });
+        assert!(c.u_e_v > 0.0 && (c.u_v + 0.4).abs() < 1e-12);
+        // At rest at the set height: nothing.
+        let c = law.compute(&Measurement { rel_disp_m: 0.135, ..Default::default() });
+        assert_eq!(c.u_v, 0.0);
+    }
+
+    #[test]
+    fn passive_never_commands() {
+        let law = ControlLaw::new(LawParams::passive());
+        let c = law.compute(&Measurement { seat_acc_m_s2: 3.0, rel_vel_m_s: -0.2, rel_disp_m: 0.05 });
+        assert_eq!(c, Command::default());
+    }
+
+    #[test]
+    fn rejects_bad_values() {
+        let mut p = LawParams::default();
+        p.k1_v_s2_m = f64::NAN;
+        let e = p.validate().unwrap_err();
+        assert_eq!(e.field, "controller.k1_v_s2_m");
+        assert!(LawParams::from_toml_str("[controller]\nk9 = 1.0\n").is_err());
+        assert!(LawParams::from_toml_str("[controller]\nk1_v_s2_m = 0.3\n").is_ok());
+    }
+}

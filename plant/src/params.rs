@@ -1,0 +1,276 @@
+//! Plant parameters: the paper's Table A1 as defaults, the passive forces the paper
+//! leaves open (damper, friction, end-stops; identified by `seat calibrate` on the
+//! passive column of Table 3), read from the `[plant]` section of a TOML file.
+//!
+//! Two stages: [`RawPlantParams`] is what serde reads (every field optional, unknown
+//! keys rejected); [`PlantParams::validate`] checks each value (finite, in range, units)
+//! and fails with one line naming the field, the value and what is allowed.
+
+use serde::{Deserialize, Serialize};
+
+/// A parameter that failed validation.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("config field `{field}` = {value}: {allowed}")]
+pub struct ParamError {
+    /// Dotted path of the field, e.g. `plant.valve.time_constant_s`.
+    pub field: String,
+    /// The value found, as written.
+    pub value: String,
+    /// What is allowed.
+    pub allowed: String,
+}
+
+/// Checks that `v` is finite and inside `[lo, hi]`.
+pub fn check_range(field: &str, v: f64, lo: f64, hi: f64, unit: &str) -> Result<f64, ParamError> {
+    if v.is_finite() && v >= lo && v <= hi {
+        Ok(v)
+    } else {
+        Err(ParamError {
+            field: field.to_string(),
+            value: format!("{v}"),
+            allowed: format!("must be a finite number in [{lo}, {hi}] {unit}"),
+        })
+    }
+}
+
+/// Air spring (paper Eqs 2–4, Table A1).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SpringParams {
+    /// A_as: wall surface of the air spring (heat transfer), m².
+    pub wall_area_m2: f64,
+    /// A_ef: effective area, m².
+    pub effective_area_m2: f64,
+    /// δ_as: reduction ratio of the air-spring motion (suspension travel / spring travel).
+    pub reduction_ratio: f64,
+    /// h_0: initial height of the air spring, m (Eq 3).
+    pub initial_height_m: f64,
+    /// α_as: overall heat transfer coefficient, W/(m²·K).
+    pub heat_transfer_w_m2_k: f64,
+    /// T_w: wall temperature, K.
+    pub wall_temp_k: f64,
+    /// κ: adiabatic coefficient.
+    pub kappa: f64,
+    /// R: gas constant of air, J/(kg·K).
+    pub gas_constant_j_kg_k: f64,
+}
+
+impl Default for SpringParams {
+    fn default() -> Self {
+        Self {
+            wall_area_m2: 0.1,
+            effective_area_m2: 7.164e-3,
+            reduction_ratio: 2.88,
+            initial_height_m: 0.042,
+            heat_transfer_w_m2_k: 25.0,
+            wall_temp_k: 293.0,
+            kappa: 1.4,
+            gas_constant_j_kg_k: 287.0,
+        }
+    }
+}
+
+/// Proportional valves, supply and ISO 6358 flow (paper Eqs 5–9, Table A1).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ValveParams {
+    /// k_s: static gain of the valve, m³/(s·Pa·V) (Eq 9).
+    pub static_gain_m3_s_pa_v: f64,
+    /// t_0: time constant of the valve, s (Eq 9; Table A1 0.01 s, the text says 5 ms).
+    pub time_constant_s: f64,
+    /// b: critical pressure ratio (ISO 6358).
+    pub critical_ratio: f64,
+    /// Pressure ratio above which the flow is linear in Δp (continuity near ratio 1;
+    /// standards.md §4).
+    pub laminar_ratio: f64,
+    /// p_s: supply pressure, Pa (absolute).
+    pub supply_pressure_pa: f64,
+    /// T_s: supply air temperature, K.
+    pub supply_temp_k: f64,
+    /// p_0: atmospheric pressure, Pa.
+    pub atmos_pressure_pa: f64,
+    /// ρ_norm: density at standard conditions, kg/m³ (ISO 6358).
+    pub norm_density_kg_m3: f64,
+    /// T_norm: temperature of standard conditions, K.
+    pub norm_temp_k: f64,
+}
+
+impl Default for ValveParams {
+    fn default() -> Self {
+        Self {
+            static_gain_m3_s_pa_v: 1.65e-8,
+            time_constant_s: 0.01,
+            critical_ratio: 0.12,
+            laminar_ratio: 0.999,
+            supply_pressure_pa: 9e5,
+            supply_temp_k: 293.0,
+            atmos_pressure_pa: 1e5,
+            norm_density_kg_m3: 1.293,
+            norm_temp_k: 293.0,
+        }
+    }
+}
+
+/// The passive forces the paper takes from its predecessor (not given in the text):
+/// asymmetric linear damper, tanh-smoothed Coulomb friction, one-sided spring–damper
+/// end-stop buffers at the ends of a stroke centred on the set height.
+/// Defaults identified by `seat calibrate` on the passive column of Table 3.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PassiveParams {
+    /// Damper coefficient in compression (ẋ − ẋ_s < 0), N·s/m.
+    pub damper_compression_n_s_m: f64,
+    /// Damper coefficient in rebound (ẋ − ẋ_s > 0), N·s/m.
+    pub damper_rebound_n_s_m: f64,
+    /// Coulomb friction force of the mechanism, N.
+    pub friction_n: f64,
+    /// Velocity scale of the tanh smoothing of the friction, m/s.
+    pub friction_smoothing_m_s: f64,
+    /// Total suspension stroke, m, centred on the set height.
+    pub stroke_m: f64,
+    /// End-stop buffer stiffness, N/m.
+    pub endstop_stiffness_n_m: f64,
+    /// End-stop buffer damping, N·s/m (acts only while in contact, never pulls).
+    pub endstop_damping_n_s_m: f64,
+}
+
+impl Default for PassiveParams {
+    fn default() -> Self {
+        Self {
+            damper_compression_n_s_m: 400.0,
+            damper_rebound_n_s_m: 600.0,
+            friction_n: 20.0,
+            friction_smoothing_m_s: 0.01,
+            stroke_m: 0.12,
+            endstop_stiffness_n_m: 2.0e5,
+            endstop_damping_n_s_m: 1.0e3,
+        }
+    }
+}
+
+/// Everything the plant needs, as read from `[plant]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantParams {
+    /// m: suspended (operator) mass, kg. Nominal m̄ = 100 kg.
+    pub mass_kg: f64,
+    /// m_s: mass of the suspension fixed to the suspended mass, kg.
+    pub suspension_mass_kg: f64,
+    /// g, m/s².
+    pub gravity_m_s2: f64,
+    /// (x − x_s) at which the seat is levelled at start, m (0.135 m, Table A1 set value).
+    pub set_height_m: f64,
+    /// Air spring.
+    pub spring: SpringParams,
+    /// Valves and supply.
+    pub valve: ValveParams,
+    /// Damper, friction, end-stops.
+    pub passive: PassiveParams,
+}
+
+impl Default for PlantParams {
+    fn default() -> Self {
+        Self {
+            mass_kg: 100.0,
+            suspension_mass_kg: 7.0,
+            gravity_m_s2: 9.81,
+            set_height_m: 0.135,
+            spring: SpringParams::default(),
+            valve: ValveParams::default(),
+            passive: PassiveParams::default(),
+        }
+    }
+}
+
+impl PlantParams {
+    /// Checks every field; the first bad one is reported.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        let r = check_range;
+        r("plant.mass_kg", self.mass_kg, 1.0, 500.0, "kg")?;
+        r("plant.suspension_mass_kg", self.suspension_mass_kg, 0.0, 100.0, "kg")?;
+        r("plant.gravity_m_s2", self.gravity_m_s2, 0.0, 30.0, "m/s²")?;
+        r("plant.set_height_m", self.set_height_m, 0.0, 1.0, "m")?;
+        let s = &self.spring;
+        r("plant.spring.wall_area_m2", s.wall_area_m2, 0.0, 10.0, "m²")?;
+        r("plant.spring.effective_area_m2", s.effective_area_m2, 1e-5, 1.0, "m²")?;
+        r("plant.spring.reduction_ratio", s.reduction_ratio, 0.1, 100.0, "")?;
+        r("plant.spring.initial_height_m", s.initial_height_m, 1e-4, 1.0, "m")?;
+        r("plant.spring.heat_transfer_w_m2_k", s.heat_transfer_w_m2_k, 0.0, 1e4, "W/(m²·K)")?;
+        r("plant.spring.wall_temp_k", s.wall_temp_k, 150.0, 500.0, "K")?;
+        r("plant.spring.kappa", s.kappa, 1.0, 1.67, "")?;
+        r("plant.spring.gas_constant_j_kg_k", s.gas_constant_j_kg_k, 1.0, 1e4, "J/(kg·K)")?;
+        let v = &self.valve;
+        r("plant.valve.static_gain_m3_s_pa_v", v.static_gain_m3_s_pa_v, 0.0, 1e-5, "m³/(s·Pa·V)")?;
+        r("plant.valve.time_constant_s", v.time_constant_s, 1e-4, 1.0, "s")?;
+        r("plant.valve.critical_ratio", v.critical_ratio, 0.0, 0.99, "")?;
+        r("plant.valve.laminar_ratio", v.laminar_ratio, v.critical_ratio.max(0.5) + 1e-6, 0.999999, "(above the critical ratio)")?;
+        r("plant.valve.supply_pressure_pa", v.supply_pressure_pa, 1e5, 5e6, "Pa")?;
+        r("plant.valve.supply_temp_k", v.supply_temp_k, 150.0, 500.0, "K")?;
+        r("plant.valve.atmos_pressure_pa", v.atmos_pressure_pa, 1e4, 2e5, "Pa")?;
+        r("plant.valve.norm_density_kg_m3", v.norm_density_kg_m3, 0.1, 10.0, "kg/m³")?;
+        r("plant.valve.norm_temp_k", v.norm_temp_k, 150.0, 500.0, "K")?;
+        if v.supply_pressure_pa <= v.atmos_pressure_pa {
+            return Err(ParamError {
+                field: "plant.valve.supply_pressure_pa".into(),
+                value: format!("{}", v.supply_pressure_pa),
+                allowed: format!("must exceed plant.valve.atmos_pressure_pa = {}", v.atmos_pressure_pa),
+            });
+        }
+        let p = &self.passive;
+        r("plant.passive.damper_compression_n_s_m", p.damper_compression_n_s_m, 0.0, 1e5, "N·s/m")?;
+        r("plant.passive.damper_rebound_n_s_m", p.damper_rebound_n_s_m, 0.0, 1e5, "N·s/m")?;
+        r("plant.passive.friction_n", p.friction_n, 0.0, 1e4, "N")?;
+        r("plant.passive.friction_smoothing_m_s", p.friction_smoothing_m_s, 1e-4, 1.0, "m/s")?;
+        r("plant.passive.stroke_m", p.stroke_m, 0.01, 2.0 * self.set_height_m, "m (at most twice plant.set_height_m)")?;
+        r("plant.passive.endstop_stiffness_n_m", p.endstop_stiffness_n_m, 0.0, 1e7, "N/m")?;
+        r("plant.passive.endstop_damping_n_s_m", p.endstop_damping_n_s_m, 0.0, 1e5, "N·s/m")?;
+        // The spring must hold the seat at the set height below the supply pressure.
+        let p_static = self.static_pressure_pa();
+        if p_static >= v.supply_pressure_pa {
+            return Err(ParamError {
+                field: "plant.mass_kg".into(),
+                value: format!("{}", self.mass_kg),
+                allowed: format!(
+                    "needs a static spring pressure of {p_static:.0} Pa, above the supply pressure {} Pa",
+                    v.supply_pressure_pa
+                ),
+            });
+        }
+        Ok(())
+    }
+
+    /// m + m_s, kg.
+    pub fn total_mass_kg(&self) -> f64 {
+        self.mass_kg + self.suspension_mass_kg
+    }
+
+    /// Spring pressure that carries the seat at rest: (p − p_0)·A_ef/δ_as = (m + m_s)·g.
+    pub fn static_pressure_pa(&self) -> f64 {
+        self.valve.atmos_pressure_pa
+            + self.total_mass_kg() * self.gravity_m_s2 * self.spring.reduction_ratio
+                / self.spring.effective_area_m2
+    }
+
+    /// Reads `[plant]` from a TOML document (other top-level tables are left alone).
+    pub fn from_toml_str(text: &str) -> Result<PlantParams, anyhow::Error> {
+        #[derive(Deserialize)]
+        struct Doc {
+            #[serde(default)]
+            plant: Option<toml::Value>,
+        }
+        let doc: Doc = toml::from_str(text).map_err(|e| anyhow::anyhow!("config: {}", one_line(&e.to_string())))?;
+        let params: PlantParams = match doc.plant {
+            Some(v) => v
+                .try_into()
+                .map_err(|e: toml::de::Error| anyhow::anyhow!("config [plant]: {}", one_line(&e.to_string())))?,
+            None => PlantParams::default(),
+        };
+        params.validate()?;
+        Ok(params)
+    }
+}
+
+/// Folds a multi-line parser message into one line.
+pub fn one_line(s: &str) -> String {
+    s.split_whitespace().collect::<Vec<_>>().join(" ")
+}
