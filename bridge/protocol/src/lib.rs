@@ -13,6 +13,9 @@
 
 pub mod clock;
 pub mod names;
+pub mod ports;
+pub mod process;
+pub mod signals;
 pub mod wire;
 
 pub use clock::*;

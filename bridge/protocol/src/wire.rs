@@ -201,6 +201,33 @@ pub struct RunControl {
     pub t0_ns: u64,
     /// Number of ticks after tick 0.
     pub n_ticks: u64,
+    /// Highest tick the bridge has recorded (−1: none); lockstep flow control.
+    pub recorded_seq: i64,
+    /// [`RunMode`] as u32.
+    pub mode: u32,
+    /// Reserved, 0.
+    pub reserved: u32,
+}
+
+/// How the processes keep time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum RunMode {
+    /// The plant waits for u_{k−1−d} before step k; as fast as the machine allows.
+    Lockstep = 0,
+    /// The plant wakes at each t_k and uses the newest command it holds.
+    Realtime = 1,
+}
+
+impl RunMode {
+    /// From the wire value.
+    pub fn from_u32(v: u32) -> Option<RunMode> {
+        match v {
+            0 => Some(RunMode::Lockstep),
+            1 => Some(RunMode::Realtime),
+            _ => None,
+        }
+    }
 }
 
 /// any process → bridge: "I am here" with what I am.
@@ -218,6 +245,10 @@ pub struct Hello {
     pub backend: u32,
     /// Sizes of the payload types as the sender sees them: floor, sensors, command, telemetry.
     pub layout: [u32; 4],
+    /// Real-time settings that took effect (`process::RT_*` bits).
+    pub rt_applied: u32,
+    /// Reserved, 0.
+    pub reserved: u32,
 }
 
 /// The payload sizes this build uses, for [`Hello::layout`].

@@ -1,0 +1,210 @@
+//! What every process of a run does the same way: join the run, say hello, wait for
+//! the go, apply (and report) real-time settings, follow the run control.
+
+use crate::names::{Stream, run_node};
+use crate::ports::{PortError, Role, open_pubsub, publish};
+use crate::signals::stop_requested;
+use crate::wire::*;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use std::time::Duration;
+
+/// Real-time setting bits, as reported in [`Hello::rt_applied`].
+pub const RT_FIFO: u32 = 1 << 0;
+/// mlockall succeeded.
+pub const RT_MLOCK: u32 = 1 << 1;
+/// Pinned to a CPU.
+pub const RT_PINNED: u32 = 1 << 2;
+/// Timer slack set to 1 ns.
+pub const RT_SLACK: u32 = 1 << 3;
+
+/// Real-time settings a process was asked for.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RtRequest {
+    /// SCHED_FIFO at this priority (None: stay SCHED_OTHER).
+    pub fifo_priority: Option<i32>,
+    /// mlockall(MCL_CURRENT | MCL_FUTURE).
+    pub mlock: bool,
+    /// Pin to this CPU.
+    pub cpu: Option<usize>,
+    /// PR_SET_TIMERSLACK 1 ns.
+    pub timer_slack: bool,
+}
+
+/// Applies what it can of `req`; returns the `RT_*` bits that took effect and a line per
+/// refusal (never fails: a refused setting is reported, not assumed).
+pub fn apply_rt(req: &RtRequest) -> (u32, Vec<String>) {
+    let mut bits = 0;
+    let mut refused = Vec::new();
+    if req.timer_slack {
+        // SAFETY: prctl with PR_SET_TIMERSLACK takes an unsigned long value.
+        let rc = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) };
+        if rc == 0 {
+            bits |= RT_SLACK;
+        } else {
+            refused.push(format!("timer slack: {}", std::io::Error::last_os_error()));
+        }
+    }
+    if let Some(cpu) = req.cpu {
+        // SAFETY: a zeroed cpu_set_t is valid; CPU_SET writes inside it.
+        unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cpu, &mut set);
+            if libc::sched_setaffinity(0, size_of::<libc::cpu_set_t>(), &set) == 0 {
+                bits |= RT_PINNED;
+            } else {
+                refused.push(format!("pin to CPU {cpu}: {}", std::io::Error::last_os_error()));
+            }
+        }
+    }
+    if req.mlock {
+        // SAFETY: plain syscall.
+        if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0 {
+            bits |= RT_MLOCK;
+        } else {
+            refused.push(format!("mlockall: {}", std::io::Error::last_os_error()));
+        }
+    }
+    if let Some(prio) = req.fifo_priority {
+        let param = libc::sched_param { sched_priority: prio };
+        // SAFETY: param is a valid sched_param.
+        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
+            bits |= RT_FIFO;
+        } else {
+            refused.push(format!("SCHED_FIFO {prio}: {}", std::io::Error::last_os_error()));
+        }
+    }
+    (bits, refused)
+}
+
+/// Describes `RT_*` bits for a run header.
+pub fn describe_rt(bits: u32) -> String {
+    let mut parts = Vec::new();
+    parts.push(if bits & RT_FIFO != 0 { "SCHED_FIFO" } else { "SCHED_OTHER" });
+    if bits & RT_MLOCK != 0 {
+        parts.push("mlockall");
+    }
+    if bits & RT_PINNED != 0 {
+        parts.push("pinned");
+    }
+    if bits & RT_SLACK != 0 {
+        parts.push("timerslack=1ns");
+    }
+    parts.join("+")
+}
+
+/// A process's membership in a run: node, hello and run-control ports.
+pub struct Member {
+    /// The node (in the run's namespace).
+    pub node: Node<ipc::Service>,
+    /// The run's name.
+    pub run: String,
+    control: Subscriber<ipc::Service, RunControl, ()>,
+    hello: Publisher<ipc::Service, Hello, ()>,
+    /// The newest run control received.
+    pub last_control: RunControl,
+    role: Role,
+}
+
+impl Member {
+    /// Joins run `run` as `role`, waiting up to `timeout` for the bridge's services.
+    pub fn join(run: &str, role: Role, timeout: Duration) -> Result<Member, PortError> {
+        let node = run_node(run, role.as_str()).map_err(|e| PortError(format!("run '{run}': {e}")))?;
+        let stop = || stop_requested();
+        let control = open_pubsub::<RunControl>(&node, run, Stream::Control, timeout, &stop)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| PortError(format!("control subscriber: {e:?}")))?;
+        let hello = open_pubsub::<Hello>(&node, run, Stream::Hello, timeout, &stop)?
+            .publisher_builder()
+            .create()
+            .map_err(|e| PortError(format!("hello publisher: {e:?}")))?;
+        Ok(Member {
+            node,
+            run: run.to_string(),
+            control,
+            hello,
+            last_control: RunControl::default(),
+            role,
+        })
+    }
+
+    /// Says hello (after every other port of the process exists).
+    pub fn hello(&self, backend: BackendKind, rt_applied: u32) -> Result<(), PortError> {
+        publish(
+            &self.hello,
+            Hello {
+                role: self.role as u32,
+                protocol_version: PROTOCOL_VERSION,
+                pid: std::process::id(),
+                backend: backend as u32,
+                layout: layout_signature(),
+                rt_applied,
+                reserved: 0,
+            },
+        )
+        .map(|_| ())
+    }
+
+    /// Drains the control stream; returns the newest phase.
+    pub fn poll(&mut self) -> RunPhase {
+        while let Ok(Some(s)) = self.control.receive() {
+            self.last_control = *s;
+        }
+        match self.last_control.phase {
+            1 => RunPhase::Run,
+            2 => RunPhase::Stop,
+            _ => RunPhase::Connect,
+        }
+    }
+
+    /// True when the bridge said stop or a signal arrived.
+    pub fn should_stop(&mut self) -> bool {
+        stop_requested() || self.poll() == RunPhase::Stop
+    }
+
+    /// Re-sends hello every 50 ms until the bridge says run (then returns the control)
+    /// or stop / a signal (None), or `timeout` passes (error).
+    pub fn wait_for_go(
+        &mut self,
+        backend: BackendKind,
+        rt_applied: u32,
+        timeout: Duration,
+    ) -> Result<Option<RunControl>, PortError> {
+        let start = std::time::Instant::now();
+        let mut last_hello: Option<std::time::Instant> = None;
+        loop {
+            if last_hello.is_none_or(|t| t.elapsed() > Duration::from_millis(50)) {
+                self.hello(backend, rt_applied)?;
+                last_hello = Some(std::time::Instant::now());
+            }
+            match self.poll() {
+                RunPhase::Run => return Ok(Some(self.last_control)),
+                RunPhase::Stop => return Ok(None),
+                RunPhase::Connect => {}
+            }
+            if stop_requested() {
+                return Ok(None);
+            }
+            if start.elapsed() > timeout {
+                return Err(PortError(format!(
+                    "run '{}': no go from the bridge within {:.1} s",
+                    self.run,
+                    timeout.as_secs_f64()
+                )));
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+}
+
+/// `--cpu`/`--rt` flags shared by the process binaries.
+pub fn rt_request(rt: bool, cpu: Option<usize>) -> RtRequest {
+    RtRequest {
+        fifo_priority: rt.then_some(80),
+        mlock: rt,
+        cpu,
+        timer_slack: rt,
+    }
+}

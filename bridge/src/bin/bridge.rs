@@ -1,0 +1,30 @@
+//! `bridge`: runs, supervises and reports a seat-hil run of three processes.
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "bridge", version, about = "seat-hil: plant, controller and excitation over iceoryx2, supervised and measured")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Start (or attach to) the three processes, run, record, report.
+    Run(seat_bridge::supervise::RunArgs),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let code = match cli.cmd {
+        Cmd::Run(a) => match seat_bridge::supervise::run(&a) {
+            Ok(code) => code,
+            Err(e) => {
+                eprintln!("bridge: error: {e:#}");
+                2
+            }
+        },
+    };
+    std::process::exit(code);
+}

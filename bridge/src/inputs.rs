@@ -1,0 +1,141 @@
+//! The flags every run shares (`seat simulate`, `bridge run`), validated into
+//! plant and law parameters and an excitation.
+
+use crate::report::{DEFAULT_SETTLE_S, FS_HZ};
+use anyhow::{Context, bail};
+use seat_controller::LawParams;
+use seat_plant::excitation::{Excitation, SignalSpec};
+use seat_plant::params::PlantParams;
+use serde_json::json;
+use std::path::{Path, PathBuf};
+
+
+/// Active (Table A1 gains) or passive (all gains zero).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Control {
+    /// The triple feedback loop with the configured gains.
+    Active,
+    /// All gains zero: the valves stay closed.
+    Passive,
+}
+
+/// The flags every run shares (`seat simulate`, `bridge run`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct CommonArgs {
+    /// Excitation: WNP, EM3, EM6 (paper Table 1), ISO7096-EM1…EM9, EN13490-IT1…IT4,
+    /// ISO5007-AG1…AG3, sine:FREQ_HZ:AMP_M_S2 or csv:PATH.
+    #[arg(long, default_value = "EM3")]
+    pub excitation: String,
+    /// Active or passive seat.
+    #[arg(long, value_enum, default_value_t = Control::Active)]
+    pub control: Control,
+    /// Suspended (operator) mass, kg (overrides plant.mass_kg of the config).
+    #[arg(long)]
+    pub mass: Option<f64>,
+    /// Duration of the run, s.
+    #[arg(long, default_value_t = 60.0)]
+    pub duration: f64,
+    /// Seed of the excitation noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// TOML config with [plant] and [controller] tables (defaults: Table A1 + calibration).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Extra transport delay d, ticks (u_{k−1−d} drives step k).
+    #[arg(long, default_value_t = 0)]
+    pub delay_ticks: u32,
+    /// Time dropped before the metrics, s.
+    #[arg(long, default_value_t = DEFAULT_SETTLE_S)]
+    pub settle: f64,
+}
+
+/// Inputs after validation.
+#[derive(Debug, Clone)]
+pub struct RunInputs {
+    /// Plant parameters (mass applied).
+    pub plant: PlantParams,
+    /// Law parameters (passive: gains zero).
+    pub law: LawParams,
+    /// The excitation.
+    pub spec: SignalSpec,
+    /// Number of ticks after tick 0.
+    pub n_ticks: usize,
+    /// The flags as given.
+    pub args: CommonArgs,
+}
+
+/// Reads a config file (or the defaults) into plant and law parameters.
+pub fn load_config(path: Option<&Path>) -> anyhow::Result<(PlantParams, LawParams)> {
+    match path {
+        None => Ok((PlantParams::default(), LawParams::default())),
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("--config {}: cannot read", p.display()))?;
+            let plant = PlantParams::from_toml_str(&text).with_context(|| format!("--config {}", p.display()))?;
+            let law = LawParams::from_toml_str(&text).with_context(|| format!("--config {}", p.display()))?;
+            Ok((plant, law))
+        }
+    }
+}
+
+impl CommonArgs {
+    /// Validates the flags and loads the config.
+    pub fn resolve(&self) -> anyhow::Result<RunInputs> {
+        if !(self.duration.is_finite() && self.duration > 0.0 && self.duration <= 86_400.0) {
+            bail!("--duration {}: must be a number of seconds in (0, 86400]", self.duration);
+        }
+        if !(self.settle.is_finite() && self.settle >= 0.0 && self.settle < self.duration) {
+            bail!("--settle {}: must be in [0, --duration = {}) s", self.settle, self.duration);
+        }
+        if self.delay_ticks > 10_000 {
+            bail!("--delay-ticks {}: must be in [0, 10000]", self.delay_ticks);
+        }
+        let (mut plant, mut law) = load_config(self.config.as_deref())?;
+        if let Some(m) = self.mass {
+            plant.mass_kg = m;
+            plant.validate().map_err(|e| anyhow::anyhow!("--mass {m}: {}", e.allowed))?;
+        }
+        if self.control == Control::Passive {
+            law = LawParams {
+                k1_v_s2_m: 0.0,
+                k2_v_s_m: 0.0,
+                k3_v_m: 0.0,
+                ..law
+            };
+        }
+        let spec = SignalSpec::by_name(&self.excitation).map_err(|e| anyhow::anyhow!("--excitation {}: {e}", self.excitation))?;
+        Ok(RunInputs {
+            plant,
+            law,
+            spec,
+            n_ticks: (self.duration * FS_HZ).round() as usize,
+            args: self.clone(),
+        })
+    }
+}
+
+impl RunInputs {
+    /// floor_0 … floor_N.
+    pub fn floor(&self) -> anyhow::Result<Vec<f64>> {
+        let mut ex = Excitation::new(&self.spec, self.args.seed, FS_HZ).map_err(|e| anyhow::anyhow!("--excitation {}: {e}", self.args.excitation))?;
+        Ok((0..=self.n_ticks).map(|_| ex.next_acc()).collect())
+    }
+
+    /// The inputs as JSON, for report.json.
+    pub fn to_json(&self) -> serde_json::Value {
+        json!({
+            "excitation": self.args.excitation,
+            "control": self.args.control,
+            "mass_kg": self.plant.mass_kg,
+            "duration_s": self.args.duration,
+            "seed": self.args.seed,
+            "config": self.args.config.as_ref().map(|p| p.display().to_string()),
+            "delay_ticks": self.args.delay_ticks,
+            "settle_s": self.args.settle,
+            "plant": self.plant,
+            "controller": self.law,
+            "version": env!("CARGO_PKG_VERSION"),
+        })
+    }
+}
+

@@ -1,0 +1,8 @@
+//! The HIL layer: latency statistics, recording and reports, and the `bridge` supervisor.
+
+pub mod inputs;
+pub mod latency;
+pub mod plot;
+pub mod record;
+pub mod report;
+pub mod supervise;

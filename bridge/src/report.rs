@@ -1,0 +1,194 @@
+//! A run's folder: `report.json`, `report.md`, `samples.csv` and SVG plots, written the
+//! same way by `seat simulate` and `bridge run` (DESIGN.md, "A run's folder").
+
+use crate::plot::{Series, line_plot_svg};
+use crate::record::{Columns, Row, write_samples_csv};
+use seat_protocol::TICK_NS;
+use serde::Serialize;
+use serde_json::{Map, Value, json};
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// Sample rate of every run, Hz.
+pub const FS_HZ: f64 = 1e9 / TICK_NS as f64;
+
+/// Default time dropped at the start of a run before the metrics (the seat starts at
+/// rest while the floor is already moving), s.
+pub const DEFAULT_SETTLE_S: f64 = 5.0;
+
+/// Welch segment for the plotted spectra: 8 s (0.125 Hz resolution).
+pub const PLOT_SEGMENT: usize = 8192;
+
+/// The ISO measures of a run (paper Section 2.4; standards.md §3).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct VibrationMetrics {
+    /// SEAT = a_wS / a_wP with ISO 2631-1 Wk (ISO 7096 / ISO 10326-1).
+    pub seat: f64,
+    /// Peak-to-peak relative displacement (x − x_s)_max over the analysed part, mm.
+    pub max_rel_disp_mm: f64,
+    /// Unweighted rms of the seat (suspended-mass) acceleration, m/s².
+    pub rms_seat_acc_m_s2: f64,
+    /// Unweighted rms of the floor acceleration, m/s².
+    pub rms_floor_acc_m_s2: f64,
+    /// Wk-weighted rms of the seat acceleration a_wS, m/s².
+    pub wk_rms_seat_acc_m_s2: f64,
+    /// Wk-weighted rms of the floor acceleration a_wP, m/s².
+    pub wk_rms_floor_acc_m_s2: f64,
+    /// Compressed-air consumption, normal litres per minute (inflow mass / ρ_norm).
+    pub air_consumption_nl_min: f64,
+    /// Time dropped at the start, s.
+    pub settle_s: f64,
+    /// Time analysed, s.
+    pub analysed_s: f64,
+}
+
+/// Computes the metrics of a recording, dropping `settle_s` at the start.
+/// `norm_density_kg_m3` is ρ_norm, for the normal-litre conversion.
+pub fn vibration_metrics(rows: &[Row], settle_s: f64, norm_density_kg_m3: f64) -> VibrationMetrics {
+    let cols = Columns::from_rows(rows);
+    vibration_metrics_of(&cols, rows, settle_s, norm_density_kg_m3)
+}
+
+fn vibration_metrics_of(cols: &Columns, rows: &[Row], settle_s: f64, rho_n: f64) -> VibrationMetrics {
+    let n = rows.len();
+    let settle = ((settle_s * FS_HZ) as usize).min(n.saturating_sub(1));
+    if n < 2 {
+        return VibrationMetrics::default();
+    }
+    let wk_seat = seat_metrics::weighted_rms(&cols.seat_acc_m_s2, FS_HZ, settle);
+    let wk_floor = seat_metrics::weighted_rms(&cols.floor_acc_m_s2, FS_HZ, settle);
+    let analysed_s = (n - 1 - settle) as f64 / FS_HZ;
+    let air_kg = rows[n - 1].telemetry.m_in_total_kg - rows[settle].telemetry.m_in_total_kg;
+    VibrationMetrics {
+        seat: wk_seat / wk_floor,
+        max_rel_disp_mm: seat_metrics::peak_to_peak(&cols.rel_disp_m[settle..]) * 1e3,
+        rms_seat_acc_m_s2: seat_metrics::rms(&cols.seat_acc_m_s2[settle..]),
+        rms_floor_acc_m_s2: seat_metrics::rms(&cols.floor_acc_m_s2[settle..]),
+        wk_rms_seat_acc_m_s2: wk_seat,
+        wk_rms_floor_acc_m_s2: wk_floor,
+        air_consumption_nl_min: if analysed_s > 0.0 {
+            air_kg / rho_n * 1e3 / (analysed_s / 60.0)
+        } else {
+            0.0
+        },
+        settle_s: settle as f64 / FS_HZ,
+        analysed_s,
+    }
+}
+
+/// What a run's folder says.
+#[derive(Debug, Clone)]
+pub struct Report {
+    /// Title of report.md.
+    pub title: String,
+    /// The inputs that produced the run (flags, config, versions).
+    pub inputs: Value,
+    /// The vibration metrics.
+    pub metrics: VibrationMetrics,
+    /// Further top-level JSON fields (ticks, latency, header, faults…).
+    pub extra: Map<String, Value>,
+    /// Further Markdown sections, appended to report.md.
+    pub md_sections: Vec<String>,
+    /// True when the run was cut short (Ctrl-C, a fault).
+    pub cut_short: bool,
+}
+
+impl Report {
+    /// The JSON document: metrics at the top level, then inputs and extras.
+    pub fn to_json(&self) -> Value {
+        let mut v = serde_json::to_value(self.metrics).expect("metrics serialise");
+        let obj = v.as_object_mut().expect("metrics are an object");
+        obj.insert("cut_short".into(), json!(self.cut_short));
+        obj.insert("inputs".into(), self.inputs.clone());
+        for (k, x) in &self.extra {
+            obj.insert(k.clone(), x.clone());
+        }
+        v
+    }
+
+    /// The Markdown page.
+    pub fn to_markdown(&self) -> String {
+        let m = &self.metrics;
+        let mut s = String::new();
+        let _ = writeln!(s, "# {}\n", self.title);
+        if self.cut_short {
+            let _ = writeln!(s, "**This run was cut short**; the figures cover what was recorded.\n");
+        }
+        let _ = writeln!(s, "## Inputs\n\n```json\n{}\n```\n", serde_json::to_string_pretty(&self.inputs).unwrap_or_default());
+        let _ = writeln!(
+            s,
+            "## Vibration (after {:.1} s settling, {:.1} s analysed)\n",
+            m.settle_s, m.analysed_s
+        );
+        let _ = writeln!(s, "| measure | value |\n|---|---|");
+        let _ = writeln!(s, "| SEAT (Wk, ISO 2631-1) | {:.3} |", m.seat);
+        let _ = writeln!(s, "| max relative displacement (p-p) | {:.1} mm |", m.max_rel_disp_mm);
+        let _ = writeln!(s, "| rms seat acceleration | {:.3} m/s² |", m.rms_seat_acc_m_s2);
+        let _ = writeln!(s, "| rms floor acceleration | {:.3} m/s² |", m.rms_floor_acc_m_s2);
+        let _ = writeln!(s, "| Wk rms seat / floor | {:.3} / {:.3} m/s² |", m.wk_rms_seat_acc_m_s2, m.wk_rms_floor_acc_m_s2);
+        let _ = writeln!(s, "| air consumption | {:.1} Nl/min |\n", m.air_consumption_nl_min);
+        let _ = writeln!(s, "![PSD](psd.svg)\n\n![transmissibility](transmissibility.svg)\n");
+        for sec in &self.md_sections {
+            let _ = writeln!(s, "{sec}\n");
+        }
+        s
+    }
+}
+
+/// Writes report.json, report.md, psd.svg and transmissibility.svg into `dir` (created if
+/// needed), and samples.csv too when `write_csv` (the bridge streams it while it runs).
+pub fn write_run_folder(dir: &Path, report: &Report, rows: &[Row], write_csv: bool) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("--out {}: cannot create: {e}", dir.display()))?;
+    if write_csv {
+        write_samples_csv(&dir.join("samples.csv"), rows)?;
+    }
+    let settle = ((report.metrics.settle_s * FS_HZ) as usize).min(rows.len());
+    write_spectrum_plots(dir, rows, settle)?;
+    std::fs::write(dir.join("report.json"), serde_json::to_string_pretty(&report.to_json())? + "\n")?;
+    std::fs::write(dir.join("report.md"), report.to_markdown())?;
+    Ok(())
+}
+
+/// psd.svg (floor and seat acceleration PSD) and transmissibility.svg (H1, 0.5–20 Hz).
+pub fn write_spectrum_plots(dir: &Path, rows: &[Row], settle: usize) -> anyhow::Result<()> {
+    let cols = Columns::from_rows(rows);
+    let floor = &cols.floor_acc_m_s2[settle..];
+    let seat = &cols.seat_acc_m_s2[settle..];
+    if floor.len() < 2 * PLOT_SEGMENT.min(1024) {
+        return Ok(());
+    }
+    let seg = PLOT_SEGMENT.min(floor.len() / 2).max(256);
+    let pf = seat_metrics::welch_psd(floor, FS_HZ, seg);
+    let ps = seat_metrics::welch_psd(seat, FS_HZ, seg);
+    let band = |sp: &seat_metrics::Spectrum, lo: f64, hi: f64| -> Vec<(f64, f64)> {
+        sp.freq_hz
+            .iter()
+            .zip(&sp.value)
+            .filter(|(f, v)| **f >= lo && **f <= hi && **v > 0.0)
+            .map(|(f, v)| (*f, *v))
+            .collect()
+    };
+    line_plot_svg(
+        &dir.join("psd.svg"),
+        "Acceleration PSD",
+        "frequency (Hz)",
+        "PSD ((m/s²)²/Hz)",
+        &[
+            Series { name: "floor", points: band(&pf, 0.5, 50.0) },
+            Series { name: "seat", points: band(&ps, 0.5, 50.0) },
+        ],
+        true,
+        true,
+    )?;
+    let tr = seat_metrics::transmissibility_h1(floor, seat, FS_HZ, seg);
+    line_plot_svg(
+        &dir.join("transmissibility.svg"),
+        "Transmissibility |H1| seat / floor",
+        "frequency (Hz)",
+        "|H|",
+        &[Series { name: "H1", points: band(&tr, 0.5, 20.0) }],
+        true,
+        true,
+    )?;
+    Ok(())
+}

@@ -1,0 +1,199 @@
+//! `controller`: the triple-feedback-loop law as a process of a run. Waits for each
+//! sensor sample (iceoryx2 event, time-triggered sleep-then-poll, or pure spin),
+//! answers with u_k = g(y_k), and stamps every step of the way for the bridge.
+
+use clap::{Parser, ValueEnum};
+use seat_controller::{ControlLaw, LawParams, Measurement};
+use seat_protocol::ports::{Role, open_event, open_pubsub, publish};
+use seat_protocol::process::{Member, apply_rt, rt_request};
+use seat_protocol::signals::{install_stop_handler, stop_requested};
+use seat_protocol::*;
+use std::time::Duration;
+
+/// How the controller waits for the next sensor sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Wake {
+    /// Block on the plant's iceoryx2 event (no CPU while waiting; ~50 µs wake-up).
+    Event,
+    /// Sleep on an absolute deadline to t_k − tail, then poll.
+    Timed,
+    /// Busy-poll all the time (one core).
+    Spin,
+}
+
+#[derive(Parser, Debug)]
+#[command(name = "controller", version, about = "The control-law process of a seat-hil run")]
+struct Args {
+    /// Run name (namespace) to join.
+    #[arg(long)]
+    run: String,
+    /// TOML config ([controller] table).
+    #[arg(long)]
+    config: Option<std::path::PathBuf>,
+    /// Passive: all gains zero.
+    #[arg(long)]
+    passive: bool,
+    /// Wake strategy in real-time mode.
+    #[arg(long, value_enum, default_value_t = Wake::Timed)]
+    wake: Wake,
+    /// Spin tail before t_k for `timed`, µs.
+    #[arg(long, default_value_t = 30)]
+    spin_us: u64,
+    /// SCHED_FIFO 80 + mlockall + timer slack 1 ns.
+    #[arg(long)]
+    rt: bool,
+    /// Pin to this CPU.
+    #[arg(long)]
+    cpu: Option<usize>,
+    /// How long to wait for the bridge, s.
+    #[arg(long, default_value_t = 30.0)]
+    connect_timeout_s: f64,
+}
+
+fn main() {
+    install_stop_handler();
+    let args = Args::parse();
+    if let Err(e) = run(&args) {
+        eprintln!("controller: error: {e:#}");
+        std::process::exit(2);
+    }
+}
+
+fn run(args: &Args) -> anyhow::Result<()> {
+    check_run_name(&args.run)?;
+    let mut params = match &args.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| anyhow::anyhow!("--config {}: {e}", path.display()))?;
+            LawParams::from_toml_str(&text).map_err(|e| anyhow::anyhow!("--config {}: {e}", path.display()))?
+        }
+        None => LawParams::default(),
+    };
+    if args.passive {
+        params = LawParams {
+            k1_v_s2_m: 0.0,
+            k2_v_s_m: 0.0,
+            k3_v_m: 0.0,
+            ..params
+        };
+    }
+    let law = ControlLaw::new(params);
+    let timeout = Duration::from_secs_f64(args.connect_timeout_s.clamp(0.1, 3600.0));
+    let (rt_bits, refused) = apply_rt(&rt_request(args.rt, args.cpu));
+    for r in &refused {
+        eprintln!("controller: refused: {r}");
+    }
+    let mut member = Member::join(&args.run, Role::Controller, timeout)?;
+    let stop = || stop_requested();
+    let node = &member.node;
+    let run = args.run.clone();
+    let sensors = open_pubsub::<SensorSample>(node, &run, Stream::Sensors, timeout, &stop)?
+        .subscriber_builder()
+        .buffer_size(64)
+        .create()
+        .map_err(|e| anyhow::anyhow!("sensors subscriber: {e:?}"))?;
+    let commands = open_pubsub::<CommandSample>(node, &run, Stream::Command, timeout, &stop)?
+        .publisher_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("command publisher: {e:?}"))?;
+    let sensors_evt = open_event(node, &run, Stream::Sensors, timeout, &stop)?
+        .listener_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("sensors listener: {e:?}"))?;
+    let cmd_evt = open_event(node, &run, Stream::Command, timeout, &stop)?
+        .notifier_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("command notifier: {e:?}"))?;
+
+    let Some(go) = member.wait_for_go(BackendKind::Sim, rt_bits, timeout)? else {
+        return Ok(());
+    };
+    let mode = RunMode::from_u32(go.mode).unwrap_or(RunMode::Lockstep);
+    let n = go.n_ticks;
+    let t0 = go.t0_ns;
+    let spin_ns = args.spin_us * 1000;
+    let mut next_k: u64 = 0;
+    let mut polls: u64 = 0;
+
+    loop {
+        // 1. Wake for tick next_k.
+        let wake_ns = match (mode, args.wake) {
+            (RunMode::Lockstep, _) | (RunMode::Realtime, Wake::Spin) => now_ns(),
+            (RunMode::Realtime, Wake::Timed) => wait_until_ns(tick_time_ns(t0, next_k), spin_ns),
+            (RunMode::Realtime, Wake::Event) => {
+                let _ = sensors_evt.timed_wait(|_| {}, Duration::from_millis(2));
+                now_ns()
+            }
+        };
+        // 2. Take the newest sensor sample (older ones are stale: skip them).
+        let mut newest: Option<SensorSample> = None;
+        let give_up = tick_time_ns(t0, next_k) + 900_000;
+        loop {
+            while let Ok(Some(s)) = sensors.receive() {
+                newest = Some(*s);
+            }
+            if newest.is_some() {
+                break;
+            }
+            polls += 1;
+            if polls % 256 == 0 && member.should_stop() {
+                return Ok(());
+            }
+            match (mode, args.wake) {
+                (RunMode::Lockstep, _) => std::thread::yield_now(),
+                (RunMode::Realtime, Wake::Spin) => std::hint::spin_loop(),
+                (RunMode::Realtime, Wake::Timed) => {
+                    if now_ns() > give_up {
+                        break;
+                    }
+                    std::hint::spin_loop();
+                }
+                (RunMode::Realtime, Wake::Event) => break,
+            }
+        }
+        let Some(y) = newest else {
+            if mode == RunMode::Realtime && args.wake == Wake::Timed {
+                next_k += 1;
+            }
+            if member.should_stop() {
+                return Ok(());
+            }
+            continue;
+        };
+        let receive_ns = now_ns();
+        // 3. The law (Eqs 10–11).
+        let c = law.compute(&Measurement {
+            seat_acc_m_s2: y.seat_acc_m_s2,
+            rel_vel_m_s: y.rel_vel_m_s,
+            rel_disp_m: y.rel_disp_m,
+        });
+        let compute_ns = now_ns() - receive_ns;
+        let publish_ns = now_ns();
+        publish(
+            &commands,
+            CommandSample {
+                seq: y.seq,
+                sensor_publish_ns: y.publish_ns,
+                receive_ns,
+                wake_ns,
+                publish_ns,
+                compute_ns,
+                u_v: c.u_v,
+                u_i_v: c.u_i_v,
+                u_e_v: c.u_e_v,
+                flags: 0,
+                protocol_version: PROTOCOL_VERSION,
+            },
+        )?;
+        let _ = cmd_evt.notify();
+        next_k = y.seq + 1;
+        if y.flags & STATUS_LAST != 0 || y.seq >= n {
+            break;
+        }
+    }
+    let start = std::time::Instant::now();
+    while !member.should_stop() && start.elapsed() < Duration::from_secs(10) {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    Ok(())
+}

@@ -1,0 +1,103 @@
+//! `excitation`: publishes the floor motion of a run ahead of the plant (the signal is
+//! known in advance, so it stays off the critical path). On a rig its samples are the
+//! shaker demand; the simulated plant takes them as the floor motion.
+
+use clap::Parser;
+use seat_plant::excitation::{Excitation, FloorIntegrator, SignalSpec};
+use seat_protocol::ports::{FLOOR_LEAD, LOCKSTEP_WINDOW, Role, open_pubsub, publish};
+use seat_protocol::process::Member;
+use seat_protocol::signals::{install_stop_handler, stop_requested};
+use seat_protocol::*;
+use std::time::Duration;
+
+#[derive(Parser, Debug)]
+#[command(name = "excitation", version, about = "The floor-excitation process of a seat-hil run")]
+struct Args {
+    /// Run name (namespace) to join.
+    #[arg(long)]
+    run: String,
+    /// Signal name (see `seat simulate --help`).
+    #[arg(long, default_value = "EM3")]
+    excitation: String,
+    /// Noise seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Fault injection for tests: stop publishing after this tick (the process stays).
+    #[arg(long)]
+    stall_after: Option<u64>,
+    /// How long to wait for the bridge, s.
+    #[arg(long, default_value_t = 30.0)]
+    connect_timeout_s: f64,
+}
+
+fn main() {
+    install_stop_handler();
+    let args = Args::parse();
+    if let Err(e) = run(&args) {
+        eprintln!("excitation: error: {e:#}");
+        std::process::exit(2);
+    }
+}
+
+fn run(args: &Args) -> anyhow::Result<()> {
+    check_run_name(&args.run)?;
+    let fs = 1e9 / TICK_NS as f64;
+    let spec = SignalSpec::by_name(&args.excitation).map_err(|e| anyhow::anyhow!("--excitation {}: {e}", args.excitation))?;
+    let mut ex = Excitation::new(&spec, args.seed, fs).map_err(|e| anyhow::anyhow!("--excitation {}: {e}", args.excitation))?;
+    let mut integ = FloorIntegrator::new(fs);
+    let timeout = Duration::from_secs_f64(args.connect_timeout_s.clamp(0.1, 3600.0));
+    let mut member = Member::join(&args.run, Role::Excitation, timeout)?;
+    let stop = || stop_requested();
+    let floor = open_pubsub::<FloorSample>(&member.node, &args.run, Stream::Floor, timeout, &stop)?
+        .publisher_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("floor publisher: {e:?}"))?;
+    let Some(go) = member.wait_for_go(BackendKind::Sim, 0, timeout)? else {
+        return Ok(());
+    };
+    let mode = RunMode::from_u32(go.mode).unwrap_or(RunMode::Lockstep);
+    let n = go.n_ticks;
+    let t0 = go.t0_ns;
+    let mut k: u64 = 0;
+    while k <= n {
+        if member.should_stop() {
+            return Ok(());
+        }
+        // How far may we publish?
+        let limit = match mode {
+            RunMode::Lockstep => (member.last_control.recorded_seq + (LOCKSTEP_WINDOW + FLOOR_LEAD) as i64).max(0) as u64,
+            RunMode::Realtime => {
+                let now = now_ns();
+                let current = if now > t0 { (now - t0) / TICK_NS } else { 0 };
+                current + FLOOR_LEAD
+            }
+        };
+        let limit = limit.min(n).min(args.stall_after.unwrap_or(u64::MAX));
+        while k <= limit {
+            let acc = ex.next_acc();
+            let (vel, disp) = integ.push(acc);
+            publish(
+                &floor,
+                FloorSample {
+                    seq: k,
+                    scheduled_ns: if mode == RunMode::Realtime { tick_time_ns(t0, k) } else { 0 },
+                    publish_ns: now_ns(),
+                    floor_acc_m_s2: acc,
+                    floor_vel_m_s: vel,
+                    floor_disp_m: disp,
+                    flags: if k == n { STATUS_LAST } else { 0 },
+                    protocol_version: PROTOCOL_VERSION,
+                },
+            )?;
+            k += 1;
+        }
+        match mode {
+            RunMode::Lockstep => std::thread::sleep(Duration::from_micros(200)),
+            RunMode::Realtime => sleep_until_ns(tick_time_ns(t0, (now_ns().saturating_sub(t0)) / TICK_NS + 1)),
+        }
+    }
+    while !member.should_stop() {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    Ok(())
+}

@@ -1,0 +1,395 @@
+//! `plant`: the seat as a process of a run. Reads the floor, steps the seat, publishes
+//! sensors and telemetry, applies the controller's commands — in lockstep (wait for
+//! u_{k−1−d}) or in real time (wake at t_k, hold the newest command, count misses,
+//! watchdog to the safe state). See DESIGN.md, "One discrete-time semantics".
+
+use clap::Parser;
+use seat_plant::model::ValveInput;
+use seat_plant::params::PlantParams;
+use seat_plant::seat::Seat;
+use seat_protocol::ports::{Role, drain, open_event, open_pubsub, publish};
+use seat_protocol::process::{Member, apply_rt, rt_request};
+use seat_protocol::signals::{install_stop_handler, stop_requested};
+use seat_protocol::*;
+use std::time::Duration;
+
+#[derive(Parser, Debug)]
+#[command(name = "plant", version, about = "The seat process of a seat-hil run")]
+struct Args {
+    /// Run name (namespace) to join.
+    #[arg(long)]
+    run: String,
+    /// Backend: the simulated seat.
+    #[arg(long, default_value = "sim")]
+    backend: String,
+    /// TOML config ([plant] table).
+    #[arg(long)]
+    config: Option<std::path::PathBuf>,
+    /// Suspended mass, kg (overrides plant.mass_kg).
+    #[arg(long)]
+    mass: Option<f64>,
+    /// Extra transport delay d, ticks.
+    #[arg(long, default_value_t = 0)]
+    delay_ticks: u32,
+    /// Ticks without a fresh command before the valves go to the safe state.
+    #[arg(long, default_value_t = 5)]
+    watchdog_ticks: u32,
+    /// Actuation budget: a command older than this many ticks is a budget violation.
+    #[arg(long, default_value_t = 5)]
+    budget_ticks: u32,
+    /// Spin tail before each deadline, µs (sleep to t_k − tail, then spin).
+    #[arg(long, default_value_t = 30)]
+    spin_us: u64,
+    /// After publishing, spin this long for the command before blocking on its event, µs.
+    #[arg(long, default_value_t = 20)]
+    wait_spin_us: u64,
+    /// SCHED_FIFO 80 + mlockall + timer slack 1 ns.
+    #[arg(long)]
+    rt: bool,
+    /// Pin to this CPU.
+    #[arg(long)]
+    cpu: Option<usize>,
+    /// How long to wait for the bridge, s.
+    #[arg(long, default_value_t = 30.0)]
+    connect_timeout_s: f64,
+}
+
+fn main() {
+    install_stop_handler();
+    let args = Args::parse();
+    match run(&args) {
+        Ok(code) => std::process::exit(code),
+        Err(e) => {
+            eprintln!("plant: error: {e:#}");
+            std::process::exit(2);
+        }
+    }
+}
+
+fn load_params(args: &Args) -> anyhow::Result<PlantParams> {
+    let mut p = match &args.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| anyhow::anyhow!("--config {}: {e}", path.display()))?;
+            PlantParams::from_toml_str(&text).map_err(|e| anyhow::anyhow!("--config {}: {e}", path.display()))?
+        }
+        None => PlantParams::default(),
+    };
+    if let Some(m) = args.mass {
+        p.mass_kg = m;
+        p.validate().map_err(|e| anyhow::anyhow!("--mass {m}: {}", e.allowed))?;
+    }
+    Ok(p)
+}
+
+/// A command with the time the plant had it in hand.
+#[derive(Clone, Copy, Default)]
+struct Held {
+    cmd: CommandSample,
+    arrival_ns: u64,
+    valid: bool,
+}
+
+/// Commands by seq, for a delay of up to `len − 8` ticks.
+struct CommandRing {
+    slots: Vec<Held>,
+    newest: Option<u64>,
+}
+
+impl CommandRing {
+    fn new(delay: u32) -> Self {
+        let len = (delay as usize + 64).next_power_of_two();
+        CommandRing {
+            slots: vec![Held::default(); len],
+            newest: None,
+        }
+    }
+    fn put(&mut self, cmd: CommandSample, arrival_ns: u64) {
+        let i = cmd.seq as usize % self.slots.len();
+        self.slots[i] = Held {
+            cmd,
+            arrival_ns,
+            valid: true,
+        };
+        if self.newest.is_none_or(|n| cmd.seq > n) {
+            self.newest = Some(cmd.seq);
+        }
+    }
+    fn get(&self, seq: u64) -> Option<Held> {
+        let h = self.slots[seq as usize % self.slots.len()];
+        (h.valid && h.cmd.seq == seq).then_some(h)
+    }
+    /// The newest command with seq ≤ `seq`.
+    fn newest_up_to(&self, seq: u64) -> Option<Held> {
+        let newest = self.newest?;
+        let mut s = newest.min(seq);
+        let oldest = newest.saturating_sub(self.slots.len() as u64 - 1);
+        loop {
+            if let Some(h) = self.get(s) {
+                return Some(h);
+            }
+            if s == 0 || s <= oldest {
+                return None;
+            }
+            s -= 1;
+        }
+    }
+}
+
+/// Floor samples by seq.
+struct FloorRing {
+    seqs: Vec<u64>,
+    vals: Vec<f64>,
+}
+
+impl FloorRing {
+    fn new() -> Self {
+        FloorRing {
+            seqs: vec![u64::MAX; ports::FLOOR_BUFFER * 2],
+            vals: vec![0.0; ports::FLOOR_BUFFER * 2],
+        }
+    }
+    fn put(&mut self, f: &FloorSample) {
+        let i = f.seq as usize % self.seqs.len();
+        self.seqs[i] = f.seq;
+        self.vals[i] = f.floor_acc_m_s2;
+    }
+    fn get(&self, seq: u64) -> Option<f64> {
+        let i = seq as usize % self.seqs.len();
+        (self.seqs[i] == seq).then_some(self.vals[i])
+    }
+}
+
+fn run(args: &Args) -> anyhow::Result<i32> {
+    check_run_name(&args.run)?;
+    if args.backend != "sim" {
+        anyhow::bail!("--backend {}: allowed: sim", args.backend);
+    }
+    if args.watchdog_ticks == 0 || args.watchdog_ticks > 10_000 {
+        anyhow::bail!("--watchdog-ticks {}: must be in [1, 10000]", args.watchdog_ticks);
+    }
+    if args.delay_ticks > 10_000 {
+        anyhow::bail!("--delay-ticks {}: must be in [0, 10000]", args.delay_ticks);
+    }
+    let params = load_params(args)?;
+    let timeout = Duration::from_secs_f64(args.connect_timeout_s.clamp(0.1, 3600.0));
+    let (rt_bits, refused) = apply_rt(&rt_request(args.rt, args.cpu));
+    for r in &refused {
+        eprintln!("plant: refused: {r}");
+    }
+    let mut member = Member::join(&args.run, Role::Plant, timeout)?;
+    let stop = || stop_requested();
+    let node = &member.node;
+    let run = args.run.clone();
+    let floor_sub = open_pubsub::<FloorSample>(node, &run, Stream::Floor, timeout, &stop)?
+        .subscriber_builder()
+        .buffer_size(ports::FLOOR_BUFFER)
+        .create()
+        .map_err(|e| anyhow::anyhow!("floor subscriber: {e:?}"))?;
+    let cmd_sub = open_pubsub::<CommandSample>(node, &run, Stream::Command, timeout, &stop)?
+        .subscriber_builder()
+        .buffer_size(256)
+        .create()
+        .map_err(|e| anyhow::anyhow!("command subscriber: {e:?}"))?;
+    let sensors_pub = open_pubsub::<SensorSample>(node, &run, Stream::Sensors, timeout, &stop)?
+        .publisher_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("sensors publisher: {e:?}"))?;
+    let tele_pub = open_pubsub::<Telemetry>(node, &run, Stream::Telemetry, timeout, &stop)?
+        .publisher_builder()
+        .max_loaned_samples(2)
+        .create()
+        .map_err(|e| anyhow::anyhow!("telemetry publisher: {e:?}"))?;
+    let sensors_evt = open_event(node, &run, Stream::Sensors, timeout, &stop)?
+        .notifier_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("sensors notifier: {e:?}"))?;
+    let cmd_evt = open_event(node, &run, Stream::Command, timeout, &stop)?
+        .listener_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("command listener: {e:?}"))?;
+
+    let Some(go) = member.wait_for_go(BackendKind::Sim, rt_bits, timeout)? else {
+        return Ok(0);
+    };
+    let mode = RunMode::from_u32(go.mode).unwrap_or(RunMode::Lockstep);
+    let n = go.n_ticks;
+    let t0 = go.t0_ns;
+    let spin_ns = args.spin_us * 1000;
+    let d = args.delay_ticks as u64;
+
+    let mut seat = Seat::new(params);
+    let mut cmds = CommandRing::new(args.delay_ticks);
+    let mut floors = FloorRing::new();
+    let mut last_floor = 0.0;
+    let mut prev_floor = 0.0;
+    let mut applied_v = 0.0;
+    let mut applied_seq: i64 = -1;
+    let mut last_fresh_tick: u64 = 0;
+    let mut exit_code = 0;
+
+    let take_commands = |cmds: &mut CommandRing| -> anyhow::Result<()> {
+        let now = now_ns();
+        drain(&cmd_sub, |c| cmds.put(c, now))?;
+        Ok(())
+    };
+
+    for k in 0..=n {
+        let scheduled = if mode == RunMode::Realtime { tick_time_ns(t0, k) } else { 0 };
+        let mut flags = 0u32;
+        // 1. Wait for the tick's inputs.
+        let wake;
+        if mode == RunMode::Realtime {
+            wake = wait_until_ns(scheduled, spin_ns);
+            drain(&floor_sub, |f| floors.put(&f))?;
+            take_commands(&mut cmds)?;
+            if member.should_stop() {
+                break;
+            }
+        } else {
+            // Lockstep: the bridge's recording must be within the window, floor_k and
+            // u_{k−1−d} must be here.
+            let mut spins = 0u64;
+            loop {
+                drain(&floor_sub, |f| floors.put(&f))?;
+                take_commands(&mut cmds)?;
+                let want_cmd = (k as i64) - 1 - d as i64;
+                let have_cmd = want_cmd < 0 || cmds.get(want_cmd as u64).is_some();
+                let recorded = member.last_control.recorded_seq;
+                let in_window = (k as i64) <= recorded + ports::LOCKSTEP_WINDOW as i64;
+                if have_cmd && floors.get(k).is_some() && in_window {
+                    break;
+                }
+                spins += 1;
+                if !in_window || spins % 64 == 0 {
+                    if member.should_stop() {
+                        return Ok(0);
+                    }
+                }
+                std::thread::yield_now();
+            }
+            wake = now_ns();
+        }
+        let floor_now = match floors.get(k) {
+            Some(f) => {
+                last_floor = f;
+                f
+            }
+            None => {
+                flags |= STATUS_FLOOR_UNDERRUN;
+                last_floor
+            }
+        };
+        // 2. Choose the command for the step into tick k: u_{k−1−d}.
+        let mut input = ValveInput::default();
+        let mut arrival_prev = 0u64;
+        if k > 0 {
+            if let Some(h) = cmds.get(k - 1) {
+                arrival_prev = h.arrival_ns;
+            }
+            let want = k as i64 - 1 - d as i64;
+            if want >= 0 {
+                let want = want as u64;
+                let chosen = match cmds.get(want) {
+                    Some(h) => {
+                        last_fresh_tick = k;
+                        Some(h)
+                    }
+                    None => {
+                        flags |= STATUS_DEADLINE_MISS;
+                        cmds.newest_up_to(want)
+                    }
+                };
+                if let Some(h) = chosen {
+                    if k - h.cmd.seq > args.budget_ticks as u64 {
+                        flags |= STATUS_BUDGET_VIOLATION;
+                    }
+                    applied_v = h.cmd.u_v;
+                    applied_seq = h.cmd.seq as i64;
+                    input = ValveInput {
+                        u_i_v: h.cmd.u_i_v,
+                        u_e_v: h.cmd.u_e_v,
+                    };
+                }
+                if k - last_fresh_tick > args.watchdog_ticks as u64 {
+                    // Safe state: both valves closed, the seat carries on passively.
+                    flags |= STATUS_SAFE_STATE;
+                    input = ValveInput::default();
+                    applied_v = 0.0;
+                }
+            }
+        }
+        // 3. Step (tick 0 is the initial state).
+        let step_start = now_ns();
+        if k > 0 {
+            if let Err(fault) = seat.step(input, prev_floor, floor_now) {
+                eprintln!("plant: {fault}; valves safe, integration stopped");
+                flags |= STATUS_NUMERIC_FAULT | STATUS_SAFE_STATE | STATUS_LAST;
+                exit_code = 3;
+            }
+        }
+        let step_ns = now_ns() - step_start;
+        prev_floor = floor_now;
+        if k == n {
+            flags |= STATUS_LAST;
+        }
+        // 4. Publish sensors (critical path), then telemetry.
+        let y = seat.sensors();
+        let publish_ns = now_ns();
+        publish(
+            &sensors_pub,
+            SensorSample {
+                seq: k,
+                scheduled_ns: scheduled,
+                publish_ns,
+                seat_acc_m_s2: y.seat_acc_m_s2,
+                rel_vel_m_s: y.rel_vel_m_s,
+                rel_disp_m: y.rel_disp_m,
+                p_as_pa: y.p_as_pa,
+                floor_acc_m_s2: floor_now,
+                flags,
+                protocol_version: PROTOCOL_VERSION,
+            },
+        )?;
+        let _ = sensors_evt.notify();
+        let mut t = seat.telemetry(floor_now, applied_v, applied_seq);
+        t.seq = k;
+        t.scheduled_ns = scheduled;
+        t.wake_ns = wake;
+        t.publish_ns = publish_ns;
+        t.step_ns = step_ns;
+        t.command_arrival_ns = arrival_prev;
+        t.flags = flags;
+        publish(&tele_pub, t)?;
+        if flags & STATUS_NUMERIC_FAULT != 0 {
+            break;
+        }
+        // 5. Real time: wait for u_k (spin briefly, then block on its event) so its
+        //    arrival is timed where it happens.
+        if mode == RunMode::Realtime && k < n {
+            let spin_until = publish_ns + args.wait_spin_us * 1000;
+            let block_until = tick_time_ns(t0, k + 1).saturating_sub(spin_ns + 20_000);
+            loop {
+                take_commands(&mut cmds)?;
+                if cmds.get(k).is_some() {
+                    break;
+                }
+                let now = now_ns();
+                if now < spin_until {
+                    std::hint::spin_loop();
+                    continue;
+                }
+                if now >= block_until {
+                    break;
+                }
+                let _ = cmd_evt.timed_wait(|_| {}, Duration::from_nanos(block_until - now));
+            }
+        }
+    }
+    // Keep the node alive until the bridge says stop (it may still be draining).
+    let start = std::time::Instant::now();
+    while !member.should_stop() && start.elapsed() < Duration::from_secs(10) {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    Ok(exit_code)
+}

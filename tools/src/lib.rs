@@ -1,0 +1,6 @@
+//! Offline tools on the seat-hil libraries (binary `seat`): the in-process run, paper
+//! reproduction, calibration and benchmarks.
+
+pub mod bench;
+pub mod run;
+pub mod sim;

@@ -1,0 +1,66 @@
+//! `seat simulate`: flags → validated inputs → in-process run → a run's folder.
+
+use crate::sim;
+use anyhow::bail;
+use seat_bridge::inputs::CommonArgs;
+use seat_bridge::report::{FS_HZ, Report, vibration_metrics, write_run_folder};
+use serde_json::json;
+use std::path::PathBuf;
+
+/// `seat simulate`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct SimulateArgs {
+    #[command(flatten)]
+    /// Shared run flags.
+    pub common: CommonArgs,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Runs `seat simulate`.
+pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
+    let inputs = a.common.resolve()?;
+    let floor = inputs.floor()?;
+    let t0 = std::time::Instant::now();
+    let (rows, fault) = sim::simulate(&inputs.plant, &inputs.law, &floor, inputs.args.delay_ticks as usize);
+    let elapsed = t0.elapsed().as_secs_f64();
+    let metrics = vibration_metrics(&rows, inputs.args.settle, inputs.plant.valve.norm_density_kg_m3);
+    let mut extra = serde_json::Map::new();
+    extra.insert("mode".into(), json!("in-process"));
+    extra.insert(
+        "ticks".into(),
+        json!({"expected": inputs.n_ticks + 1, "recorded": rows.len(), "gaps": 0}),
+    );
+    extra.insert("wall_time_s".into(), json!(elapsed));
+    extra.insert(
+        "fault".into(),
+        fault.as_ref().map(|f| json!(f.to_string())).unwrap_or(serde_json::Value::Null),
+    );
+    let report = Report {
+        title: format!("seat simulate: {} {:?} {} kg", inputs.args.excitation, inputs.args.control, inputs.plant.mass_kg),
+        inputs: inputs.to_json(),
+        metrics,
+        extra,
+        md_sections: fault.iter().map(|f| format!("## Fault\n\n{f}")).collect(),
+        cut_short: fault.is_some(),
+    };
+    write_run_folder(&a.out, &report, &rows, true)?;
+    println!(
+        "{} {:?} m={} kg: SEAT {:.3}, max rel. displacement {:.1} mm, air {:.1} Nl/min ({} ticks in {:.2} s, {:.0}× real time) → {}",
+        inputs.args.excitation,
+        inputs.args.control,
+        inputs.plant.mass_kg,
+        metrics.seat,
+        metrics.max_rel_disp_mm,
+        metrics.air_consumption_nl_min,
+        rows.len(),
+        elapsed,
+        (rows.len() as f64 / FS_HZ) / elapsed.max(1e-9),
+        a.out.display()
+    );
+    if let Some(f) = fault {
+        bail!("{f} (recorded {} ticks up to the fault)", rows.len());
+    }
+    Ok(())
+}

@@ -1,0 +1,166 @@
+//! The in-process run (DESIGN.md, "One discrete-time semantics"): one loop calls
+//! Φ (plant step), h (sensors) and g (control law). The reference that the lockstep and
+//! real-time runs of the bridge must equal.
+//!
+//! ```text
+//! s_k = Φ(s_{k−1}, u_{k−1−d}, floor_{k−1..k})
+//! y_k = h(s_k, floor_k)
+//! u_k = g(y_k)
+//! ```
+
+use seat_bridge::record::Row;
+use seat_controller::{Command, ControlLaw, LawParams, Measurement};
+use seat_plant::model::ValveInput;
+use seat_plant::params::PlantParams;
+use seat_plant::seat::{NumericFault, Seat, Sensors};
+use seat_protocol::{CommandSample, PROTOCOL_VERSION};
+
+/// What the law reads from the sensors.
+pub fn measurement(y: &Sensors) -> Measurement {
+    Measurement {
+        seat_acc_m_s2: y.seat_acc_m_s2,
+        rel_vel_m_s: y.rel_vel_m_s,
+        rel_disp_m: y.rel_disp_m,
+    }
+}
+
+/// The command payload for tick `k` (timing fields 0, as in-process has no wire).
+pub fn command_sample(k: u64, c: &Command) -> CommandSample {
+    CommandSample {
+        seq: k,
+        u_v: c.u_v,
+        u_i_v: c.u_i_v,
+        u_e_v: c.u_e_v,
+        protocol_version: PROTOCOL_VERSION,
+        ..CommandSample::default()
+    }
+}
+
+/// One tick as the loop sees it, handed to the sink.
+pub struct TickView<'a> {
+    /// Tick k.
+    pub k: u64,
+    /// The seat after the step into tick k.
+    pub seat: &'a Seat,
+    /// floor_k, m/s².
+    pub floor_m_s2: f64,
+    /// The command applied over the step into tick k.
+    pub applied: Command,
+    /// Its seq (−1: none yet).
+    pub applied_seq: i64,
+    /// u_k answering y_k.
+    pub command: Command,
+}
+
+/// Runs ticks 0..=N over `floor` (N + 1 samples) with an extra transport delay of
+/// `delay_ticks`; calls `sink` at every tick. Stops at a numerical fault.
+pub fn run_loop(
+    plant: &PlantParams,
+    law: &LawParams,
+    floor: &[f64],
+    delay_ticks: usize,
+    mut sink: impl FnMut(&TickView<'_>),
+) -> Result<(), NumericFault> {
+    let mut seat = Seat::new(*plant);
+    let law = ControlLaw::new(*law);
+    let mut commands: Vec<Command> = Vec::with_capacity(floor.len());
+    let Some(&floor0) = floor.first() else {
+        return Ok(());
+    };
+    let c0 = law.compute(&measurement(&seat.sensors()));
+    commands.push(c0);
+    sink(&TickView {
+        k: 0,
+        seat: &seat,
+        floor_m_s2: floor0,
+        applied: Command::default(),
+        applied_seq: -1,
+        command: c0,
+    });
+    for k in 1..floor.len() {
+        let idx = k as i64 - 1 - delay_ticks as i64;
+        let applied = if idx >= 0 { commands[idx as usize] } else { Command::default() };
+        let input = ValveInput {
+            u_i_v: applied.u_i_v,
+            u_e_v: applied.u_e_v,
+        };
+        seat.step(input, floor[k - 1], floor[k])?;
+        let c = law.compute(&measurement(&seat.sensors()));
+        commands.push(c);
+        sink(&TickView {
+            k: k as u64,
+            seat: &seat,
+            floor_m_s2: floor[k],
+            applied,
+            applied_seq: idx.max(-1),
+            command: c,
+        });
+    }
+    Ok(())
+}
+
+/// The row of `samples.csv` for one tick — the same function the bridge's recorder
+/// output must match.
+pub fn row_of(v: &TickView<'_>) -> Row {
+    Row {
+        telemetry: v.seat.telemetry(v.floor_m_s2, v.applied.u_v, v.applied_seq),
+        command: command_sample(v.k, &v.command),
+    }
+}
+
+/// Runs and records every tick. On a numerical fault, returns the rows so far and the fault.
+pub fn simulate(
+    plant: &PlantParams,
+    law: &LawParams,
+    floor: &[f64],
+    delay_ticks: usize,
+) -> (Vec<Row>, Option<NumericFault>) {
+    let mut rows = Vec::with_capacity(floor.len());
+    let r = run_loop(plant, law, floor, delay_ticks, |v| rows.push(row_of(v)));
+    (rows, r.err())
+}
+
+/// Only the three columns the metrics need (fast path for sweeps and calibration).
+#[derive(Debug, Clone, Default)]
+pub struct Traces {
+    /// Floor acceleration, m/s².
+    pub floor_acc_m_s2: Vec<f64>,
+    /// Seat acceleration, m/s².
+    pub seat_acc_m_s2: Vec<f64>,
+    /// Relative displacement, m.
+    pub rel_disp_m: Vec<f64>,
+    /// Cumulative inflow at each tick, kg.
+    pub m_in_total_kg: Vec<f64>,
+}
+
+/// Runs and keeps only [`Traces`].
+pub fn simulate_traces(
+    plant: &PlantParams,
+    law: &LawParams,
+    floor: &[f64],
+    delay_ticks: usize,
+) -> Result<Traces, NumericFault> {
+    let n = floor.len();
+    let mut t = Traces {
+        floor_acc_m_s2: Vec::with_capacity(n),
+        seat_acc_m_s2: Vec::with_capacity(n),
+        rel_disp_m: Vec::with_capacity(n),
+        m_in_total_kg: Vec::with_capacity(n),
+    };
+    run_loop(plant, law, floor, delay_ticks, |v| {
+        let y = v.seat.sensors();
+        t.floor_acc_m_s2.push(v.floor_m_s2);
+        t.seat_acc_m_s2.push(y.seat_acc_m_s2);
+        t.rel_disp_m.push(y.rel_disp_m);
+        t.m_in_total_kg.push(v.seat.state()[seat_plant::model::I_MIN]);
+    })?;
+    Ok(t)
+}
+
+/// SEAT and peak-to-peak travel (mm) of traces, dropping `settle` samples.
+pub fn seat_and_travel(t: &Traces, settle: usize) -> (f64, f64) {
+    let fs = seat_bridge::report::FS_HZ;
+    let s = seat_metrics::seat_factor(&t.seat_acc_m_s2, &t.floor_acc_m_s2, fs, settle);
+    let d = seat_metrics::peak_to_peak(&t.rel_disp_m[settle.min(t.rel_disp_m.len())..]) * 1e3;
+    (s, d)
+}
