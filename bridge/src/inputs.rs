@@ -9,7 +9,6 @@ use seat_plant::params::PlantParams;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 
-
 /// Active (Table A1 gains) or passive (all gains zero).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -45,9 +44,10 @@ pub struct CommonArgs {
     /// Extra transport delay d, ticks (u_{k−1−d} drives step k).
     #[arg(long, default_value_t = 0)]
     pub delay_ticks: u32,
-    /// Time dropped before the metrics, s.
-    #[arg(long, default_value_t = DEFAULT_SETTLE_S)]
-    pub settle: f64,
+    /// Time dropped before the metrics, s [default: 5 s, or a quarter of runs shorter
+    /// than 20 s].
+    #[arg(long)]
+    pub settle: Option<f64>,
 }
 
 /// Inputs after validation.
@@ -61,6 +61,8 @@ pub struct RunInputs {
     pub spec: SignalSpec,
     /// Number of ticks after tick 0.
     pub n_ticks: usize,
+    /// Time dropped before the metrics, s.
+    pub settle_s: f64,
     /// The flags as given.
     pub args: CommonArgs,
 }
@@ -70,9 +72,12 @@ pub fn load_config(path: Option<&Path>) -> anyhow::Result<(PlantParams, LawParam
     match path {
         None => Ok((PlantParams::default(), LawParams::default())),
         Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("--config {}: cannot read", p.display()))?;
-            let plant = PlantParams::from_toml_str(&text).with_context(|| format!("--config {}", p.display()))?;
-            let law = LawParams::from_toml_str(&text).with_context(|| format!("--config {}", p.display()))?;
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("--config {}: cannot read", p.display()))?;
+            let plant = PlantParams::from_toml_str(&text)
+                .with_context(|| format!("--config {}", p.display()))?;
+            let law = LawParams::from_toml_str(&text)
+                .with_context(|| format!("--config {}", p.display()))?;
             Ok((plant, law))
         }
     }
@@ -82,10 +87,22 @@ impl CommonArgs {
     /// Validates the flags and loads the config.
     pub fn resolve(&self) -> anyhow::Result<RunInputs> {
         if !(self.duration.is_finite() && self.duration > 0.0 && self.duration <= 86_400.0) {
-            bail!("--duration {}: must be a number of seconds in (0, 86400]", self.duration);
+            bail!(
+                "--duration {}: must be a number of seconds in (0, 86400]",
+                self.duration
+            );
         }
-        if !(self.settle.is_finite() && self.settle >= 0.0 && self.settle < self.duration) {
-            bail!("--settle {}: must be in [0, --duration = {}) s", self.settle, self.duration);
+        let settle = self.settle.unwrap_or(if self.duration > 20.0 {
+            DEFAULT_SETTLE_S
+        } else {
+            0.25 * self.duration
+        });
+        if !(settle.is_finite() && settle >= 0.0 && settle < self.duration) {
+            bail!(
+                "--settle {}: must be in [0, --duration = {}) s",
+                settle,
+                self.duration
+            );
         }
         if self.delay_ticks > 10_000 {
             bail!("--delay-ticks {}: must be in [0, 10000]", self.delay_ticks);
@@ -93,7 +110,9 @@ impl CommonArgs {
         let (mut plant, mut law) = load_config(self.config.as_deref())?;
         if let Some(m) = self.mass {
             plant.mass_kg = m;
-            plant.validate().map_err(|e| anyhow::anyhow!("--mass {m}: {}", e.allowed))?;
+            plant
+                .validate()
+                .map_err(|e| anyhow::anyhow!("--mass {m}: {}", e.allowed))?;
         }
         if self.control == Control::Passive {
             law = LawParams {
@@ -103,12 +122,14 @@ impl CommonArgs {
                 ..law
             };
         }
-        let spec = SignalSpec::by_name(&self.excitation).map_err(|e| anyhow::anyhow!("--excitation {}: {e}", self.excitation))?;
+        let spec = SignalSpec::by_name(&self.excitation)
+            .map_err(|e| anyhow::anyhow!("--excitation {}: {e}", self.excitation))?;
         Ok(RunInputs {
             plant,
             law,
             spec,
             n_ticks: (self.duration * FS_HZ).round() as usize,
+            settle_s: settle,
             args: self.clone(),
         })
     }
@@ -117,7 +138,8 @@ impl CommonArgs {
 impl RunInputs {
     /// floor_0 … floor_N.
     pub fn floor(&self) -> anyhow::Result<Vec<f64>> {
-        let mut ex = Excitation::new(&self.spec, self.args.seed, FS_HZ).map_err(|e| anyhow::anyhow!("--excitation {}: {e}", self.args.excitation))?;
+        let mut ex = Excitation::new(&self.spec, self.args.seed, FS_HZ)
+            .map_err(|e| anyhow::anyhow!("--excitation {}: {e}", self.args.excitation))?;
         Ok((0..=self.n_ticks).map(|_| ex.next_acc()).collect())
     }
 
@@ -131,11 +153,10 @@ impl RunInputs {
             "seed": self.args.seed,
             "config": self.args.config.as_ref().map(|p| p.display().to_string()),
             "delay_ticks": self.args.delay_ticks,
-            "settle_s": self.args.settle,
+            "settle_s": self.settle_s,
             "plant": self.plant,
             "controller": self.law,
             "version": env!("CARGO_PKG_VERSION"),
         })
     }
 }
-

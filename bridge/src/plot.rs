@@ -51,10 +51,17 @@ pub fn line_plot_svg(
     log_x: bool,
     log_y: bool,
 ) -> anyhow::Result<()> {
-    let (x0, x1) = range(series.iter().flat_map(|s| s.points.iter().map(|p| p.0)), log_x);
-    let (y0, y1) = range(series.iter().flat_map(|s| s.points.iter().map(|p| p.1)), log_y);
+    let (x0, x1) = range(
+        series.iter().flat_map(|s| s.points.iter().map(|p| p.0)),
+        log_x,
+    );
+    let (y0, y1) = range(
+        series.iter().flat_map(|s| s.points.iter().map(|p| p.1)),
+        log_y,
+    );
     let root = SVGBackend::new(path, (900, 560)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    root.fill(&WHITE)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     macro_rules! draw {
         ($xr:expr, $yr:expr) => {{
             let mut chart = ChartBuilder::on(&root)
@@ -76,13 +83,20 @@ pub fn line_plot_svg(
                     .points
                     .iter()
                     .copied()
-                    .filter(|p| p.0.is_finite() && p.1.is_finite() && (!log_x || p.0 > 0.0) && (!log_y || p.1 > 0.0))
+                    .filter(|p| {
+                        p.0.is_finite()
+                            && p.1.is_finite()
+                            && (!log_x || p.0 > 0.0)
+                            && (!log_y || p.1 > 0.0)
+                    })
                     .collect();
                 chart
                     .draw_series(LineSeries::new(pts, c.stroke_width(2)))
                     .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
                     .label(s.name)
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
+                    });
             }
             chart
                 .configure_series_labels()
@@ -98,6 +112,7 @@ pub fn line_plot_svg(
         (false, true) => draw!(x0..x1, (y0..y1).log_scale()),
         (false, false) => draw!(x0..x1, y0..y1),
     }
-    root.present().map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    root.present()
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     Ok(())
 }

@@ -88,7 +88,7 @@ impl Row {
             c.u_v,
             c.u_i_v,
             c.u_e_v,
-            t.flags | c.flags,
+            (t.flags | c.flags) & !seat_protocol::STATUS_LAST,
         )
     }
 }

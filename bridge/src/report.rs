@@ -49,7 +49,12 @@ pub fn vibration_metrics(rows: &[Row], settle_s: f64, norm_density_kg_m3: f64) -
     vibration_metrics_of(&cols, rows, settle_s, norm_density_kg_m3)
 }
 
-fn vibration_metrics_of(cols: &Columns, rows: &[Row], settle_s: f64, rho_n: f64) -> VibrationMetrics {
+fn vibration_metrics_of(
+    cols: &Columns,
+    rows: &[Row],
+    settle_s: f64,
+    rho_n: f64,
+) -> VibrationMetrics {
     let n = rows.len();
     let settle = ((settle_s * FS_HZ) as usize).min(n.saturating_sub(1));
     if n < 2 {
@@ -112,9 +117,16 @@ impl Report {
         let mut s = String::new();
         let _ = writeln!(s, "# {}\n", self.title);
         if self.cut_short {
-            let _ = writeln!(s, "**This run was cut short**; the figures cover what was recorded.\n");
+            let _ = writeln!(
+                s,
+                "**This run was cut short**; the figures cover what was recorded.\n"
+            );
         }
-        let _ = writeln!(s, "## Inputs\n\n```json\n{}\n```\n", serde_json::to_string_pretty(&self.inputs).unwrap_or_default());
+        let _ = writeln!(
+            s,
+            "## Inputs\n\n```json\n{}\n```\n",
+            serde_json::to_string_pretty(&self.inputs).unwrap_or_default()
+        );
         let _ = writeln!(
             s,
             "## Vibration (after {:.1} s settling, {:.1} s analysed)\n",
@@ -122,12 +134,35 @@ impl Report {
         );
         let _ = writeln!(s, "| measure | value |\n|---|---|");
         let _ = writeln!(s, "| SEAT (Wk, ISO 2631-1) | {:.3} |", m.seat);
-        let _ = writeln!(s, "| max relative displacement (p-p) | {:.1} mm |", m.max_rel_disp_mm);
-        let _ = writeln!(s, "| rms seat acceleration | {:.3} m/s² |", m.rms_seat_acc_m_s2);
-        let _ = writeln!(s, "| rms floor acceleration | {:.3} m/s² |", m.rms_floor_acc_m_s2);
-        let _ = writeln!(s, "| Wk rms seat / floor | {:.3} / {:.3} m/s² |", m.wk_rms_seat_acc_m_s2, m.wk_rms_floor_acc_m_s2);
-        let _ = writeln!(s, "| air consumption | {:.1} Nl/min |\n", m.air_consumption_nl_min);
-        let _ = writeln!(s, "![PSD](psd.svg)\n\n![transmissibility](transmissibility.svg)\n");
+        let _ = writeln!(
+            s,
+            "| max relative displacement (p-p) | {:.1} mm |",
+            m.max_rel_disp_mm
+        );
+        let _ = writeln!(
+            s,
+            "| rms seat acceleration | {:.3} m/s² |",
+            m.rms_seat_acc_m_s2
+        );
+        let _ = writeln!(
+            s,
+            "| rms floor acceleration | {:.3} m/s² |",
+            m.rms_floor_acc_m_s2
+        );
+        let _ = writeln!(
+            s,
+            "| Wk rms seat / floor | {:.3} / {:.3} m/s² |",
+            m.wk_rms_seat_acc_m_s2, m.wk_rms_floor_acc_m_s2
+        );
+        let _ = writeln!(
+            s,
+            "| air consumption | {:.1} Nl/min |\n",
+            m.air_consumption_nl_min
+        );
+        let _ = writeln!(
+            s,
+            "![PSD](psd.svg)\n\n![transmissibility](transmissibility.svg)\n"
+        );
         for sec in &self.md_sections {
             let _ = writeln!(s, "{sec}\n");
         }
@@ -137,14 +172,23 @@ impl Report {
 
 /// Writes report.json, report.md, psd.svg and transmissibility.svg into `dir` (created if
 /// needed), and samples.csv too when `write_csv` (the bridge streams it while it runs).
-pub fn write_run_folder(dir: &Path, report: &Report, rows: &[Row], write_csv: bool) -> anyhow::Result<()> {
-    std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("--out {}: cannot create: {e}", dir.display()))?;
+pub fn write_run_folder(
+    dir: &Path,
+    report: &Report,
+    rows: &[Row],
+    write_csv: bool,
+) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir)
+        .map_err(|e| anyhow::anyhow!("--out {}: cannot create: {e}", dir.display()))?;
     if write_csv {
         write_samples_csv(&dir.join("samples.csv"), rows)?;
     }
     let settle = ((report.metrics.settle_s * FS_HZ) as usize).min(rows.len());
     write_spectrum_plots(dir, rows, settle)?;
-    std::fs::write(dir.join("report.json"), serde_json::to_string_pretty(&report.to_json())? + "\n")?;
+    std::fs::write(
+        dir.join("report.json"),
+        serde_json::to_string_pretty(&report.to_json())? + "\n",
+    )?;
     std::fs::write(dir.join("report.md"), report.to_markdown())?;
     Ok(())
 }
@@ -174,8 +218,14 @@ pub fn write_spectrum_plots(dir: &Path, rows: &[Row], settle: usize) -> anyhow::
         "frequency (Hz)",
         "PSD ((m/s²)²/Hz)",
         &[
-            Series { name: "floor", points: band(&pf, 0.5, 50.0) },
-            Series { name: "seat", points: band(&ps, 0.5, 50.0) },
+            Series {
+                name: "floor",
+                points: band(&pf, 0.5, 50.0),
+            },
+            Series {
+                name: "seat",
+                points: band(&ps, 0.5, 50.0),
+            },
         ],
         true,
         true,
@@ -186,7 +236,10 @@ pub fn write_spectrum_plots(dir: &Path, rows: &[Row], settle: usize) -> anyhow::
         "Transmissibility |H1| seat / floor",
         "frequency (Hz)",
         "|H|",
-        &[Series { name: "H1", points: band(&tr, 0.5, 20.0) }],
+        &[Series {
+            name: "H1",
+            points: band(&tr, 0.5, 20.0),
+        }],
         true,
         true,
     )?;

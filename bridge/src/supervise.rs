@@ -122,7 +122,10 @@ fn own_cpu_s() -> f64 {
     // SAFETY: plain getrusage.
     let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
     unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut ru) };
-    ru.ru_utime.tv_sec as f64 + ru.ru_utime.tv_usec as f64 * 1e-6 + ru.ru_stime.tv_sec as f64 + ru.ru_stime.tv_usec as f64 * 1e-6
+    ru.ru_utime.tv_sec as f64
+        + ru.ru_utime.tv_usec as f64 * 1e-6
+        + ru.ru_stime.tv_sec as f64
+        + ru.ru_stime.tv_usec as f64 * 1e-6
 }
 
 fn kernel() -> String {
@@ -132,7 +135,11 @@ fn kernel() -> String {
         return "unknown".into();
     }
     let f = |a: &[libc::c_char]| {
-        let b: Vec<u8> = a.iter().take_while(|c| **c != 0).map(|c| *c as u8).collect();
+        let b: Vec<u8> = a
+            .iter()
+            .take_while(|c| **c != 0)
+            .map(|c| *c as u8)
+            .collect();
         String::from_utf8_lossy(&b).into_owned()
     };
     format!("{} {} {}", f(&u.sysname), f(&u.release), f(&u.version))
@@ -145,7 +152,10 @@ fn sibling_exe(name: &str) -> anyhow::Result<PathBuf> {
     if p.exists() {
         Ok(p)
     } else {
-        bail!("cannot find the `{name}` binary beside {} (build the workspace: cargo build --release)", me.display())
+        bail!(
+            "cannot find the `{name}` binary beside {} (build the workspace: cargo build --release)",
+            me.display()
+        )
     }
 }
 
@@ -153,7 +163,8 @@ fn spawn(role: Role, run: &str, a: &RunArgs, inputs: &RunInputs) -> anyhow::Resu
     let exe = sibling_exe(role.as_str())?;
     let mut c = Command::new(&exe);
     c.arg("--run").arg(run);
-    c.arg("--connect-timeout-s").arg(format!("{}", a.connect_timeout_s));
+    c.arg("--connect-timeout-s")
+        .arg(format!("{}", a.connect_timeout_s));
     let config = inputs.args.config.as_ref();
     match role {
         Role::Plant => {
@@ -161,8 +172,10 @@ fn spawn(role: Role, run: &str, a: &RunArgs, inputs: &RunInputs) -> anyhow::Resu
                 c.arg("--config").arg(p);
             }
             c.arg("--mass").arg(format!("{}", inputs.plant.mass_kg));
-            c.arg("--delay-ticks").arg(format!("{}", inputs.args.delay_ticks));
-            c.arg("--watchdog-ticks").arg(format!("{}", a.watchdog_ticks));
+            c.arg("--delay-ticks")
+                .arg(format!("{}", inputs.args.delay_ticks));
+            c.arg("--watchdog-ticks")
+                .arg(format!("{}", a.watchdog_ticks));
             c.arg("--spin-us").arg(format!("{}", a.spin_us));
             if a.rt {
                 c.arg("--rt").arg("--cpu").arg("0");
@@ -190,8 +203,11 @@ fn spawn(role: Role, run: &str, a: &RunArgs, inputs: &RunInputs) -> anyhow::Resu
             c.arg("--seed").arg(format!("{}", inputs.args.seed));
         }
     }
-    c.stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::inherit());
-    c.spawn().with_context(|| format!("starting {}", exe.display()))
+    c.stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit());
+    c.spawn()
+        .with_context(|| format!("starting {}", exe.display()))
 }
 
 /// Streams rows to samples.csv on its own thread (crossbeam channel), flushing often so
@@ -233,11 +249,20 @@ struct Episode {
 pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     install_stop_handler();
     let inputs = a.common.resolve()?;
-    if !(a.connect_timeout_s.is_finite() && a.connect_timeout_s > 0.0 && a.connect_timeout_s <= 3600.0) {
-        bail!("--connect-timeout-s {}: must be in (0, 3600]", a.connect_timeout_s);
+    if !(a.connect_timeout_s.is_finite()
+        && a.connect_timeout_s > 0.0
+        && a.connect_timeout_s <= 3600.0)
+    {
+        bail!(
+            "--connect-timeout-s {}: must be in (0, 3600]",
+            a.connect_timeout_s
+        );
     }
     if a.watchdog_ticks == 0 || a.watchdog_ticks > 10_000 {
-        bail!("--watchdog-ticks {}: must be in [1, 10000]", a.watchdog_ticks);
+        bail!(
+            "--watchdog-ticks {}: must be in [1, 10000]",
+            a.watchdog_ticks
+        );
     }
     if a.spin_us > 900 {
         bail!("--spin-us {}: must be in [0, 900]", a.spin_us);
@@ -251,9 +276,13 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
             other => bail!("--attach {other}: allowed: plant, controller, excitation"),
         }
     }
-    let run = a.run.clone().unwrap_or_else(|| format!("r{}", std::process::id()));
+    let run = a
+        .run
+        .clone()
+        .unwrap_or_else(|| format!("r{}", std::process::id()));
     check_run_name(&run)?;
-    std::fs::create_dir_all(&a.out).with_context(|| format!("--out {}: cannot create", a.out.display()))?;
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("--out {}: cannot create", a.out.display()))?;
     let n = inputs.n_ticks as u64;
 
     // Services.
@@ -293,11 +322,23 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
                 "bridge: waiting for a {} started by hand with `--run {run}`",
                 role.as_str()
             );
-            procs.push(Proc { role, child: None, exit: None, cpu_s: 0.0, pid: 0 });
+            procs.push(Proc {
+                role,
+                child: None,
+                exit: None,
+                cpu_s: 0.0,
+                pid: 0,
+            });
         } else {
             let child = spawn(role, &run, a, &inputs)?;
             let pid = child.id();
-            procs.push(Proc { role, child: Some(child), exit: None, cpu_s: 0.0, pid });
+            procs.push(Proc {
+                role,
+                child: Some(child),
+                exit: None,
+                cpu_s: 0.0,
+                pid,
+            });
         }
     }
     let mode_wire = match a.mode {
@@ -321,14 +362,14 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
             let _ = publish(&ctl_pub, *control);
             let mut alive = 0;
             for p in procs.iter_mut() {
-                if let Some(c) = p.child.as_mut() {
-                    if p.exit.is_none() {
-                        if let Some((text, cpu)) = try_reap(c) {
-                            p.exit = Some(text);
-                            p.cpu_s = cpu;
-                        } else {
-                            alive += 1;
-                        }
+                if let Some(c) = p.child.as_mut()
+                    && p.exit.is_none()
+                {
+                    if let Some((text, cpu)) = try_reap(c) {
+                        p.exit = Some(text);
+                        p.cpu_s = cpu;
+                    } else {
+                        alive += 1;
                     }
                 }
             }
@@ -361,7 +402,9 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
             hellos.insert(h.role, h);
         })?;
         for h in hellos.values() {
-            let role = Role::from_u32(h.role).map(|r| r.as_str()).unwrap_or("unknown");
+            let role = Role::from_u32(h.role)
+                .map(|r| r.as_str())
+                .unwrap_or("unknown");
             if h.protocol_version != PROTOCOL_VERSION || h.layout != ours {
                 stop_all(&mut procs, &mut control);
                 bail!(
@@ -375,17 +418,20 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         }
         let mut early: Option<(Role, String)> = None;
         for p in procs.iter_mut() {
-            if let Some(c) = p.child.as_mut() {
-                if let Some((text, cpu)) = try_reap(c) {
-                    p.exit = Some(text.clone());
-                    p.cpu_s = cpu;
-                    early = Some((p.role, text));
-                }
+            if let Some(c) = p.child.as_mut()
+                && let Some((text, cpu)) = try_reap(c)
+            {
+                p.exit = Some(text.clone());
+                p.cpu_s = cpu;
+                early = Some((p.role, text));
             }
         }
         if let Some((role, text)) = early {
             stop_all(&mut procs, &mut control);
-            bail!("the {} process ended before the run started ({text}); see its message above", role.as_str());
+            bail!(
+                "the {} process ended before the run started ({text}); see its message above",
+                role.as_str()
+            );
         }
         if stop_requested() {
             stop_all(&mut procs, &mut control);
@@ -398,7 +444,11 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
                 .map(|r| r.as_str())
                 .collect();
             stop_all(&mut procs, &mut control);
-            bail!("no {} joined run '{run}' within {} s", missing.join(", "), a.connect_timeout_s);
+            bail!(
+                "no {} joined run '{run}' within {} s",
+                missing.join(", "),
+                a.connect_timeout_s
+            );
         }
         std::thread::sleep(Duration::from_millis(2));
     }
@@ -420,7 +470,10 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     if !a.quiet {
         eprintln!(
             "bridge: run '{run}' {} {} {:?} {} kg, {} ticks",
-            match a.mode { Mode::Realtime => "realtime", Mode::Lockstep => "lockstep" },
+            match a.mode {
+                Mode::Realtime => "realtime",
+                Mode::Lockstep => "lockstep",
+            },
             inputs.args.excitation,
             inputs.args.control,
             inputs.plant.mass_kg,
@@ -444,8 +497,14 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     let mut faults: Vec<String> = Vec::new();
     let mut last_flags_fault = false;
     let mut controller_restarts = 0u32;
-    let stall_limit = Duration::from_secs(match a.mode { Mode::Realtime => 2, Mode::Lockstep => 10 });
-    let recv = |sub: &Subscriber<ipc::Service, Telemetry, ()>, tele: &mut Vec<Option<Telemetry>>, max: &mut i64| -> anyhow::Result<usize> {
+    let stall_limit = Duration::from_secs(match a.mode {
+        Mode::Realtime => 2,
+        Mode::Lockstep => 10,
+    });
+    let recv = |sub: &Subscriber<ipc::Service, Telemetry, ()>,
+                tele: &mut Vec<Option<Telemetry>>,
+                max: &mut i64|
+     -> anyhow::Result<usize> {
         Ok(drain(sub, |t| {
             if (t.seq as usize) < tele.len() {
                 *max = (*max).max(t.seq as i64);
@@ -476,15 +535,26 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
             };
             let c = cmds[k];
             let end = t.flags & STATUS_LAST != 0;
-            if c.is_none() && !(max_tele > next_row as i64 + 50 || end && last_data.elapsed() > Duration::from_millis(200)) {
+            // The plant has sent its last tick: a command still missing after 200 ms
+            // of silence will not come.
+            let plant_done = max_tele >= 0
+                && tele[max_tele as usize].is_some_and(|t| t.flags & STATUS_LAST != 0)
+                && last_data.elapsed() > Duration::from_millis(200);
+            if c.is_none() && !(max_tele > next_row as i64 + 50 || plant_done) {
                 break;
             }
-            let row = Row { telemetry: t, command: c.unwrap_or_default() };
+            let row = Row {
+                telemetry: t,
+                command: c.unwrap_or_default(),
+            };
             rows.push(row);
             let _ = tx.send(row);
             if t.flags & STATUS_NUMERIC_FAULT != 0 && !last_flags_fault {
                 last_flags_fault = true;
-                faults.push(format!("tick {}: numerical fault in the plant; integration stopped, valves safe", t.seq));
+                faults.push(format!(
+                    "tick {}: numerical fault in the plant; integration stopped, valves safe",
+                    t.seq
+                ));
             }
             next_row += 1;
             if end {
@@ -502,17 +572,20 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         // Supervision.
         let mut died: Option<(Role, String)> = None;
         for p in procs.iter_mut() {
-            if let (Some(c), None) = (p.child.as_mut(), &p.exit) {
-                if let Some((text, cpu)) = try_reap(c) {
-                    p.exit = Some(text.clone());
-                    p.cpu_s += cpu;
-                    died = Some((p.role, text));
-                }
+            if let (Some(c), None) = (p.child.as_mut(), &p.exit)
+                && let Some((text, cpu)) = try_reap(c)
+            {
+                p.exit = Some(text.clone());
+                p.cpu_s += cpu;
+                died = Some((p.role, text));
             }
         }
         if let Some((role, text)) = died {
             let tick = control.recorded_seq;
-            faults.push(format!("tick {tick}: the {} process ended ({text})", role.as_str()));
+            faults.push(format!(
+                "tick {tick}: the {} process ended ({text})",
+                role.as_str()
+            ));
             if role == Role::Controller && a.restart_controller && controller_restarts < 10 {
                 controller_restarts += 1;
                 let child = spawn(Role::Controller, &run, a, &inputs)?;
@@ -523,13 +596,13 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
                     p.pid = pid;
                 }
                 faults.push(format!("tick {tick}: controller restarted (pid {pid})"));
-            } else if role != Role::Controller || !a.restart_controller {
-                if role == Role::Plant || role == Role::Excitation || a.mode == Mode::Lockstep {
-                    // Drain what is still in the buffers, then stop.
-                    let _ = recv(&tele_sub, &mut tele, &mut max_tele);
-                    cut_short = Some(format!("the {} process ended ({text})", role.as_str()));
-                    break;
-                }
+            } else if (role != Role::Controller || !a.restart_controller)
+                && (role == Role::Plant || role == Role::Excitation || a.mode == Mode::Lockstep)
+            {
+                // Drain what is still in the buffers, then stop.
+                let _ = recv(&tele_sub, &mut tele, &mut max_tele);
+                cut_short = Some(format!("the {} process ended ({text})", role.as_str()));
+                break;
             }
         }
         if stop_requested() {
@@ -537,18 +610,26 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
             break;
         }
         if last_data.elapsed() > stall_limit && max_tele >= 0 {
-            cut_short = Some(format!("no samples for {:.1} s after tick {max_tele}", stall_limit.as_secs_f64()));
+            cut_short = Some(format!(
+                "no samples for {:.1} s after tick {max_tele}",
+                stall_limit.as_secs_f64()
+            ));
             break;
         }
         if !a.quiet && last_progress.elapsed() > Duration::from_secs(1) {
             last_progress = Instant::now();
-            let misses = rows.iter().filter(|r| r.telemetry.flags & STATUS_DEADLINE_MISS != 0).count();
+            let misses = rows
+                .iter()
+                .filter(|r| r.telemetry.flags & STATUS_DEADLINE_MISS != 0)
+                .count();
             eprintln!(
                 "bridge: tick {}/{} ({:.0} %), deadline misses {misses}, safe ticks {}",
                 next_row,
                 n,
                 100.0 * next_row as f64 / n.max(1) as f64,
-                rows.iter().filter(|r| r.telemetry.flags & STATUS_SAFE_STATE != 0).count()
+                rows.iter()
+                    .filter(|r| r.telemetry.flags & STATUS_SAFE_STATE != 0)
+                    .count()
             );
         }
         match a.mode {
@@ -566,7 +647,10 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         });
         while (next_row as i64) <= max_tele {
             if let Some(t) = tele[next_row as usize] {
-                let row = Row { telemetry: t, command: cmds[next_row as usize].unwrap_or_default() };
+                let row = Row {
+                    telemetry: t,
+                    command: cmds[next_row as usize].unwrap_or_default(),
+                };
                 rows.push(row);
                 let _ = tx.send(row);
             }
@@ -576,11 +660,50 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     let wall_s = wall_start.elapsed().as_secs_f64();
     stop_all(&mut procs, &mut control);
     drop(tx);
-    let csv_rows = rec.join().map_err(|_| anyhow::anyhow!("recorder thread panicked"))??;
+    // Leave nothing behind in the run's namespace: ports, services, node, then the files.
+    drop((tele_sub, cmd_sub, hello_sub, ctl_pub));
+    drop((
+        _floor_svc,
+        _sensors_svc,
+        cmd_svc,
+        tele_svc,
+        ctl_svc,
+        hello_svc,
+        _sensors_evt,
+        _cmd_evt,
+    ));
+    drop(node);
+    let cleanup_start = Instant::now();
+    let namespace_note = loop {
+        match remove_namespace(&run) {
+            Ok(_) => break None,
+            Err(e) if cleanup_start.elapsed() > Duration::from_secs(3) => {
+                break Some(e.to_string());
+            }
+            Err(_) => std::thread::sleep(Duration::from_millis(20)),
+        }
+    };
+    if let Some(n) = &namespace_note {
+        eprintln!("bridge: namespace not removed: {n}");
+    }
+    let csv_rows = rec
+        .join()
+        .map_err(|_| anyhow::anyhow!("recorder thread panicked"))??;
     let bridge_cpu = own_cpu_s() - cpu_start;
 
     // Report.
-    let report = build_report(a, &inputs, &run, &rows, &procs, &hellos, wall_s, bridge_cpu, cut_short.clone(), faults)?;
+    let report = build_report(
+        a,
+        &inputs,
+        &run,
+        &rows,
+        &procs,
+        &hellos,
+        wall_s,
+        bridge_cpu,
+        cut_short.clone(),
+        faults,
+    )?;
     write_run_folder(&a.out, &report.0, &rows, false)?;
     write_latency_files(&a.out, &report.1)?;
     if !a.quiet {
@@ -642,7 +765,10 @@ fn build_report(
             safe_ticks += 1;
             match episodes.last_mut() {
                 Some(e) if e.start_tick + e.ticks == t.seq => e.ticks += 1,
-                _ => episodes.push(Episode { start_tick: t.seq, ticks: 1 }),
+                _ => episodes.push(Episode {
+                    start_tick: t.seq,
+                    ticks: 1,
+                }),
             }
         }
         h_step.record(t.step_ns);
@@ -665,14 +791,6 @@ fn build_report(
                 if realtime {
                     h_arrival.record_signed(arr as i64 - next.telemetry.scheduled_ns as i64);
                 }
-            }
-        }
-    }
-    if !realtime {
-        // Lockstep: the round trip as the controller saw it (plant publish → command publish).
-        for r in rows {
-            if r.command.publish_ns > 0 {
-                h_s2c.record(r.command.publish_ns.saturating_sub(r.telemetry.publish_ns));
             }
         }
     }
@@ -705,13 +823,27 @@ fn build_report(
     let mut cpu = serde_json::Map::new();
     let mut total_cpu = bridge_cpu_s;
     for p in procs {
-        cpu.insert(format!("{}_pct_of_core", p.role.as_str()), json!(100.0 * p.cpu_s / wall_s.max(1e-9)));
+        cpu.insert(
+            format!("{}_pct_of_core", p.role.as_str()),
+            json!(100.0 * p.cpu_s / wall_s.max(1e-9)),
+        );
         total_cpu += p.cpu_s;
     }
-    cpu.insert("bridge_pct_of_core".into(), json!(100.0 * bridge_cpu_s / wall_s.max(1e-9)));
-    cpu.insert("total_pct_of_core".into(), json!(100.0 * total_cpu / wall_s.max(1e-9)));
+    cpu.insert(
+        "bridge_pct_of_core".into(),
+        json!(100.0 * bridge_cpu_s / wall_s.max(1e-9)),
+    );
+    cpu.insert(
+        "total_pct_of_core".into(),
+        json!(100.0 * total_cpu / wall_s.max(1e-9)),
+    );
     cpu.insert("note".into(), json!("CPU time from wait4/getrusage over the wall time of the run; processes started by hand are not counted"));
-    let rt_of = |role: Role| hellos.get(&(role as u32)).map(|h| describe_rt(h.rt_applied)).unwrap_or_default();
+    let rt_of = |role: Role| {
+        hellos
+            .get(&(role as u32))
+            .map(|h| describe_rt(h.rt_applied))
+            .unwrap_or_default()
+    };
     let header = json!({
         "run": run,
         "mode": a.mode,
@@ -730,38 +862,72 @@ fn build_report(
         "protocol_version": PROTOCOL_VERSION,
         "processes": procs.iter().map(|p| json!({"role": p.role.as_str(), "pid": p.pid, "started_by": if p.child.is_some() { "bridge" } else { "hand" }, "exit": p.exit})).collect::<Vec<_>>(),
     });
-    let metrics = vibration_metrics(rows, inputs.args.settle, inputs.plant.valve.norm_density_kg_m3);
+    let metrics = vibration_metrics(rows, inputs.settle_s, inputs.plant.valve.norm_density_kg_m3);
     let mut extra = serde_json::Map::new();
     extra.insert("mode".into(), json!(a.mode));
-    extra.insert("ticks".into(), json!({"expected": n_expected, "recorded": rows.len(), "gaps": gaps}));
+    extra.insert(
+        "ticks".into(),
+        json!({"expected": n_expected, "recorded": rows.len(), "gaps": gaps}),
+    );
     extra.insert("deadline_misses".into(), json!(misses));
     extra.insert("budget_violations".into(), json!(violations));
     extra.insert("floor_underruns".into(), json!(underruns));
-    extra.insert("safe_state".into(), json!({"ticks": safe_ticks, "episodes": episodes}));
+    extra.insert(
+        "safe_state".into(),
+        json!({"ticks": safe_ticks, "episodes": episodes}),
+    );
     extra.insert("faults".into(), json!(faults));
-    extra.insert("cut_short_reason".into(), cut_short.clone().map(Value::from).unwrap_or(Value::Null));
+    extra.insert(
+        "cut_short_reason".into(),
+        cut_short.clone().map(Value::from).unwrap_or(Value::Null),
+    );
     extra.insert("latency_ns".into(), Value::Object(lat));
     extra.insert("cpu".into(), Value::Object(cpu));
     extra.insert("wall_time_s".into(), json!(wall_s));
     extra.insert("speed_x_real_time".into(), json!(sim_s / wall_s.max(1e-9)));
     extra.insert("header".into(), header);
-    let table_rows: Vec<(&str, crate::latency::LatencySummary)> = hists.iter().filter(|(_, h)| h.count() > 0).map(|(n, h)| (*n, h.summary())).collect();
-    let table_refs: Vec<(&str, &crate::latency::LatencySummary)> = table_rows.iter().map(|(n, s)| (*n, s)).collect();
+    let table_rows: Vec<(&str, crate::latency::LatencySummary)> = hists
+        .iter()
+        .filter(|(_, h)| h.count() > 0)
+        .map(|(n, h)| (*n, h.summary()))
+        .collect();
+    let table_refs: Vec<(&str, &crate::latency::LatencySummary)> =
+        table_rows.iter().map(|(n, s)| (*n, s)).collect();
     let table = format_table(&table_refs);
     let md = format!(
         "## Timing ({} mode, controller wake `{}`)\n\nTicks expected {n_expected}, recorded {}, gaps {gaps}; deadline misses {misses}; budget violations {violations}; floor underruns {underruns}; safe-state ticks {safe_ticks}. Wall time {wall_s:.2} s ({:.1}× real time).\n\n```\n{table}```\n\n![latency percentiles](latency.svg)\n\n## Faults\n\n{}\n",
-        match a.mode { Mode::Realtime => "real-time", Mode::Lockstep => "lockstep" },
-        match a.controller_wake { Wake::Event => "event", Wake::Timed => "timed", Wake::Spin => "spin" },
+        match a.mode {
+            Mode::Realtime => "real-time",
+            Mode::Lockstep => "lockstep",
+        },
+        match a.controller_wake {
+            Wake::Event => "event",
+            Wake::Timed => "timed",
+            Wake::Spin => "spin",
+        },
         rows.len(),
         sim_s / wall_s.max(1e-9),
-        if extra["faults"].as_array().is_some_and(|f| f.is_empty()) { "none".to_string() } else { extra["faults"].as_array().unwrap().iter().map(|f| format!("- {}", f.as_str().unwrap_or(""))).collect::<Vec<_>>().join("\n") },
+        if extra["faults"].as_array().is_some_and(|f| f.is_empty()) {
+            "none".to_string()
+        } else {
+            extra["faults"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|f| format!("- {}", f.as_str().unwrap_or("")))
+                .collect::<Vec<_>>()
+                .join("\n")
+        },
     );
     let mut inputs_json = inputs.to_json();
     inputs_json["mode"] = json!(a.mode);
     inputs_json["controller_wake"] = json!(a.controller_wake);
     inputs_json["rt"] = json!(a.rt);
     let report = Report {
-        title: format!("bridge run: {} {:?} {} kg", inputs.args.excitation, inputs.args.control, inputs.plant.mass_kg),
+        title: format!(
+            "bridge run: {} {:?} {} kg",
+            inputs.args.excitation, inputs.args.control, inputs.plant.mass_kg
+        ),
         inputs: inputs_json,
         metrics,
         extra,
@@ -778,15 +944,31 @@ fn build_report(
 }
 
 fn write_latency_files(dir: &Path, hists: &Hists) -> anyhow::Result<()> {
-    let present: Vec<(&str, &LatencyHist)> = hists.iter().filter(|(_, h)| h.count() > 0).map(|(n, h)| (*n, h)).collect();
-    write_interval_log(&dir.join("latency.hlog"), &present, 0.0)?;
+    let present: Vec<(&str, &LatencyHist)> = hists
+        .iter()
+        .filter(|(_, h)| h.count() > 0)
+        .map(|(n, h)| (*n, h))
+        .collect();
+    write_interval_log(dir.join("latency.hlog"), &present, 0.0)?;
     let plotted: Vec<(&str, &LatencyHist)> = present
         .iter()
         .copied()
-        .filter(|(n, _)| matches!(*n, "sensor_to_command" | "tick_lateness" | "controller_wakeup" | "sensor_publish_after_deadline"))
+        .filter(|(n, _)| {
+            matches!(
+                *n,
+                "sensor_to_command"
+                    | "tick_lateness"
+                    | "controller_wakeup"
+                    | "sensor_publish_after_deadline"
+            )
+        })
         .collect();
     if !plotted.is_empty() {
-        percentile_svg(&dir.join("latency.svg"), "Latency percentile spectrum", &plotted)?;
+        percentile_svg(
+            dir.join("latency.svg"),
+            "Latency percentile spectrum",
+            &plotted,
+        )?;
     }
     Ok(())
 }

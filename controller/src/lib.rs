@@ -106,11 +106,12 @@ impl LawParams {
             controller: Option<toml::Value>,
         }
         let fold = |s: String| s.split_whitespace().collect::<Vec<_>>().join(" ");
-        let doc: Doc = toml::from_str(text).map_err(|e| anyhow::anyhow!("config: {}", fold(e.to_string())))?;
+        let doc: Doc =
+            toml::from_str(text).map_err(|e| anyhow::anyhow!("config: {}", fold(e.to_string())))?;
         let params: LawParams = match doc.controller {
-            Some(v) => v
-                .try_into()
-                .map_err(|e: toml::de::Error| anyhow::anyhow!("config [controller]: {}", fold(e.to_string())))?,
+            Some(v) => v.try_into().map_err(|e: toml::de::Error| {
+                anyhow::anyhow!("config [controller]: {}", fold(e.to_string()))
+            })?,
             None => LawParams::default(),
         };
         params.validate()?;
@@ -168,7 +169,11 @@ impl ControlLaw {
 #[inline]
 pub fn split(u_v: f64, u_min_v: f64, u_max_v: f64) -> Command {
     let u_i_v = if u_v <= 0.0 { 0.0 } else { u_v.min(u_max_v) };
-    let u_e_v = if u_v >= 0.0 { 0.0 } else { (-u_v).min(-u_min_v) };
+    let u_e_v = if u_v >= 0.0 {
+        0.0
+    } else {
+        (-u_v).min(-u_min_v)
+    };
     Command { u_v, u_i_v, u_e_v }
 }
 
@@ -178,31 +183,66 @@ mod tests {
 
     #[test]
     fn split_follows_eq_11() {
-        assert_eq!(split(0.5, -1.0, 1.0), Command { u_v: 0.5, u_i_v: 0.5, u_e_v: 0.0 });
+        assert_eq!(
+            split(0.5, -1.0, 1.0),
+            Command {
+                u_v: 0.5,
+                u_i_v: 0.5,
+                u_e_v: 0.0
+            }
+        );
         assert_eq!(split(2.0, -1.0, 1.0).u_i_v, 1.0);
-        assert_eq!(split(-0.3, -1.0, 1.0), Command { u_v: -0.3, u_i_v: 0.0, u_e_v: 0.3 });
+        assert_eq!(
+            split(-0.3, -1.0, 1.0),
+            Command {
+                u_v: -0.3,
+                u_i_v: 0.0,
+                u_e_v: 0.3
+            }
+        );
         assert_eq!(split(-5.0, -1.0, 1.0).u_e_v, 1.0);
-        assert_eq!(split(0.0, -1.0, 1.0), Command { u_v: 0.0, u_i_v: 0.0, u_e_v: 0.0 });
+        assert_eq!(
+            split(0.0, -1.0, 1.0),
+            Command {
+                u_v: 0.0,
+                u_i_v: 0.0,
+                u_e_v: 0.0
+            }
+        );
     }
 
     #[test]
     fn law_signs() {
         let law = ControlLaw::new(LawParams::default());
         // Seat below its set height: inflate.
-        let c = law.compute(&Measurement { rel_disp_m: 0.10, ..Default::default() });
+        let c = law.compute(&Measurement {
+            rel_disp_m: 0.10,
+            ..Default::default()
+        });
         assert!(c.u_i_v > 0.0 && c.u_e_v == 0.0);
         // Mass accelerating upwards: exhaust.
-        let c = law.compute(&Measurement { seat_acc_m_s2: 1.0, rel_disp_m: 0.135, ..Default::default() });
+        let c = law.compute(&Measurement {
+            seat_acc_m_s2: 1.0,
+            rel_disp_m: 0.135,
+            ..Default::default()
+        });
         assert!(c.u_e_v > 0.0 && (c.u_v + 0.4).abs() < 1e-12);
         // At rest at the set height: nothing.
-        let c = law.compute(&Measurement { rel_disp_m: 0.135, ..Default::default() });
+        let c = law.compute(&Measurement {
+            rel_disp_m: 0.135,
+            ..Default::default()
+        });
         assert_eq!(c.u_v, 0.0);
     }
 
     #[test]
     fn passive_never_commands() {
         let law = ControlLaw::new(LawParams::passive());
-        let c = law.compute(&Measurement { seat_acc_m_s2: 3.0, rel_vel_m_s: -0.2, rel_disp_m: 0.05 });
+        let c = law.compute(&Measurement {
+            seat_acc_m_s2: 3.0,
+            rel_vel_m_s: -0.2,
+            rel_disp_m: 0.05,
+        });
         assert_eq!(c, Command::default());
     }
 

@@ -23,9 +23,18 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
     let inputs = a.common.resolve()?;
     let floor = inputs.floor()?;
     let t0 = std::time::Instant::now();
-    let (rows, fault) = sim::simulate(&inputs.plant, &inputs.law, &floor, inputs.args.delay_ticks as usize);
+    let (rows, fault) = sim::simulate(
+        &inputs.plant,
+        &inputs.law,
+        &floor,
+        inputs.args.delay_ticks as usize,
+    );
     let elapsed = t0.elapsed().as_secs_f64();
-    let metrics = vibration_metrics(&rows, inputs.args.settle, inputs.plant.valve.norm_density_kg_m3);
+    let metrics = vibration_metrics(
+        &rows,
+        inputs.settle_s,
+        inputs.plant.valve.norm_density_kg_m3,
+    );
     let mut extra = serde_json::Map::new();
     extra.insert("mode".into(), json!("in-process"));
     extra.insert(
@@ -35,10 +44,16 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
     extra.insert("wall_time_s".into(), json!(elapsed));
     extra.insert(
         "fault".into(),
-        fault.as_ref().map(|f| json!(f.to_string())).unwrap_or(serde_json::Value::Null),
+        fault
+            .as_ref()
+            .map(|f| json!(f.to_string()))
+            .unwrap_or(serde_json::Value::Null),
     );
     let report = Report {
-        title: format!("seat simulate: {} {:?} {} kg", inputs.args.excitation, inputs.args.control, inputs.plant.mass_kg),
+        title: format!(
+            "seat simulate: {} {:?} {} kg",
+            inputs.args.excitation, inputs.args.control, inputs.plant.mass_kg
+        ),
         inputs: inputs.to_json(),
         metrics,
         extra,

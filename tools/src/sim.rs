@@ -79,7 +79,11 @@ pub fn run_loop(
     });
     for k in 1..floor.len() {
         let idx = k as i64 - 1 - delay_ticks as i64;
-        let applied = if idx >= 0 { commands[idx as usize] } else { Command::default() };
+        let applied = if idx >= 0 {
+            commands[idx as usize]
+        } else {
+            Command::default()
+        };
         let input = ValveInput {
             u_i_v: applied.u_i_v,
             u_e_v: applied.u_e_v,
@@ -152,7 +156,8 @@ pub fn simulate_traces(
         t.floor_acc_m_s2.push(v.floor_m_s2);
         t.seat_acc_m_s2.push(y.seat_acc_m_s2);
         t.rel_disp_m.push(y.rel_disp_m);
-        t.m_in_total_kg.push(v.seat.state()[seat_plant::model::I_MIN]);
+        t.m_in_total_kg
+            .push(v.seat.state()[seat_plant::model::I_MIN]);
     })?;
     Ok(t)
 }

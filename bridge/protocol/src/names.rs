@@ -49,20 +49,19 @@ impl std::fmt::Display for BadRunName {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "run name '{}' is not allowed: use 1 to 32 characters from [A-Za-z0-9_-]",
+            "run name '{}' is not allowed: use 1 to 32 characters from [A-Za-z0-9-]",
             self.0
         )
     }
 }
 impl std::error::Error for BadRunName {}
 
-/// Checks a run name: 1–32 characters of `[A-Za-z0-9_-]`.
+/// Checks a run name: 1–32 characters of `[A-Za-z0-9-]` (no `_`: it ends the
+/// shared-memory prefix, so no run's prefix is the start of another's).
 pub fn check_run_name(run: &str) -> Result<(), BadRunName> {
     let ok = !run.is_empty()
         && run.len() <= 32
-        && run
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+        && run.chars().all(|c| c.is_ascii_alphanumeric() || c == '-');
     if ok {
         Ok(())
     } else {
@@ -84,21 +83,68 @@ pub fn run_root_path(run: &str) -> String {
 pub fn run_config(run: &str) -> Result<Config, BadRunName> {
     check_run_name(run)?;
     let mut config = Config::default();
-    let prefix = format!("sh_{run}_");
+    let prefix = shm_prefix(run);
     config.global.prefix =
         FileName::new(prefix.as_bytes()).map_err(|_| BadRunName(run.to_string()))?;
-    config
-        .global
-        .set_root_path(&Path::new(run_root_path(run).as_bytes()).map_err(|_| BadRunName(run.to_string()))?);
+    config.global.set_root_path(
+        &Path::new(run_root_path(run).as_bytes()).map_err(|_| BadRunName(run.to_string()))?,
+    );
     Ok(config)
+}
+
+/// Shared-memory file prefix of a run (in /dev/shm).
+pub fn shm_prefix(run: &str) -> String {
+    format!("sh_{run}_")
+}
+
+/// What a run left behind: files in /dev/shm with its prefix and its root path.
+pub fn namespace_leftovers(run: &str) -> Vec<std::path::PathBuf> {
+    let mut found = Vec::new();
+    let prefix = shm_prefix(run);
+    if let Ok(rd) = std::fs::read_dir("/dev/shm") {
+        for e in rd.flatten() {
+            if e.file_name().to_string_lossy().starts_with(&prefix) {
+                found.push(e.path());
+            }
+        }
+    }
+    let root = std::path::PathBuf::from(run_root_path(run));
+    if root.exists() {
+        found.push(root);
+    }
+    found
+}
+
+/// Removes a finished run's namespace: the per-prefix management segment iceoryx2 keeps
+/// and the run's root folder. Call only when no process of the run is alive (the
+/// bridge does, after reaping them). Returns what it removed.
+pub fn remove_namespace(run: &str) -> std::io::Result<Vec<std::path::PathBuf>> {
+    let root = std::path::PathBuf::from(run_root_path(run));
+    // Refuse while a node of the run is registered.
+    if let Ok(mut rd) = std::fs::read_dir(root.join("nodes"))
+        && rd.next().is_some()
+    {
+        return Err(std::io::Error::other(format!(
+            "run '{run}' still has live nodes under {}",
+            root.display()
+        )));
+    }
+    let leftovers = namespace_leftovers(run);
+    for p in &leftovers {
+        if p.is_dir() {
+            std::fs::remove_dir_all(p)?;
+        } else {
+            std::fs::remove_file(p)?;
+        }
+    }
+    Ok(leftovers)
 }
 
 /// Creates the node of one process of a run, in the run's namespace.
 pub fn run_node(run: &str, role: &str) -> Result<Node<ipc::Service>, Box<dyn std::error::Error>> {
     let config = run_config(run)?;
-    let name = format!("{role}");
     let node = NodeBuilder::new()
-        .name(&NodeName::new(&name)?)
+        .name(&NodeName::new(role)?)
         .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()?;

@@ -93,7 +93,10 @@ pub fn describe_open_error(run: &str, stream: Stream, e: &dyn Debug, type_name: 
             service_name(run, stream)
         )
     } else {
-        format!("cannot open service '{}': {text}", service_name(run, stream))
+        format!(
+            "cannot open service '{}': {text}",
+            service_name(run, stream)
+        )
     }
 }
 
@@ -119,29 +122,40 @@ pub fn open_pubsub<T: Debug + ZeroCopySend>(
                 std::thread::sleep(Duration::from_millis(5));
             }
             Err(e) => {
-                return Err(PortError(if matches!(e, PublishSubscribeOpenError::DoesNotExist) {
-                    format!(
-                        "service '{}' did not appear within {:.1} s: is `bridge run --run {run}` running?",
-                        service_name(run, stream),
-                        timeout.as_secs_f64()
-                    )
-                } else {
-                    describe_open_error(run, stream, &e, core::any::type_name::<T>())
-                }));
+                return Err(PortError(
+                    if matches!(e, PublishSubscribeOpenError::DoesNotExist) {
+                        format!(
+                            "service '{}' did not appear within {:.1} s: is `bridge run --run {run}` running?",
+                            service_name(run, stream),
+                            timeout.as_secs_f64()
+                        )
+                    } else {
+                        describe_open_error(run, stream, &e, core::any::type_name::<T>())
+                    },
+                ));
             }
         }
     }
 }
 
 /// Creates the event service of `stream` (wake-ups for event-driven waits).
-pub fn create_event(node: &Node<ipc::Service>, run: &str, stream: Stream) -> Result<Event, PortError> {
+pub fn create_event(
+    node: &Node<ipc::Service>,
+    run: &str,
+    stream: Stream,
+) -> Result<Event, PortError> {
     let name = sname(run, stream)?;
     node.service_builder(&name)
         .event()
         .max_notifiers(4)
         .max_listeners(4)
         .create()
-        .map_err(|e| PortError(format!("cannot create event '{}': {e:?}", service_name(run, stream))))
+        .map_err(|e| {
+            PortError(format!(
+                "cannot create event '{}': {e:?}",
+                service_name(run, stream)
+            ))
+        })
 }
 
 /// Opens the event service of `stream`, waiting up to `timeout`.
@@ -177,7 +191,9 @@ pub fn publish<T: Debug + ZeroCopySend + Copy>(
     p: &iceoryx2::port::publisher::Publisher<ipc::Service, T, ()>,
     value: T,
 ) -> Result<usize, PortError> {
-    let sample = p.loan_uninit().map_err(|e| PortError(format!("loan: {e:?}")))?;
+    let sample = p
+        .loan_uninit()
+        .map_err(|e| PortError(format!("loan: {e:?}")))?;
     let sample = sample.write_payload(value);
     sample.send().map_err(|e| PortError(format!("send: {e:?}")))
 }

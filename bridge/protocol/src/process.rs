@@ -54,7 +54,10 @@ pub fn apply_rt(req: &RtRequest) -> (u32, Vec<String>) {
             if libc::sched_setaffinity(0, size_of::<libc::cpu_set_t>(), &set) == 0 {
                 bits |= RT_PINNED;
             } else {
-                refused.push(format!("pin to CPU {cpu}: {}", std::io::Error::last_os_error()));
+                refused.push(format!(
+                    "pin to CPU {cpu}: {}",
+                    std::io::Error::last_os_error()
+                ));
             }
         }
     }
@@ -67,12 +70,17 @@ pub fn apply_rt(req: &RtRequest) -> (u32, Vec<String>) {
         }
     }
     if let Some(prio) = req.fifo_priority {
-        let param = libc::sched_param { sched_priority: prio };
+        let param = libc::sched_param {
+            sched_priority: prio,
+        };
         // SAFETY: param is a valid sched_param.
         if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
             bits |= RT_FIFO;
         } else {
-            refused.push(format!("SCHED_FIFO {prio}: {}", std::io::Error::last_os_error()));
+            refused.push(format!(
+                "SCHED_FIFO {prio}: {}",
+                std::io::Error::last_os_error()
+            ));
         }
     }
     (bits, refused)
@@ -81,7 +89,11 @@ pub fn apply_rt(req: &RtRequest) -> (u32, Vec<String>) {
 /// Describes `RT_*` bits for a run header.
 pub fn describe_rt(bits: u32) -> String {
     let mut parts = Vec::new();
-    parts.push(if bits & RT_FIFO != 0 { "SCHED_FIFO" } else { "SCHED_OTHER" });
+    parts.push(if bits & RT_FIFO != 0 {
+        "SCHED_FIFO"
+    } else {
+        "SCHED_OTHER"
+    });
     if bits & RT_MLOCK != 0 {
         parts.push("mlockall");
     }
@@ -110,7 +122,8 @@ pub struct Member {
 impl Member {
     /// Joins run `run` as `role`, waiting up to `timeout` for the bridge's services.
     pub fn join(run: &str, role: Role, timeout: Duration) -> Result<Member, PortError> {
-        let node = run_node(run, role.as_str()).map_err(|e| PortError(format!("run '{run}': {e}")))?;
+        let node =
+            run_node(run, role.as_str()).map_err(|e| PortError(format!("run '{run}': {e}")))?;
         let stop = || stop_requested();
         let control = open_pubsub::<RunControl>(&node, run, Stream::Control, timeout, &stop)?
             .subscriber_builder()

@@ -3,7 +3,11 @@
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "bridge", version, about = "seat-hil: plant, controller and excitation over iceoryx2, supervised and measured")]
+#[command(
+    name = "bridge",
+    version,
+    about = "seat-hil: plant, controller and excitation over iceoryx2, supervised and measured"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,

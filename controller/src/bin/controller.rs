@@ -22,7 +22,11 @@ enum Wake {
 }
 
 #[derive(Parser, Debug)]
-#[command(name = "controller", version, about = "The control-law process of a seat-hil run")]
+#[command(
+    name = "controller",
+    version,
+    about = "The control-law process of a seat-hil run"
+)]
 struct Args {
     /// Run name (namespace) to join.
     #[arg(long)]
@@ -65,7 +69,8 @@ fn run(args: &Args) -> anyhow::Result<()> {
         Some(path) => {
             let text = std::fs::read_to_string(path)
                 .map_err(|e| anyhow::anyhow!("--config {}: {e}", path.display()))?;
-            LawParams::from_toml_str(&text).map_err(|e| anyhow::anyhow!("--config {}: {e}", path.display()))?
+            LawParams::from_toml_str(&text)
+                .map_err(|e| anyhow::anyhow!("--config {}: {e}", path.display()))?
         }
         None => LawParams::default(),
     };
@@ -136,7 +141,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 break;
             }
             polls += 1;
-            if polls % 256 == 0 && member.should_stop() {
+            if polls.is_multiple_of(256) && member.should_stop() {
                 return Ok(());
             }
             match (mode, args.wake) {

@@ -11,7 +11,11 @@ use seat_protocol::*;
 use std::time::Duration;
 
 #[derive(Parser, Debug)]
-#[command(name = "excitation", version, about = "The floor-excitation process of a seat-hil run")]
+#[command(
+    name = "excitation",
+    version,
+    about = "The floor-excitation process of a seat-hil run"
+)]
 struct Args {
     /// Run name (namespace) to join.
     #[arg(long)]
@@ -42,8 +46,10 @@ fn main() {
 fn run(args: &Args) -> anyhow::Result<()> {
     check_run_name(&args.run)?;
     let fs = 1e9 / TICK_NS as f64;
-    let spec = SignalSpec::by_name(&args.excitation).map_err(|e| anyhow::anyhow!("--excitation {}: {e}", args.excitation))?;
-    let mut ex = Excitation::new(&spec, args.seed, fs).map_err(|e| anyhow::anyhow!("--excitation {}: {e}", args.excitation))?;
+    let spec = SignalSpec::by_name(&args.excitation)
+        .map_err(|e| anyhow::anyhow!("--excitation {}: {e}", args.excitation))?;
+    let mut ex = Excitation::new(&spec, args.seed, fs)
+        .map_err(|e| anyhow::anyhow!("--excitation {}: {e}", args.excitation))?;
     let mut integ = FloorIntegrator::new(fs);
     let timeout = Duration::from_secs_f64(args.connect_timeout_s.clamp(0.1, 3600.0));
     let mut member = Member::join(&args.run, Role::Excitation, timeout)?;
@@ -65,7 +71,9 @@ fn run(args: &Args) -> anyhow::Result<()> {
         }
         // How far may we publish?
         let limit = match mode {
-            RunMode::Lockstep => (member.last_control.recorded_seq + (LOCKSTEP_WINDOW + FLOOR_LEAD) as i64).max(0) as u64,
+            RunMode::Lockstep => (member.last_control.recorded_seq
+                + (LOCKSTEP_WINDOW + FLOOR_LEAD) as i64)
+                .max(0) as u64,
             RunMode::Realtime => {
                 let now = now_ns();
                 let current = if now > t0 { (now - t0) / TICK_NS } else { 0 };
@@ -80,7 +88,11 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 &floor,
                 FloorSample {
                     seq: k,
-                    scheduled_ns: if mode == RunMode::Realtime { tick_time_ns(t0, k) } else { 0 },
+                    scheduled_ns: if mode == RunMode::Realtime {
+                        tick_time_ns(t0, k)
+                    } else {
+                        0
+                    },
                     publish_ns: now_ns(),
                     floor_acc_m_s2: acc,
                     floor_vel_m_s: vel,
@@ -93,7 +105,10 @@ fn run(args: &Args) -> anyhow::Result<()> {
         }
         match mode {
             RunMode::Lockstep => std::thread::sleep(Duration::from_micros(200)),
-            RunMode::Realtime => sleep_until_ns(tick_time_ns(t0, (now_ns().saturating_sub(t0)) / TICK_NS + 1)),
+            RunMode::Realtime => sleep_until_ns(tick_time_ns(
+                t0,
+                (now_ns().saturating_sub(t0)) / TICK_NS + 1,
+            )),
         }
     }
     while !member.should_stop() {

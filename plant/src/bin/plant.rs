@@ -71,13 +71,15 @@ fn load_params(args: &Args) -> anyhow::Result<PlantParams> {
         Some(path) => {
             let text = std::fs::read_to_string(path)
                 .map_err(|e| anyhow::anyhow!("--config {}: {e}", path.display()))?;
-            PlantParams::from_toml_str(&text).map_err(|e| anyhow::anyhow!("--config {}: {e}", path.display()))?
+            PlantParams::from_toml_str(&text)
+                .map_err(|e| anyhow::anyhow!("--config {}: {e}", path.display()))?
         }
         None => PlantParams::default(),
     };
     if let Some(m) = args.mass {
         p.mass_kg = m;
-        p.validate().map_err(|e| anyhow::anyhow!("--mass {m}: {}", e.allowed))?;
+        p.validate()
+            .map_err(|e| anyhow::anyhow!("--mass {m}: {}", e.allowed))?;
     }
     Ok(p)
 }
@@ -166,7 +168,10 @@ fn run(args: &Args) -> anyhow::Result<i32> {
         anyhow::bail!("--backend {}: allowed: sim", args.backend);
     }
     if args.watchdog_ticks == 0 || args.watchdog_ticks > 10_000 {
-        anyhow::bail!("--watchdog-ticks {}: must be in [1, 10000]", args.watchdog_ticks);
+        anyhow::bail!(
+            "--watchdog-ticks {}: must be in [1, 10000]",
+            args.watchdog_ticks
+        );
     }
     if args.delay_ticks > 10_000 {
         anyhow::bail!("--delay-ticks {}: must be in [0, 10000]", args.delay_ticks);
@@ -235,7 +240,11 @@ fn run(args: &Args) -> anyhow::Result<i32> {
     };
 
     for k in 0..=n {
-        let scheduled = if mode == RunMode::Realtime { tick_time_ns(t0, k) } else { 0 };
+        let scheduled = if mode == RunMode::Realtime {
+            tick_time_ns(t0, k)
+        } else {
+            0
+        };
         let mut flags = 0u32;
         // 1. Wait for the tick's inputs.
         let wake;
@@ -261,10 +270,8 @@ fn run(args: &Args) -> anyhow::Result<i32> {
                     break;
                 }
                 spins += 1;
-                if !in_window || spins % 64 == 0 {
-                    if member.should_stop() {
-                        return Ok(0);
-                    }
+                if (!in_window || spins.is_multiple_of(64)) && member.should_stop() {
+                    return Ok(0);
                 }
                 std::thread::yield_now();
             }
@@ -321,12 +328,12 @@ fn run(args: &Args) -> anyhow::Result<i32> {
         }
         // 3. Step (tick 0 is the initial state).
         let step_start = now_ns();
-        if k > 0 {
-            if let Err(fault) = seat.step(input, prev_floor, floor_now) {
-                eprintln!("plant: {fault}; valves safe, integration stopped");
-                flags |= STATUS_NUMERIC_FAULT | STATUS_SAFE_STATE | STATUS_LAST;
-                exit_code = 3;
-            }
+        if k > 0
+            && let Err(fault) = seat.step(input, prev_floor, floor_now)
+        {
+            eprintln!("plant: {fault}; valves safe, integration stopped");
+            flags |= STATUS_NUMERIC_FAULT | STATUS_SAFE_STATE | STATUS_LAST;
+            exit_code = 3;
         }
         let step_ns = now_ns() - step_start;
         prev_floor = floor_now;
