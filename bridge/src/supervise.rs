@@ -706,6 +706,9 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     )?;
     write_run_folder(&a.out, &report.0, &rows, false)?;
     write_latency_files(&a.out, &report.1)?;
+    if let Some(reason) = &cut_short {
+        eprintln!("bridge: run cut short: {reason}");
+    }
     if !a.quiet {
         eprintln!("{}", report.2);
         eprintln!("bridge: {csv_rows} rows → {}", a.out.display());

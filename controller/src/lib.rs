@@ -248,8 +248,10 @@ mod tests {
 
     #[test]
     fn rejects_bad_values() {
-        let mut p = LawParams::default();
-        p.k1_v_s2_m = f64::NAN;
+        let p = LawParams {
+            k1_v_s2_m: f64::NAN,
+            ..LawParams::default()
+        };
         let e = p.validate().unwrap_err();
         assert_eq!(e.field, "controller.k1_v_s2_m");
         assert!(LawParams::from_toml_str("[controller]\nk9 = 1.0\n").is_err());

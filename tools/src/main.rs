@@ -15,13 +15,16 @@ enum Cmd {
     Simulate(seat_tools::run::SimulateArgs),
     /// Latency benchmark: wake strategies and transports side by side at 1 kHz.
     Bench(seat_tools::bench::BenchArgs),
+    /// Identify the passive forces on the passive column of Table 3.
+    Calibrate(seat_tools::calibrate::CalibrateArgs),
 }
 
 fn main() {
-    let cli = Cli::parse();
+    let cli = seat_protocol::cli::parse::<Cli>();
     let result = match cli.cmd {
         Cmd::Simulate(a) => seat_tools::run::simulate(&a),
         Cmd::Bench(a) => seat_tools::bench::run(&a),
+        Cmd::Calibrate(a) => seat_tools::calibrate::run(&a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -20,7 +20,7 @@ enum Cmd {
 }
 
 fn main() {
-    let cli = Cli::parse();
+    let cli = seat_protocol::cli::parse::<Cli>();
     let code = match cli.cmd {
         Cmd::Run(a) => match seat_bridge::supervise::run(&a) {
             Ok(code) => code,

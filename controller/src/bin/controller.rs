@@ -56,7 +56,7 @@ struct Args {
 
 fn main() {
     install_stop_handler();
-    let args = Args::parse();
+    let args = seat_protocol::cli::parse::<Args>();
     if let Err(e) = run(&args) {
         eprintln!("controller: error: {e:#}");
         std::process::exit(2);
@@ -130,12 +130,16 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 now_ns()
             }
         };
-        // 2. Take the newest sensor sample (older ones are stale: skip them).
+        // 2. Take the next sensor sample: in lockstep every one in order (each is
+        //    waited for); in real time the newest (older ones are stale: skip them).
         let mut newest: Option<SensorSample> = None;
         let give_up = tick_time_ns(t0, next_k) + 900_000;
         loop {
             while let Ok(Some(s)) = sensors.receive() {
                 newest = Some(*s);
+                if mode == RunMode::Lockstep {
+                    break;
+                }
             }
             if newest.is_some() {
                 break;

@@ -36,7 +36,7 @@ struct Args {
 
 fn main() {
     install_stop_handler();
-    let args = Args::parse();
+    let args = seat_protocol::cli::parse::<Args>();
     if let Err(e) = run(&args) {
         eprintln!("excitation: error: {e:#}");
         std::process::exit(2);

@@ -56,7 +56,7 @@ struct Args {
 
 fn main() {
     install_stop_handler();
-    let args = Args::parse();
+    let args = seat_protocol::cli::parse::<Args>();
     match run(&args) {
         Ok(code) => std::process::exit(code),
         Err(e) => {

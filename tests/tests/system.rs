@@ -1,0 +1,176 @@
+//! System tests that start the real binaries (issue 3, item 7): lockstep over iceoryx2
+//! equals the in-process run bit for bit; a short real-time run records every tick;
+//! a run leaves nothing behind in its namespace; bad input fails cleanly.
+
+use seat_systests::*;
+use std::process::Command;
+
+fn bridge_run(s: &Scratch, out: &str, extra: &[&str]) -> std::process::Output {
+    let mut c = Command::new(bin("bridge"));
+    c.args(["run", "--quiet", "--out"])
+        .arg(s.path(out))
+        .args(extra);
+    if !extra.iter().any(|a| a.starts_with("--run")) {
+        c.args(["--run", &s.run]);
+    }
+    run(&mut c)
+}
+
+fn simulate(s: &Scratch, out: &str, extra: &[&str]) -> std::process::Output {
+    let mut c = Command::new(bin("seat"));
+    c.args(["simulate", "--out"]).arg(s.path(out)).args(extra);
+    run(&mut c)
+}
+
+/// Every column of samples.csv of a lockstep run equals `seat simulate` for the same
+/// inputs, for active and passive seats and with an extra transport delay.
+#[test]
+fn lockstep_equals_in_process() {
+    let _serial = serial();
+    let cases: &[&[&str]] = &[
+        &[
+            "--excitation",
+            "EM3",
+            "--control",
+            "active",
+            "--duration",
+            "4",
+            "--seed",
+            "7",
+        ],
+        &[
+            "--excitation",
+            "WNP",
+            "--control",
+            "passive",
+            "--duration",
+            "3",
+            "--mass",
+            "150",
+        ],
+        &[
+            "--excitation",
+            "EM6",
+            "--control",
+            "active",
+            "--duration",
+            "3",
+            "--delay-ticks",
+            "3",
+        ],
+    ];
+    for (i, args) in cases.iter().enumerate() {
+        let s = Scratch::new(&format!("lock{i}"));
+        let o = bridge_run(&s, "bridge", &[&["--mode", "lockstep"], *args].concat());
+        assert!(
+            o.status.success(),
+            "bridge failed ({:?}): {} {}",
+            o.status,
+            stderr(&o),
+            std::fs::read_to_string(s.path("bridge").join("report.json")).unwrap_or_default()
+        );
+        let o = simulate(&s, "sim", args);
+        assert!(o.status.success(), "seat simulate failed: {}", stderr(&o));
+        let a = samples(&s.path("bridge"));
+        let b = samples(&s.path("sim"));
+        assert_eq!(a.len(), b.len(), "row counts differ for {args:?}");
+        for (k, (x, y)) in a.iter().zip(&b).enumerate() {
+            assert_eq!(x, y, "case {args:?}: line {k} differs");
+        }
+        let r = report(&s.path("bridge"));
+        assert_eq!(r["ticks"]["gaps"], 0);
+        assert_eq!(r["deadline_misses"], 0);
+    }
+}
+
+/// A short real-time run records every tick with no gaps, and up to its first deadline
+/// miss (all of it, when there is none) it equals the lockstep run of the same inputs.
+#[test]
+fn realtime_short_run_has_no_gaps_and_matches_lockstep() {
+    let _serial = serial();
+    let s = Scratch::new("rt");
+    let args = ["--excitation", "EM3", "--duration", "2", "--seed", "3"];
+    let o = bridge_run(&s, "rt", &[&["--mode", "realtime"][..], &args].concat());
+    assert!(o.status.success(), "bridge failed: {}", stderr(&o));
+    let r = report(&s.path("rt"));
+    assert_eq!(r["ticks"]["expected"], 2001);
+    assert_eq!(r["ticks"]["recorded"], 2001);
+    assert_eq!(r["ticks"]["gaps"], 0);
+    assert_eq!(r["cut_short"], false);
+    for name in ["sensor_to_command", "tick_lateness"] {
+        let h = &r["latency_ns"][name];
+        assert!(h["count"].as_u64().unwrap() > 1000, "{name}: {h}");
+        for k in ["p50", "p90", "p99", "p999", "p9999", "max"] {
+            assert!(h[k].is_number(), "{name}.{k} missing: {h}");
+        }
+    }
+    assert!(s.path("rt").join("latency.hlog").exists());
+    assert!(s.path("rt").join("latency.svg").exists());
+    let o = simulate(&s, "sim", &args);
+    assert!(o.status.success());
+    let rt = samples(&s.path("rt"));
+    let sim = samples(&s.path("sim"));
+    let misses = r["deadline_misses"].as_u64().unwrap();
+    // The first row whose flags column is non-zero marks the first miss.
+    let first_miss = rt
+        .iter()
+        .skip(1)
+        .position(|l| !l.ends_with(",0"))
+        .map(|p| p + 1)
+        .unwrap_or(rt.len());
+    if misses == 0 {
+        assert_eq!(first_miss, rt.len(), "no misses reported but a flagged row");
+    }
+    // Before the first miss the plant state is the same; the command columns of the
+    // row just before it may differ (that command is the one that came late).
+    let state = |l: &str| l.rsplitn(5, ',').last().unwrap().to_string();
+    for k in 0..first_miss {
+        assert_eq!(
+            state(&rt[k]),
+            state(&sim[k]),
+            "row {k} differs before the first miss"
+        );
+        if k + 1 < first_miss {
+            assert_eq!(rt[k], sim[k], "row {k} differs before the first miss");
+        }
+    }
+}
+
+/// After a run, nothing is left in its namespace (no /dev/shm files with its prefix,
+/// no root folder) and none of its processes lives on.
+#[test]
+fn clean_shutdown_leaves_nothing_behind() {
+    let _serial = serial();
+    let s = Scratch::new("clean");
+    let o = bridge_run(&s, "out", &["--mode", "realtime", "--duration", "1"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let left = seat_protocol::namespace_leftovers(&s.run);
+    assert!(left.is_empty(), "left behind: {left:?}");
+    let r = report(&s.path("out"));
+    for p in r["header"]["processes"].as_array().unwrap() {
+        let pid = p["pid"].as_i64().unwrap() as i32;
+        assert!(pid > 0, "{p}");
+        assert!(!pid_alive(pid), "process {p} still alive");
+        assert_eq!(p["exit"], "exit 0", "{p}");
+    }
+}
+
+/// Bad flags: one line naming the flag, exit code 2, no panic, nothing started.
+#[test]
+fn bad_input_is_one_line_and_exit_2() {
+    let s = Scratch::new("bad");
+    for (args, needle) in [
+        (&["--duration=-1"][..], "--duration"),
+        (&["--mass", "NaN"][..], "--mass"),
+        (&["--excitation", "EM99"][..], "--excitation"),
+        (&["--settle", "100", "--duration", "10"][..], "--settle"),
+        (&["--run=bad_name"][..], "run name"),
+    ] {
+        let o = bridge_run(&s, "x", args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        let e = stderr(&o);
+        assert_eq!(e.trim().lines().count(), 1, "{args:?}: not one line: {e}");
+        assert!(e.contains(needle), "{args:?}: {e}");
+        assert!(!e.contains("panicked"), "{e}");
+    }
+}
