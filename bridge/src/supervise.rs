@@ -633,7 +633,9 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
             );
         }
         match a.mode {
-            Mode::Realtime => std::thread::sleep(Duration::from_millis(1)),
+            // The recorded streams buffer 8 s; waking every 5 ms keeps the bridge off
+            // the two cores the plant and controller need.
+            Mode::Realtime => std::thread::sleep(Duration::from_millis(5)),
             Mode::Lockstep => std::thread::sleep(Duration::from_micros(100)),
         }
     }
@@ -855,7 +857,7 @@ fn build_report(
         "plant_sched": rt_of(Role::Plant),
         "controller_sched": rt_of(Role::Controller),
         "pinning": if a.rt { "plant CPU 0, controller CPU 1" } else { "none" },
-        "timer_slack": if a.rt { "1 ns requested" } else { "default (50 µs)" },
+        "timer_slack": "1 ns requested by plant and controller (see *_sched for what took effect)",
         "spin_tail_us": a.spin_us,
         "watchdog_ticks": a.watchdog_ticks,
         "kernel": kernel(),

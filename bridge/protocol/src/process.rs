@@ -212,12 +212,14 @@ impl Member {
     }
 }
 
-/// `--cpu`/`--rt` flags shared by the process binaries.
+/// `--cpu`/`--rt` flags shared by the process binaries. Timer slack 1 ns is always
+/// asked for: it needs no privilege and halves the median wake-up lateness of an
+/// absolute sleep (iceoryx2-0.10-notes §8); the run header reports whether it took.
 pub fn rt_request(rt: bool, cpu: Option<usize>) -> RtRequest {
     RtRequest {
         fifo_priority: rt.then_some(80),
         mlock: rt,
         cpu,
-        timer_slack: rt,
+        timer_slack: true,
     }
 }

@@ -34,6 +34,9 @@ struct Args {
     connect_timeout_s: f64,
 }
 
+/// How often the excitation wakes in real time, ticks (< FLOOR_LEAD).
+const WAKE_TICKS: u64 = 8;
+
 fn main() {
     install_stop_handler();
     let args = seat_protocol::cli::parse::<Args>();
@@ -105,9 +108,11 @@ fn run(args: &Args) -> anyhow::Result<()> {
         }
         match mode {
             RunMode::Lockstep => std::thread::sleep(Duration::from_micros(200)),
+            // Wake every WAKE_TICKS ticks: the lead (FLOOR_LEAD ticks) covers the gap,
+            // and fewer wake-ups leave the cores to the plant and the controller.
             RunMode::Realtime => sleep_until_ns(tick_time_ns(
                 t0,
-                (now_ns().saturating_sub(t0)) / TICK_NS + 1,
+                ((now_ns().saturating_sub(t0)) / TICK_NS / WAKE_TICKS + 1) * WAKE_TICKS,
             )),
         }
     }
