@@ -417,6 +417,24 @@ fn percentile_label(x: f64) -> String {
     format!("{:.*}%", digits, q * 100.0)
 }
 
+/// Line colours of [`percentile_svg`]: Tableau 10 plus four dark ones, all readable on white.
+const PALETTE: [(u8, u8, u8); 14] = [
+    (31, 119, 180),
+    (255, 127, 14),
+    (44, 160, 44),
+    (214, 39, 40),
+    (148, 103, 189),
+    (140, 86, 75),
+    (227, 119, 194),
+    (127, 127, 127),
+    (188, 189, 34),
+    (23, 190, 207),
+    (0, 0, 128),
+    (128, 0, 0),
+    (0, 128, 128),
+    (0, 0, 0),
+];
+
 /// Draws the latency percentile spectrum as SVG: x is the percentile on a log
 /// "1/(1−q)" axis from 0 % to 99.999 %, y the latency in µs on a log axis. Each series is
 /// drawn up to its own resolution (q = 1 − 1/n) and ends at its max. Non-positive values
@@ -490,7 +508,8 @@ pub fn percentile_svg(
         })
         .draw()?;
     for (i, (name, pts)) in curves.iter().enumerate() {
-        let color = Palette99::pick(i).to_rgba();
+        let (r, g, b) = PALETTE[i % PALETTE.len()];
+        let color = RGBColor(r, g, b).to_rgba();
         let clipped: Vec<(f64, f64)> = pts.iter().map(|&(x, y)| (x, y.max(y_lo))).collect();
         chart
             .draw_series(LineSeries::new(clipped, color.stroke_width(2)))?

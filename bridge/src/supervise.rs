@@ -82,6 +82,12 @@ pub struct RunArgs {
     /// No live progress line.
     #[arg(long)]
     pub quiet: bool,
+    /// End the run when the floor input has been missing for this many consecutive ticks.
+    #[arg(long, default_value_t = 1000)]
+    pub underrun_limit_ticks: u64,
+    /// Fault injection (tests): the excitation stops publishing after this tick.
+    #[arg(long, hide = true)]
+    pub inject_excitation_stall_after: Option<u64>,
 }
 
 struct Proc {
@@ -201,11 +207,33 @@ fn spawn(role: Role, run: &str, a: &RunArgs, inputs: &RunInputs) -> anyhow::Resu
         Role::Excitation => {
             c.arg("--excitation").arg(&inputs.args.excitation);
             c.arg("--seed").arg(format!("{}", inputs.args.seed));
+            if let Some(t) = a.inject_excitation_stall_after {
+                c.arg("--stall-after").arg(format!("{t}"));
+            }
         }
     }
     c.stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::inherit());
+    // A child must not outlive a bridge that was killed: SIGTERM it (it then stops
+    // cleanly and removes its node), so the next run starts without a manual step.
+    // SAFETY: prctl is async-signal-safe; nothing else runs between fork and exec.
+    unsafe {
+        use std::os::unix::process::CommandExt;
+        c.pre_exec(|| {
+            if libc::prctl(
+                libc::PR_SET_PDEATHSIG,
+                libc::SIGTERM as libc::c_ulong,
+                0,
+                0,
+                0,
+            ) != 0
+            {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
     c.spawn()
         .with_context(|| format!("starting {}", exe.display()))
 }
@@ -243,6 +271,34 @@ fn recorder(path: PathBuf, rx: Receiver<Row>) -> std::thread::JoinHandle<std::io
 struct Episode {
     start_tick: u64,
     ticks: u64,
+}
+
+/// Shared memory one run maps, bytes: measured as the apparent size of the run's files
+/// in /dev/shm during a run (15.9 MB with the buffer sizes of `seat_protocol::ports`).
+pub const RUN_SHM_BYTES: u64 = 16 << 20;
+
+/// Refuses to start when /dev/shm cannot hold a run (twice [`RUN_SHM_BYTES`]): iceoryx2
+/// maps sparse files, and writing into a full tmpfs kills the writer with SIGBUS.
+fn check_shm_space() -> anyhow::Result<()> {
+    // SAFETY: statvfs is plain data; the path is a valid C string.
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    let rc = unsafe { libc::statvfs(c"/dev/shm".as_ptr(), &mut st) };
+    if rc != 0 {
+        bail!(
+            "/dev/shm: {} (iceoryx2 needs it)",
+            std::io::Error::last_os_error()
+        );
+    }
+    let free = st.f_bavail as u64 * st.f_frsize as u64;
+    if free < 2 * RUN_SHM_BYTES {
+        bail!(
+            "/dev/shm has {:.1} MiB free; a run needs about {} MiB (allow {} MiB): free space or enlarge it (e.g. docker --shm-size)",
+            free as f64 / (1 << 20) as f64,
+            RUN_SHM_BYTES >> 20,
+            (2 * RUN_SHM_BYTES) >> 20
+        );
+    }
+    Ok(())
 }
 
 /// Runs `bridge run`; returns the process exit code.
@@ -285,6 +341,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         .with_context(|| format!("--out {}: cannot create", a.out.display()))?;
     let n = inputs.n_ticks as u64;
 
+    check_shm_space()?;
     // Services.
     let node = run_node(&run, "bridge").map_err(|e| anyhow::anyhow!("run '{run}': {e}"))?;
     let _floor_svc = create_pubsub::<FloorSample>(&node, &run, Stream::Floor)?;
@@ -467,6 +524,17 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         Mode::Lockstep => 0,
     };
     publish(&ctl_pub, control)?;
+    // Who is in the run, for people and tools that attach (and for fault tests).
+    let processes: Vec<Value> = procs
+        .iter()
+        .map(|p| json!({"role": p.role.as_str(), "pid": p.pid}))
+        .collect();
+    std::fs::write(
+        a.out.join("processes.json"),
+        serde_json::to_string_pretty(&json!({
+            "run": run, "t0_ns": control.t0_ns, "bridge_pid": std::process::id(), "processes": processes
+        }))? + "\n",
+    )?;
     if !a.quiet {
         eprintln!(
             "bridge: run '{run}' {} {} {:?} {} kg, {} ticks",
@@ -496,6 +564,8 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     let mut cut_short: Option<String> = None;
     let mut faults: Vec<String> = Vec::new();
     let mut last_flags_fault = false;
+    let (mut live_misses, mut live_safe) = (0u64, 0u64);
+    let (mut underrun_run, mut underrun_start) = (0u64, 0u64);
     let mut controller_restarts = 0u32;
     let stall_limit = Duration::from_secs(match a.mode {
         Mode::Realtime => 2,
@@ -555,6 +625,29 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
                     "tick {}: numerical fault in the plant; integration stopped, valves safe",
                     t.seq
                 ));
+                cut_short = Some(format!("numerical fault in the plant at tick {}", t.seq));
+            }
+            if t.flags & STATUS_DEADLINE_MISS != 0 {
+                live_misses += 1;
+            }
+            if t.flags & STATUS_SAFE_STATE != 0 {
+                live_safe += 1;
+            }
+            if t.flags & STATUS_FLOOR_UNDERRUN != 0 {
+                underrun_run += 1;
+                if underrun_run == 1 {
+                    underrun_start = t.seq;
+                }
+            } else {
+                underrun_run = 0;
+            }
+            if underrun_run > a.underrun_limit_ticks && cut_short.is_none() {
+                faults.push(format!(
+                    "tick {underrun_start}: no floor samples for {underrun_run} ticks (plant held the last floor input)"
+                ));
+                cut_short = Some(format!(
+                    "the excitation stalled: {underrun_run} ticks without floor samples from tick {underrun_start}"
+                ));
             }
             next_row += 1;
             if end {
@@ -562,7 +655,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
             }
         }
         control.recorded_seq = next_row as i64 - 1;
-        if next_row > n {
+        if next_row > n || cut_short.is_some() {
             break;
         }
         if last_ctl.elapsed() > Duration::from_micros(500) || got_t > 256 {
@@ -596,9 +689,9 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
                     p.pid = pid;
                 }
                 faults.push(format!("tick {tick}: controller restarted (pid {pid})"));
-            } else if (role != Role::Controller || !a.restart_controller)
-                && (role == Role::Plant || role == Role::Excitation || a.mode == Mode::Lockstep)
-            {
+            } else if role == Role::Plant || a.mode == Mode::Lockstep {
+                // Real time goes on without a controller (the plant's watchdog makes the
+                // valves safe) and without an excitation (underruns, then the limit).
                 // Drain what is still in the buffers, then stop.
                 let _ = recv(&tele_sub, &mut tele, &mut max_tele);
                 cut_short = Some(format!("the {} process ended ({text})", role.as_str()));
@@ -618,18 +711,11 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         }
         if !a.quiet && last_progress.elapsed() > Duration::from_secs(1) {
             last_progress = Instant::now();
-            let misses = rows
-                .iter()
-                .filter(|r| r.telemetry.flags & STATUS_DEADLINE_MISS != 0)
-                .count();
             eprintln!(
-                "bridge: tick {}/{} ({:.0} %), deadline misses {misses}, safe ticks {}",
+                "bridge: tick {}/{} ({:.0} %), deadline misses {live_misses}, safe ticks {live_safe}",
                 next_row,
                 n,
                 100.0 * next_row as f64 / n.max(1) as f64,
-                rows.iter()
-                    .filter(|r| r.telemetry.flags & STATUS_SAFE_STATE != 0)
-                    .count()
             );
         }
         match a.mode {
@@ -694,7 +780,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     let bridge_cpu = own_cpu_s() - cpu_start;
 
     // Report.
-    let report = build_report(
+    let mut report = build_report(
         a,
         &inputs,
         &run,
@@ -706,6 +792,11 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         cut_short.clone(),
         faults,
     )?;
+    report.0.extra.insert("t0_ns".into(), json!(control.t0_ns));
+    report
+        .0
+        .extra
+        .insert("controller_restarts".into(), json!(controller_restarts));
     write_run_folder(&a.out, &report.0, &rows, false)?;
     write_latency_files(&a.out, &report.1)?;
     if let Some(reason) = &cut_short {

@@ -1,0 +1,72 @@
+//! A peer built "from another protocol version", for the isolation tests: it joins a
+//! run as the plant and either says hello with protocol v99, or opens the sensors
+//! service with a payload of the same type name but another layout.
+
+use iceoryx2::prelude::*;
+use seat_protocol::ports::{Role, open_pubsub, publish};
+use seat_protocol::process::Member;
+use seat_protocol::*;
+use std::time::{Duration, Instant};
+
+/// Same type name as the real SensorSample, one field more.
+#[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
+#[type_name("seat-hil/SensorSample/v1")]
+#[repr(C)]
+struct OtherSensorSample {
+    seq: u64,
+    values: [f64; 12],
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let (run, mode) = (&args[1], &args[2]);
+    let member = Member::join(run, Role::Plant, Duration::from_secs(10)).expect("join");
+    match mode.as_str() {
+        "hello-version" => {
+            let hello = open_pubsub::<Hello>(
+                &member.node,
+                run,
+                Stream::Hello,
+                Duration::from_secs(5),
+                &|| false,
+            )
+            .expect("hello service")
+            .publisher_builder()
+            .create()
+            .expect("hello publisher");
+            let start = Instant::now();
+            while start.elapsed() < Duration::from_secs(10) {
+                let _ = publish(
+                    &hello,
+                    Hello {
+                        role: Role::Plant as u32,
+                        protocol_version: 99,
+                        pid: std::process::id(),
+                        layout: layout_signature(),
+                        ..Hello::default()
+                    },
+                );
+                std::thread::sleep(Duration::from_millis(50));
+            }
+        }
+        "payload-layout" => {
+            match open_pubsub::<OtherSensorSample>(
+                &member.node,
+                run,
+                Stream::Sensors,
+                Duration::from_secs(5),
+                &|| false,
+            ) {
+                Ok(_) => {
+                    eprintln!("fake_peer: opened a service with a foreign layout");
+                    std::process::exit(0);
+                }
+                Err(e) => {
+                    eprintln!("fake_peer: {e}");
+                    std::process::exit(2);
+                }
+            }
+        }
+        other => panic!("mode {other}"),
+    }
+}
