@@ -91,7 +91,8 @@ pub fn iso6358_mass_flow(
         choked * (1.0 - x * x).sqrt()
     } else {
         let xl = (v.laminar_ratio - b) / (1.0 - b);
-        let k1 = c_m3_s_pa * v.norm_density_kg_m3 * (1.0 - xl * xl).sqrt() / (1.0 - v.laminar_ratio);
+        let k1 =
+            c_m3_s_pa * v.norm_density_kg_m3 * (1.0 - xl * xl).sqrt() / (1.0 - v.laminar_ratio);
         k1 * (p_up_pa - p_down_pa) * temp_factor
     }
 }
@@ -155,16 +156,27 @@ impl SeatModel {
         // Eq 4: T_as = p·V / (R·m_air).
         let t_as = pressure * v_as / (sp.gas_constant_j_kg_k * m_air);
         // Eqs 5–6 (supply → spring) and 7–8 (spring → atmosphere).
-        let mdot_i = iso6358_mass_flow(s[I_CI], vp.supply_pressure_pa, vp.supply_temp_k, pressure, vp);
+        let mdot_i = iso6358_mass_flow(
+            s[I_CI],
+            vp.supply_pressure_pa,
+            vp.supply_temp_k,
+            pressure,
+            vp,
+        );
         let mdot_e = iso6358_mass_flow(s[I_CE], pressure, t_as, vp.atmos_pressure_pa, vp);
         let f_as = (pressure - vp.atmos_pressure_pa) * sp.effective_area_m2 / sp.reduction_ratio;
-        let c_d = if zd < 0.0 { pp.damper_compression_n_s_m } else { pp.damper_rebound_n_s_m };
+        let c_d = if zd < 0.0 {
+            pp.damper_compression_n_s_m
+        } else {
+            pp.damper_rebound_n_s_m
+        };
         let f_d = -c_d * zd;
         let f_ff = -pp.friction_n * (zd / pp.friction_smoothing_m_s).tanh();
         let f_b = if z < self.z_low_m {
             (pp.endstop_stiffness_n_m * (self.z_low_m - z) - pp.endstop_damping_n_s_m * zd).max(0.0)
         } else if z > self.z_high_m {
-            (-pp.endstop_stiffness_n_m * (z - self.z_high_m) - pp.endstop_damping_n_s_m * zd).min(0.0)
+            (-pp.endstop_stiffness_n_m * (z - self.z_high_m) - pp.endstop_damping_n_s_m * zd)
+                .min(0.0)
         } else {
             0.0
         };
@@ -197,7 +209,10 @@ impl SeatModel {
             * sp.gas_constant_j_kg_k
             * (d.mdot_i_kg_s * vp.supply_temp_k - d.mdot_e_kg_s * d.t_as_k)
             - sp.kappa * pressure * d.v_dot_m3_s
-            - (sp.kappa - 1.0) * sp.heat_transfer_w_m2_k * sp.wall_area_m2 * (d.t_as_k - sp.wall_temp_k))
+            - (sp.kappa - 1.0)
+                * sp.heat_transfer_w_m2_k
+                * sp.wall_area_m2
+                * (d.t_as_k - sp.wall_temp_k))
             / d.v_as_m3;
         // Eq 9: t_0·Ċ + C = k_s·u.
         let tau = vp.time_constant_s;
@@ -219,7 +234,14 @@ impl SeatModel {
     /// linearly from `floor_prev` (at the start) to `floor_now` (at the end).
     ///
     /// The input changes at every step boundary, so the FSAL stage is not reused.
-    pub fn bs3_step(&self, s: &State, u: ValveInput, floor_prev: f64, floor_now: f64, h_s: f64) -> State {
+    pub fn bs3_step(
+        &self,
+        s: &State,
+        u: ValveInput,
+        floor_prev: f64,
+        floor_now: f64,
+        h_s: f64,
+    ) -> State {
         let floor_at = |c: f64| floor_prev + c * (floor_now - floor_prev);
         let k1 = self.derivative(s, u, floor_at(0.0));
         let k2 = self.derivative(&(s + k1 * (0.5 * h_s)), u, floor_at(0.5));

@@ -1,9 +1,11 @@
 //! [`Seat`]: the simulated plant as the processes and the in-process run drive it —
 //! Φ (one tick), h (sensors) and the telemetry of DESIGN.md's discrete-time semantics.
 
-use crate::model::{Derived, I_CE, I_CI, I_M, I_MIN, I_MOUT, I_P, I_Z, I_ZD, SeatModel, State, ValveInput};
+use crate::model::{
+    Derived, I_CE, I_CI, I_M, I_MIN, I_MOUT, I_P, I_Z, I_ZD, SeatModel, State, ValveInput,
+};
 use crate::params::PlantParams;
-use seat_protocol::{PROTOCOL_VERSION, Telemetry, TICK_NS};
+use seat_protocol::{PROTOCOL_VERSION, TICK_NS, Telemetry};
 
 /// Integration step h = T = 1 ms, s.
 pub const STEP_S: f64 = TICK_NS as f64 * 1e-9;
@@ -83,8 +85,15 @@ impl Seat {
     /// Φ: integrates one tick with valve input `u` (applied over the whole step) and
     /// the floor acceleration going linearly from `floor_prev` (tick k−1) to `floor_now`
     /// (tick k). On a numerical fault the state is left at tick k−1.
-    pub fn step(&mut self, u: ValveInput, floor_prev_m_s2: f64, floor_now_m_s2: f64) -> Result<(), NumericFault> {
-        let next = self.model.bs3_step(&self.state, u, floor_prev_m_s2, floor_now_m_s2, STEP_S);
+    pub fn step(
+        &mut self,
+        u: ValveInput,
+        floor_prev_m_s2: f64,
+        floor_now_m_s2: f64,
+    ) -> Result<(), NumericFault> {
+        let next = self
+            .model
+            .bs3_step(&self.state, u, floor_prev_m_s2, floor_now_m_s2, STEP_S);
         let derived = self.model.derived(&next);
         check_physical(self.tick + 1, &next, &derived)?;
         self.state = next;
@@ -111,7 +120,12 @@ impl Seat {
 
     /// The full state of the current tick as the telemetry payload (timing fields 0).
     /// `u_v` is the overall command that produced the applied `u_I`/`u_E`.
-    pub fn telemetry(&self, floor_acc_m_s2: f64, u_applied_v: f64, command_seq_applied: i64) -> Telemetry {
+    pub fn telemetry(
+        &self,
+        floor_acc_m_s2: f64,
+        u_applied_v: f64,
+        command_seq_applied: i64,
+    ) -> Telemetry {
         let s = &self.state;
         let d = &self.derived;
         Telemetry {
@@ -151,16 +165,28 @@ pub fn check_physical(tick: u64, s: &State, d: &Derived) -> Result<(), NumericFa
         return fault(format!("state[{i}] is {}", s[i]));
     }
     if !(d.seat_acc_m_s2.is_finite() && d.t_as_k.is_finite()) {
-        return fault(format!("derived values not finite (acc {}, T {})", d.seat_acc_m_s2, d.t_as_k));
+        return fault(format!(
+            "derived values not finite (acc {}, T {})",
+            d.seat_acc_m_s2, d.t_as_k
+        ));
     }
     if !(P_MIN_PA..=P_MAX_PA).contains(&s[I_P]) {
-        return fault(format!("spring pressure {} Pa outside [{P_MIN_PA}, {P_MAX_PA}] Pa", s[I_P]));
+        return fault(format!(
+            "spring pressure {} Pa outside [{P_MIN_PA}, {P_MAX_PA}] Pa",
+            s[I_P]
+        ));
     }
     if !(T_MIN_K..=T_MAX_K).contains(&d.t_as_k) {
-        return fault(format!("spring temperature {} K outside [{T_MIN_K}, {T_MAX_K}] K", d.t_as_k));
+        return fault(format!(
+            "spring temperature {} K outside [{T_MIN_K}, {T_MAX_K}] K",
+            d.t_as_k
+        ));
     }
     if s[I_M] <= 0.0 || d.v_as_m3 <= 0.0 {
-        return fault(format!("air mass {} kg / volume {} m³ not positive", s[I_M], d.v_as_m3));
+        return fault(format!(
+            "air mass {} kg / volume {} m³ not positive",
+            s[I_M], d.v_as_m3
+        ));
     }
     Ok(())
 }

@@ -140,10 +140,11 @@ fn solver_third_order() {
 fn nan_floor_is_a_fault() {
     let mut seat = Seat::new(PlantParams::default());
     let before = *seat.state();
-    let e = seat
-        .step(ValveInput::default(), 0.0, f64::NAN)
-        .unwrap_err();
-    assert!(e.what.contains("not finite") || e.what.contains("state["), "{e}");
+    let e = seat.step(ValveInput::default(), 0.0, f64::NAN).unwrap_err();
+    assert!(
+        e.what.contains("not finite") || e.what.contains("state["),
+        "{e}"
+    );
     assert_eq!(*seat.state(), before);
 }
 
