@@ -198,7 +198,7 @@ pub fn write_spectrum_plots(dir: &Path, rows: &[Row], settle: usize) -> anyhow::
     let cols = Columns::from_rows(rows);
     let floor = &cols.floor_acc_m_s2[settle..];
     let seat = &cols.seat_acc_m_s2[settle..];
-    if floor.len() < 2 * PLOT_SEGMENT.min(1024) {
+    if floor.len() < 512 {
         return Ok(());
     }
     let seg = PLOT_SEGMENT.min(floor.len() / 2).max(256);

@@ -76,6 +76,11 @@ pub struct RunArgs {
     /// How long to wait for the processes to connect, s.
     #[arg(long, default_value_t = 20.0)]
     pub connect_timeout_s: f64,
+    /// The plant's backend when the bridge starts it: sim (bit-identical to `seat
+    /// simulate`), sim-daq (the simulated seat behind the DAQ boundary), replay (recorded
+    /// rig data, [daq.replay] path in --config), comedi (a real card).
+    #[arg(long, default_value = "sim", value_parser = ["sim", "sim-daq", "replay", "comedi"])]
+    pub plant_backend: String,
     /// Restart the controller if it dies (fault recovery).
     #[arg(long)]
     pub restart_controller: bool,
@@ -180,6 +185,7 @@ fn spawn(role: Role, run: &str, a: &RunArgs, inputs: &RunInputs) -> anyhow::Resu
             c.arg("--mass").arg(format!("{}", inputs.plant.mass_kg));
             c.arg("--delay-ticks")
                 .arg(format!("{}", inputs.args.delay_ticks));
+            c.arg("--backend").arg(&a.plant_backend);
             c.arg("--watchdog-ticks")
                 .arg(format!("{}", a.watchdog_ticks));
             c.arg("--spin-us").arg(format!("{}", a.spin_us));
@@ -331,6 +337,12 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
             "excitation" => attach.push(Role::Excitation),
             other => bail!("--attach {other}: allowed: plant, controller, excitation"),
         }
+    }
+    if a.plant_backend != "sim" && a.mode == Mode::Lockstep {
+        bail!(
+            "--plant-backend {}: runs in real time only (use --mode realtime)",
+            a.plant_backend
+        );
     }
     let run = a
         .run

@@ -174,3 +174,78 @@ fn bad_input_is_one_line_and_exit_2() {
         assert!(!e.contains("panicked"), "{e}");
     }
 }
+
+/// The replay backend (recorded rig data, open loop) drives a full real-time run and
+/// report; the recorded columns come back as they were recorded.
+#[test]
+fn replay_backend_produces_a_full_report() {
+    let _serial = serial();
+    let s = Scratch::new("replay");
+    let o = simulate(&s, "rec", &["--excitation", "EM3", "--duration", "3"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let cfg = s.path("replay.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[daq.replay]\npath = \"{}\"\n",
+            s.path("rec").join("samples.csv").display()
+        ),
+    )
+    .unwrap();
+    let o = bridge_run(
+        &s,
+        "rp",
+        &[
+            "--plant-backend",
+            "replay",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--duration",
+            "2",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r = report(&s.path("rp"));
+    assert_eq!(r["header"]["backend"], "replay");
+    assert_eq!(r["ticks"]["recorded"], 2001);
+    assert_eq!(r["ticks"]["gaps"], 0);
+    for f in [
+        "report.md",
+        "samples.csv",
+        "psd.svg",
+        "transmissibility.svg",
+        "latency.hlog",
+        "latency.svg",
+    ] {
+        assert!(s.path("rp").join(f).exists(), "{f} missing");
+    }
+    // Seat acceleration replayed as recorded (within the 16-bit ADC of the default
+    // calibration: 20 V / 2^16 at 0.1 V per m/s² ≈ 3 mm/s²).
+    let col = |lines: &[String], k: usize| -> f64 {
+        lines[k + 1].split(',').nth(3).unwrap().parse().unwrap()
+    };
+    let rec = samples(&s.path("rec"));
+    let rp = samples(&s.path("rp"));
+    for k in [10, 500, 1999] {
+        assert!(
+            (col(&rec, k) - col(&rp, k)).abs() < 5e-3,
+            "tick {k}: {} vs {}",
+            col(&rec, k),
+            col(&rp, k)
+        );
+    }
+}
+
+/// A DAQ plant on a missing card fails with one line that names the device.
+#[test]
+fn comedi_backend_without_a_card_is_a_clear_error() {
+    let o = run(Command::new(bin("plant")).args(["--run", "nocard", "--backend", "comedi"]));
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert_eq!(e.trim().lines().count(), 1, "{e}");
+    // Built without the feature it says so; with it, it names the device.
+    assert!(
+        e.contains("/dev/comedi0") || e.contains("without the `comedi` feature"),
+        "{e}"
+    );
+}

@@ -4,6 +4,14 @@
 //! watchdog to the safe state). See DESIGN.md, "One discrete-time semantics".
 
 use clap::Parser;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use seat_plant::daq::{
+    Daq, DaqConfig, DaqError, DaqPlant, DaqSensors, Error as _, ReplayDaq, SimDaq,
+};
 use seat_plant::model::ValveInput;
 use seat_plant::params::PlantParams;
 use seat_plant::seat::Seat;
@@ -19,7 +27,11 @@ struct Args {
     /// Run name (namespace) to join.
     #[arg(long)]
     run: String,
-    /// Backend: the simulated seat.
+    /// Backend: `sim` (the simulated seat, bit-identical to `seat simulate`), `sim-daq`
+    /// (the simulated seat behind the DAQ boundary: volts, ADC resolution, noise, the
+    /// calibration of [daq]), `replay` (recorded rig data, [daq.replay] path, open loop),
+    /// `comedi` (a real card; build with `--features comedi`). The DAQ backends run in
+    /// real time only.
     #[arg(long, default_value = "sim")]
     backend: String,
     /// TOML config ([plant] table).
@@ -162,10 +174,213 @@ impl FloorRing {
     }
 }
 
+/// A DAQ-backed plant as the loop drives it (object-safe over the backends).
+trait RigIo {
+    fn read(&mut self, k: u64) -> Result<DaqSensors, DaqError>;
+    fn write(&mut self, k: u64, u: ValveInput, shaker_m_s2: f64) -> Result<(), DaqError>;
+    fn activate(&mut self) -> Result<(), DaqError>;
+    fn deactivate(&mut self) -> Result<(), DaqError>;
+}
+
+impl<D: Daq<Error = DaqError>> RigIo for DaqPlant<D> {
+    fn read(&mut self, k: u64) -> Result<DaqSensors, DaqError> {
+        DaqPlant::read(self, k)
+    }
+    fn write(&mut self, k: u64, u: ValveInput, shaker_m_s2: f64) -> Result<(), DaqError> {
+        DaqPlant::write(self, k, u, shaker_m_s2)
+    }
+    fn activate(&mut self) -> Result<(), DaqError> {
+        DaqPlant::activate(self)
+    }
+    fn deactivate(&mut self) -> Result<(), DaqError> {
+        DaqPlant::deactivate(self)
+    }
+}
+
+struct Ports<'a> {
+    floor_sub: &'a Subscriber<ipc::Service, FloorSample, ()>,
+    cmd_sub: &'a Subscriber<ipc::Service, CommandSample, ()>,
+    sensors_pub: &'a Publisher<ipc::Service, SensorSample, ()>,
+    tele_pub: &'a Publisher<ipc::Service, Telemetry, ()>,
+    sensors_evt: &'a Notifier<ipc::Service>,
+    cmd_evt: &'a Listener<ipc::Service>,
+}
+
+/// The real-time loop of a DAQ-backed plant. Per tick k: read the inputs sampled at t_k
+/// (y_k), publish them, wait for u_k, then write the valves and the shaker demand for
+/// [t_k, t_{k+1}] — so u_k acts over the same interval as in the simulated plant's step
+/// k+1. A command not there in time is a deadline miss (the newest older one is held);
+/// past the watchdog the valves close (the shaker keeps running); on stop, error or end
+/// of data the outputs go to the safe state (valves closed, shaker drive zero).
+fn run_rig(
+    args: &Args,
+    member: &mut Member,
+    io: &mut dyn RigIo,
+    p: &Ports<'_>,
+    go: RunControl,
+) -> anyhow::Result<i32> {
+    let (n, t0) = (go.n_ticks, go.t0_ns);
+    let spin_ns = args.spin_us * 1000;
+    let d = args.delay_ticks as u64;
+    let mut cmds = CommandRing::new(args.delay_ticks);
+    let mut floors = FloorRing::new();
+    let mut last_floor = 0.0;
+    let mut last_fresh_tick: u64 = 0;
+    let mut held = ValveInput::default();
+    let mut held_v = 0.0;
+    let mut held_seq: i64 = -1;
+    io.activate()?;
+    let result = (|| -> anyhow::Result<i32> {
+        for k in 0..=n {
+            let scheduled = tick_time_ns(t0, k);
+            let wake = wait_until_ns(scheduled, spin_ns);
+            let now = now_ns();
+            drain(p.floor_sub, |f| floors.put(&f))?;
+            drain(p.cmd_sub, |c| cmds.put(c, now))?;
+            if member.should_stop() {
+                return Ok(0);
+            }
+            let mut flags = 0u32;
+            let y = match io.read(k) {
+                Ok(y) => y,
+                Err(e) if e.kind() == seat_plant::daq::ErrorKind::EndOfData => {
+                    eprintln!("plant: end of the recorded data at tick {k}");
+                    return Ok(0);
+                }
+                Err(e) => return Err(anyhow::anyhow!("tick {k}: {e}")),
+            };
+            if floors.get(k).is_none() {
+                flags |= STATUS_FLOOR_UNDERRUN;
+            }
+            let publish_ns = now_ns();
+            publish(
+                p.sensors_pub,
+                SensorSample {
+                    seq: k,
+                    scheduled_ns: scheduled,
+                    publish_ns,
+                    seat_acc_m_s2: y.seat_acc_m_s2,
+                    rel_vel_m_s: y.rel_vel_m_s,
+                    rel_disp_m: y.rel_disp_m,
+                    p_as_pa: y.p_as_pa.unwrap_or(f64::NAN),
+                    floor_acc_m_s2: y.platform_acc_m_s2,
+                    flags,
+                    protocol_version: PROTOCOL_VERSION,
+                },
+            )?;
+            let _ = p.sensors_evt.notify();
+            // Wait for u_k (spin briefly, then block on its event).
+            let spin_until = publish_ns + args.wait_spin_us * 1000;
+            let block_until = tick_time_ns(t0, k + 1).saturating_sub(spin_ns + 20_000);
+            loop {
+                let now = now_ns();
+                drain(p.cmd_sub, |c| cmds.put(c, now))?;
+                if cmds.get(k).is_some() || now >= block_until {
+                    break;
+                }
+                if now < spin_until {
+                    std::hint::spin_loop();
+                } else {
+                    let _ = p
+                        .cmd_evt
+                        .timed_wait(|_| {}, Duration::from_nanos(block_until - now));
+                }
+            }
+            // The command for [t_k, t_{k+1}]: u_{k−d}.
+            let want = k as i64 - d as i64;
+            if want >= 0 {
+                match cmds.get(want as u64) {
+                    Some(h) => {
+                        last_fresh_tick = k;
+                        held = ValveInput {
+                            u_i_v: h.cmd.u_i_v,
+                            u_e_v: h.cmd.u_e_v,
+                        };
+                        held_v = h.cmd.u_v;
+                        held_seq = h.cmd.seq as i64;
+                    }
+                    None => flags |= STATUS_DEADLINE_MISS,
+                }
+                if held_seq >= 0 && k + 1 - held_seq as u64 > args.budget_ticks as u64 {
+                    flags |= STATUS_BUDGET_VIOLATION;
+                }
+            }
+            let mut input = held;
+            let mut u_v = held_v;
+            if k > args.watchdog_ticks as u64 + d
+                && k - last_fresh_tick > args.watchdog_ticks as u64
+            {
+                flags |= STATUS_SAFE_STATE;
+                input = ValveInput::default();
+                u_v = 0.0;
+            }
+            let shaker = match floors.get(k + 1).or(floors.get(k)) {
+                Some(f) => {
+                    last_floor = f;
+                    f
+                }
+                None => last_floor,
+            };
+            io.write(k, input, shaker)
+                .map_err(|e| anyhow::anyhow!("tick {k}: {e}"))?;
+            if k == n {
+                flags |= STATUS_LAST;
+            }
+            publish(
+                p.tele_pub,
+                Telemetry {
+                    seq: k,
+                    scheduled_ns: scheduled,
+                    wake_ns: wake,
+                    publish_ns,
+                    command_arrival_ns: if k > 0 {
+                        cmds.get(k - 1).map(|h| h.arrival_ns).unwrap_or(0)
+                    } else {
+                        0
+                    },
+                    command_seq_applied: held_seq,
+                    floor_acc_m_s2: y.platform_acc_m_s2,
+                    seat_acc_m_s2: y.seat_acc_m_s2,
+                    rel_disp_m: y.rel_disp_m,
+                    rel_vel_m_s: y.rel_vel_m_s,
+                    p_as_pa: y.p_as_pa.unwrap_or(f64::NAN),
+                    u_v,
+                    u_i_v: input.u_i_v,
+                    u_e_v: input.u_e_v,
+                    flags,
+                    protocol_version: PROTOCOL_VERSION,
+                    ..Telemetry::default()
+                },
+            )?;
+        }
+        Ok(0)
+    })();
+    // Whatever happened: valves closed, shaker drive zero.
+    if let Err(e) = io.deactivate() {
+        eprintln!("plant: safe state on exit failed: {e}");
+    }
+    let code = result?;
+    let start = std::time::Instant::now();
+    while !member.should_stop() && start.elapsed() < Duration::from_secs(10) {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    Ok(code)
+}
+
 fn run(args: &Args) -> anyhow::Result<i32> {
     check_run_name(&args.run)?;
-    if args.backend != "sim" {
-        anyhow::bail!("--backend {}: allowed: sim", args.backend);
+    let allowed = ["sim", "sim-daq", "replay", "comedi"];
+    if !allowed.contains(&args.backend.as_str()) {
+        anyhow::bail!(
+            "--backend {}: allowed: {}",
+            args.backend,
+            allowed.join(", ")
+        );
+    }
+    if args.backend == "comedi" && cfg!(not(feature = "comedi")) {
+        anyhow::bail!(
+            "--backend comedi: this plant was built without the `comedi` feature (cargo build --release -p seat-plant --features comedi)"
+        );
     }
     if args.watchdog_ticks == 0 || args.watchdog_ticks > 10_000 {
         anyhow::bail!(
@@ -177,6 +392,45 @@ fn run(args: &Args) -> anyhow::Result<i32> {
         anyhow::bail!("--delay-ticks {}: must be in [0, 10000]", args.delay_ticks);
     }
     let params = load_params(args)?;
+    let daq_cfg = match &args.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| anyhow::anyhow!("--config {}: {e}", path.display()))?;
+            DaqConfig::from_toml_str(&text)
+                .map_err(|e| anyhow::anyhow!("--config {}: {e}", path.display()))?
+        }
+        None => DaqConfig::from_toml_str("")?,
+    };
+    // Open the backend before joining: a missing card or file fails here, clearly.
+    let mut rig: Option<Box<dyn RigIo>> = match args.backend.as_str() {
+        "sim" => None,
+        "sim-daq" => Some(Box::new(DaqPlant::new(
+            SimDaq::new(params, &daq_cfg)?,
+            &daq_cfg,
+        )?)),
+        "replay" => {
+            let path = daq_cfg.replay.path.clone().ok_or_else(|| {
+                anyhow::anyhow!(
+                    "--backend replay: set [daq.replay] path = \"FILE.csv\" in --config"
+                )
+            })?;
+            Some(Box::new(DaqPlant::new(
+                ReplayDaq::open(std::path::Path::new(&path), &daq_cfg)?,
+                &daq_cfg,
+            )?))
+        }
+        #[cfg(feature = "comedi")]
+        "comedi" => Some(Box::new(DaqPlant::new(
+            seat_plant::daq::ComediDaq::open(&daq_cfg)?,
+            &daq_cfg,
+        )?)),
+        other => anyhow::bail!("--backend {other}: not available in this build"),
+    };
+    let backend_kind = match args.backend.as_str() {
+        "sim" | "sim-daq" => BackendKind::Sim,
+        "replay" => BackendKind::Replay,
+        _ => BackendKind::Daq,
+    };
     let timeout = Duration::from_secs_f64(args.connect_timeout_s.clamp(0.1, 3600.0));
     let (rt_bits, refused) = apply_rt(&rt_request(args.rt, args.cpu));
     for r in &refused {
@@ -214,10 +468,27 @@ fn run(args: &Args) -> anyhow::Result<i32> {
         .create()
         .map_err(|e| anyhow::anyhow!("command listener: {e:?}"))?;
 
-    let Some(go) = member.wait_for_go(BackendKind::Sim, rt_bits, timeout)? else {
+    let Some(go) = member.wait_for_go(backend_kind, rt_bits, timeout)? else {
         return Ok(0);
     };
     let mode = RunMode::from_u32(go.mode).unwrap_or(RunMode::Lockstep);
+    if let Some(io) = rig.as_mut() {
+        if mode != RunMode::Realtime {
+            anyhow::bail!(
+                "--backend {}: runs in real time only (bridge run --mode realtime)",
+                args.backend
+            );
+        }
+        let ports = Ports {
+            floor_sub: &floor_sub,
+            cmd_sub: &cmd_sub,
+            sensors_pub: &sensors_pub,
+            tele_pub: &tele_pub,
+            sensors_evt: &sensors_evt,
+            cmd_evt: &cmd_evt,
+        };
+        return run_rig(args, &mut member, io.as_mut(), &ports, go);
+    }
     let n = go.n_ticks;
     let t0 = go.t0_ns;
     let spin_ns = args.spin_us * 1000;
