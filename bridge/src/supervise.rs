@@ -52,7 +52,7 @@ pub struct RunArgs {
     #[arg(long, value_enum, default_value_t = Mode::Realtime)]
     pub mode: Mode,
     /// How the controller waits for each sensor sample.
-    #[arg(long, value_enum, default_value_t = Wake::Timed)]
+    #[arg(long, value_enum, default_value_t = Wake::Event)]
     pub controller_wake: Wake,
     /// SCHED_FIFO 80 + mlockall + timer slack 1 ns, plant pinned to CPU 0, controller to CPU 1.
     #[arg(long)]

@@ -8,6 +8,10 @@
 
 use serde::{Deserialize, Serialize};
 
+/// The top-level tables of a run's config file: `[plant]` (here), `[controller]`
+/// (seat-controller) and `[daq]` (`daq::DaqConfig`).
+pub const CONFIG_TABLES: [&str; 3] = ["plant", "controller", "daq"];
+
 /// A parameter that failed validation.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("config field `{field}` = {value}: {allowed}")]
@@ -134,12 +138,22 @@ pub struct PassiveParams {
     pub endstop_damping_n_s_m: f64,
 }
 
+/// Damper and friction identified by `seat calibrate` on the passive column of Table 3
+/// (SEAT 0.484 / 0.766 / 0.389, travel 71 / 84 / 10 mm for WNP / EM3 / EM6, m = 100 kg;
+/// never the active column or Table 4):
+///
+/// `seat calibrate --duration 600 --seeds 8 --max-evals 250 --fit damper-compression,damper-rebound,friction --settle 5 --out out/calibrate`
+///
+/// (Nelder–Mead, cost 0.66, 112 evaluations; fit within 1 % on SEAT, −11 / +8 / 0 % on
+/// travel). Fixed, not fitted: the friction smoothing 0.01 m/s (a regularisation, traded
+/// against the friction level), the stroke 0.12 m and the end-stop stiffness and damping
+/// (the passive runs barely reach the end-stops, so the data do not see them).
 impl Default for PassiveParams {
     fn default() -> Self {
         Self {
-            damper_compression_n_s_m: 400.0,
-            damper_rebound_n_s_m: 600.0,
-            friction_n: 20.0,
+            damper_compression_n_s_m: 464.9,
+            damper_rebound_n_s_m: 857.5,
+            friction_n: 59.32,
             friction_smoothing_m_s: 0.01,
             stroke_m: 0.12,
             endstop_stiffness_n_m: 2.0e5,
@@ -187,43 +201,166 @@ impl PlantParams {
     pub fn validate(&self) -> Result<(), ParamError> {
         let r = check_range;
         r("plant.mass_kg", self.mass_kg, 1.0, 500.0, "kg")?;
-        r("plant.suspension_mass_kg", self.suspension_mass_kg, 0.0, 100.0, "kg")?;
+        r(
+            "plant.suspension_mass_kg",
+            self.suspension_mass_kg,
+            0.0,
+            100.0,
+            "kg",
+        )?;
         r("plant.gravity_m_s2", self.gravity_m_s2, 0.0, 30.0, "m/s²")?;
         r("plant.set_height_m", self.set_height_m, 0.0, 1.0, "m")?;
         let s = &self.spring;
         r("plant.spring.wall_area_m2", s.wall_area_m2, 0.0, 10.0, "m²")?;
-        r("plant.spring.effective_area_m2", s.effective_area_m2, 1e-5, 1.0, "m²")?;
-        r("plant.spring.reduction_ratio", s.reduction_ratio, 0.1, 100.0, "")?;
-        r("plant.spring.initial_height_m", s.initial_height_m, 1e-4, 1.0, "m")?;
-        r("plant.spring.heat_transfer_w_m2_k", s.heat_transfer_w_m2_k, 0.0, 1e4, "W/(m²·K)")?;
+        r(
+            "plant.spring.effective_area_m2",
+            s.effective_area_m2,
+            1e-5,
+            1.0,
+            "m²",
+        )?;
+        r(
+            "plant.spring.reduction_ratio",
+            s.reduction_ratio,
+            0.1,
+            100.0,
+            "",
+        )?;
+        r(
+            "plant.spring.initial_height_m",
+            s.initial_height_m,
+            1e-4,
+            1.0,
+            "m",
+        )?;
+        r(
+            "plant.spring.heat_transfer_w_m2_k",
+            s.heat_transfer_w_m2_k,
+            0.0,
+            1e4,
+            "W/(m²·K)",
+        )?;
         r("plant.spring.wall_temp_k", s.wall_temp_k, 150.0, 500.0, "K")?;
         r("plant.spring.kappa", s.kappa, 1.0, 1.67, "")?;
-        r("plant.spring.gas_constant_j_kg_k", s.gas_constant_j_kg_k, 1.0, 1e4, "J/(kg·K)")?;
+        r(
+            "plant.spring.gas_constant_j_kg_k",
+            s.gas_constant_j_kg_k,
+            1.0,
+            1e4,
+            "J/(kg·K)",
+        )?;
         let v = &self.valve;
-        r("plant.valve.static_gain_m3_s_pa_v", v.static_gain_m3_s_pa_v, 0.0, 1e-5, "m³/(s·Pa·V)")?;
-        r("plant.valve.time_constant_s", v.time_constant_s, 1e-4, 1.0, "s")?;
-        r("plant.valve.critical_ratio", v.critical_ratio, 0.0, 0.99, "")?;
-        r("plant.valve.laminar_ratio", v.laminar_ratio, v.critical_ratio.max(0.5) + 1e-6, 0.999999, "(above the critical ratio)")?;
-        r("plant.valve.supply_pressure_pa", v.supply_pressure_pa, 1e5, 5e6, "Pa")?;
-        r("plant.valve.supply_temp_k", v.supply_temp_k, 150.0, 500.0, "K")?;
-        r("plant.valve.atmos_pressure_pa", v.atmos_pressure_pa, 1e4, 2e5, "Pa")?;
-        r("plant.valve.norm_density_kg_m3", v.norm_density_kg_m3, 0.1, 10.0, "kg/m³")?;
+        r(
+            "plant.valve.static_gain_m3_s_pa_v",
+            v.static_gain_m3_s_pa_v,
+            0.0,
+            1e-5,
+            "m³/(s·Pa·V)",
+        )?;
+        r(
+            "plant.valve.time_constant_s",
+            v.time_constant_s,
+            1e-4,
+            1.0,
+            "s",
+        )?;
+        r(
+            "plant.valve.critical_ratio",
+            v.critical_ratio,
+            0.0,
+            0.99,
+            "",
+        )?;
+        r(
+            "plant.valve.laminar_ratio",
+            v.laminar_ratio,
+            v.critical_ratio.max(0.5) + 1e-6,
+            0.999999,
+            "(above the critical ratio)",
+        )?;
+        r(
+            "plant.valve.supply_pressure_pa",
+            v.supply_pressure_pa,
+            1e5,
+            5e6,
+            "Pa",
+        )?;
+        r(
+            "plant.valve.supply_temp_k",
+            v.supply_temp_k,
+            150.0,
+            500.0,
+            "K",
+        )?;
+        r(
+            "plant.valve.atmos_pressure_pa",
+            v.atmos_pressure_pa,
+            1e4,
+            2e5,
+            "Pa",
+        )?;
+        r(
+            "plant.valve.norm_density_kg_m3",
+            v.norm_density_kg_m3,
+            0.1,
+            10.0,
+            "kg/m³",
+        )?;
         r("plant.valve.norm_temp_k", v.norm_temp_k, 150.0, 500.0, "K")?;
         if v.supply_pressure_pa <= v.atmos_pressure_pa {
             return Err(ParamError {
                 field: "plant.valve.supply_pressure_pa".into(),
                 value: format!("{}", v.supply_pressure_pa),
-                allowed: format!("must exceed plant.valve.atmos_pressure_pa = {}", v.atmos_pressure_pa),
+                allowed: format!(
+                    "must exceed plant.valve.atmos_pressure_pa = {}",
+                    v.atmos_pressure_pa
+                ),
             });
         }
         let p = &self.passive;
-        r("plant.passive.damper_compression_n_s_m", p.damper_compression_n_s_m, 0.0, 1e5, "N·s/m")?;
-        r("plant.passive.damper_rebound_n_s_m", p.damper_rebound_n_s_m, 0.0, 1e5, "N·s/m")?;
+        r(
+            "plant.passive.damper_compression_n_s_m",
+            p.damper_compression_n_s_m,
+            0.0,
+            1e5,
+            "N·s/m",
+        )?;
+        r(
+            "plant.passive.damper_rebound_n_s_m",
+            p.damper_rebound_n_s_m,
+            0.0,
+            1e5,
+            "N·s/m",
+        )?;
         r("plant.passive.friction_n", p.friction_n, 0.0, 1e4, "N")?;
-        r("plant.passive.friction_smoothing_m_s", p.friction_smoothing_m_s, 1e-4, 1.0, "m/s")?;
-        r("plant.passive.stroke_m", p.stroke_m, 0.01, 2.0 * self.set_height_m, "m (at most twice plant.set_height_m)")?;
-        r("plant.passive.endstop_stiffness_n_m", p.endstop_stiffness_n_m, 0.0, 1e7, "N/m")?;
-        r("plant.passive.endstop_damping_n_s_m", p.endstop_damping_n_s_m, 0.0, 1e5, "N·s/m")?;
+        r(
+            "plant.passive.friction_smoothing_m_s",
+            p.friction_smoothing_m_s,
+            1e-4,
+            1.0,
+            "m/s",
+        )?;
+        r(
+            "plant.passive.stroke_m",
+            p.stroke_m,
+            0.01,
+            2.0 * self.set_height_m,
+            "m (at most twice plant.set_height_m)",
+        )?;
+        r(
+            "plant.passive.endstop_stiffness_n_m",
+            p.endstop_stiffness_n_m,
+            0.0,
+            1e7,
+            "N/m",
+        )?;
+        r(
+            "plant.passive.endstop_damping_n_s_m",
+            p.endstop_damping_n_s_m,
+            0.0,
+            1e5,
+            "N·s/m",
+        )?;
         // The spring must hold the seat at the set height below the supply pressure.
         let p_static = self.static_pressure_pa();
         if p_static >= v.supply_pressure_pa {
@@ -251,18 +388,33 @@ impl PlantParams {
                 / self.spring.effective_area_m2
     }
 
-    /// Reads `[plant]` from a TOML document (other top-level tables are left alone).
+    /// Reads `[plant]` from a TOML document. The other tables of a run's config
+    /// ([`CONFIG_TABLES`]) are read by their own owners; any other top-level key is
+    /// refused.
     pub fn from_toml_str(text: &str) -> Result<PlantParams, anyhow::Error> {
         #[derive(Deserialize)]
         struct Doc {
             #[serde(default)]
             plant: Option<toml::Value>,
+            #[serde(flatten)]
+            rest: std::collections::BTreeMap<String, toml::Value>,
         }
-        let doc: Doc = toml::from_str(text).map_err(|e| anyhow::anyhow!("config: {}", one_line(&e.to_string())))?;
+        let doc: Doc = toml::from_str(text)
+            .map_err(|e| anyhow::anyhow!("config: {}", one_line(&e.to_string())))?;
+        if let Some(k) = doc
+            .rest
+            .keys()
+            .find(|k| !CONFIG_TABLES.contains(&k.as_str()))
+        {
+            anyhow::bail!(
+                "config: unknown top-level key `{k}`: allowed tables are {}",
+                CONFIG_TABLES.map(|t| format!("[{t}]")).join(", ")
+            );
+        }
         let params: PlantParams = match doc.plant {
-            Some(v) => v
-                .try_into()
-                .map_err(|e: toml::de::Error| anyhow::anyhow!("config [plant]: {}", one_line(&e.to_string())))?,
+            Some(v) => v.try_into().map_err(|e: toml::de::Error| {
+                anyhow::anyhow!("config [plant]: {}", one_line(&e.to_string()))
+            })?,
             None => PlantParams::default(),
         };
         params.validate()?;

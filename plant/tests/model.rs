@@ -154,6 +154,12 @@ fn config_errors_name_the_field() {
     assert!(e.to_string().contains("plant.valve.time_constant_s"), "{e}");
     let e = PlantParams::from_toml_str("[plant]\nmass_kgg = 3.0\n").unwrap_err();
     assert!(e.to_string().contains("mass_kgg"), "{e}");
+    let e = PlantParams::from_toml_str("[plantt]\nmass_kg = 3.0\n").unwrap_err();
+    assert!(e.to_string().contains("plantt"), "{e}");
+    assert!(
+        PlantParams::from_toml_str("[controller]\nk1_v_s2_m = 0.3\n[daq.sim]\nadc_bits = 12\n")
+            .is_ok()
+    );
     let p = PlantParams::from_toml_str("[plant]\nmass_kg = 150.0\n").unwrap();
     assert_eq!(p.mass_kg, 150.0);
 }

@@ -2,5 +2,8 @@
 //! reproduction, calibration and benchmarks.
 
 pub mod bench;
+pub mod budget;
+pub mod calibrate;
+pub mod paper;
 pub mod run;
 pub mod sim;

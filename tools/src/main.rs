@@ -15,8 +15,12 @@ enum Cmd {
     Simulate(seat_tools::run::SimulateArgs),
     /// Latency benchmark: wake strategies and transports side by side at 1 kHz.
     Bench(seat_tools::bench::BenchArgs),
+    /// Delay study: SEAT and travel against extra loop delay and valve time constant.
+    Budget(seat_tools::budget::BudgetArgs),
     /// Identify the passive forces on the passive column of Table 3.
     Calibrate(seat_tools::calibrate::CalibrateArgs),
+    /// Reproduce the paper's Tables 3-4 and Figs 3, 6-10.
+    Paper(seat_tools::paper::PaperArgs),
 }
 
 fn main() {
@@ -24,7 +28,9 @@ fn main() {
     let result = match cli.cmd {
         Cmd::Simulate(a) => seat_tools::run::simulate(&a),
         Cmd::Bench(a) => seat_tools::bench::run(&a),
+        Cmd::Budget(a) => seat_tools::budget::run(&a),
         Cmd::Calibrate(a) => seat_tools::calibrate::run(&a),
+        Cmd::Paper(a) => seat_tools::paper::run(&a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

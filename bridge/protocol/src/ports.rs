@@ -248,3 +248,37 @@ impl Role {
         }
     }
 }
+
+/// Blocks until `listener` has a notification or the CLOCK_MONOTONIC time `deadline_ns`
+/// passes, then consumes its notifications. Returns true when woken by one.
+///
+/// `Listener::timed_wait` times out through SO_RCVTIMEO, which the kernel keeps in
+/// jiffies: measured here, a 0.9 ms timeout often returned a whole tick late. ppoll on
+/// the listener's file descriptor uses a high-resolution timer instead.
+pub fn wait_event_until(
+    listener: &iceoryx2::port::listener::Listener<ipc::Service>,
+    deadline_ns: u64,
+) -> bool {
+    let now = crate::clock::now_ns();
+    let woke = if deadline_ns > now {
+        let left = deadline_ns - now;
+        let ts = libc::timespec {
+            tv_sec: (left / 1_000_000_000) as libc::time_t,
+            tv_nsec: (left % 1_000_000_000) as libc::c_long,
+        };
+        // SAFETY: the descriptor belongs to the listener, which outlives this call.
+        let fd = unsafe { listener.file_descriptor().native_handle() };
+        let mut pfd = libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        // SAFETY: one valid pollfd, a valid timespec, no signal mask.
+        let rc = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
+        rc > 0
+    } else {
+        false
+    };
+    let _ = listener.try_wait(|_| {});
+    woke
+}

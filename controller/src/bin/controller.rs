@@ -4,7 +4,7 @@
 
 use clap::{Parser, ValueEnum};
 use seat_controller::{ControlLaw, LawParams, Measurement};
-use seat_protocol::ports::{Role, open_event, open_pubsub, publish};
+use seat_protocol::ports::{Role, open_event, open_pubsub, publish, wait_event_until};
 use seat_protocol::process::{Member, apply_rt, rt_request};
 use seat_protocol::signals::{install_stop_handler, stop_requested};
 use seat_protocol::*;
@@ -38,7 +38,7 @@ struct Args {
     #[arg(long)]
     passive: bool,
     /// Wake strategy in real-time mode.
-    #[arg(long, value_enum, default_value_t = Wake::Timed)]
+    #[arg(long, value_enum, default_value_t = Wake::Event)]
     wake: Wake,
     /// Spin tail before t_k for `timed`, µs.
     #[arg(long, default_value_t = 30)]
@@ -126,7 +126,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             (RunMode::Lockstep, _) | (RunMode::Realtime, Wake::Spin) => now_ns(),
             (RunMode::Realtime, Wake::Timed) => wait_until_ns(tick_time_ns(t0, next_k), spin_ns),
             (RunMode::Realtime, Wake::Event) => {
-                let _ = sensors_evt.timed_wait(|_| {}, Duration::from_millis(2));
+                wait_event_until(&sensors_evt, now_ns() + 2_000_000);
                 now_ns()
             }
         };
@@ -152,10 +152,18 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 (RunMode::Lockstep, _) => std::thread::yield_now(),
                 (RunMode::Realtime, Wake::Spin) => std::hint::spin_loop(),
                 (RunMode::Realtime, Wake::Timed) => {
-                    if now_ns() > give_up {
+                    // Spin from t_k − tail to t_k + tail at most, then block on the
+                    // plant's event: on 2 cores an unbounded spin starves a late plant
+                    // (measured: 10 % of ticks ~0.9 ms late when the spin ran to give-up).
+                    let now = now_ns();
+                    if now > give_up {
                         break;
                     }
-                    std::hint::spin_loop();
+                    if now > tick_time_ns(t0, next_k) + spin_ns {
+                        wait_event_until(&sensors_evt, give_up);
+                    } else {
+                        std::hint::spin_loop();
+                    }
                 }
                 (RunMode::Realtime, Wake::Event) => break,
             }

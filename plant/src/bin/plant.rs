@@ -15,7 +15,7 @@ use seat_plant::daq::{
 use seat_plant::model::ValveInput;
 use seat_plant::params::PlantParams;
 use seat_plant::seat::Seat;
-use seat_protocol::ports::{Role, drain, open_event, open_pubsub, publish};
+use seat_protocol::ports::{Role, drain, open_event, open_pubsub, publish, wait_event_until};
 use seat_protocol::process::{Member, apply_rt, rt_request};
 use seat_protocol::signals::{install_stop_handler, stop_requested};
 use seat_protocol::*;
@@ -281,9 +281,7 @@ fn run_rig(
                 if now < spin_until {
                     std::hint::spin_loop();
                 } else {
-                    let _ = p
-                        .cmd_evt
-                        .timed_wait(|_| {}, Duration::from_nanos(block_until - now));
+                    wait_event_until(p.cmd_evt, block_until);
                 }
             }
             // The command for [t_k, t_{k+1}]: u_{k−d}.
@@ -660,7 +658,7 @@ fn run(args: &Args) -> anyhow::Result<i32> {
                 if now >= block_until {
                     break;
                 }
-                let _ = cmd_evt.timed_wait(|_| {}, Duration::from_nanos(block_until - now));
+                wait_event_until(&cmd_evt, block_until);
             }
         }
     }
