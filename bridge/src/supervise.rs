@@ -186,6 +186,9 @@ fn spawn(role: Role, run: &str, a: &RunArgs, inputs: &RunInputs) -> anyhow::Resu
             c.arg("--delay-ticks")
                 .arg(format!("{}", inputs.args.delay_ticks));
             c.arg("--backend").arg(&a.plant_backend);
+            // With an event-woken controller the answer comes ~50 µs later: spinning for
+            // it only burns CPU; a spinning or timed controller answers within µs.
+            c.arg("--wait-spin-us").arg(if a.controller_wake == Wake::Event { "0" } else { "20" });
             c.arg("--watchdog-ticks")
                 .arg(format!("{}", a.watchdog_ticks));
             c.arg("--spin-us").arg(format!("{}", a.spin_us));
