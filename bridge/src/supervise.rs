@@ -84,6 +84,9 @@ pub struct RunArgs {
     /// Restart the controller if it dies (fault recovery).
     #[arg(long)]
     pub restart_controller: bool,
+    /// At most this many controller restarts per run.
+    #[arg(long, default_value_t = 10)]
+    pub max_controller_restarts: u32,
     /// No live progress line.
     #[arg(long)]
     pub quiet: bool,
@@ -694,7 +697,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
                 "tick {tick}: the {} process ended ({text})",
                 role.as_str()
             ));
-            if role == Role::Controller && a.restart_controller && controller_restarts < 10 {
+            if role == Role::Controller && a.restart_controller && controller_restarts < a.max_controller_restarts {
                 controller_restarts += 1;
                 let child = spawn(Role::Controller, &run, a, &inputs)?;
                 let pid = child.id();
