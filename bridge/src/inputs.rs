@@ -115,12 +115,7 @@ impl CommonArgs {
                 .map_err(|e| anyhow::anyhow!("--mass {m}: {}", e.allowed))?;
         }
         if self.control == Control::Passive {
-            law = LawParams {
-                k1_v_s2_m: 0.0,
-                k2_v_s_m: 0.0,
-                k3_v_m: 0.0,
-                ..law
-            };
+            law = law.without_gains();
         }
         let spec = SignalSpec::by_name(&self.excitation)
             .map_err(|e| anyhow::anyhow!("--excitation {}: {e}", self.excitation))?;

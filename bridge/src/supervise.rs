@@ -191,7 +191,12 @@ fn spawn(role: Role, run: &str, a: &RunArgs, inputs: &RunInputs) -> anyhow::Resu
             c.arg("--backend").arg(&a.plant_backend);
             // With an event-woken controller the answer comes ~50 µs later: spinning for
             // it only burns CPU; a spinning or timed controller answers within µs.
-            c.arg("--wait-spin-us").arg(if a.controller_wake == Wake::Event { "0" } else { "20" });
+            c.arg("--wait-spin-us")
+                .arg(if a.controller_wake == Wake::Event {
+                    "0"
+                } else {
+                    "20"
+                });
             c.arg("--watchdog-ticks")
                 .arg(format!("{}", a.watchdog_ticks));
             c.arg("--spin-us").arg(format!("{}", a.spin_us));
@@ -697,7 +702,10 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
                 "tick {tick}: the {} process ended ({text})",
                 role.as_str()
             ));
-            if role == Role::Controller && a.restart_controller && controller_restarts < a.max_controller_restarts {
+            if role == Role::Controller
+                && a.restart_controller
+                && controller_restarts < a.max_controller_restarts
+            {
                 controller_restarts += 1;
                 let child = spawn(Role::Controller, &run, a, &inputs)?;
                 let pid = child.id();

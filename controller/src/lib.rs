@@ -61,11 +61,16 @@ impl Default for LawParams {
 impl LawParams {
     /// The passive seat: all gains zero (valves stay closed).
     pub fn passive() -> LawParams {
+        LawParams::default().without_gains()
+    }
+
+    /// These parameters with every gain zero (the passive seat).
+    pub fn without_gains(self) -> LawParams {
         LawParams {
             k1_v_s2_m: 0.0,
             k2_v_s_m: 0.0,
             k3_v_m: 0.0,
-            ..LawParams::default()
+            ..self
         }
     }
 

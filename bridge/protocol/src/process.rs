@@ -172,6 +172,15 @@ impl Member {
         }
     }
 
+    /// Keeps the process (and its ports) alive until the bridge says stop, a signal
+    /// arrives or `max` passes: the bridge may still be draining what we published.
+    pub fn linger(&mut self, max: Duration) {
+        let start = std::time::Instant::now();
+        while !self.should_stop() && start.elapsed() < max {
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
     /// True when the bridge said stop or a signal arrived.
     pub fn should_stop(&mut self) -> bool {
         stop_requested() || self.poll() == RunPhase::Stop
@@ -209,6 +218,43 @@ impl Member {
             }
             std::thread::sleep(Duration::from_millis(1));
         }
+    }
+}
+
+/// Flags every process binary of a run shares.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ProcessArgs {
+    /// SCHED_FIFO 80 + mlockall (timer slack 1 ns is always asked for).
+    #[arg(long)]
+    pub rt: bool,
+    /// Pin to this CPU.
+    #[arg(long)]
+    pub cpu: Option<usize>,
+    /// How long to wait for the bridge, s.
+    #[arg(long, default_value_t = 30.0)]
+    pub connect_timeout_s: f64,
+}
+
+impl ProcessArgs {
+    /// The connect timeout, checked: (0, 3600] s.
+    pub fn timeout(&self) -> Result<Duration, PortError> {
+        let t = self.connect_timeout_s;
+        if t.is_finite() && t > 0.0 && t <= 3600.0 {
+            Ok(Duration::from_secs_f64(t))
+        } else {
+            Err(PortError(format!(
+                "--connect-timeout-s {t}: must be in (0, 3600] s"
+            )))
+        }
+    }
+
+    /// Applies the real-time settings asked for; prints each refusal under `name`.
+    pub fn apply_rt(&self, name: &str) -> u32 {
+        let (bits, refused) = apply_rt(&rt_request(self.rt, self.cpu));
+        for r in &refused {
+            eprintln!("{name}: refused: {r}");
+        }
+        bits
     }
 }
 

@@ -5,7 +5,7 @@
 use clap::{Parser, ValueEnum};
 use seat_controller::{ControlLaw, LawParams, Measurement};
 use seat_protocol::ports::{Role, open_event, open_pubsub, publish, wait_event_until};
-use seat_protocol::process::{Member, apply_rt, rt_request};
+use seat_protocol::process::{Member, ProcessArgs};
 use seat_protocol::signals::{install_stop_handler, stop_requested};
 use seat_protocol::*;
 use std::time::Duration;
@@ -43,15 +43,8 @@ struct Args {
     /// Spin tail before t_k for `timed`, µs.
     #[arg(long, default_value_t = 30)]
     spin_us: u64,
-    /// SCHED_FIFO 80 + mlockall + timer slack 1 ns.
-    #[arg(long)]
-    rt: bool,
-    /// Pin to this CPU.
-    #[arg(long)]
-    cpu: Option<usize>,
-    /// How long to wait for the bridge, s.
-    #[arg(long, default_value_t = 30.0)]
-    connect_timeout_s: f64,
+    #[command(flatten)]
+    process: ProcessArgs,
 }
 
 fn main() {
@@ -75,19 +68,11 @@ fn run(args: &Args) -> anyhow::Result<()> {
         None => LawParams::default(),
     };
     if args.passive {
-        params = LawParams {
-            k1_v_s2_m: 0.0,
-            k2_v_s_m: 0.0,
-            k3_v_m: 0.0,
-            ..params
-        };
+        params = params.without_gains();
     }
     let law = ControlLaw::new(params);
-    let timeout = Duration::from_secs_f64(args.connect_timeout_s.clamp(0.1, 3600.0));
-    let (rt_bits, refused) = apply_rt(&rt_request(args.rt, args.cpu));
-    for r in &refused {
-        eprintln!("controller: refused: {r}");
-    }
+    let timeout = args.process.timeout()?;
+    let rt_bits = args.process.apply_rt("controller");
     let mut member = Member::join(&args.run, Role::Controller, timeout)?;
     let stop = || stop_requested();
     let node = &member.node;
@@ -208,9 +193,6 @@ fn run(args: &Args) -> anyhow::Result<()> {
             break;
         }
     }
-    let start = std::time::Instant::now();
-    while !member.should_stop() && start.elapsed() < Duration::from_secs(10) {
-        std::thread::sleep(Duration::from_millis(2));
-    }
+    member.linger(Duration::from_secs(10));
     Ok(())
 }

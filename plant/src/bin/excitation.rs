@@ -116,8 +116,6 @@ fn run(args: &Args) -> anyhow::Result<()> {
             )),
         }
     }
-    while !member.should_stop() {
-        std::thread::sleep(Duration::from_millis(2));
-    }
+    member.linger(Duration::from_secs(3600));
     Ok(())
 }

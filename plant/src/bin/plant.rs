@@ -16,7 +16,7 @@ use seat_plant::model::ValveInput;
 use seat_plant::params::PlantParams;
 use seat_plant::seat::Seat;
 use seat_protocol::ports::{Role, drain, open_event, open_pubsub, publish, wait_event_until};
-use seat_protocol::process::{Member, apply_rt, rt_request};
+use seat_protocol::process::{Member, ProcessArgs};
 use seat_protocol::signals::{install_stop_handler, stop_requested};
 use seat_protocol::*;
 use std::time::Duration;
@@ -55,15 +55,8 @@ struct Args {
     /// After publishing, spin this long for the command before blocking on its event, µs.
     #[arg(long, default_value_t = 20)]
     wait_spin_us: u64,
-    /// SCHED_FIFO 80 + mlockall + timer slack 1 ns.
-    #[arg(long)]
-    rt: bool,
-    /// Pin to this CPU.
-    #[arg(long)]
-    cpu: Option<usize>,
-    /// How long to wait for the bridge, s.
-    #[arg(long, default_value_t = 30.0)]
-    connect_timeout_s: f64,
+    #[command(flatten)]
+    process: ProcessArgs,
 }
 
 fn main() {
@@ -358,10 +351,7 @@ fn run_rig(
         eprintln!("plant: safe state on exit failed: {e}");
     }
     let code = result?;
-    let start = std::time::Instant::now();
-    while !member.should_stop() && start.elapsed() < Duration::from_secs(10) {
-        std::thread::sleep(Duration::from_millis(2));
-    }
+    member.linger(Duration::from_secs(10));
     Ok(code)
 }
 
@@ -429,11 +419,8 @@ fn run(args: &Args) -> anyhow::Result<i32> {
         "replay" => BackendKind::Replay,
         _ => BackendKind::Daq,
     };
-    let timeout = Duration::from_secs_f64(args.connect_timeout_s.clamp(0.1, 3600.0));
-    let (rt_bits, refused) = apply_rt(&rt_request(args.rt, args.cpu));
-    for r in &refused {
-        eprintln!("plant: refused: {r}");
-    }
+    let timeout = args.process.timeout()?;
+    let rt_bits = args.process.apply_rt("plant");
     let mut member = Member::join(&args.run, Role::Plant, timeout)?;
     let stop = || stop_requested();
     let node = &member.node;
@@ -662,10 +649,6 @@ fn run(args: &Args) -> anyhow::Result<i32> {
             }
         }
     }
-    // Keep the node alive until the bridge says stop (it may still be draining).
-    let start = std::time::Instant::now();
-    while !member.should_stop() && start.elapsed() < Duration::from_secs(10) {
-        std::thread::sleep(Duration::from_millis(2));
-    }
+    member.linger(Duration::from_secs(10));
     Ok(exit_code)
 }
