@@ -208,7 +208,7 @@ pub fn write_spectrum_plots(dir: &Path, rows: &[Row], settle: usize) -> anyhow::
         sp.freq_hz
             .iter()
             .zip(&sp.value)
-            .filter(|(f, v)| **f >= lo && **f <= hi && **v > 0.0)
+            .filter(|(f, v)| **f >= lo && **f <= hi && **v > 0.0 && v.is_finite())
             .map(|(f, v)| (*f, *v))
             .collect()
     };
@@ -231,6 +231,18 @@ pub fn write_spectrum_plots(dir: &Path, rows: &[Row], settle: usize) -> anyhow::
         true,
     )?;
     let tr = seat_metrics::transmissibility_h1(floor, seat, FS_HZ, seg);
+    // Where the floor carries (almost) no power, H1 is noise over noise: leave those
+    // bins out (below 0.1 % of the floor PSD's maximum).
+    let floor_max = pf.value.iter().cloned().fold(0.0, f64::max);
+    let tr = seat_metrics::Spectrum {
+        freq_hz: tr.freq_hz.clone(),
+        value: tr
+            .value
+            .iter()
+            .zip(&pf.value)
+            .map(|(h, g)| if *g >= 1e-3 * floor_max { *h } else { f64::NAN })
+            .collect(),
+    };
     line_plot_svg(
         &dir.join("transmissibility.svg"),
         "Transmissibility |H1| seat / floor",
