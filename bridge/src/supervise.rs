@@ -318,6 +318,17 @@ fn check_shm_space() -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Removes the run's namespace when dropped (early returns included).
+struct NamespaceGuard(String);
+
+impl Drop for NamespaceGuard {
+    fn drop(&mut self) {
+        if !namespace_leftovers(&self.0).is_empty() {
+            let _ = clean_up_namespace(&self.0, Duration::from_secs(3));
+        }
+    }
+}
+
 /// Runs `bridge run`; returns the process exit code.
 pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     install_stop_handler();
@@ -365,6 +376,9 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     let n = inputs.n_ticks as u64;
 
     check_shm_space()?;
+    // Whatever way this function returns, the namespace goes after the ports and the node
+    // (locals drop in reverse order, and the guard is declared first).
+    let _namespace = NamespaceGuard(run.clone());
     // Services.
     let node = run_node(&run, "bridge").map_err(|e| anyhow::anyhow!("run '{run}': {e}"))?;
     let _floor_svc = create_pubsub::<FloorSample>(&node, &run, Stream::Floor)?;
@@ -787,17 +801,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         _cmd_evt,
     ));
     drop(node);
-    let cleanup_start = Instant::now();
-    let namespace_note = loop {
-        match remove_namespace(&run) {
-            Ok(_) => break None,
-            Err(e) if cleanup_start.elapsed() > Duration::from_secs(3) => {
-                break Some(e.to_string());
-            }
-            Err(_) => std::thread::sleep(Duration::from_millis(20)),
-        }
-    };
-    if let Some(n) = &namespace_note {
+    if let Err(n) = clean_up_namespace(&run, Duration::from_secs(3)) {
         eprintln!("bridge: namespace not removed: {n}");
     }
     let csv_rows = rec

@@ -67,7 +67,7 @@ impl Scratch {
 impl Drop for Scratch {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.dir);
-        let _ = seat_protocol::remove_namespace(&self.run);
+        let _ = seat_protocol::clean_up_namespace(&self.run, std::time::Duration::from_secs(2));
     }
 }
 

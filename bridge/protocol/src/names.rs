@@ -140,6 +140,25 @@ pub fn remove_namespace(run: &str) -> std::io::Result<Vec<std::path::PathBuf>> {
     Ok(leftovers)
 }
 
+/// Removes a run's namespace once its processes are gone, waiting up to `wait` for live
+/// nodes to leave. Nodes of processes that died (SIGKILL) are cleaned first: creating a
+/// node in the namespace makes iceoryx2 remove the stale resources of dead ones.
+pub fn clean_up_namespace(run: &str, wait: std::time::Duration) -> Result<(), String> {
+    let start = std::time::Instant::now();
+    loop {
+        match remove_namespace(run) {
+            Ok(_) => return Ok(()),
+            Err(e) if start.elapsed() >= wait => return Err(e.to_string()),
+            Err(_) => {
+                if let Ok(sweeper) = run_node(run, "sweeper") {
+                    let _ = sweeper.try_cleanup_dead_nodes();
+                }
+                std::thread::sleep(std::time::Duration::from_millis(20));
+            }
+        }
+    }
+}
+
 /// Creates the node of one process of a run, in the run's namespace.
 pub fn run_node(run: &str, role: &str) -> Result<Node<ipc::Service>, Box<dyn std::error::Error>> {
     let config = run_config(run)?;
