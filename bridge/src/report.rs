@@ -124,11 +124,6 @@ impl Report {
         }
         let _ = writeln!(
             s,
-            "## Inputs\n\n```json\n{}\n```\n",
-            serde_json::to_string_pretty(&self.inputs).unwrap_or_default()
-        );
-        let _ = writeln!(
-            s,
             "## Vibration (after {:.1} s settling, {:.1} s analysed)\n",
             m.settle_s, m.analysed_s
         );
@@ -166,6 +161,11 @@ impl Report {
         for sec in &self.md_sections {
             let _ = writeln!(s, "{sec}\n");
         }
+        let _ = writeln!(
+            s,
+            "## Inputs\n\n```json\n{}\n```",
+            serde_json::to_string_pretty(&self.inputs).unwrap_or_default()
+        );
         s
     }
 }

@@ -1021,7 +1021,7 @@ fn build_report(
         table_rows.iter().map(|(n, s)| (*n, s)).collect();
     let table = format_table(&table_refs);
     let md = format!(
-        "## Timing ({} mode, controller wake `{}`)\n\nTicks expected {n_expected}, recorded {}, gaps {gaps}; deadline misses {misses}; budget violations {violations}; floor underruns {underruns}; safe-state ticks {safe_ticks}. Wall time {wall_s:.2} s ({:.1}× real time).\n\n```\n{table}```\n\n![latency percentiles](latency.svg)\n\n## Faults\n\n{}\n",
+        "## Timing ({} mode, controller wake `{}`)\n\nTicks expected {n_expected}, recorded {}, gaps {gaps}; deadline misses {misses}; budget violations {violations}; floor underruns {underruns}; safe-state ticks {safe_ticks}. Wall time {wall_s:.2} s ({:.1}× real time).\n\n```\n{table}```\n\n![latency percentiles](latency.svg)\n\nRun header: backend {}, plant {}, controller {}, kernel {}.\n\n## Faults\n\n{}\n",
         match a.mode {
             Mode::Realtime => "real-time",
             Mode::Lockstep => "lockstep",
@@ -1033,6 +1033,10 @@ fn build_report(
         },
         rows.len(),
         sim_s / wall_s.max(1e-9),
+        extra["header"]["backend"].as_str().unwrap_or("?"),
+        extra["header"]["plant_sched"].as_str().unwrap_or("?"),
+        extra["header"]["controller_sched"].as_str().unwrap_or("?"),
+        extra["header"]["kernel"].as_str().unwrap_or("?"),
         if extra["faults"].as_array().is_some_and(|f| f.is_empty()) {
             "none".to_string()
         } else {
