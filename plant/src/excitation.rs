@@ -698,15 +698,7 @@ fn shaped_next(s: &mut Source) -> f64 {
     }
 }
 
-/// Quote and escape a CSV field for a one-line message, cut to 40 characters.
-fn show(raw: &[u8]) -> String {
-    let s = String::from_utf8_lossy(raw);
-    let mut e: String = s.chars().flat_map(char::escape_default).take(40).collect();
-    if s.chars().flat_map(char::escape_default).nth(40).is_some() {
-        e.push('…');
-    }
-    format!("'{e}'")
-}
+use crate::csvcell::show;
 
 /// Read and check an excitation CSV file (see [`read_floor_csv`]).
 pub fn load_floor_csv(path: &Path, fs_hz: f64) -> Result<Vec<f64>, ExcitationError> {
@@ -770,18 +762,7 @@ pub fn read_floor_csv<R: Read>(
             "empty file; a header line '{CSV_TIME_COLUMN},{CSV_ACC_COLUMN}' and at least 2 data rows are required"
         )));
     }
-    let names: Vec<String> = header
-        .iter()
-        .enumerate()
-        .map(|(i, h)| {
-            let h = if i == 0 {
-                h.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(h)
-            } else {
-                h
-            };
-            String::from_utf8_lossy(h).trim().to_string()
-        })
-        .collect();
+    let names: Vec<String> = crate::csvcell::header_names(&header);
     let find = |col: &str| -> Result<usize, ExcitationError> {
         names.iter().position(|n| n == col).ok_or_else(|| ExcitationError::CsvValue {
             path: path.clone(),
@@ -822,22 +803,7 @@ pub fn read_floor_csv<R: Read>(
             allowed,
         };
         let get = |idx: usize, column: &str| -> Result<f64, ExcitationError> {
-            let raw = rec.get(idx).ok_or_else(|| {
-                value_err(
-                    column,
-                    b"",
-                    format!(
-                        "missing: the row has {} fields, this column is field {}",
-                        rec.len(),
-                        idx + 1
-                    ),
-                )
-            })?;
-            std::str::from_utf8(raw)
-                .ok()
-                .and_then(|s| s.parse::<f64>().ok())
-                .filter(|v| v.is_finite())
-                .ok_or_else(|| value_err(column, raw, "a finite decimal number is required".into()))
+            crate::csvcell::cell_f64(&rec, idx).map_err(|p| value_err(column, &p.raw, p.allowed))
         };
         let t = get(it, CSV_TIME_COLUMN)?;
         let a = get(ia, CSV_ACC_COLUMN)?;

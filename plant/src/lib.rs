@@ -12,6 +12,7 @@
 //! assert!((seat.sensors().rel_disp_m - 0.135).abs() < 1e-9);
 //! ```
 
+pub mod csvcell;
 pub mod daq;
 pub mod excitation;
 pub mod model;

@@ -93,15 +93,7 @@ impl<R: Read> Read for Limited<R> {
     }
 }
 
-/// Quote and escape a field for a one-line message, cut to 40 characters.
-fn show(raw: &[u8]) -> String {
-    let s = String::from_utf8_lossy(raw);
-    let mut e: String = s.chars().flat_map(char::escape_default).take(40).collect();
-    if s.chars().flat_map(char::escape_default).nth(40).is_some() {
-        e.push('…');
-    }
-    format!("'{e}'")
-}
+use crate::csvcell::show;
 
 /// Parses and checks replay CSV data (see the module docs) against `cal`'s channel map;
 /// `source_name` names it in errors.
@@ -152,18 +144,7 @@ pub fn read_replay_csv<R: Read>(
             return Err(file_err(csv_err(e, hit)));
         }
     };
-    let names: Vec<String> = header
-        .iter()
-        .enumerate()
-        .map(|(i, h)| {
-            let h = if i == 0 {
-                h.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(h)
-            } else {
-                h
-            };
-            String::from_utf8_lossy(h).trim().to_string()
-        })
-        .collect();
+    let names: Vec<String> = crate::csvcell::header_names(&header);
     if names.iter().all(|n| n.is_empty()) {
         return Err(file_err(format!(
             "empty file; a header line with '{REPLAY_TIME_COLUMN}' and one column per input channel, then at least 1 data row, are required"
@@ -249,22 +230,7 @@ pub fn read_replay_csv<R: Read>(
             allowed,
         };
         let get = |idx: usize, column: &str| -> Result<f64, ReplayError> {
-            let raw = rec.get(idx).ok_or_else(|| {
-                value_err(
-                    column,
-                    b"",
-                    format!(
-                        "missing: the row has {} fields, this column is field {}",
-                        rec.len(),
-                        idx + 1
-                    ),
-                )
-            })?;
-            std::str::from_utf8(raw)
-                .ok()
-                .and_then(|s| s.parse::<f64>().ok())
-                .filter(|v| v.is_finite())
-                .ok_or_else(|| value_err(column, raw, "a finite decimal number is required".into()))
+            crate::csvcell::cell_f64(&rec, idx).map_err(|p| value_err(column, &p.raw, p.allowed))
         };
         let t = get(it, REPLAY_TIME_COLUMN)?;
         if let Some(tp) = t_prev {
