@@ -167,6 +167,30 @@ impl FloorRing {
     }
 }
 
+/// Waits for u_k after publishing y_k — spinning until `spin_until`, then blocking on the
+/// command event until `block_until` — so its arrival is timed where it happens.
+fn await_command(
+    sub: &Subscriber<ipc::Service, CommandSample, ()>,
+    evt: &Listener<ipc::Service>,
+    cmds: &mut CommandRing,
+    k: u64,
+    spin_until: u64,
+    block_until: u64,
+) -> anyhow::Result<()> {
+    loop {
+        let now = now_ns();
+        drain(sub, |c| cmds.put(c, now))?;
+        if cmds.get(k).is_some() || now >= block_until {
+            return Ok(());
+        }
+        if now < spin_until {
+            std::hint::spin_loop();
+        } else {
+            wait_event_until(evt, block_until);
+        }
+    }
+}
+
 /// A DAQ-backed plant as the loop drives it (object-safe over the backends).
 trait RigIo {
     fn read(&mut self, k: u64) -> Result<DaqSensors, DaqError>;
@@ -262,21 +286,14 @@ fn run_rig(
                 },
             )?;
             let _ = p.sensors_evt.notify();
-            // Wait for u_k (spin briefly, then block on its event).
-            let spin_until = publish_ns + args.wait_spin_us * 1000;
-            let block_until = tick_time_ns(t0, k + 1).saturating_sub(spin_ns + 20_000);
-            loop {
-                let now = now_ns();
-                drain(p.cmd_sub, |c| cmds.put(c, now))?;
-                if cmds.get(k).is_some() || now >= block_until {
-                    break;
-                }
-                if now < spin_until {
-                    std::hint::spin_loop();
-                } else {
-                    wait_event_until(p.cmd_evt, block_until);
-                }
-            }
+            await_command(
+                p.cmd_sub,
+                p.cmd_evt,
+                &mut cmds,
+                k,
+                publish_ns + args.wait_spin_us * 1000,
+                tick_time_ns(t0, k + 1).saturating_sub(spin_ns + 20_000),
+            )?;
             // The command for [t_k, t_{k+1}]: u_{k−d}.
             let want = k as i64 - d as i64;
             if want >= 0 {
@@ -630,23 +647,14 @@ fn run(args: &Args) -> anyhow::Result<i32> {
         // 5. Real time: wait for u_k (spin briefly, then block on its event) so its
         //    arrival is timed where it happens.
         if mode == RunMode::Realtime && k < n {
-            let spin_until = publish_ns + args.wait_spin_us * 1000;
-            let block_until = tick_time_ns(t0, k + 1).saturating_sub(spin_ns + 20_000);
-            loop {
-                take_commands(&mut cmds)?;
-                if cmds.get(k).is_some() {
-                    break;
-                }
-                let now = now_ns();
-                if now < spin_until {
-                    std::hint::spin_loop();
-                    continue;
-                }
-                if now >= block_until {
-                    break;
-                }
-                wait_event_until(&cmd_evt, block_until);
-            }
+            await_command(
+                &cmd_sub,
+                &cmd_evt,
+                &mut cmds,
+                k,
+                publish_ns + args.wait_spin_us * 1000,
+                tick_time_ns(t0, k + 1).saturating_sub(spin_ns + 20_000),
+            )?;
         }
     }
     member.linger(Duration::from_secs(10));
