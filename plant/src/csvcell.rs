@@ -1,0 +1,57 @@
+//! Cell-level helpers shared by the CSV readers (excitation files, replay recordings):
+//! header names, one checked number per cell, and a field quoted for a one-line error.
+
+/// Quote and escape a CSV field for a one-line message, cut to 40 characters.
+pub fn show(raw: &[u8]) -> String {
+    let s = String::from_utf8_lossy(raw);
+    let mut e: String = s.chars().flat_map(char::escape_default).take(40).collect();
+    if s.chars().flat_map(char::escape_default).nth(40).is_some() {
+        e.push('…');
+    }
+    format!("'{e}'")
+}
+
+/// The header's column names, trimmed, without a UTF-8 byte-order mark.
+pub fn header_names(header: &csv::ByteRecord) -> Vec<String> {
+    header
+        .iter()
+        .enumerate()
+        .map(|(i, h)| {
+            let h = if i == 0 {
+                h.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(h)
+            } else {
+                h
+            };
+            String::from_utf8_lossy(h).trim().to_string()
+        })
+        .collect()
+}
+
+/// Why a cell is not a usable number: the raw field and what is allowed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CellProblem {
+    /// The field as found.
+    pub raw: Vec<u8>,
+    /// What is allowed.
+    pub allowed: String,
+}
+
+/// Field `idx` of `rec` as a finite number.
+pub fn cell_f64(rec: &csv::ByteRecord, idx: usize) -> Result<f64, CellProblem> {
+    let raw = rec.get(idx).ok_or_else(|| CellProblem {
+        raw: Vec::new(),
+        allowed: format!(
+            "missing: the row has {} fields, this column is field {}",
+            rec.len(),
+            idx + 1
+        ),
+    })?;
+    std::str::from_utf8(raw)
+        .ok()
+        .and_then(|s| s.parse::<f64>().ok())
+        .filter(|v| v.is_finite())
+        .ok_or_else(|| CellProblem {
+            raw: raw.to_vec(),
+            allowed: "a finite decimal number is required".into(),
+        })
+}
