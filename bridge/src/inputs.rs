@@ -78,6 +78,10 @@ pub fn load_config(path: Option<&Path>) -> anyhow::Result<(PlantParams, LawParam
                 .with_context(|| format!("--config {}", p.display()))?;
             let law = LawParams::from_toml_str(&text)
                 .with_context(|| format!("--config {}", p.display()))?;
+            // [daq] is read by a DAQ-backed plant; check it here too, so a bad channel
+            // map fails before anything starts.
+            seat_plant::daq::DaqConfig::from_toml_str(&text)
+                .with_context(|| format!("--config {}", p.display()))?;
             Ok((plant, law))
         }
     }

@@ -249,3 +249,29 @@ fn comedi_backend_without_a_card_is_a_clear_error() {
         "{e}"
     );
 }
+
+/// A bad [daq] table fails in the bridge, before any process starts, in one line.
+#[test]
+fn bad_daq_config_fails_before_anything_starts() {
+    let s = Scratch::new("baddaq");
+    let cfg = s.path("bad.toml");
+    std::fs::write(&cfg, "[daq.shaker]\noffset_v = 12\n").unwrap();
+    let o = bridge_run(
+        &s,
+        "x",
+        &[
+            "--plant-backend",
+            "sim-daq",
+            "--config",
+            cfg.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert_eq!(e.trim().lines().count(), 1, "{e}");
+    assert!(e.contains("daq.shaker.offset_v") && e.contains("12"), "{e}");
+    assert!(
+        !s.path("x").join("processes.json").exists(),
+        "processes were started"
+    );
+}
