@@ -44,17 +44,8 @@ pub struct VibrationMetrics {
 
 /// Computes the metrics of a recording, dropping `settle_s` at the start.
 /// `norm_density_kg_m3` is ρ_norm, for the normal-litre conversion.
-pub fn vibration_metrics(rows: &[Row], settle_s: f64, norm_density_kg_m3: f64) -> VibrationMetrics {
+pub fn vibration_metrics(rows: &[Row], settle_s: f64, rho_n: f64) -> VibrationMetrics {
     let cols = Columns::from_rows(rows);
-    vibration_metrics_of(&cols, rows, settle_s, norm_density_kg_m3)
-}
-
-fn vibration_metrics_of(
-    cols: &Columns,
-    rows: &[Row],
-    settle_s: f64,
-    rho_n: f64,
-) -> VibrationMetrics {
     let n = rows.len();
     let settle = ((settle_s * FS_HZ) as usize).min(n.saturating_sub(1));
     if n < 2 {

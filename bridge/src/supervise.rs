@@ -283,6 +283,16 @@ fn recorder(path: PathBuf, rx: Receiver<Row>) -> std::thread::JoinHandle<std::io
     })
 }
 
+/// Keeps a completed tick for the report and hands it to the CSV recorder thread.
+fn record(rows: &mut Vec<Row>, tx: &Sender<Row>, t: Telemetry, c: Option<CommandSample>) {
+    let row = Row {
+        telemetry: t,
+        command: c.unwrap_or_default(),
+    };
+    rows.push(row);
+    let _ = tx.send(row);
+}
+
 /// A contiguous stretch of ticks in the safe state.
 #[derive(Debug, Clone, Copy, serde::Serialize)]
 struct Episode {
@@ -650,12 +660,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
             if c.is_none() && !(max_tele > next_row as i64 + 50 || plant_done) {
                 break;
             }
-            let row = Row {
-                telemetry: t,
-                command: c.unwrap_or_default(),
-            };
-            rows.push(row);
-            let _ = tx.send(row);
+            record(&mut rows, &tx, t, c);
             if t.flags & STATUS_NUMERIC_FAULT != 0 && !last_flags_fault {
                 last_flags_fault = true;
                 faults.push(format!(
@@ -775,12 +780,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         });
         while (next_row as i64) <= max_tele {
             if let Some(t) = tele[next_row as usize] {
-                let row = Row {
-                    telemetry: t,
-                    command: cmds[next_row as usize].unwrap_or_default(),
-                };
-                rows.push(row);
-                let _ = tx.send(row);
+                record(&mut rows, &tx, t, cmds[next_row as usize]);
             }
             next_row += 1;
         }

@@ -157,8 +157,10 @@ fn controller_killed_goes_safe_then_resumes() {
     // Control resumed: the last second is active again (fresh commands, valves moving).
     let rows = samples(&s.path("out"));
     let tail = &rows[rows.len() - 1000..];
+    let flags = |l: &String| -> u32 { l.rsplit(',').next().unwrap().parse().unwrap() };
     assert!(
-        tail.iter().all(|l| l.ends_with(",0") || !l.ends_with(",1")),
+        tail.iter()
+            .all(|l| flags(l) & seat_protocol::STATUS_SAFE_STATE == 0),
         "still safe at the end"
     );
     let moving = tail

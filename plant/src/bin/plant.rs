@@ -14,7 +14,7 @@ use seat_plant::daq::{
 };
 use seat_plant::model::ValveInput;
 use seat_plant::params::PlantParams;
-use seat_plant::seat::Seat;
+use seat_plant::seat::{Seat, Sensors};
 use seat_protocol::ports::{Role, drain, open_event, open_pubsub, publish, wait_event_until};
 use seat_protocol::process::{Member, ProcessArgs};
 use seat_protocol::signals::{install_stop_handler, stop_requested};
@@ -167,6 +167,29 @@ impl FloorRing {
     }
 }
 
+/// The sensors payload of tick `k` (y_k), for either kind of plant.
+fn sensor_sample(
+    k: u64,
+    scheduled_ns: u64,
+    publish_ns: u64,
+    y: &Sensors,
+    floor_acc_m_s2: f64,
+    flags: u32,
+) -> SensorSample {
+    SensorSample {
+        seq: k,
+        scheduled_ns,
+        publish_ns,
+        seat_acc_m_s2: y.seat_acc_m_s2,
+        rel_vel_m_s: y.rel_vel_m_s,
+        rel_disp_m: y.rel_disp_m,
+        p_as_pa: y.p_as_pa,
+        floor_acc_m_s2,
+        flags,
+        protocol_version: PROTOCOL_VERSION,
+    }
+}
+
 /// Waits for u_k after publishing y_k — spinning until `spin_until`, then blocking on the
 /// command event until `block_until` — so its arrival is timed where it happens.
 fn await_command(
@@ -272,18 +295,14 @@ fn run_rig(
             let publish_ns = now_ns();
             publish(
                 p.sensors_pub,
-                SensorSample {
-                    seq: k,
-                    scheduled_ns: scheduled,
+                sensor_sample(
+                    k,
+                    scheduled,
                     publish_ns,
-                    seat_acc_m_s2: y.seat_acc_m_s2,
-                    rel_vel_m_s: y.rel_vel_m_s,
-                    rel_disp_m: y.rel_disp_m,
-                    p_as_pa: y.p_as_pa.unwrap_or(f64::NAN),
-                    floor_acc_m_s2: y.platform_acc_m_s2,
+                    &y.sensors(),
+                    y.platform_acc_m_s2,
                     flags,
-                    protocol_version: PROTOCOL_VERSION,
-                },
+                ),
             )?;
             let _ = p.sensors_evt.notify();
             await_command(
@@ -618,18 +637,7 @@ fn run(args: &Args) -> anyhow::Result<i32> {
         let publish_ns = now_ns();
         publish(
             &sensors_pub,
-            SensorSample {
-                seq: k,
-                scheduled_ns: scheduled,
-                publish_ns,
-                seat_acc_m_s2: y.seat_acc_m_s2,
-                rel_vel_m_s: y.rel_vel_m_s,
-                rel_disp_m: y.rel_disp_m,
-                p_as_pa: y.p_as_pa,
-                floor_acc_m_s2: floor_now,
-                flags,
-                protocol_version: PROTOCOL_VERSION,
-            },
+            sensor_sample(k, scheduled, publish_ns, &y, floor_now, flags),
         )?;
         let _ = sensors_evt.notify();
         let mut t = seat.telemetry(floor_now, applied_v, applied_seq);
