@@ -18,3 +18,4 @@ pub mod excitation;
 pub mod model;
 pub mod params;
 pub mod seat;
+pub mod tick;

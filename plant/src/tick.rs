@@ -1,0 +1,300 @@
+//! The tick policy: at every step, which command drives the valves, and whether the step
+//! is a deadline miss, a budget violation or in the safe state. Pure (no clock, no I/O):
+//! the plant's loop ([`crate::rig`]) and the in-process run (`seat simulate`) call the same
+//! [`TickPolicy`], so there is one rule.
+//!
+//! # Index convention (the only place it is written)
+//!
+//! Tick k is the instant t_k = t_0 + k·T. For the simulated seat, tick k is the **step
+//! into t_k** (s_k = Φ(s_{k−1}, u, floor_{k−1..k})); for a DAQ-backed plant it is the
+//! **read at t_k**. A [`Step`] names the interval a command acts over: `Step(k)` is
+//! [t_{k−1}, t_k]. The command due for `Step(k)` is u_{k−1−d} (d = the extra transport
+//! delay), the controller's answer to y_{k−1−d}.
+//!
+//! - The simulated seat asks for [`Step::into_tick`]`(k)` before integrating into t_k.
+//! - A DAQ loop writes at t_k the outputs held over [t_k, t_{k+1}], i.e. the simulated
+//!   step k + 1, so after its read at k it asks for [`Step::after_daq_read`]`(k)`
+//!   (= `Step(k + 1)`). That shift is made there and nowhere else.
+//!
+//! # The rule (k is the step index, d the delay, W the watchdog, B the budget)
+//!
+//! - **Not due yet**: while k − 1 − d < 0 no command is due: valves closed, seq −1, no
+//!   miss, no budget violation, no safe state.
+//! - **Fresh**: u_{k−1−d} is in hand: it is applied.
+//! - **Miss** ([`STATUS_DEADLINE_MISS`]): u_{k−1−d} is not in hand; the newest command
+//!   in hand with seq ≤ k − 1 − d is held (a late older one counts); none → valves closed.
+//!   The applied command is never newer than u_{k−1−d}.
+//! - **Budget** ([`STATUS_BUDGET_VIOLATION`]): the applied command's age, k − seq (steps
+//!   from the tick of the measurement it answers to the end of the step it drives), is
+//!   greater than B. A fresh command has age 1 + d. No command held: no violation (the
+//!   step is a miss, and the watchdog covers it).
+//! - **Safe state** ([`STATUS_SAFE_STATE`]): more than W consecutive due steps without a
+//!   fresh command, counting from the first due step k = 1 + d: the (W + 1)-th miss in a
+//!   row is the first safe step; the first fresh command ends it. In the safe state the
+//!   valves are closed (u = 0) whatever is held; the reported seq stays the held one.
+
+use crate::model::ValveInput;
+use seat_protocol::{
+    CommandSample, FloorSample, STATUS_BUDGET_VIOLATION, STATUS_DEADLINE_MISS, STATUS_SAFE_STATE,
+    ports,
+};
+
+/// A command with the time the plant had it in hand.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Held {
+    /// The command.
+    pub cmd: CommandSample,
+    /// When it was taken from the port, ns (0 in-process).
+    pub arrival_ns: u64,
+    valid: bool,
+}
+
+/// Commands by seq, for a delay of up to `len − 64` ticks (`len` a power of two).
+#[derive(Debug, Clone)]
+pub struct CommandRing {
+    slots: Vec<Held>,
+    newest: Option<u64>,
+}
+
+impl CommandRing {
+    /// A ring for an extra transport delay of `delay_ticks`.
+    pub fn new(delay_ticks: u32) -> Self {
+        let len = (delay_ticks as usize + 64).next_power_of_two();
+        CommandRing {
+            slots: vec![Held::default(); len],
+            newest: None,
+        }
+    }
+
+    /// Stores `cmd`; a slot keeps the newer seq, and a seq already held keeps its first
+    /// arrival.
+    pub fn put(&mut self, cmd: CommandSample, arrival_ns: u64) {
+        let i = cmd.seq as usize % self.slots.len();
+        let slot = &mut self.slots[i];
+        if slot.valid && slot.cmd.seq >= cmd.seq {
+            return;
+        }
+        *slot = Held {
+            cmd,
+            arrival_ns,
+            valid: true,
+        };
+        if self.newest.is_none_or(|n| cmd.seq > n) {
+            self.newest = Some(cmd.seq);
+        }
+    }
+
+    /// The command with this seq, if in hand.
+    pub fn get(&self, seq: u64) -> Option<Held> {
+        let h = self.slots[seq as usize % self.slots.len()];
+        (h.valid && h.cmd.seq == seq).then_some(h)
+    }
+
+    /// The newest command in the ring with seq ≤ `seq`.
+    pub fn newest_up_to(&self, seq: u64) -> Option<Held> {
+        let newest = self.newest?;
+        let mut s = newest.min(seq);
+        let oldest = newest.saturating_sub(self.slots.len() as u64 - 1);
+        loop {
+            if let Some(h) = self.get(s) {
+                return Some(h);
+            }
+            if s == 0 || s <= oldest {
+                return None;
+            }
+            s -= 1;
+        }
+    }
+}
+
+/// Floor samples by seq (twice the floor port's buffer).
+#[derive(Debug, Clone)]
+pub struct FloorRing {
+    seqs: Vec<u64>,
+    vals: Vec<f64>,
+}
+
+impl Default for FloorRing {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl FloorRing {
+    /// An empty ring.
+    pub fn new() -> Self {
+        FloorRing {
+            seqs: vec![u64::MAX; ports::FLOOR_BUFFER * 2],
+            vals: vec![0.0; ports::FLOOR_BUFFER * 2],
+        }
+    }
+
+    /// Stores a floor sample.
+    pub fn put(&mut self, f: &FloorSample) {
+        let i = f.seq as usize % self.seqs.len();
+        self.seqs[i] = f.seq;
+        self.vals[i] = f.floor_acc_m_s2;
+    }
+
+    /// floor_seq, m/s², if in hand.
+    pub fn get(&self, seq: u64) -> Option<f64> {
+        let i = seq as usize % self.seqs.len();
+        (self.seqs[i] == seq).then_some(self.vals[i])
+    }
+}
+
+/// The interval a command acts over: `Step(k)` = [t_{k−1}, t_k] (see the module doc).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub struct Step(u64);
+
+impl Step {
+    /// The simulated step into t_k.
+    pub fn into_tick(k: u64) -> Step {
+        Step(k)
+    }
+
+    /// What a DAQ loop writes at t_k, after its read at k: held over [t_k, t_{k+1}],
+    /// the simulated step k + 1.
+    pub fn after_daq_read(k: u64) -> Step {
+        Step(k + 1)
+    }
+
+    /// k of [t_{k−1}, t_k].
+    pub fn index(self) -> u64 {
+        self.0
+    }
+}
+
+/// The three numbers of the rule.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TickRules {
+    /// Extra transport delay d, ticks.
+    pub delay_ticks: u32,
+    /// W: due steps without a fresh command before the safe state.
+    pub watchdog_ticks: u32,
+    /// B: the largest age (k − seq) that is not a budget violation.
+    pub budget_ticks: u32,
+}
+
+/// What drives one step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Choice {
+    /// The valve input applied (closed in the safe state).
+    pub input: ValveInput,
+    /// The overall command u behind it, V (0 in the safe state or with none held).
+    pub u_v: f64,
+    /// The seq of the command held (−1: none yet).
+    pub seq: i64,
+    /// [`STATUS_DEADLINE_MISS`], [`STATUS_BUDGET_VIOLATION`], [`STATUS_SAFE_STATE`].
+    pub flags: u32,
+}
+
+impl Choice {
+    const NONE: Choice = Choice {
+        input: ValveInput {
+            u_i_v: 0.0,
+            u_e_v: 0.0,
+        },
+        u_v: 0.0,
+        seq: -1,
+        flags: 0,
+    };
+}
+
+/// The policy's state: the commands in hand and the watchdog.
+#[derive(Debug, Clone)]
+pub struct TickPolicy {
+    rules: TickRules,
+    cmds: CommandRing,
+    last_fresh_step: u64,
+    held: Option<Held>,
+}
+
+impl TickPolicy {
+    /// Nothing in hand; the watchdog counts from the first due step.
+    pub fn new(rules: TickRules) -> Self {
+        TickPolicy {
+            rules,
+            cmds: CommandRing::new(rules.delay_ticks),
+            last_fresh_step: rules.delay_ticks as u64,
+            held: None,
+        }
+    }
+
+    /// The rules.
+    pub fn rules(&self) -> TickRules {
+        self.rules
+    }
+
+    /// A command taken from the port at `arrival_ns`.
+    pub fn put(&mut self, cmd: CommandSample, arrival_ns: u64) {
+        self.cmds.put(cmd, arrival_ns);
+    }
+
+    /// The commands in hand.
+    pub fn commands(&self) -> &CommandRing {
+        &self.cmds
+    }
+
+    /// The seq due for `step` (u_{k−1−d}); `None` before the first is due.
+    pub fn due_seq(&self, step: Step) -> Option<u64> {
+        step.0.checked_sub(1 + self.rules.delay_ticks as u64)
+    }
+
+    /// True when `step` can be chosen without a miss (nothing due, or the due one in hand).
+    pub fn due_in_hand(&self, step: Step) -> bool {
+        self.due_seq(step)
+            .is_none_or(|s| self.cmds.get(s).is_some())
+    }
+
+    /// Chooses the command for `step` (steps asked in increasing order) and updates the
+    /// watchdog.
+    pub fn choose(&mut self, step: Step) -> Choice {
+        let Some(due) = self.due_seq(step) else {
+            return Choice::NONE;
+        };
+        let k = step.0;
+        let mut flags = 0;
+        let chosen = match self.cmds.get(due) {
+            Some(h) => {
+                self.last_fresh_step = k;
+                Some(h)
+            }
+            None => {
+                flags |= STATUS_DEADLINE_MISS;
+                // The ring or, if it lost it, the one held before (seq ≤ an earlier due).
+                match (self.cmds.newest_up_to(due), self.held) {
+                    (Some(a), Some(b)) if b.cmd.seq > a.cmd.seq => Some(b),
+                    (a, b) => a.or(b),
+                }
+            }
+        };
+        self.held = chosen;
+        let mut c = match chosen {
+            Some(h) => {
+                if k - h.cmd.seq > self.rules.budget_ticks as u64 {
+                    flags |= STATUS_BUDGET_VIOLATION;
+                }
+                Choice {
+                    input: ValveInput {
+                        u_i_v: h.cmd.u_i_v,
+                        u_e_v: h.cmd.u_e_v,
+                    },
+                    u_v: h.cmd.u_v,
+                    seq: h.cmd.seq as i64,
+                    flags,
+                }
+            }
+            None => Choice {
+                flags,
+                ..Choice::NONE
+            },
+        };
+        if k - self.last_fresh_step > self.rules.watchdog_ticks as u64 {
+            c.flags |= STATUS_SAFE_STATE;
+            c.input = ValveInput::default();
+            c.u_v = 0.0;
+        }
+        c
+    }
+}
