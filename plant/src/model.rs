@@ -234,6 +234,12 @@ impl SeatModel {
     /// linearly from `floor_prev` (at the start) to `floor_now` (at the end).
     ///
     /// The input changes at every step boundary, so the FSAL stage is not reused.
+    ///
+    /// The valve conductances C_I, C_E (Eq 9, t_0·Ċ + C = k_s·u, linear with u held over
+    /// the step) are not left to the explicit stages, whose per-step factor
+    /// 1 − r + r²/2 − r³/6 (r = h/t_0) flips sign for t_0 < h/1.6 and diverges below
+    /// ≈ h/2.5: at every stage and at the end they take the exact solution
+    /// C(c·h) = k_s·u + (C_0 − k_s·u)·e^(−c·h/t_0) ([`SeatModel::valve_exact`]).
     pub fn bs3_step(
         &self,
         s: &State,
@@ -244,8 +250,23 @@ impl SeatModel {
     ) -> State {
         let floor_at = |c: f64| floor_prev + c * (floor_now - floor_prev);
         let k1 = self.derivative(s, u, floor_at(0.0));
-        let k2 = self.derivative(&(s + k1 * (0.5 * h_s)), u, floor_at(0.5));
-        let k3 = self.derivative(&(s + k2 * (0.75 * h_s)), u, floor_at(0.75));
-        s + (k1 * (2.0 / 9.0) + k2 * (1.0 / 3.0) + k3 * (4.0 / 9.0)) * h_s
+        let s2 = self.valve_exact(s + k1 * (0.5 * h_s), s, u, 0.5 * h_s);
+        let k2 = self.derivative(&s2, u, floor_at(0.5));
+        let s3 = self.valve_exact(s + k2 * (0.75 * h_s), s, u, 0.75 * h_s);
+        let k3 = self.derivative(&s3, u, floor_at(0.75));
+        let next = s + (k1 * (2.0 / 9.0) + k2 * (1.0 / 3.0) + k3 * (4.0 / 9.0)) * h_s;
+        self.valve_exact(next, s, u, h_s)
+    }
+
+    /// `stage` with C_I and C_E replaced by the exact first-order valve response (Eq 9)
+    /// a time `dt_s` after `start`, the input `u` held: C ← k_s·u + (C − k_s·u)·e^(−dt/t_0).
+    pub fn valve_exact(&self, mut stage: State, start: &State, u: ValveInput, dt_s: f64) -> State {
+        let vp = &self.params.valve;
+        let decay = (-dt_s / vp.time_constant_s).exp();
+        for (i, u_v) in [(I_CI, u.u_i_v), (I_CE, u.u_e_v)] {
+            let target = vp.static_gain_m3_s_pa_v * u_v;
+            stage[i] = target + (start[i] - target) * decay;
+        }
+        stage
     }
 }

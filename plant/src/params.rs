@@ -2,8 +2,8 @@
 //! leaves open (damper, friction, end-stops; identified by `seat calibrate` on the
 //! passive column of Table 3), read from the `[plant]` section of a TOML file.
 //!
-//! Two stages: [`RawPlantParams`] is what serde reads (every field optional, unknown
-//! keys rejected); [`PlantParams::validate`] checks each value (finite, in range, units)
+//! Two stages: serde reads the `[plant]` table (every field optional, unknown keys
+//! rejected); [`PlantParams::validate`] checks each value (finite, in range, units)
 //! and fails with one line naming the field, the value and what is allowed.
 
 use serde::{Deserialize, Serialize};

@@ -362,11 +362,13 @@ impl ComediDaq {
             )
         };
         if r < 0 {
+            let errno = ffi::comedi_errno();
             return Err(DaqError::Comedi {
                 op: "comedi_data_write",
                 subdevice: c.subdevice,
                 channel: c.channel,
-                errno: ffi::comedi_errno(),
+                errno,
+                message: strerror(errno),
             });
         }
         self.held[ch] = c.volts_of(code);
@@ -397,11 +399,13 @@ impl Daq for ComediDaq {
                 )
             };
             if r < 0 {
+                let errno = ffi::comedi_errno();
                 return Err(DaqError::Comedi {
                     op: "comedi_data_read",
                     subdevice: c.subdevice,
                     channel: c.channel,
-                    errno: ffi::comedi_errno(),
+                    errno,
+                    message: strerror(errno),
                 });
             }
             let v = c.volts_of(code);

@@ -88,10 +88,7 @@ pub enum DaqError {
     #[error("{0}")]
     Unsupported(String),
     /// A Comedi call failed during a tick.
-    #[error(
-        "{op} on subdevice {subdevice} channel {channel}: {} (comedi errno {errno})",
-        comedi_message(*.errno)
-    )]
+    #[error("{op} on subdevice {subdevice} channel {channel}: {message} (comedi errno {errno})")]
     Comedi {
         /// The libcomedi function.
         op: &'static str,
@@ -101,6 +98,8 @@ pub enum DaqError {
         channel: u32,
         /// `comedi_errno()` right after the call.
         errno: i32,
+        /// libcomedi's message for `errno` (`comedi_strerror`, taken by the backend).
+        message: String,
     },
 }
 
@@ -126,16 +125,6 @@ fn show_tick(t: Option<u64>) -> String {
         Some(t) => format!("tick {t}"),
         None => "none yet".into(),
     }
-}
-
-#[cfg(feature = "comedi")]
-fn comedi_message(errno: i32) -> String {
-    super::comedi::strerror(errno)
-}
-
-#[cfg(not(feature = "comedi"))]
-fn comedi_message(errno: i32) -> String {
-    format!("comedi error {errno}")
 }
 
 /// A replay file that cannot be used; one line naming the file, line and column.
