@@ -17,5 +17,6 @@ pub mod daq;
 pub mod excitation;
 pub mod model;
 pub mod params;
+pub mod rig;
 pub mod seat;
 pub mod tick;

@@ -10,9 +10,9 @@
 
 use seat_bridge::record::Row;
 use seat_controller::{Command, ControlLaw, LawParams, Measurement};
-use seat_plant::model::ValveInput;
 use seat_plant::params::PlantParams;
 use seat_plant::seat::{NumericFault, Seat, Sensors};
+use seat_plant::tick::{Choice, Step, TickPolicy, TickRules};
 use seat_protocol::{CommandSample, PROTOCOL_VERSION};
 
 /// What the law reads from the sensors.
@@ -44,16 +44,19 @@ pub struct TickView<'a> {
     pub seat: &'a Seat,
     /// floor_k, m/s².
     pub floor_m_s2: f64,
-    /// The command applied over the step into tick k.
-    pub applied: Command,
-    /// Its seq (−1: none yet).
-    pub applied_seq: i64,
+    /// The tick policy's choice for the step into tick k (the command applied, its seq,
+    /// −1 before the first is due, and its flags).
+    pub applied: Choice,
     /// u_k answering y_k.
     pub command: Command,
 }
 
 /// Runs ticks 0..=N over `floor` (N + 1 samples) with an extra transport delay of
 /// `delay_ticks`; calls `sink` at every tick. Stops at a numerical fault.
+///
+/// The command is chosen by the plant's own [`TickPolicy`] over the schedule where every
+/// command is in hand as soon as it is computed (watchdog and budget never reached), so
+/// the rows equal a lockstep run's column for column.
 pub fn run_loop(
     plant: &PlantParams,
     law: &LawParams,
@@ -63,40 +66,25 @@ pub fn run_loop(
 ) -> Result<(), NumericFault> {
     let mut seat = Seat::new(*plant);
     let law = ControlLaw::new(*law);
-    let mut commands: Vec<Command> = Vec::with_capacity(floor.len());
-    let Some(&floor0) = floor.first() else {
-        return Ok(());
-    };
-    let c0 = law.compute(&measurement(&seat.sensors()));
-    commands.push(c0);
-    sink(&TickView {
-        k: 0,
-        seat: &seat,
-        floor_m_s2: floor0,
-        applied: Command::default(),
-        applied_seq: -1,
-        command: c0,
+    let delay_ticks = u32::try_from(delay_ticks).unwrap_or(u32::MAX);
+    let mut policy = TickPolicy::new(TickRules {
+        delay_ticks,
+        watchdog_ticks: u32::MAX,
+        budget_ticks: u32::MAX,
     });
-    for k in 1..floor.len() {
-        let idx = k as i64 - 1 - delay_ticks as i64;
-        let applied = if idx >= 0 {
-            commands[idx as usize]
-        } else {
-            Command::default()
-        };
-        let input = ValveInput {
-            u_i_v: applied.u_i_v,
-            u_e_v: applied.u_e_v,
-        };
-        seat.step(input, floor[k - 1], floor[k])?;
+    for (k, &floor_k) in floor.iter().enumerate() {
+        let k = k as u64;
+        let applied = policy.choose(Step::into_tick(k));
+        if k > 0 {
+            seat.step(applied.input, floor[k as usize - 1], floor_k)?;
+        }
         let c = law.compute(&measurement(&seat.sensors()));
-        commands.push(c);
+        policy.put(command_sample(k, &c), 0);
         sink(&TickView {
-            k: k as u64,
+            k,
             seat: &seat,
-            floor_m_s2: floor[k],
+            floor_m_s2: floor_k,
             applied,
-            applied_seq: idx.max(-1),
             command: c,
         });
     }
@@ -106,8 +94,10 @@ pub fn run_loop(
 /// The row of `samples.csv` for one tick — the same function the bridge's recorder
 /// output must match.
 pub fn row_of(v: &TickView<'_>) -> Row {
+    let mut telemetry = v.seat.telemetry(v.floor_m_s2, v.applied.u_v, v.applied.seq);
+    telemetry.flags = v.applied.flags;
     Row {
-        telemetry: v.seat.telemetry(v.floor_m_s2, v.applied.u_v, v.applied_seq),
+        telemetry,
         command: command_sample(v.k, &v.command),
     }
 }

@@ -1,0 +1,133 @@
+//! The plant's ports in a run and the two ways the loop waits on them.
+
+use super::RigError;
+use crate::tick::{FloorRing, TickPolicy};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use seat_protocol::ports::{PortError, drain, open_event, open_pubsub, wait_event_until};
+use seat_protocol::process::Member;
+use seat_protocol::{CommandSample, FloorSample, SensorSample, Stream, Telemetry, now_ns, ports};
+use std::time::Duration;
+
+/// Depth of the command subscriber's buffer.
+pub const COMMAND_BUFFER: usize = 256;
+
+/// What the plant subscribes to and publishes.
+pub struct Ports {
+    /// floor_k from the excitation.
+    pub floor_sub: Subscriber<ipc::Service, FloorSample, ()>,
+    /// u_k from the controller.
+    pub cmd_sub: Subscriber<ipc::Service, CommandSample, ()>,
+    /// y_k to the controller.
+    pub sensors_pub: Publisher<ipc::Service, SensorSample, ()>,
+    /// Tick k's record to the bridge.
+    pub tele_pub: Publisher<ipc::Service, Telemetry, ()>,
+    /// Wakes the controller on y_k.
+    pub sensors_evt: Notifier<ipc::Service>,
+    /// Wakes the plant on u_k.
+    pub cmd_evt: Listener<ipc::Service>,
+}
+
+fn port_err<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> RigError {
+    move |e| RigError::Port(PortError(format!("{what}: {e:?}")))
+}
+
+impl Ports {
+    /// Opens the run's services (the bridge creates them), waiting up to `timeout`.
+    pub fn open(
+        member: &Member,
+        timeout: Duration,
+        stop: &dyn Fn() -> bool,
+    ) -> Result<Ports, RigError> {
+        let (node, run) = (&member.node, member.run.as_str());
+        Ok(Ports {
+            floor_sub: open_pubsub::<FloorSample>(node, run, Stream::Floor, timeout, stop)?
+                .subscriber_builder()
+                .buffer_size(ports::FLOOR_BUFFER)
+                .create()
+                .map_err(port_err("floor subscriber"))?,
+            cmd_sub: open_pubsub::<CommandSample>(node, run, Stream::Command, timeout, stop)?
+                .subscriber_builder()
+                .buffer_size(COMMAND_BUFFER)
+                .create()
+                .map_err(port_err("command subscriber"))?,
+            sensors_pub: open_pubsub::<SensorSample>(node, run, Stream::Sensors, timeout, stop)?
+                .publisher_builder()
+                .create()
+                .map_err(port_err("sensors publisher"))?,
+            tele_pub: open_pubsub::<Telemetry>(node, run, Stream::Telemetry, timeout, stop)?
+                .publisher_builder()
+                .max_loaned_samples(2)
+                .create()
+                .map_err(port_err("telemetry publisher"))?,
+            sensors_evt: open_event(node, run, Stream::Sensors, timeout, stop)?
+                .notifier_builder()
+                .create()
+                .map_err(port_err("sensors notifier"))?,
+            cmd_evt: open_event(node, run, Stream::Command, timeout, stop)?
+                .listener_builder()
+                .create()
+                .map_err(port_err("command listener"))?,
+        })
+    }
+
+    /// Takes every pending floor sample and command (commands stamped with now).
+    pub fn take(&self, floors: &mut FloorRing, policy: &mut TickPolicy) -> Result<(), RigError> {
+        drain(&self.floor_sub, |f| floors.put(&f))?;
+        let now = now_ns();
+        drain(&self.cmd_sub, |c| policy.put(c, now))?;
+        Ok(())
+    }
+
+    /// Real time, after publishing y_k: waits for u_k — spinning until `spin_until`,
+    /// then blocking on the command event until `block_until` — so its arrival is timed
+    /// where it happens.
+    pub fn await_command(
+        &self,
+        policy: &mut TickPolicy,
+        k: u64,
+        spin_until: u64,
+        block_until: u64,
+    ) -> Result<(), RigError> {
+        loop {
+            let now = now_ns();
+            drain(&self.cmd_sub, |c| policy.put(c, now))?;
+            if policy.commands().get(k).is_some() || now >= block_until {
+                return Ok(());
+            }
+            if now < spin_until {
+                std::hint::spin_loop();
+            } else {
+                wait_event_until(&self.cmd_evt, block_until);
+            }
+        }
+    }
+
+    /// Lockstep: takes samples until `ready` holds. Returns false when the run is
+    /// stopped meanwhile (checked every 64 polls, and on every poll while `busy` says
+    /// the bridge is behind).
+    pub fn wait_lockstep(
+        &self,
+        member: &mut Member,
+        floors: &mut FloorRing,
+        policy: &mut TickPolicy,
+        ready: impl Fn(&FloorRing, &TickPolicy, &Member) -> (bool, bool),
+    ) -> Result<bool, RigError> {
+        let mut spins = 0u64;
+        loop {
+            self.take(floors, policy)?;
+            let (ok, behind) = ready(floors, policy, member);
+            if ok {
+                return Ok(true);
+            }
+            spins += 1;
+            if (behind || spins.is_multiple_of(64)) && member.should_stop() {
+                return Ok(false);
+            }
+            std::thread::yield_now();
+        }
+    }
+}
