@@ -17,6 +17,7 @@ pub mod names;
 pub mod ports;
 pub mod process;
 pub mod signals;
+pub mod sys;
 pub mod wire;
 
 pub use clock::*;

@@ -10,101 +10,9 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use std::time::Duration;
 
-/// Real-time setting bits, as reported in [`Hello::rt_applied`].
-pub const RT_FIFO: u32 = 1 << 0;
-/// mlockall succeeded.
-pub const RT_MLOCK: u32 = 1 << 1;
-/// Pinned to a CPU.
-pub const RT_PINNED: u32 = 1 << 2;
-/// Timer slack set to 1 ns.
-pub const RT_SLACK: u32 = 1 << 3;
-
-/// Real-time settings a process was asked for.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct RtRequest {
-    /// SCHED_FIFO at this priority (None: stay SCHED_OTHER).
-    pub fifo_priority: Option<i32>,
-    /// mlockall(MCL_CURRENT | MCL_FUTURE).
-    pub mlock: bool,
-    /// Pin to this CPU.
-    pub cpu: Option<usize>,
-    /// PR_SET_TIMERSLACK 1 ns.
-    pub timer_slack: bool,
-}
-
-/// Applies what it can of `req`; returns the `RT_*` bits that took effect and a line per
-/// refusal (never fails: a refused setting is reported, not assumed).
-pub fn apply_rt(req: &RtRequest) -> (u32, Vec<String>) {
-    let mut bits = 0;
-    let mut refused = Vec::new();
-    if req.timer_slack {
-        // SAFETY: prctl with PR_SET_TIMERSLACK takes an unsigned long value.
-        let rc = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) };
-        if rc == 0 {
-            bits |= RT_SLACK;
-        } else {
-            refused.push(format!("timer slack: {}", std::io::Error::last_os_error()));
-        }
-    }
-    if let Some(cpu) = req.cpu {
-        // SAFETY: a zeroed cpu_set_t is valid; CPU_SET writes inside it.
-        unsafe {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            libc::CPU_SET(cpu, &mut set);
-            if libc::sched_setaffinity(0, size_of::<libc::cpu_set_t>(), &set) == 0 {
-                bits |= RT_PINNED;
-            } else {
-                refused.push(format!(
-                    "pin to CPU {cpu}: {}",
-                    std::io::Error::last_os_error()
-                ));
-            }
-        }
-    }
-    if req.mlock {
-        // SAFETY: plain syscall.
-        if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0 {
-            bits |= RT_MLOCK;
-        } else {
-            refused.push(format!("mlockall: {}", std::io::Error::last_os_error()));
-        }
-    }
-    if let Some(prio) = req.fifo_priority {
-        let param = libc::sched_param {
-            sched_priority: prio,
-        };
-        // SAFETY: param is a valid sched_param.
-        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
-            bits |= RT_FIFO;
-        } else {
-            refused.push(format!(
-                "SCHED_FIFO {prio}: {}",
-                std::io::Error::last_os_error()
-            ));
-        }
-    }
-    (bits, refused)
-}
-
-/// Describes `RT_*` bits for a run header.
-pub fn describe_rt(bits: u32) -> String {
-    let mut parts = Vec::new();
-    parts.push(if bits & RT_FIFO != 0 {
-        "SCHED_FIFO"
-    } else {
-        "SCHED_OTHER"
-    });
-    if bits & RT_MLOCK != 0 {
-        parts.push("mlockall");
-    }
-    if bits & RT_PINNED != 0 {
-        parts.push("pinned");
-    }
-    if bits & RT_SLACK != 0 {
-        parts.push("timerslack=1ns");
-    }
-    parts.join("+")
-}
+pub use crate::sys::{
+    RT_FIFO, RT_MLOCK, RT_PINNED, RT_SLACK, RtRequest, apply_rt, describe_rt, rt_request,
+};
 
 /// A process's membership in a run: node, hello and run-control ports.
 pub struct Member {
@@ -255,17 +163,5 @@ impl ProcessArgs {
             eprintln!("{name}: refused: {r}");
         }
         bits
-    }
-}
-
-/// `--cpu`/`--rt` flags shared by the process binaries. Timer slack 1 ns is always
-/// asked for: it needs no privilege and halves the median wake-up lateness of an
-/// absolute sleep (iceoryx2-0.10-notes §8); the run header reports whether it took.
-pub fn rt_request(rt: bool, cpu: Option<usize>) -> RtRequest {
-    RtRequest {
-        fifo_priority: rt.then_some(80),
-        mlock: rt,
-        cpu,
-        timer_slack: true,
     }
 }
