@@ -4,8 +4,9 @@
 //!
 //! Every payload is `#[repr(C)]`, plain old data, carries `u64` nanosecond timestamps and
 //! has an explicit `#[type_name("seat-hil/<Name>/v<N>")]`: a peer built from another
-//! protocol version fails to open the service with `IncompatibleTypes`, which
-//! [`describe_open_error`] turns into a message that names the versions.
+//! protocol version fails to open the service with iceoryx2's `IncompatibleTypes`, which
+//! [`ports::open_pubsub`] returns as [`ports::OpenError::ForeignProtocol`], a message that
+//! names the versions.
 //!
 //! Tick `k` is scheduled at `t_k = t_0 + k·T` with `T` = [`TICK_NS`].
 

@@ -6,6 +6,7 @@
 //! are confined to that namespace.
 
 use iceoryx2::config::Config;
+use iceoryx2::node::NodeCreationFailure;
 use iceoryx2::prelude::*;
 use iceoryx2_bb_system_types::file_name::FileName;
 use iceoryx2_bb_system_types::path::Path;
@@ -42,19 +43,37 @@ impl Stream {
 }
 
 /// Error for a run name that cannot name a namespace.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("run name '{0}' is not allowed: use 1 to 32 characters from [A-Za-z0-9-]")]
 pub struct BadRunName(pub String);
 
-impl std::fmt::Display for BadRunName {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "run name '{}' is not allowed: use 1 to 32 characters from [A-Za-z0-9-]",
-            self.0
-        )
-    }
+/// Creating a process's node in a run's namespace failed.
+#[derive(Debug, thiserror::Error)]
+pub enum NodeError {
+    /// The run name cannot name a namespace.
+    #[error(transparent)]
+    RunName(#[from] BadRunName),
+    /// The role is not a valid node name.
+    #[error("node name '{role}': {source}")]
+    Name {
+        /// The role given as node name.
+        role: String,
+        /// iceoryx2's reason.
+        #[source]
+        source: SemanticStringError,
+    },
+    /// iceoryx2 could not create the node.
+    #[error("run '{run}': cannot create the node '{role}': {source}")]
+    Create {
+        /// Run name.
+        run: String,
+        /// Role.
+        role: String,
+        /// iceoryx2's error.
+        #[source]
+        source: NodeCreationFailure,
+    },
 }
-impl std::error::Error for BadRunName {}
 
 /// Checks a run name: 1–32 characters of `[A-Za-z0-9-]` (no `_`: it ends the
 /// shared-memory prefix, so no run's prefix is the start of another's).
@@ -143,12 +162,12 @@ pub fn remove_namespace(run: &str) -> std::io::Result<Vec<std::path::PathBuf>> {
 /// Removes a run's namespace once its processes are gone, waiting up to `wait` for live
 /// nodes to leave. Nodes of processes that died (SIGKILL) are cleaned first: creating a
 /// node in the namespace makes iceoryx2 remove the stale resources of dead ones.
-pub fn clean_up_namespace(run: &str, wait: std::time::Duration) -> Result<(), String> {
+pub fn clean_up_namespace(run: &str, wait: std::time::Duration) -> std::io::Result<()> {
     let start = std::time::Instant::now();
     loop {
         match remove_namespace(run) {
             Ok(_) => return Ok(()),
-            Err(e) if start.elapsed() >= wait => return Err(e.to_string()),
+            Err(e) if start.elapsed() >= wait => return Err(e),
             Err(_) => {
                 if let Ok(sweeper) = run_node(run, "sweeper") {
                     let _ = sweeper.try_cleanup_dead_nodes();
@@ -160,12 +179,20 @@ pub fn clean_up_namespace(run: &str, wait: std::time::Duration) -> Result<(), St
 }
 
 /// Creates the node of one process of a run, in the run's namespace.
-pub fn run_node(run: &str, role: &str) -> Result<Node<ipc::Service>, Box<dyn std::error::Error>> {
+pub fn run_node(run: &str, role: &str) -> Result<Node<ipc::Service>, NodeError> {
     let config = run_config(run)?;
-    let node = NodeBuilder::new()
-        .name(&NodeName::new(role)?)
+    let name = NodeName::new(role).map_err(|source| NodeError::Name {
+        role: role.to_string(),
+        source,
+    })?;
+    NodeBuilder::new()
+        .name(&name)
         .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()?;
-    Ok(node)
+        .create::<ipc::Service>()
+        .map_err(|source| NodeError::Create {
+            run: run.to_string(),
+            role: role.to_string(),
+            source,
+        })
 }

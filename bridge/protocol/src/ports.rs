@@ -10,11 +10,15 @@
 
 use crate::names::{Stream, service_name};
 use crate::wire::*;
+use iceoryx2::port::{LoanError, ReceiveError, SendError};
 use iceoryx2::prelude::*;
-use iceoryx2::service::builder::event::EventOpenError;
-use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
+use iceoryx2::service::builder::event::{EventCreateError, EventOpenError};
+use iceoryx2::service::builder::publish_subscribe::{
+    PublishSubscribeCreateError, PublishSubscribeOpenError,
+};
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use iceoryx2::service::service_name::ServiceNameError;
 use std::fmt::Debug;
 use std::time::{Duration, Instant};
 
@@ -43,20 +47,119 @@ pub fn max_buffer(stream: Stream) -> usize {
     }
 }
 
-/// An error from setting up a run's services, as one line.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct PortError(pub String);
-
-impl std::fmt::Display for PortError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
+/// A stream's service name that iceoryx2 refuses.
+#[derive(Debug, thiserror::Error)]
+#[error("service name '{name}': {source}")]
+pub struct NameError {
+    /// The name.
+    pub name: String,
+    /// iceoryx2's reason.
+    #[source]
+    pub source: ServiceNameError,
 }
-impl std::error::Error for PortError {}
 
-fn sname(run: &str, stream: Stream) -> Result<ServiceName, PortError> {
-    let n = service_name(run, stream);
-    ServiceName::new(&n).map_err(|e| PortError(format!("service name '{n}': {e:?}")))
+/// Creating one of a run's services failed.
+#[derive(Debug, thiserror::Error)]
+pub enum CreateError {
+    /// The service name is not valid.
+    #[error(transparent)]
+    Name(#[from] NameError),
+    /// The pub/sub service could not be created.
+    #[error(
+        "cannot create service '{service}': {source} (is another run named '{run}' still alive?)"
+    )]
+    PubSub {
+        /// Service name.
+        service: String,
+        /// Run name.
+        run: String,
+        /// iceoryx2's error.
+        #[source]
+        source: PublishSubscribeCreateError,
+    },
+    /// The event service could not be created.
+    #[error("cannot create event '{service}': {source}")]
+    Event {
+        /// Service name.
+        service: String,
+        /// iceoryx2's error.
+        #[source]
+        source: EventCreateError,
+    },
+}
+
+/// Opening one of a run's services failed.
+#[derive(Debug, thiserror::Error)]
+pub enum OpenError {
+    /// The service name is not valid.
+    #[error(transparent)]
+    Name(#[from] NameError),
+    /// The bridge did not create the service in time.
+    #[error(
+        "service '{service}' did not appear within {waited_s:.1} s: is `bridge run --run {run}` running?"
+    )]
+    NotThere {
+        /// Service name.
+        service: String,
+        /// Run name.
+        run: String,
+        /// How long it was waited for, s.
+        waited_s: f64,
+    },
+    /// The service carries another payload type (iceoryx2's `IncompatibleTypes`): a peer
+    /// built from another protocol version or payload layout.
+    #[error(
+        "service '{service}' carries another payload than this build's '{type_name}' (protocol v{PROTOCOL_VERSION}): \
+         the peer was built from another protocol version or payload layout; rebuild both from one version"
+    )]
+    ForeignProtocol {
+        /// Service name.
+        service: String,
+        /// This build's payload type.
+        type_name: &'static str,
+        /// iceoryx2's error (`IncompatibleTypes`).
+        #[source]
+        source: PublishSubscribeOpenError,
+    },
+    /// Any other pub/sub open failure.
+    #[error("cannot open service '{service}': {source}")]
+    PubSub {
+        /// Service name.
+        service: String,
+        /// iceoryx2's error.
+        #[source]
+        source: PublishSubscribeOpenError,
+    },
+    /// The event service could not be opened.
+    #[error("cannot open event '{service}': {source}")]
+    Event {
+        /// Service name.
+        service: String,
+        /// iceoryx2's error.
+        #[source]
+        source: EventOpenError,
+    },
+}
+
+/// Publishing one sample failed.
+#[derive(Debug, thiserror::Error)]
+pub enum PublishError {
+    /// No sample could be loaned.
+    #[error("loan: {0}")]
+    Loan(#[from] LoanError),
+    /// The sample could not be delivered.
+    #[error("send: {0}")]
+    Send(#[from] SendError),
+}
+
+/// Receiving failed.
+#[derive(Debug, thiserror::Error)]
+#[error("receive: {0}")]
+pub struct DrainError(#[from] pub ReceiveError);
+
+fn sname(run: &str, stream: Stream) -> Result<ServiceName, NameError> {
+    let name = service_name(run, stream);
+    ServiceName::new(&name).map_err(|source| NameError { name, source })
 }
 
 /// Creates the pub/sub service of `stream` (the bridge does this for every stream).
@@ -64,7 +167,7 @@ pub fn create_pubsub<T: Debug + ZeroCopySend>(
     node: &Node<ipc::Service>,
     run: &str,
     stream: Stream,
-) -> Result<PubSub<T>, PortError> {
+) -> Result<PubSub<T>, CreateError> {
     let name = sname(run, stream)?;
     node.service_builder(&name)
         .publish_subscribe::<T>()
@@ -75,28 +178,23 @@ pub fn create_pubsub<T: Debug + ZeroCopySend>(
         .max_subscribers(4)
         .subscriber_max_borrowed_samples(2)
         .create()
-        .map_err(|e| {
-            PortError(format!(
-                "cannot create service '{}': {e:?} (is another run named '{run}' still alive?)",
-                service_name(run, stream)
-            ))
+        .map_err(|source| CreateError::PubSub {
+            service: service_name(run, stream),
+            run: run.to_string(),
+            source,
         })
 }
 
-/// Explains an open error in one line that names this build's protocol.
-pub fn describe_open_error(run: &str, stream: Stream, e: &dyn Debug, type_name: &str) -> String {
-    let text = format!("{e:?}");
-    if text.contains("IncompatibleTypes") {
-        format!(
-            "service '{}' carries another payload than this build's '{type_name}' (protocol v{PROTOCOL_VERSION}): \
-             the peer was built from another protocol version or payload layout; rebuild both from one version",
-            service_name(run, stream)
-        )
-    } else {
-        format!(
-            "cannot open service '{}': {text}",
-            service_name(run, stream)
-        )
+/// Classifies a pub/sub open error: `IncompatibleTypes` is a foreign protocol.
+fn open_error<T>(run: &str, stream: Stream, source: PublishSubscribeOpenError) -> OpenError {
+    let service = service_name(run, stream);
+    match source {
+        PublishSubscribeOpenError::IncompatibleTypes => OpenError::ForeignProtocol {
+            service,
+            type_name: core::any::type_name::<T>(),
+            source,
+        },
+        _ => OpenError::PubSub { service, source },
     }
 }
 
@@ -108,7 +206,7 @@ pub fn open_pubsub<T: Debug + ZeroCopySend>(
     stream: Stream,
     timeout: Duration,
     stop: &dyn Fn() -> bool,
-) -> Result<PubSub<T>, PortError> {
+) -> Result<PubSub<T>, OpenError> {
     let name = sname(run, stream)?;
     let start = Instant::now();
     loop {
@@ -121,19 +219,14 @@ pub fn open_pubsub<T: Debug + ZeroCopySend>(
             {
                 std::thread::sleep(Duration::from_millis(5));
             }
-            Err(e) => {
-                return Err(PortError(
-                    if matches!(e, PublishSubscribeOpenError::DoesNotExist) {
-                        format!(
-                            "service '{}' did not appear within {:.1} s: is `bridge run --run {run}` running?",
-                            service_name(run, stream),
-                            timeout.as_secs_f64()
-                        )
-                    } else {
-                        describe_open_error(run, stream, &e, core::any::type_name::<T>())
-                    },
-                ));
+            Err(PublishSubscribeOpenError::DoesNotExist) => {
+                return Err(OpenError::NotThere {
+                    service: service_name(run, stream),
+                    run: run.to_string(),
+                    waited_s: timeout.as_secs_f64(),
+                });
             }
+            Err(e) => return Err(open_error::<T>(run, stream, e)),
         }
     }
 }
@@ -143,18 +236,16 @@ pub fn create_event(
     node: &Node<ipc::Service>,
     run: &str,
     stream: Stream,
-) -> Result<Event, PortError> {
+) -> Result<Event, CreateError> {
     let name = sname(run, stream)?;
     node.service_builder(&name)
         .event()
         .max_notifiers(4)
         .max_listeners(4)
         .create()
-        .map_err(|e| {
-            PortError(format!(
-                "cannot create event '{}': {e:?}",
-                service_name(run, stream)
-            ))
+        .map_err(|source| CreateError::Event {
+            service: service_name(run, stream),
+            source,
         })
 }
 
@@ -165,7 +256,7 @@ pub fn open_event(
     stream: Stream,
     timeout: Duration,
     stop: &dyn Fn() -> bool,
-) -> Result<Event, PortError> {
+) -> Result<Event, OpenError> {
     let name = sname(run, stream)?;
     let start = Instant::now();
     loop {
@@ -176,11 +267,11 @@ pub fn open_event(
             {
                 std::thread::sleep(Duration::from_millis(5));
             }
-            Err(e) => {
-                return Err(PortError(format!(
-                    "cannot open event '{}': {e:?}",
-                    service_name(run, stream)
-                )));
+            Err(source) => {
+                return Err(OpenError::Event {
+                    service: service_name(run, stream),
+                    source,
+                });
             }
         }
     }
@@ -190,19 +281,16 @@ pub fn open_event(
 pub fn publish<T: Debug + ZeroCopySend + Copy>(
     p: &iceoryx2::port::publisher::Publisher<ipc::Service, T, ()>,
     value: T,
-) -> Result<usize, PortError> {
-    let sample = p
-        .loan_uninit()
-        .map_err(|e| PortError(format!("loan: {e:?}")))?;
-    let sample = sample.write_payload(value);
-    sample.send().map_err(|e| PortError(format!("send: {e:?}")))
+) -> Result<usize, PublishError> {
+    let sample = p.loan_uninit()?.write_payload(value);
+    Ok(sample.send()?)
 }
 
 /// Receives every pending sample, newest last, calling `f` on each. Returns how many.
 pub fn drain<T: Debug + ZeroCopySend + Copy>(
     s: &iceoryx2::port::subscriber::Subscriber<ipc::Service, T, ()>,
     mut f: impl FnMut(T),
-) -> Result<usize, PortError> {
+) -> Result<usize, DrainError> {
     let mut n = 0;
     loop {
         match s.receive() {
@@ -211,7 +299,7 @@ pub fn drain<T: Debug + ZeroCopySend + Copy>(
                 n += 1;
             }
             Ok(None) => return Ok(n),
-            Err(e) => return Err(PortError(format!("receive: {e:?}"))),
+            Err(e) => return Err(DrainError(e)),
         }
     }
 }
@@ -281,4 +369,59 @@ pub fn wait_event_until(
     };
     let _ = listener.try_wait(|_| {});
     woke
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::names::{clean_up_namespace, run_node};
+
+    /// Removes the test's namespace even when an assertion fails.
+    struct Ns(String);
+    impl Drop for Ns {
+        fn drop(&mut self) {
+            let _ = clean_up_namespace(&self.0, Duration::from_secs(2));
+        }
+    }
+
+    #[test]
+    fn another_payload_is_a_foreign_protocol_and_a_missing_service_says_so() {
+        let ns = Ns(format!("ptest{}", std::process::id()));
+        let run = ns.0.as_str();
+        {
+            let node = run_node(run, "bridge").unwrap();
+            let _svc = create_pubsub::<SensorSample>(&node, run, Stream::Sensors).unwrap();
+            let never = || false;
+            let e = open_pubsub::<CommandSample>(
+                &node,
+                run,
+                Stream::Sensors,
+                Duration::from_millis(50),
+                &never,
+            )
+            .err()
+            .expect("another payload type must not open");
+            assert!(
+                matches!(
+                    &e,
+                    OpenError::ForeignProtocol {
+                        source: PublishSubscribeOpenError::IncompatibleTypes,
+                        ..
+                    }
+                ),
+                "{e:?}"
+            );
+            let text = e.to_string();
+            assert!(
+                text.contains("another payload") && text.contains("protocol v1"),
+                "{text}"
+            );
+            let missing =
+                open_pubsub::<Hello>(&node, run, Stream::Hello, Duration::from_millis(20), &never)
+                    .err()
+                    .expect("no such service");
+            assert!(matches!(missing, OpenError::NotThere { .. }), "{missing:?}");
+            assert!(missing.to_string().contains("did not appear"), "{missing}");
+        }
+    }
 }

@@ -1,18 +1,75 @@
 //! What every process of a run does the same way: join the run, say hello, wait for
 //! the go, apply (and report) real-time settings, follow the run control.
 
+use crate::names::NodeError;
 use crate::names::{Stream, run_node};
-use crate::ports::{PortError, Role, open_pubsub, publish};
+use crate::ports::{OpenError, PublishError, Role, open_pubsub, publish};
 use crate::signals::stop_requested;
 use crate::wire::*;
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
+use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
 use iceoryx2::prelude::*;
 use std::time::Duration;
 
 pub use crate::sys::{
     RT_FIFO, RT_MLOCK, RT_PINNED, RT_SLACK, RtRequest, apply_rt, describe_rt, rt_request,
 };
+
+/// Joining a run failed.
+#[derive(Debug, thiserror::Error)]
+pub enum JoinError {
+    /// The process's node could not be created.
+    #[error(transparent)]
+    Node(#[from] NodeError),
+    /// A run service could not be opened.
+    #[error(transparent)]
+    Open(#[from] OpenError),
+    /// The control subscriber could not be created.
+    #[error("run '{run}': control subscriber: {source}")]
+    Control {
+        /// Run name.
+        run: String,
+        /// iceoryx2's error.
+        #[source]
+        source: SubscriberCreateError,
+    },
+    /// The hello publisher could not be created.
+    #[error("run '{run}': hello publisher: {source}")]
+    Hello {
+        /// Run name.
+        run: String,
+        /// iceoryx2's error.
+        #[source]
+        source: PublisherCreateError,
+    },
+}
+
+/// Waiting for the bridge's go failed.
+#[derive(Debug, thiserror::Error)]
+pub enum GoError {
+    /// The hello could not be published.
+    #[error("run '{run}': hello: {source}")]
+    Hello {
+        /// Run name.
+        run: String,
+        /// What failed.
+        #[source]
+        source: PublishError,
+    },
+    /// No go within the connect timeout.
+    #[error("run '{run}': no go from the bridge within {waited_s:.1} s")]
+    NoGo {
+        /// Run name.
+        run: String,
+        /// How long it waited, s.
+        waited_s: f64,
+    },
+}
+
+/// `--connect-timeout-s` out of range.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error("--connect-timeout-s {0}: must be in (0, 3600] s")]
+pub struct TimeoutRangeError(pub f64);
 
 /// A process's membership in a run: node, hello and run-control ports.
 pub struct Member {
@@ -29,18 +86,23 @@ pub struct Member {
 
 impl Member {
     /// Joins run `run` as `role`, waiting up to `timeout` for the bridge's services.
-    pub fn join(run: &str, role: Role, timeout: Duration) -> Result<Member, PortError> {
-        let node =
-            run_node(run, role.as_str()).map_err(|e| PortError(format!("run '{run}': {e}")))?;
+    pub fn join(run: &str, role: Role, timeout: Duration) -> Result<Member, JoinError> {
+        let node = run_node(run, role.as_str())?;
         let stop = || stop_requested();
         let control = open_pubsub::<RunControl>(&node, run, Stream::Control, timeout, &stop)?
             .subscriber_builder()
             .create()
-            .map_err(|e| PortError(format!("control subscriber: {e:?}")))?;
+            .map_err(|source| JoinError::Control {
+                run: run.to_string(),
+                source,
+            })?;
         let hello = open_pubsub::<Hello>(&node, run, Stream::Hello, timeout, &stop)?
             .publisher_builder()
             .create()
-            .map_err(|e| PortError(format!("hello publisher: {e:?}")))?;
+            .map_err(|source| JoinError::Hello {
+                run: run.to_string(),
+                source,
+            })?;
         Ok(Member {
             node,
             run: run.to_string(),
@@ -52,7 +114,7 @@ impl Member {
     }
 
     /// Says hello (after every other port of the process exists).
-    pub fn hello(&self, backend: BackendKind, rt_applied: u32) -> Result<(), PortError> {
+    pub fn hello(&self, backend: BackendKind, rt_applied: u32) -> Result<(), PublishError> {
         publish(
             &self.hello,
             Hello {
@@ -101,12 +163,16 @@ impl Member {
         backend: BackendKind,
         rt_applied: u32,
         timeout: Duration,
-    ) -> Result<Option<RunControl>, PortError> {
+    ) -> Result<Option<RunControl>, GoError> {
         let start = std::time::Instant::now();
         let mut last_hello: Option<std::time::Instant> = None;
         loop {
             if last_hello.is_none_or(|t| t.elapsed() > Duration::from_millis(50)) {
-                self.hello(backend, rt_applied)?;
+                self.hello(backend, rt_applied)
+                    .map_err(|source| GoError::Hello {
+                        run: self.run.clone(),
+                        source,
+                    })?;
                 last_hello = Some(std::time::Instant::now());
             }
             match self.poll() {
@@ -118,11 +184,10 @@ impl Member {
                 return Ok(None);
             }
             if start.elapsed() > timeout {
-                return Err(PortError(format!(
-                    "run '{}': no go from the bridge within {:.1} s",
-                    self.run,
-                    timeout.as_secs_f64()
-                )));
+                return Err(GoError::NoGo {
+                    run: self.run.clone(),
+                    waited_s: timeout.as_secs_f64(),
+                });
             }
             std::thread::sleep(Duration::from_millis(1));
         }
@@ -145,14 +210,12 @@ pub struct ProcessArgs {
 
 impl ProcessArgs {
     /// The connect timeout, checked: (0, 3600] s.
-    pub fn timeout(&self) -> Result<Duration, PortError> {
+    pub fn timeout(&self) -> Result<Duration, TimeoutRangeError> {
         let t = self.connect_timeout_s;
         if t.is_finite() && t > 0.0 && t <= 3600.0 {
             Ok(Duration::from_secs_f64(t))
         } else {
-            Err(PortError(format!(
-                "--connect-timeout-s {t}: must be in (0, 3600] s"
-            )))
+            Err(TimeoutRangeError(t))
         }
     }
 
