@@ -533,3 +533,36 @@ fn plant_peer<L: Link<seat_protocol::SensorSample, seat_protocol::CommandSample>
         controller,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::os::unix::process::ExitStatusExt;
+
+    #[test]
+    fn a_failed_child_says_why() {
+        let st = ExitStatus::from_raw(2 << 8);
+        let e = child_failure("inproc process", st, "\nerror: channel send: full\n");
+        assert_eq!(
+            e.to_string(),
+            "inproc process failed (exit status: 2): error: channel send: full"
+        );
+        let quiet = child_failure("plant process", st, "");
+        assert!(
+            quiet.to_string().contains("nothing on its stderr"),
+            "{quiet}"
+        );
+    }
+
+    #[test]
+    fn bad_lists_name_the_flag_and_the_value() {
+        let e = parse_list("--cases", "uds,nope", &Case::ALL, Case::parse, "uds").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "--cases: unknown value 'nope' (valid: uds, all)"
+        );
+        let all = parse_list("--cases", "bare,all", &Case::ALL, Case::parse, "").unwrap();
+        assert_eq!(all.len(), 7);
+        assert_eq!(all[0], Case::Bare);
+    }
+}

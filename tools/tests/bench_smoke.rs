@@ -1,4 +1,5 @@
-//! Functional smoke test of `seat bench` (no timing assertions).
+//! Functional smoke test of `seat bench` (structure, no timing assertions). The
+//! iceoryx2 case runs the rig, so the workspace must be built (`bridge` beside `seat`).
 
 use std::process::Command;
 
@@ -37,18 +38,31 @@ fn bench_smoke_writes_json_hlog_svg() {
             .find(|r| r["case"] == case && r["variant"] == "plain")
             .unwrap_or_else(|| panic!("no result for {case}/plain in {text}"));
         assert_eq!(r["status"], "ok", "{case}: {r}");
-        let key = if case == "bare" {
-            "lateness"
-        } else {
-            "round_trip"
-        };
-        let count = r[key]["count"].as_u64().unwrap_or(0);
-        assert!(count > 0, "{case}: {key}.count = {count}");
-        assert!(
-            r["lateness"]["count"].as_u64().unwrap_or(0) > 0,
-            "{case}: lateness"
+        for key in ["round_trip", "lateness", "one_way"] {
+            let count = r[key]["count"].as_u64().unwrap_or(0);
+            assert!(count > 0, "{case}: {key}.count = {count}");
+        }
+        assert_eq!(r["plant"]["sched"], "SCHED_OTHER", "{case}: {r}");
+        assert!(r["plant"]["cpu_pct"].as_f64().is_some(), "{case}: {r}");
+        assert_eq!(
+            r["controller"].is_null(),
+            case == "bare",
+            "{case}: controller side {r}"
         );
     }
+    // the iceoryx2 case is a real rig run: its own run folder, read back
+    let rig = dir.join("rig/iox-spin.plain");
+    let report: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(rig.join("report.json")).expect("rig report"),
+    )
+    .expect("rig report.json");
+    assert_eq!(report["header"]["controller_wake"], "spin");
+    let rig_row = results.iter().find(|r| r["case"] == "iox-spin").unwrap();
+    assert_eq!(
+        rig_row["round_trip"]["count"], report["latency_ns"]["sensor_to_command"]["count"],
+        "bench and rig disagree"
+    );
+    assert_eq!(rig_row["misses"], report["deadline_misses"]);
     assert_eq!(json["machine"]["iceoryx2_version"], "0.10.0");
     assert!(
         json["command_line"]
@@ -62,6 +76,7 @@ fn bench_smoke_writes_json_hlog_svg() {
         "Tag=iox-spin.plain.rtt,",
         "Tag=udp.plain.rtt,",
         "Tag=bare.plain.late,",
+        "Tag=bare.plain.rtt,",
     ] {
         assert!(hlog.contains(tag), "{tag} missing in bench.hlog");
     }

@@ -392,15 +392,15 @@ mod tests {
             let node = run_node(run, "bridge").unwrap();
             let _svc = create_pubsub::<SensorSample>(&node, run, Stream::Sensors).unwrap();
             let never = || false;
-            let e = open_pubsub::<CommandSample>(
+            let Err(e) = open_pubsub::<CommandSample>(
                 &node,
                 run,
                 Stream::Sensors,
                 Duration::from_millis(50),
                 &never,
-            )
-            .err()
-            .expect("another payload type must not open");
+            ) else {
+                panic!("another payload type must not open");
+            };
             assert!(
                 matches!(
                     &e,
@@ -416,10 +416,11 @@ mod tests {
                 text.contains("another payload") && text.contains("protocol v1"),
                 "{text}"
             );
-            let missing =
+            let Err(missing) =
                 open_pubsub::<Hello>(&node, run, Stream::Hello, Duration::from_millis(20), &never)
-                    .err()
-                    .expect("no such service");
+            else {
+                panic!("no such service");
+            };
             assert!(matches!(missing, OpenError::NotThere { .. }), "{missing:?}");
             assert!(missing.to_string().contains("did not appear"), "{missing}");
         }

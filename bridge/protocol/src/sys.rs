@@ -265,6 +265,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::zombie_processes)] // reaped by try_reap's wait4, which clippy cannot see
     fn try_reap_reports_exit_code_and_usage() {
         let child = std::process::Command::new("sh")
             .args(["-c", "exit 3"])

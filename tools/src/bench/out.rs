@@ -315,7 +315,22 @@ fn write_files(
     let json_path = plan.out.join("bench.json");
     std::fs::write(&json_path, serde_json::to_string_pretty(&json)? + "\n")
         .with_context(|| format!("writing {}", json_path.display()))?;
+    let (hlog_path, svg_path) = write_hists(plan, outcomes, start_epoch_s)?;
+    println!(
+        "\nwrote {}, {}, {}",
+        json_path.display(),
+        hlog_path.display(),
+        svg_path.display()
+    );
+    Ok(())
+}
 
+/// bench.hlog (every histogram, spans on the bench's clock) and the round-trip SVG.
+fn write_hists(
+    plan: &Plan,
+    outcomes: &mut [Outcome],
+    start_epoch_s: f64,
+) -> Result<(std::path::PathBuf, std::path::PathBuf)> {
     let mut tagged: Vec<(String, &LatencyHist)> = Vec::new();
     let mut series: Vec<(String, &LatencyHist)> = Vec::new();
     for o in outcomes.iter_mut() {
@@ -342,11 +357,5 @@ fn write_files(
     let svg_path = plan.out.join("bench-percentiles.svg");
     latency::percentile_svg(&svg_path, "seat bench: round trip at 1 kHz", &refs)
         .with_context(|| format!("writing {}", svg_path.display()))?;
-    println!(
-        "\nwrote {}, {}, {}",
-        json_path.display(),
-        hlog_path.display(),
-        svg_path.display()
-    );
-    Ok(())
+    Ok((hlog_path, svg_path))
 }
