@@ -435,16 +435,12 @@ fn unhex(s: &str) -> Result<Vec<u8>> {
 // ---------------------------------------------------------------------------------------
 // peer processes
 
-/// Applies the rt variant (the rig's --rt) to the calling thread, pinned to `cpu`.
+/// Applies the variant to the calling thread as the rig's processes do: plain asks for
+/// timer slack 1 ns only, rt (the rig's --rt) also SCHED_FIFO 80, the pin to `cpu` and
+/// (`lock_memory`, process-wide) mlockall.
 fn rt_side(rt: bool, cpu: usize, lock_memory: bool) -> Side {
-    if !rt {
-        return Side {
-            sched: describe_rt(0),
-            ..Default::default()
-        };
-    }
-    let mut req = rt_request(true, Some(cpu));
-    req.mlock = lock_memory;
+    let mut req = rt_request(rt, rt.then_some(cpu));
+    req.mlock &= lock_memory;
     let (bits, refused) = apply_rt(&req);
     Side {
         sched: describe_rt(bits),

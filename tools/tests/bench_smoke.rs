@@ -42,7 +42,13 @@ fn bench_smoke_writes_json_hlog_svg() {
             let count = r[key]["count"].as_u64().unwrap_or(0);
             assert!(count > 0, "{case}: {key}.count = {count}");
         }
-        assert_eq!(r["plant"]["sched"], "SCHED_OTHER", "{case}: {r}");
+        // plain asks for timer slack only, as the rig's processes do
+        assert!(
+            r["plant"]["sched"]
+                .as_str()
+                .is_some_and(|s| s.starts_with("SCHED_OTHER")),
+            "{case}: {r}"
+        );
         assert!(r["plant"]["cpu_pct"].as_f64().is_some(), "{case}: {r}");
         assert_eq!(
             r["controller"].is_null(),
