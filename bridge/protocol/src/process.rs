@@ -1,110 +1,75 @@
 //! What every process of a run does the same way: join the run, say hello, wait for
 //! the go, apply (and report) real-time settings, follow the run control.
 
+use crate::names::NodeError;
 use crate::names::{Stream, run_node};
-use crate::ports::{PortError, Role, open_pubsub, publish};
+use crate::ports::{OpenError, PublishError, Role, open_pubsub, publish};
 use crate::signals::stop_requested;
 use crate::wire::*;
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
+use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
 use iceoryx2::prelude::*;
 use std::time::Duration;
 
-/// Real-time setting bits, as reported in [`Hello::rt_applied`].
-pub const RT_FIFO: u32 = 1 << 0;
-/// mlockall succeeded.
-pub const RT_MLOCK: u32 = 1 << 1;
-/// Pinned to a CPU.
-pub const RT_PINNED: u32 = 1 << 2;
-/// Timer slack set to 1 ns.
-pub const RT_SLACK: u32 = 1 << 3;
+pub use crate::sys::{
+    RT_FIFO, RT_MLOCK, RT_PINNED, RT_SLACK, RtRequest, apply_rt, describe_rt, rt_request,
+};
 
-/// Real-time settings a process was asked for.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct RtRequest {
-    /// SCHED_FIFO at this priority (None: stay SCHED_OTHER).
-    pub fifo_priority: Option<i32>,
-    /// mlockall(MCL_CURRENT | MCL_FUTURE).
-    pub mlock: bool,
-    /// Pin to this CPU.
-    pub cpu: Option<usize>,
-    /// PR_SET_TIMERSLACK 1 ns.
-    pub timer_slack: bool,
+/// Joining a run failed.
+#[derive(Debug, thiserror::Error)]
+pub enum JoinError {
+    /// The process's node could not be created.
+    #[error(transparent)]
+    Node(#[from] NodeError),
+    /// A run service could not be opened.
+    #[error(transparent)]
+    Open(#[from] OpenError),
+    /// The control subscriber could not be created.
+    #[error("run '{run}': control subscriber: {source}")]
+    Control {
+        /// Run name.
+        run: String,
+        /// iceoryx2's error.
+        #[source]
+        source: SubscriberCreateError,
+    },
+    /// The hello publisher could not be created.
+    #[error("run '{run}': hello publisher: {source}")]
+    Hello {
+        /// Run name.
+        run: String,
+        /// iceoryx2's error.
+        #[source]
+        source: PublisherCreateError,
+    },
 }
 
-/// Applies what it can of `req`; returns the `RT_*` bits that took effect and a line per
-/// refusal (never fails: a refused setting is reported, not assumed).
-pub fn apply_rt(req: &RtRequest) -> (u32, Vec<String>) {
-    let mut bits = 0;
-    let mut refused = Vec::new();
-    if req.timer_slack {
-        // SAFETY: prctl with PR_SET_TIMERSLACK takes an unsigned long value.
-        let rc = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) };
-        if rc == 0 {
-            bits |= RT_SLACK;
-        } else {
-            refused.push(format!("timer slack: {}", std::io::Error::last_os_error()));
-        }
-    }
-    if let Some(cpu) = req.cpu {
-        // SAFETY: a zeroed cpu_set_t is valid; CPU_SET writes inside it.
-        unsafe {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            libc::CPU_SET(cpu, &mut set);
-            if libc::sched_setaffinity(0, size_of::<libc::cpu_set_t>(), &set) == 0 {
-                bits |= RT_PINNED;
-            } else {
-                refused.push(format!(
-                    "pin to CPU {cpu}: {}",
-                    std::io::Error::last_os_error()
-                ));
-            }
-        }
-    }
-    if req.mlock {
-        // SAFETY: plain syscall.
-        if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0 {
-            bits |= RT_MLOCK;
-        } else {
-            refused.push(format!("mlockall: {}", std::io::Error::last_os_error()));
-        }
-    }
-    if let Some(prio) = req.fifo_priority {
-        let param = libc::sched_param {
-            sched_priority: prio,
-        };
-        // SAFETY: param is a valid sched_param.
-        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
-            bits |= RT_FIFO;
-        } else {
-            refused.push(format!(
-                "SCHED_FIFO {prio}: {}",
-                std::io::Error::last_os_error()
-            ));
-        }
-    }
-    (bits, refused)
+/// Waiting for the bridge's go failed.
+#[derive(Debug, thiserror::Error)]
+pub enum GoError {
+    /// The hello could not be published.
+    #[error("run '{run}': hello: {source}")]
+    Hello {
+        /// Run name.
+        run: String,
+        /// What failed.
+        #[source]
+        source: PublishError,
+    },
+    /// No go within the connect timeout.
+    #[error("run '{run}': no go from the bridge within {waited_s:.1} s")]
+    NoGo {
+        /// Run name.
+        run: String,
+        /// How long it waited, s.
+        waited_s: f64,
+    },
 }
 
-/// Describes `RT_*` bits for a run header.
-pub fn describe_rt(bits: u32) -> String {
-    let mut parts = Vec::new();
-    parts.push(if bits & RT_FIFO != 0 {
-        "SCHED_FIFO"
-    } else {
-        "SCHED_OTHER"
-    });
-    if bits & RT_MLOCK != 0 {
-        parts.push("mlockall");
-    }
-    if bits & RT_PINNED != 0 {
-        parts.push("pinned");
-    }
-    if bits & RT_SLACK != 0 {
-        parts.push("timerslack=1ns");
-    }
-    parts.join("+")
-}
+/// `--connect-timeout-s` out of range.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error("--connect-timeout-s {0}: must be in (0, 3600] s")]
+pub struct TimeoutRangeError(pub f64);
 
 /// A process's membership in a run: node, hello and run-control ports.
 pub struct Member {
@@ -121,18 +86,23 @@ pub struct Member {
 
 impl Member {
     /// Joins run `run` as `role`, waiting up to `timeout` for the bridge's services.
-    pub fn join(run: &str, role: Role, timeout: Duration) -> Result<Member, PortError> {
-        let node =
-            run_node(run, role.as_str()).map_err(|e| PortError(format!("run '{run}': {e}")))?;
+    pub fn join(run: &str, role: Role, timeout: Duration) -> Result<Member, JoinError> {
+        let node = run_node(run, role.as_str())?;
         let stop = || stop_requested();
         let control = open_pubsub::<RunControl>(&node, run, Stream::Control, timeout, &stop)?
             .subscriber_builder()
             .create()
-            .map_err(|e| PortError(format!("control subscriber: {e:?}")))?;
+            .map_err(|source| JoinError::Control {
+                run: run.to_string(),
+                source,
+            })?;
         let hello = open_pubsub::<Hello>(&node, run, Stream::Hello, timeout, &stop)?
             .publisher_builder()
             .create()
-            .map_err(|e| PortError(format!("hello publisher: {e:?}")))?;
+            .map_err(|source| JoinError::Hello {
+                run: run.to_string(),
+                source,
+            })?;
         Ok(Member {
             node,
             run: run.to_string(),
@@ -144,7 +114,7 @@ impl Member {
     }
 
     /// Says hello (after every other port of the process exists).
-    pub fn hello(&self, backend: BackendKind, rt_applied: u32) -> Result<(), PortError> {
+    pub fn hello(&self, backend: BackendKind, rt_applied: u32) -> Result<(), PublishError> {
         publish(
             &self.hello,
             Hello {
@@ -193,12 +163,16 @@ impl Member {
         backend: BackendKind,
         rt_applied: u32,
         timeout: Duration,
-    ) -> Result<Option<RunControl>, PortError> {
+    ) -> Result<Option<RunControl>, GoError> {
         let start = std::time::Instant::now();
         let mut last_hello: Option<std::time::Instant> = None;
         loop {
             if last_hello.is_none_or(|t| t.elapsed() > Duration::from_millis(50)) {
-                self.hello(backend, rt_applied)?;
+                self.hello(backend, rt_applied)
+                    .map_err(|source| GoError::Hello {
+                        run: self.run.clone(),
+                        source,
+                    })?;
                 last_hello = Some(std::time::Instant::now());
             }
             match self.poll() {
@@ -210,11 +184,10 @@ impl Member {
                 return Ok(None);
             }
             if start.elapsed() > timeout {
-                return Err(PortError(format!(
-                    "run '{}': no go from the bridge within {:.1} s",
-                    self.run,
-                    timeout.as_secs_f64()
-                )));
+                return Err(GoError::NoGo {
+                    run: self.run.clone(),
+                    waited_s: timeout.as_secs_f64(),
+                });
             }
             std::thread::sleep(Duration::from_millis(1));
         }
@@ -237,14 +210,12 @@ pub struct ProcessArgs {
 
 impl ProcessArgs {
     /// The connect timeout, checked: (0, 3600] s.
-    pub fn timeout(&self) -> Result<Duration, PortError> {
+    pub fn timeout(&self) -> Result<Duration, TimeoutRangeError> {
         let t = self.connect_timeout_s;
         if t.is_finite() && t > 0.0 && t <= 3600.0 {
             Ok(Duration::from_secs_f64(t))
         } else {
-            Err(PortError(format!(
-                "--connect-timeout-s {t}: must be in (0, 3600] s"
-            )))
+            Err(TimeoutRangeError(t))
         }
     }
 
@@ -255,17 +226,5 @@ impl ProcessArgs {
             eprintln!("{name}: refused: {r}");
         }
         bits
-    }
-}
-
-/// `--cpu`/`--rt` flags shared by the process binaries. Timer slack 1 ns is always
-/// asked for: it needs no privilege and halves the median wake-up lateness of an
-/// absolute sleep (iceoryx2-0.10-notes §8); the run header reports whether it took.
-pub fn rt_request(rt: bool, cpu: Option<usize>) -> RtRequest {
-    RtRequest {
-        fifo_priority: rt.then_some(80),
-        mlock: rt,
-        cpu,
-        timer_slack: true,
     }
 }
