@@ -165,6 +165,11 @@ impl Step {
     }
 }
 
+/// The plant's default watchdog W, ticks.
+pub const DEFAULT_WATCHDOG_TICKS: u32 = 5;
+/// The plant's default budget B, ticks.
+pub const DEFAULT_BUDGET_TICKS: u32 = 5;
+
 /// The three numbers of the rule.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct TickRules {
@@ -187,6 +192,17 @@ pub struct Choice {
     pub seq: i64,
     /// [`STATUS_DEADLINE_MISS`], [`STATUS_BUDGET_VIOLATION`], [`STATUS_SAFE_STATE`].
     pub flags: u32,
+}
+
+impl TickRules {
+    /// Delay `delay_ticks` with the default watchdog and budget.
+    pub fn with_delay(delay_ticks: u32) -> Self {
+        TickRules {
+            delay_ticks,
+            watchdog_ticks: DEFAULT_WATCHDOG_TICKS,
+            budget_ticks: DEFAULT_BUDGET_TICKS,
+        }
+    }
 }
 
 impl Choice {

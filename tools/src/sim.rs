@@ -54,9 +54,10 @@ pub struct TickView<'a> {
 /// Runs ticks 0..=N over `floor` (N + 1 samples) with an extra transport delay of
 /// `delay_ticks`; calls `sink` at every tick. Stops at a numerical fault.
 ///
-/// The command is chosen by the plant's own [`TickPolicy`] over the schedule where every
-/// command is in hand as soon as it is computed (watchdog and budget never reached), so
-/// the rows equal a lockstep run's column for column.
+/// The command is chosen by the plant's own [`TickPolicy`] (the plant's default watchdog
+/// and budget) over the schedule where every command is in hand as soon as it is
+/// computed: no miss, no safe state, and a budget violation exactly when the plant has
+/// one (1 + d > budget), so the rows equal a lockstep run's column for column.
 pub fn run_loop(
     plant: &PlantParams,
     law: &LawParams,
@@ -67,11 +68,7 @@ pub fn run_loop(
     let mut seat = Seat::new(*plant);
     let law = ControlLaw::new(*law);
     let delay_ticks = u32::try_from(delay_ticks).unwrap_or(u32::MAX);
-    let mut policy = TickPolicy::new(TickRules {
-        delay_ticks,
-        watchdog_ticks: u32::MAX,
-        budget_ticks: u32::MAX,
-    });
+    let mut policy = TickPolicy::new(TickRules::with_delay(delay_ticks));
     for (k, &floor_k) in floor.iter().enumerate() {
         let k = k as u64;
         let applied = policy.choose(Step::into_tick(k));

@@ -35,10 +35,10 @@ struct Args {
     #[arg(long, default_value_t = 0)]
     delay_ticks: u32,
     /// Ticks without a fresh command before the valves go to the safe state.
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = seat_plant::tick::DEFAULT_WATCHDOG_TICKS)]
     watchdog_ticks: u32,
     /// Actuation budget: a command older than this many ticks is a budget violation.
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = seat_plant::tick::DEFAULT_BUDGET_TICKS)]
     budget_ticks: u32,
     /// Spin tail before each deadline, µs (sleep to t_k − tail, then spin).
     #[arg(long, default_value_t = 30)]
