@@ -206,7 +206,9 @@ impl TickRules {
 }
 
 impl Choice {
-    const NONE: Choice = Choice {
+    /// Nothing due: valves closed, seq −1, no flags (the step into tick 0, and every
+    /// step before 1 + d).
+    pub const NONE: Choice = Choice {
         input: ValveInput {
             u_i_v: 0.0,
             u_e_v: 0.0,

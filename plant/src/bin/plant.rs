@@ -2,6 +2,10 @@
 //! sensors and telemetry, applies the controller's commands — in lockstep (wait for
 //! u_{k−1−d}) or in real time (wake at t_k, hold the newest command, count misses,
 //! watchdog to the safe state). See DESIGN.md, "One discrete-time semantics".
+//!
+//! A thin binary: parse and check the flags, load the parameters, open the backend, join
+//! the run, then [`seat_plant::rig::run_plant`] (the loop, every backend) with the one
+//! tick policy of [`seat_plant::tick`].
 
 use clap::Parser;
 use seat_plant::daq::{DaqConfig, DaqPlant, ReplayDaq, SimDaq};

@@ -144,7 +144,7 @@ fn ticks(
         policy: TickPolicy::new(s.rules()),
         floors: FloorRing::new(),
         last_floor: 0.0,
-        applied: TickPolicy::new(s.rules()).choose(Step::into_tick(0)),
+        applied: Choice::NONE,
     };
     for k in 0..=n {
         let scheduled = if rt { tick_time_ns(t0, k) } else { 0 };
