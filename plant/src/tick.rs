@@ -165,6 +165,11 @@ impl Step {
     }
 }
 
+/// The plant's default watchdog W, ticks.
+pub const DEFAULT_WATCHDOG_TICKS: u32 = 5;
+/// The plant's default budget B, ticks.
+pub const DEFAULT_BUDGET_TICKS: u32 = 5;
+
 /// The three numbers of the rule.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct TickRules {
@@ -189,8 +194,21 @@ pub struct Choice {
     pub flags: u32,
 }
 
+impl TickRules {
+    /// Delay `delay_ticks` with the default watchdog and budget.
+    pub fn with_delay(delay_ticks: u32) -> Self {
+        TickRules {
+            delay_ticks,
+            watchdog_ticks: DEFAULT_WATCHDOG_TICKS,
+            budget_ticks: DEFAULT_BUDGET_TICKS,
+        }
+    }
+}
+
 impl Choice {
-    const NONE: Choice = Choice {
+    /// Nothing due: valves closed, seq −1, no flags (the step into tick 0, and every
+    /// step before 1 + d).
+    pub const NONE: Choice = Choice {
         input: ValveInput {
             u_i_v: 0.0,
             u_e_v: 0.0,

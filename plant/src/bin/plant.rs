@@ -2,6 +2,10 @@
 //! sensors and telemetry, applies the controller's commands — in lockstep (wait for
 //! u_{k−1−d}) or in real time (wake at t_k, hold the newest command, count misses,
 //! watchdog to the safe state). See DESIGN.md, "One discrete-time semantics".
+//!
+//! A thin binary: parse and check the flags, load the parameters, open the backend, join
+//! the run, then [`seat_plant::rig::run_plant`] (the loop, every backend) with the one
+//! tick policy of [`seat_plant::tick`].
 
 use clap::Parser;
 use seat_plant::daq::{DaqConfig, DaqPlant, ReplayDaq, SimDaq};
@@ -35,10 +39,10 @@ struct Args {
     #[arg(long, default_value_t = 0)]
     delay_ticks: u32,
     /// Ticks without a fresh command before the valves go to the safe state.
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = seat_plant::tick::DEFAULT_WATCHDOG_TICKS)]
     watchdog_ticks: u32,
     /// Actuation budget: a command older than this many ticks is a budget violation.
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = seat_plant::tick::DEFAULT_BUDGET_TICKS)]
     budget_ticks: u32,
     /// Spin tail before each deadline, µs (sleep to t_k − tail, then spin).
     #[arg(long, default_value_t = 30)]
