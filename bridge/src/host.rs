@@ -1,0 +1,390 @@
+//! The host's floor, measured during a run (issue 10, item 1): a probe thread that wakes
+//! on the plant's own grid and records how late the machine let it wake, plus what the
+//! kernel reports about the run's time.
+//!
+//! The probe wakes at t_k = t_0 + k·T (T = [`TICK_NS`], 1 ms) with the plant's wait:
+//! [`wait_until_ns`]`(t_k, spin_ns)` (absolute `clock_nanosleep` to t_k − spin, then a
+//! spin to t_k) under the plant's scheduling (the same [`RtRequest`]: SCHED_FIFO and the
+//! CPU when the run uses `--rt`, timer slack 1 ns). It does nothing else per tick but
+//! record `lateness_k = wake_k − t_k`, so its lateness is the floor any 1 kHz loop with
+//! those settings meets on this host at that moment. Like the plant it never skips a
+//! tick: after a stall of s ms it catches up, recording lateness s, s − 1, … ms
+//! (cyclictest instead skips the periods it overran, so its tail counts a stall once).
+//!
+//! Where the lateness goes:
+//! * a [`LatenessRing`] indexed by tick (lock-free, fixed size, written by the probe
+//!   only), so the bridge's row assembler can ask "how late was the host at tick k" a few
+//!   ms later in flat memory ([`ProbeLookup`]);
+//! * a [`LatencyHist`] (the same percentiles as every latency histogram of report.json).
+//!
+//! What the kernel says: steal time per CPU from `/proc/stat` (start → end delta, %),
+//! the voluntary/involuntary context switches of the run's processes (`/proc/PID/status`,
+//! sampled every [`PID_SAMPLE_TICKS`] ticks by the probe thread) and of the probe itself,
+//! and the probe's own CPU time (`RUSAGE_THREAD`), so its cost is stated, not assumed.
+//!
+//! Use: [`HostProbe::start`] before t_0 (after the processes are spawned), hand
+//! [`HostProbe::ring`] to the assembler, [`HostProbe::stop`] after the last tick →
+//! [`HostRun`] (its `report` is report.json's `host` object, `summary_line` the top line
+//! of the report's timing section, `hist` the histogram for latency.hlog).
+
+pub mod procfs;
+
+use crate::latency::{LatencyHist, LatencySummary, fmt_us};
+use procfs::{ProcError, ProcessSwitches, SwitchWatch, Switches, steal_pct};
+use seat_protocol::clock::{TICK_NS, now_ns, tick_time_ns, wait_until_ns};
+use seat_protocol::process::{RtRequest, apply_rt, describe_rt};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::thread::JoinHandle;
+
+/// Default length of the [`LatenessRing`], ticks (8.2 s of history, 64 KiB).
+pub const RING_TICKS: usize = 1 << 13;
+/// The probe reads the watched processes' context switches every this many ticks.
+pub const PID_SAMPLE_TICKS: u64 = 250;
+/// A wake-up later than this is counted in [`HostReport::wakes_over_900us`] (the
+/// threshold the issue quotes cyclictest with: "more than 0.9 ms late").
+pub const LATE_COUNT_NS: u64 = 900_000;
+
+const EMPTY: u64 = u64::MAX;
+/// Largest lateness the ring holds, ns (≈ 4.29 s); larger values are stored as this.
+pub const RING_MAX_LATENESS_NS: u64 = u32::MAX as u64 - 1;
+
+/// Per-tick lateness of the probe, indexed by tick: slot `k mod len` holds
+/// `(k mod 2³²) << 32 | lateness_ns` (lateness capped at [`RING_MAX_LATENESS_NS`]), so a
+/// reader gets tick k's value only while the slot still belongs to tick k (ticks 2³²
+/// apart, 49.7 days at 1 kHz, are not told apart). One writer
+/// (the probe), any number of readers; no locks, no allocation after `new`.
+#[derive(Debug)]
+pub struct LatenessRing {
+    slots: Box<[AtomicU64]>,
+    newest: AtomicU64,
+}
+
+impl LatenessRing {
+    /// A ring of `len` ticks, rounded up to a power of two (at least 64).
+    pub fn new(len: usize) -> LatenessRing {
+        let len = len.clamp(64, 1 << 31).next_power_of_two();
+        LatenessRing {
+            slots: (0..len).map(|_| AtomicU64::new(EMPTY)).collect(),
+            newest: AtomicU64::new(EMPTY),
+        }
+    }
+
+    /// Number of ticks it holds.
+    pub fn len(&self) -> usize {
+        self.slots.len()
+    }
+
+    /// Always false (a ring has at least 64 slots); for clippy's `len_without_is_empty`.
+    pub fn is_empty(&self) -> bool {
+        self.slots.is_empty()
+    }
+
+    /// Stores the lateness of tick `k`, ns.
+    pub fn put(&self, k: u64, lateness_ns: u64) {
+        let v = ((k & 0xffff_ffff) << 32) | lateness_ns.min(RING_MAX_LATENESS_NS);
+        self.slots[(k as usize) & (self.slots.len() - 1)].store(v, Ordering::Release);
+        self.newest.store(k, Ordering::Release);
+    }
+
+    /// The lateness of tick `k`, ns, if the probe has recorded it and the slot has not
+    /// been reused since.
+    pub fn get(&self, k: u64) -> Option<u64> {
+        let v = self.slots[(k as usize) & (self.slots.len() - 1)].load(Ordering::Acquire);
+        (v != EMPTY && v >> 32 == k & 0xffff_ffff).then_some(v & 0xffff_ffff)
+    }
+
+    /// The newest tick recorded, if any.
+    pub fn newest(&self) -> Option<u64> {
+        let k = self.newest.load(Ordering::Acquire);
+        (k != EMPTY).then_some(k)
+    }
+}
+
+/// "How late was the host at tick k", ns — what [`crate::attribution`] asks.
+pub trait ProbeLookup {
+    /// The probe's lateness at tick `k`, ns (None: not recorded, or no probe).
+    fn lateness_ns(&self, k: u64) -> Option<u64>;
+}
+
+impl ProbeLookup for LatenessRing {
+    fn lateness_ns(&self, k: u64) -> Option<u64> {
+        self.get(k)
+    }
+}
+
+impl<T: ProbeLookup + ?Sized> ProbeLookup for Arc<T> {
+    fn lateness_ns(&self, k: u64) -> Option<u64> {
+        (**self).lateness_ns(k)
+    }
+}
+
+/// No probe in this run: every lookup is None.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NoProbe;
+
+impl ProbeLookup for NoProbe {
+    fn lateness_ns(&self, _k: u64) -> Option<u64> {
+        None
+    }
+}
+
+/// How the probe runs.
+#[derive(Debug, Clone)]
+pub struct ProbeSettings {
+    /// t_0 of the run, CLOCK_MONOTONIC ns. A probe started after t_0 begins at the
+    /// first tick not yet due (it did not exist for the earlier ones).
+    pub t0_ns: u64,
+    /// The plant's spin tail, ns (sleep to t_k − spin, then spin).
+    pub spin_ns: u64,
+    /// The plant's scheduling request. `mlock` is not applied by the probe: mlockall is
+    /// process-wide and the probe runs inside the bridge (its own memory is allocated
+    /// and touched before the first tick).
+    pub rt: RtRequest,
+    /// Last tick to wake for (the run's `n_ticks`); None: until [`HostProbe::stop`].
+    pub last_tick: Option<u64>,
+    /// Length of the ring, ticks ([`RING_TICKS`] by default).
+    pub ring_ticks: usize,
+    /// Processes whose context switches to report: (name, pid).
+    pub pids: Vec<(String, u32)>,
+}
+
+impl ProbeSettings {
+    /// The settings for a run starting at `t0_ns` with the plant's spin tail and request.
+    pub fn new(t0_ns: u64, spin_ns: u64, rt: RtRequest) -> ProbeSettings {
+        ProbeSettings {
+            t0_ns,
+            spin_ns,
+            rt,
+            last_tick: None,
+            ring_ticks: RING_TICKS,
+            pids: Vec::new(),
+        }
+    }
+}
+
+/// Why the probe could not run or report.
+#[derive(Debug, thiserror::Error)]
+pub enum HostError {
+    /// The probe thread could not be created.
+    #[error("host probe: cannot start its thread: {0}")]
+    Spawn(std::io::Error),
+    /// The probe thread panicked.
+    #[error("host probe: its thread panicked")]
+    Panicked,
+    /// The kernel's accounting could not be read.
+    #[error("host probe: {0}")]
+    Proc(#[from] ProcError),
+}
+
+/// What the probe thread itself cost and got.
+#[derive(Debug, Clone, Serialize)]
+pub struct ProbeCost {
+    /// Scheduling that took effect (`SCHED_FIFO+pinned+timerslack=1ns`, …).
+    pub sched: String,
+    /// Settings the kernel refused, one line each.
+    pub refused: Vec<String>,
+    /// The spin tail used, µs.
+    pub spin_tail_us: f64,
+    /// CPU time of the probe thread (user + system, `RUSAGE_THREAD`), s.
+    pub cpu_s: f64,
+    /// That CPU time over the probe's wall time, % of one core.
+    pub cpu_pct_of_core: f64,
+    /// Wall time from the first to the last wake, s.
+    pub wall_s: f64,
+}
+
+/// report.json's `host` object.
+#[derive(Debug, Clone, Serialize)]
+pub struct HostReport {
+    /// The probe's wake-up lateness, ns (count, p50 … p9999, max, …).
+    pub lateness_ns: LatencySummary,
+    /// First tick the probe woke for.
+    pub first_tick: u64,
+    /// Wake-ups more than 0.9 ms late ([`LATE_COUNT_NS`]).
+    pub wakes_over_900us: u64,
+    /// Steal time over the probe's life, % of all CPUs' time (`/proc/stat` "cpu").
+    pub steal_pct: f64,
+    /// The same per CPU ("cpu0", "cpu1", …).
+    pub steal_pct_per_cpu: BTreeMap<String, f64>,
+    /// Context switches of each watched process over the run.
+    pub context_switches: Vec<ProcessSwitches>,
+    /// Context switches of the probe thread.
+    pub probe_context_switches: Switches,
+    /// What the probe cost.
+    pub probe: ProbeCost,
+}
+
+/// Everything a stopped probe hands back.
+#[derive(Debug, Clone)]
+pub struct HostRun {
+    /// report.json's `host` object.
+    pub report: HostReport,
+    /// The lateness histogram, ns (for latency.hlog and the percentile plot).
+    pub hist: LatencyHist,
+}
+
+impl HostRun {
+    /// One line for the top of the report's timing section.
+    pub fn summary_line(&self) -> String {
+        let r = &self.report;
+        let l = &r.lateness_ns;
+        let pct = 100.0 * r.wakes_over_900us as f64 / l.count.max(1) as f64;
+        format!(
+            "Host floor ({} probe on the plant's 1 ms grid, spin {} µs): wake-up lateness p50 {} µs, \
+             p99 {} µs, p99.9 {} µs, max {} µs over {} ticks; {:.2} % of wake-ups > 0.9 ms late; \
+             steal {:.2} %; probe CPU {:.2} % of a core.",
+            r.probe.sched,
+            r.probe.spin_tail_us,
+            fmt_us(l.p50 as f64),
+            fmt_us(l.p99 as f64),
+            fmt_us(l.p999 as f64),
+            fmt_us(l.max as f64),
+            l.count,
+            pct,
+            r.steal_pct,
+            r.probe.cpu_pct_of_core,
+        )
+    }
+}
+
+/// What the probe thread returns when it ends.
+struct ThreadOut {
+    hist: LatencyHist,
+    first_tick: u64,
+    over: u64,
+    cost: ProbeCost,
+    switches: Switches,
+    watch: SwitchWatch,
+}
+
+/// A running probe (see the module docs).
+pub struct HostProbe {
+    ring: Arc<LatenessRing>,
+    stop: Arc<AtomicBool>,
+    add_pid: crossbeam::channel::Sender<(String, u32)>,
+    stat_start: BTreeMap<String, procfs::CpuJiffies>,
+    handle: JoinHandle<ThreadOut>,
+}
+
+impl HostProbe {
+    /// Reads `/proc/stat` and starts the probe thread.
+    pub fn start(s: ProbeSettings) -> Result<HostProbe, HostError> {
+        let stat_start = procfs::read_proc_stat()?;
+        let ring = Arc::new(LatenessRing::new(s.ring_ticks));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (tx, rx) = crossbeam::channel::unbounded();
+        let (r, st) = (ring.clone(), stop.clone());
+        let handle = std::thread::Builder::new()
+            .name("host-probe".into())
+            .spawn(move || probe_loop(&s, &r, &st, &rx))
+            .map_err(HostError::Spawn)?;
+        Ok(HostProbe {
+            ring,
+            stop,
+            add_pid: tx,
+            stat_start,
+            handle,
+        })
+    }
+
+    /// The ring the probe writes, for lookups by tick (outlives the probe).
+    pub fn ring(&self) -> Arc<LatenessRing> {
+        self.ring.clone()
+    }
+
+    /// Watches one more process (e.g. a restarted controller) from its next sample.
+    pub fn watch(&self, name: &str, pid: u32) {
+        let _ = self.add_pid.send((name.to_string(), pid));
+    }
+
+    /// Stops the probe (within one tick), reads `/proc/stat` again and reports.
+    pub fn stop(self) -> Result<HostRun, HostError> {
+        self.stop.store(true, Ordering::Release);
+        let out = self.handle.join().map_err(|_| HostError::Panicked)?;
+        let steal = steal_pct(&self.stat_start, &procfs::read_proc_stat()?);
+        let report = HostReport {
+            lateness_ns: out.hist.summary(),
+            first_tick: out.first_tick,
+            wakes_over_900us: out.over,
+            steal_pct: steal.get("cpu").copied().unwrap_or(0.0),
+            steal_pct_per_cpu: steal.into_iter().filter(|(n, _)| n != "cpu").collect(),
+            context_switches: out.watch.result(),
+            probe_context_switches: out.switches,
+            probe: out.cost,
+        };
+        Ok(HostRun {
+            report,
+            hist: out.hist,
+        })
+    }
+}
+
+impl ProbeLookup for HostProbe {
+    fn lateness_ns(&self, k: u64) -> Option<u64> {
+        self.ring.get(k)
+    }
+}
+
+/// The probe thread: apply the plant's scheduling, then wake on every tick of the grid.
+fn probe_loop(
+    s: &ProbeSettings,
+    ring: &LatenessRing,
+    stop: &AtomicBool,
+    add: &crossbeam::channel::Receiver<(String, u32)>,
+) -> ThreadOut {
+    let (bits, refused) = apply_rt(&RtRequest {
+        mlock: false,
+        ..s.rt
+    });
+    let mut watch = SwitchWatch::default();
+    for (name, pid) in &s.pids {
+        watch.add(name, *pid);
+    }
+    let mut hist = LatencyHist::new();
+    let now = now_ns();
+    let first_tick = now.saturating_sub(s.t0_ns).div_ceil(TICK_NS);
+    let (cpu0, sw0) = procfs::thread_usage();
+    let (mut over, mut k) = (0u64, first_tick);
+    let mut last_wake = now;
+    let first_wake = tick_time_ns(s.t0_ns, first_tick);
+    while !stop.load(Ordering::Acquire) && s.last_tick.is_none_or(|n| k <= n) {
+        let t_k = tick_time_ns(s.t0_ns, k);
+        last_wake = wait_until_ns(t_k, s.spin_ns);
+        let late = last_wake - t_k;
+        ring.put(k, late);
+        hist.record(late);
+        over += u64::from(late > LATE_COUNT_NS);
+        if (k - first_tick).is_multiple_of(PID_SAMPLE_TICKS) {
+            while let Ok((name, pid)) = add.try_recv() {
+                watch.add(&name, pid);
+            }
+            watch.sample();
+        }
+        k += 1;
+    }
+    watch.sample();
+    let (cpu1, sw1) = procfs::thread_usage();
+    let wall_s = last_wake.saturating_sub(first_wake) as f64 * 1e-9;
+    ThreadOut {
+        hist,
+        first_tick,
+        over,
+        cost: ProbeCost {
+            sched: describe_rt(bits),
+            refused,
+            spin_tail_us: s.spin_ns as f64 / 1000.0,
+            cpu_s: cpu1 - cpu0,
+            cpu_pct_of_core: if wall_s > 0.0 {
+                100.0 * (cpu1 - cpu0) / wall_s
+            } else {
+                0.0
+            },
+            wall_s,
+        },
+        switches: sw1.since(&sw0),
+        watch,
+    }
+}
