@@ -1,5 +1,6 @@
 //! The HIL layer: latency statistics, recording and reports, and the `bridge` supervisor.
 
+pub mod attribution;
 pub mod host;
 pub mod inputs;
 pub mod latency;

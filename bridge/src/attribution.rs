@@ -1,0 +1,396 @@
+//! Every deadline miss, budget violation and safe-state episode attributed to a cause
+//! (issue 10, item 2), from the per-tick timestamps the processes already record and
+//! the host probe's lateness at the same tick ([`crate::host`]). Pure: no I/O, no clock.
+//!
+//! # What is classified
+//!
+//! A deadline miss flagged at tick j (`STATUS_DEADLINE_MISS` in the plant's telemetry of
+//! j) means the command u_w, w = j − 1 − d (d = the run's extra delay, ticks), was not in
+//! the plant's hands when it woke for tick j. That command had the window
+//! W = t_j − t_w = (d + 1)·T (T = 1 ms) to travel the loop:
+//!
+//! * P = `publish_ns(y_w) − t_w` — the plant: its wake-up lateness at tick w plus its step;
+//! * C = `publish_ns(u_w) − publish_ns(y_w)` — the controller: its wake-up, the law, the
+//!   publish;
+//! * the rest — the way back (iceoryx2 delivery, the plant taking it in).
+//!
+//! # Thresholds (each party may use half of the slack it was handed)
+//!
+//! 1. **unattributed** — w < 0, the telemetry of tick w was not recorded (a gap), or the
+//!    run has no schedule (`scheduled_ns` = 0, lockstep).
+//! 2. The plant is late when **P > W/2** (for d = 0: it published y_w more than 0.5 ms
+//!    after t_w). Then the cause is
+//!    * **host** when the probe woke late at the same tick by at least half of that:
+//!      `probe lateness(w) ≥ P/2` — the machine explains at least half of the plant's
+//!      delay;
+//!    * **plant** otherwise (the rig's own contention), also when the probe has no
+//!      sample for tick w (counted in `misses_without_probe`: without evidence that the
+//!      host was late, the delay counts as the rig's).
+//! 3. The controller is late when it never answered y_w (no command with seq w was
+//!    recorded — it skipped y_w or died; a command of another seq in the tick's row is
+//!    not an answer to it) or when **C > (W − P)/2**, half of the slack left to it after
+//!    the plant published: cause **controller**.
+//! 4. Otherwise both ends were on time and the command was still late: cause **loop**.
+//!
+//! The order matters only where two parties were late: the earlier one in the chain is
+//! blamed (a plant 20 ms late makes the controller skip samples; that is the plant's).
+//!
+//! # What violations and episodes inherit
+//!
+//! Misses on consecutive recorded ticks form a streak; the streak's cause is the cause of
+//! most of its misses (a tie goes to the cause of its first miss). A budget violation at
+//! tick j and a safe-state episode starting at tick j take the cause of the streak in
+//! progress at j (which includes j's own miss), or, when none is, of the most recent
+//! streak; with no streak ever, **unattributed**. An episode is a run of consecutive
+//! recorded ticks with `STATUS_SAFE_STATE`; a gap in the recording ends it.
+//!
+//! # Use
+//!
+//! [`Attribution::push`] every recorded row in tick order (gaps allowed) with the probe's
+//! ring ([`crate::host::ProbeLookup`]); a tick is classified [`DEFER_TICKS`] ticks after it
+//! was pushed, so the probe has long passed it even when it was itself delayed;
+//! [`Attribution::finish`] classifies the rest and returns the [`AttributionReport`]
+//! (report.json's keys; [`AttributionReport::markdown`] the report.md paragraph).
+//! Memory is a fixed ring of `d + DEFER_TICKS + 2` ticks plus one entry per episode.
+
+use crate::host::ProbeLookup;
+use seat_protocol::{
+    CommandSample, STATUS_BUDGET_VIOLATION, STATUS_DEADLINE_MISS, STATUS_SAFE_STATE, TICK_NS,
+    Telemetry,
+};
+use serde::Serialize;
+
+/// A tick is classified when the tick this many ticks later is pushed (or at `finish`).
+pub const DEFER_TICKS: u64 = 32;
+
+/// Who made a tick late (see the module docs for the thresholds).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Cause {
+    /// The plant was late while the host probe was late in the same tick: the machine.
+    Host,
+    /// The plant alone was late: the rig's own contention.
+    Plant,
+    /// The controller woke or answered late, or never answered.
+    Controller,
+    /// Both ends on time and the command still late: the loop itself.
+    Loop,
+    /// The data needed to tell was not recorded.
+    Unattributed,
+}
+
+const CAUSES: [Cause; 5] = [
+    Cause::Host,
+    Cause::Plant,
+    Cause::Controller,
+    Cause::Loop,
+    Cause::Unattributed,
+];
+
+impl Cause {
+    /// True for the causes that are the rig's own (plant, controller, loop).
+    pub fn is_rig(self) -> bool {
+        matches!(self, Cause::Plant | Cause::Controller | Cause::Loop)
+    }
+}
+
+/// The controller's timestamps for the command answering a tick's sensors, ns.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct CommandTimes {
+    /// When it had the sensor sample in hand.
+    pub receive_ns: u64,
+    /// When it woke for the tick.
+    pub wake_ns: u64,
+    /// When it published the command.
+    pub publish_ns: u64,
+}
+
+/// What attribution needs of one recorded tick k, ns.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct TickTimes {
+    /// Tick index k.
+    pub seq: u64,
+    /// t_k (0: no schedule, lockstep).
+    pub scheduled_ns: u64,
+    /// When the plant woke for tick k.
+    pub wake_ns: u64,
+    /// When the plant published y_k.
+    pub publish_ns: u64,
+    /// The plant's `STATUS_*` flags of tick k.
+    pub flags: u32,
+    /// u_k, the controller's answer to y_k, if one was recorded.
+    pub command: Option<CommandTimes>,
+}
+
+impl TickTimes {
+    /// From the plant's telemetry of tick k and the command recorded for it. A command
+    /// whose seq is not k, or that was never published (`publish_ns` = 0, the recorder's
+    /// placeholder), is no answer to y_k.
+    pub fn from_wire(t: &Telemetry, c: Option<&CommandSample>) -> TickTimes {
+        TickTimes {
+            seq: t.seq,
+            scheduled_ns: t.scheduled_ns,
+            wake_ns: t.wake_ns,
+            publish_ns: t.publish_ns,
+            flags: t.flags,
+            command: c
+                .filter(|c| c.seq == t.seq && c.publish_ns > 0)
+                .map(|c| CommandTimes {
+                    receive_ns: c.receive_ns,
+                    wake_ns: c.wake_ns,
+                    publish_ns: c.publish_ns,
+                }),
+        }
+    }
+}
+
+/// Counts per cause; serialises as `{host, plant, controller, loop, unattributed}`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct ByCause {
+    /// The machine's.
+    pub host: u64,
+    /// The plant's own contention.
+    pub plant: u64,
+    /// The controller's.
+    pub controller: u64,
+    /// The loop's.
+    #[serde(rename = "loop")]
+    pub loop_: u64,
+    /// Not attributable.
+    pub unattributed: u64,
+}
+
+impl ByCause {
+    fn slot(&mut self, c: Cause) -> &mut u64 {
+        match c {
+            Cause::Host => &mut self.host,
+            Cause::Plant => &mut self.plant,
+            Cause::Controller => &mut self.controller,
+            Cause::Loop => &mut self.loop_,
+            Cause::Unattributed => &mut self.unattributed,
+        }
+    }
+
+    /// Adds `n` to cause `c`.
+    pub fn add(&mut self, c: Cause, n: u64) {
+        *self.slot(c) += n;
+    }
+
+    /// The count of cause `c`.
+    pub fn get(&self, c: Cause) -> u64 {
+        match c {
+            Cause::Host => self.host,
+            Cause::Plant => self.plant,
+            Cause::Controller => self.controller,
+            Cause::Loop => self.loop_,
+            Cause::Unattributed => self.unattributed,
+        }
+    }
+
+    /// All causes together.
+    pub fn total(&self) -> u64 {
+        CAUSES.iter().map(|&c| self.get(c)).sum()
+    }
+
+    /// The rig's own share: plant + controller + loop.
+    pub fn rig(&self) -> u64 {
+        self.plant + self.controller + self.loop_
+    }
+}
+
+/// A safe-state episode with its cause.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct CausedEpisode {
+    /// First tick in the safe state.
+    pub start_tick: u64,
+    /// Consecutive ticks in the safe state.
+    pub ticks: u64,
+    /// The cause it inherits.
+    pub cause: Cause,
+}
+
+/// The attribution of a run; its fields are report.json's keys.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct AttributionReport {
+    /// Ticks classified (recorded ticks).
+    pub ticks: u64,
+    /// Deadline misses per cause.
+    pub deadline_misses_by_cause: ByCause,
+    /// Budget violations per cause.
+    pub budget_violations_by_cause: ByCause,
+    /// Safe-state ticks per cause.
+    pub safe_state_ticks_by_cause: ByCause,
+    /// The safe-state episodes, in order, with their cause.
+    pub safe_state_episodes: Vec<CausedEpisode>,
+    /// Misses with the plant late and no probe sample for the tick (counted as plant).
+    pub misses_without_probe: u64,
+}
+
+/// The online accumulator (see the module docs).
+#[derive(Debug)]
+pub struct Attribution {
+    delay: u64,
+    ring: Vec<Option<TickTimes>>,
+    next: Option<u64>,
+    newest: Option<u64>,
+    streak: Option<Streak>,
+    last_streak: Option<Cause>,
+    out: AttributionReport,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Streak {
+    first: Cause,
+    counts: ByCause,
+}
+
+impl Streak {
+    fn cause(&self) -> Cause {
+        let max = CAUSES
+            .iter()
+            .map(|&c| self.counts.get(c))
+            .max()
+            .unwrap_or(0);
+        if self.counts.get(self.first) == max {
+            self.first
+        } else {
+            *CAUSES
+                .iter()
+                .find(|&&c| self.counts.get(c) == max)
+                .unwrap_or(&self.first)
+        }
+    }
+}
+
+impl Attribution {
+    /// An accumulator for a run with extra delay `delay_ticks` (the `d` of u_{k−1−d}).
+    pub fn new(delay_ticks: u32) -> Attribution {
+        let len = (delay_ticks as usize + DEFER_TICKS as usize + 2).next_power_of_two();
+        Attribution {
+            delay: delay_ticks as u64,
+            ring: vec![None; len],
+            next: None,
+            newest: None,
+            streak: None,
+            last_streak: None,
+            out: AttributionReport::default(),
+        }
+    }
+
+    /// Adds one recorded tick (in tick order; a tick not newer than the last is ignored)
+    /// and classifies the ticks [`DEFER_TICKS`] older, looking the probe up in `probe`.
+    pub fn push(&mut self, t: TickTimes, probe: &impl ProbeLookup) {
+        if self.newest.is_some_and(|n| t.seq <= n) {
+            return;
+        }
+        // Classify what is due before `t` may overwrite its slot.
+        self.classify_up_to(t.seq.checked_sub(DEFER_TICKS), probe);
+        let len = self.ring.len();
+        self.ring[t.seq as usize % len] = Some(t);
+        self.newest = Some(t.seq);
+    }
+
+    /// Classifies every tick still pending and returns the attribution.
+    pub fn finish(mut self, probe: &impl ProbeLookup) -> AttributionReport {
+        self.classify_up_to(self.newest, probe);
+        self.out
+    }
+
+    /// The attribution of the ticks classified so far.
+    pub fn report(&self) -> &AttributionReport {
+        &self.out
+    }
+
+    fn get(&self, k: u64) -> Option<TickTimes> {
+        self.ring[k as usize % self.ring.len()].filter(|t| t.seq == k)
+    }
+
+    /// Classifies the pushed ticks not yet classified up to `last`: only those still in
+    /// the ring can exist (older ones were gaps), so this walks at most the ring.
+    fn classify_up_to(&mut self, last: Option<u64>, probe: &impl ProbeLookup) {
+        let (Some(last), Some(newest)) = (last, self.newest) else {
+            return;
+        };
+        let next = self.next.unwrap_or(0);
+        let from = next.max((newest + 1).saturating_sub(self.ring.len() as u64));
+        for k in from..=last.min(newest) {
+            if let Some(t) = self.get(k) {
+                self.classify(&t, probe);
+            }
+        }
+        self.next = Some(next.max(last + 1));
+    }
+
+    fn classify(&mut self, t: &TickTimes, probe: &impl ProbeLookup) {
+        self.out.ticks += 1;
+        if t.flags & STATUS_DEADLINE_MISS != 0 {
+            let cause = self.miss_cause(t.seq, probe);
+            self.out.deadline_misses_by_cause.add(cause, 1);
+            let s = self.streak.get_or_insert(Streak {
+                first: cause,
+                counts: ByCause::default(),
+            });
+            s.counts.add(cause, 1);
+        } else if let Some(s) = self.streak.take() {
+            self.last_streak = Some(s.cause());
+        }
+        let inherited = self
+            .streak
+            .map(|s| s.cause())
+            .or(self.last_streak)
+            .unwrap_or(Cause::Unattributed);
+        if t.flags & STATUS_BUDGET_VIOLATION != 0 {
+            self.out.budget_violations_by_cause.add(inherited, 1);
+        }
+        if t.flags & STATUS_SAFE_STATE != 0 {
+            match self.out.safe_state_episodes.last_mut() {
+                Some(e) if e.start_tick + e.ticks == t.seq => e.ticks += 1,
+                _ => self.out.safe_state_episodes.push(CausedEpisode {
+                    start_tick: t.seq,
+                    ticks: 1,
+                    cause: inherited,
+                }),
+            }
+            let cause = self
+                .out
+                .safe_state_episodes
+                .last()
+                .map_or(inherited, |e| e.cause);
+            self.out.safe_state_ticks_by_cause.add(cause, 1);
+        }
+    }
+
+    /// The cause of a miss flagged at tick `j` (module docs, "Thresholds").
+    fn miss_cause(&mut self, j: u64, probe: &impl ProbeLookup) -> Cause {
+        let Some(w) = j.checked_sub(1 + self.delay) else {
+            return Cause::Unattributed;
+        };
+        let Some(tw) = self.get(w).filter(|t| t.scheduled_ns > 0) else {
+            return Cause::Unattributed;
+        };
+        let window = (self.delay + 1) * TICK_NS;
+        let p = tw.publish_ns.saturating_sub(tw.scheduled_ns);
+        if 2 * p > window {
+            return match probe.lateness_ns(w) {
+                Some(l) if 2 * l >= p => Cause::Host,
+                Some(_) => Cause::Plant,
+                None => {
+                    self.out.misses_without_probe += 1;
+                    Cause::Plant
+                }
+            };
+        }
+        match tw.command {
+            None => Cause::Controller,
+            Some(c) if 2 * c.publish_ns.saturating_sub(tw.publish_ns) > window - p => {
+                Cause::Controller
+            }
+            Some(_) => Cause::Loop,
+        }
+    }
+}
+
+mod markdown;
+
+#[cfg(test)]
+mod tests;
