@@ -35,6 +35,14 @@
 //! The order matters only where two parties were late: the earlier one in the chain is
 //! blamed (a plant 20 ms late makes the controller skip samples; that is the plant's).
 //!
+//! # Limits
+//!
+//! The probe samples the host once per grid point: a stall that starts after the plant
+//! and the probe both woke for tick w (e.g. during the plant's step) leaves the probe on
+//! time and is counted as the plant's; so is a stall of the plant's vCPU alone when the
+//! probe runs on another one (pin the probe with the plant, as `--rt` does, to compare
+//! like with like). Both errors go against the rig, never for it.
+//!
 //! # What violations and episodes inherit
 //!
 //! Misses on consecutive recorded ticks form a streak; the streak's cause is the cause of
@@ -54,6 +62,7 @@
 //! Memory is a fixed ring of `d + DEFER_TICKS + 2` ticks plus one entry per episode.
 
 use crate::host::ProbeLookup;
+use crate::record::Row;
 use seat_protocol::{
     CommandSample, STATUS_BUDGET_VIOLATION, STATUS_DEADLINE_MISS, STATUS_SAFE_STATE, TICK_NS,
     Telemetry,
@@ -141,6 +150,12 @@ impl TickTimes {
                     publish_ns: c.publish_ns,
                 }),
         }
+    }
+
+    /// From a recorded row (the command of a row is the recorder's placeholder when u_k
+    /// never came; [`TickTimes::from_wire`] tells it apart).
+    pub fn from_row(row: &Row) -> TickTimes {
+        TickTimes::from_wire(&row.telemetry, Some(&row.command))
     }
 }
 
@@ -370,9 +385,9 @@ impl Attribution {
         };
         let window = (self.delay + 1) * TICK_NS;
         let p = tw.publish_ns.saturating_sub(tw.scheduled_ns);
-        if 2 * p > window {
+        if p.saturating_mul(2) > window {
             return match probe.lateness_ns(w) {
-                Some(l) if 2 * l >= p => Cause::Host,
+                Some(l) if l.saturating_mul(2) >= p => Cause::Host,
                 Some(_) => Cause::Plant,
                 None => {
                     self.out.misses_without_probe += 1;
@@ -382,7 +397,9 @@ impl Attribution {
         }
         match tw.command {
             None => Cause::Controller,
-            Some(c) if 2 * c.publish_ns.saturating_sub(tw.publish_ns) > window - p => {
+            Some(c)
+                if c.publish_ns.saturating_sub(tw.publish_ns).saturating_mul(2) > window - p =>
+            {
                 Cause::Controller
             }
             Some(_) => Cause::Loop,

@@ -163,6 +163,13 @@ fn a_command_of_an_older_seq_is_no_answer() {
     tele.seq = 10;
     let ok = CommandSample { seq: 10, ..old };
     let t10 = TickTimes::from_wire(&tele, Some(&ok));
+    let row = crate::record::Row {
+        telemetry: tele,
+        command: CommandSample::default(),
+    };
+    assert_eq!(TickTimes::from_row(&row).command, None);
+    let row = crate::record::Row { command: ok, ..row };
+    assert_eq!(TickTimes::from_row(&row), t10);
     assert_eq!(t10.command.map(|c| c.publish_ns), Some(ok.publish_ns));
     // In a run: the row of tick 10 carries u_9 → tick 11's miss is the controller's.
     let t10_old = TickTimes::from_wire(&tele, Some(&old));
