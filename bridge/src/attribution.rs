@@ -7,7 +7,11 @@
 //! A deadline miss flagged at tick j (`STATUS_DEADLINE_MISS` in the plant's telemetry of
 //! j) means the command u_w, w = j − 1 − d (d = the run's extra delay, ticks), was not in
 //! the plant's hands when it woke for tick j. That command had the window
-//! W = t_j − t_w = (d + 1)·T (T = 1 ms) to travel the loop:
+//! W = (d + 1)·T (T = 1 ms) to travel the loop:
+//!
+//! (This is the simulated plant's convention: the flag sits on the tick whose step the
+//! command drives. The DAQ loop flags the tick whose read precedes the write of u_w, so
+//! there w = j − d: [`Attribution::new_daq`]. The window is the same.)
 //!
 //! * P = `publish_ns(y_w) − t_w` — the plant: its wake-up lateness at tick w plus its step;
 //! * C = `publish_ns(u_w) − publish_ns(y_w)` — the controller: its wake-up, the law, the
@@ -245,6 +249,8 @@ pub struct AttributionReport {
 #[derive(Debug)]
 pub struct Attribution {
     delay: u64,
+    /// j − w: ticks from the command's sensor tick to the tick that flags its miss.
+    flag_lag: u64,
     ring: Vec<Option<TickTimes>>,
     next: Option<u64>,
     newest: Option<u64>,
@@ -278,11 +284,23 @@ impl Streak {
 }
 
 impl Attribution {
-    /// An accumulator for a run with extra delay `delay_ticks` (the `d` of u_{k−1−d}).
+    /// An accumulator for a simulated plant with extra delay `delay_ticks` (the `d` of
+    /// u_{k−1−d}): a miss flagged at tick j is about u_{j−1−d}.
     pub fn new(delay_ticks: u32) -> Attribution {
+        Attribution::with_lag(delay_ticks, delay_ticks as u64 + 1)
+    }
+
+    /// An accumulator for a DAQ-backed plant, which flags at tick j the miss of the
+    /// command it writes after its read at t_j: u_{j−d}.
+    pub fn new_daq(delay_ticks: u32) -> Attribution {
+        Attribution::with_lag(delay_ticks, delay_ticks as u64)
+    }
+
+    fn with_lag(delay_ticks: u32, flag_lag: u64) -> Attribution {
         let len = (delay_ticks as usize + DEFER_TICKS as usize + 2).next_power_of_two();
         Attribution {
             delay: delay_ticks as u64,
+            flag_lag,
             ring: vec![None; len],
             next: None,
             newest: None,
@@ -377,7 +395,7 @@ impl Attribution {
 
     /// The cause of a miss flagged at tick `j` (module docs, "Thresholds").
     fn miss_cause(&mut self, j: u64, probe: &impl ProbeLookup) -> Cause {
-        let Some(w) = j.checked_sub(1 + self.delay) else {
+        let Some(w) = j.checked_sub(self.flag_lag) else {
             return Cause::Unattributed;
         };
         let Some(tw) = self.get(w).filter(|t| t.scheduled_ns > 0) else {

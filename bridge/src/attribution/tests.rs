@@ -376,3 +376,24 @@ fn json_keys_and_markdown() {
     let quiet = run(100, 0, |_| None, |_| Some(0));
     assert!(quiet.markdown().contains("No deadline misses."));
 }
+
+#[test]
+fn the_daq_loop_flags_the_tick_of_the_read() {
+    // The DAQ loop flags at tick 10 the miss of u_10 (d = 0): tick 10's own command.
+    let s = |k| match k {
+        10 => Some(tick(10, 700 * US, Some(60 * US), STATUS_DEADLINE_MISS)),
+        _ => None,
+    };
+    let ring = LatenessRing::new(64);
+    let mut a = Attribution::new_daq(0);
+    for k in 0..50 {
+        a.push(s(k).unwrap_or_else(|| on_time(k)), &ring);
+    }
+    assert_eq!(
+        a.finish(&ring).deadline_misses_by_cause,
+        only(Cause::Plant, 1)
+    );
+    // The simulated convention reads the same row as a miss of u_9 (on time): the loop's.
+    let r = run(50, 0, s, |_| Some(0));
+    assert_eq!(r.deadline_misses_by_cause, only(Cause::Loop, 1));
+}
