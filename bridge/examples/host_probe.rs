@@ -105,6 +105,7 @@ fn main() {
     if let Some(ring) = ring {
         print_cyclictest_view(&ring, ticks);
     }
+    println!("  report line: {}", run.summary_line());
     if a.json {
         println!(
             "{}",
