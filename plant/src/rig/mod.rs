@@ -27,7 +27,7 @@ pub use ports::{COMMAND_BUFFER, Ports};
 use crate::daq::DaqError;
 use crate::seat::Sensors;
 use crate::tick::{Choice, FloorRing, Step, TickPolicy, TickRules};
-use seat_protocol::ports::{PortError, publish};
+use seat_protocol::ports::{DrainError, OpenError, PublishError, publish};
 use seat_protocol::process::Member;
 use seat_protocol::*;
 use std::time::Duration;
@@ -63,9 +63,24 @@ impl LoopSettings {
 /// Why the loop stopped with an error.
 #[derive(Debug, thiserror::Error)]
 pub enum RigError {
-    /// A port failed.
-    #[error("{0}")]
-    Port(#[from] PortError),
+    /// A service of the run could not be opened.
+    #[error(transparent)]
+    Open(#[from] OpenError),
+    /// A port on an opened service could not be created (iceoryx2's error, as text:
+    /// its builder errors have no common type).
+    #[error("{what}: {message}")]
+    PortCreate {
+        /// Which port.
+        what: &'static str,
+        /// iceoryx2's error.
+        message: String,
+    },
+    /// A sample could not be published.
+    #[error(transparent)]
+    Publish(#[from] PublishError),
+    /// Samples could not be received.
+    #[error(transparent)]
+    Drain(#[from] DrainError),
     /// The DAQ plant failed (at a tick, or in activate/deactivate).
     #[error("{}{source}", tick.map(|t| format!("tick {t}: ")).unwrap_or_default())]
     Daq {

@@ -7,7 +7,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use seat_protocol::ports::{PortError, drain, open_event, open_pubsub, wait_event_until};
+use seat_protocol::ports::{drain, open_event, open_pubsub, wait_event_until};
 use seat_protocol::process::Member;
 use seat_protocol::{CommandSample, FloorSample, SensorSample, Stream, Telemetry, now_ns, ports};
 use std::time::Duration;
@@ -31,8 +31,11 @@ pub struct Ports {
     pub cmd_evt: Listener<ipc::Service>,
 }
 
-fn port_err<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> RigError {
-    move |e| RigError::Port(PortError(format!("{what}: {e:?}")))
+fn port_err<E: std::fmt::Display>(what: &'static str) -> impl FnOnce(E) -> RigError {
+    move |e| RigError::PortCreate {
+        what,
+        message: e.to_string(),
+    }
 }
 
 impl Ports {
