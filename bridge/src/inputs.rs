@@ -1,161 +1,290 @@
-//! The flags every run shares (`seat simulate`, `bridge run`), validated into
-//! plant and law parameters and an excitation.
+//! The run configuration, resolved once: flags (`seat simulate`, `bridge run`) over a
+//! `--config` file, turned into one validated [`RunConfig`] whose every section is checked
+//! by the one validator of its owner ([run] `seat_protocol::config`, [plant] and [daq]
+//! `seat_plant`, [controller] `seat_controller`, [excitation]
+//! `seat_plant::excitation_section`). The bridge writes it as `OUT/run.toml` and hands
+//! that file to its children; `bridge run --config OUT/run.toml` repeats the run.
 
-use crate::report::{DEFAULT_SETTLE_S, FS_HZ};
-use anyhow::{Context, bail};
+use anyhow::Context;
 use seat_controller::LawParams;
+use seat_plant::daq::DaqConfig;
 use seat_plant::excitation::{Excitation, SignalSpec};
+use seat_plant::excitation_section::{ExcitationSection, RawExcitationSection};
 use seat_plant::params::PlantParams;
+pub use seat_protocol::config::Control;
+use seat_protocol::config::{RawRunSection, RunSection};
+use serde::Serialize;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 
-/// Active (Table A1 gains) or passive (all gains zero).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Control {
-    /// The triple feedback loop with the configured gains.
-    Active,
-    /// All gains zero: the valves stay closed.
-    Passive,
-}
-
-/// The flags every run shares (`seat simulate`, `bridge run`).
-#[derive(Debug, Clone, clap::Args)]
+/// The flags every run shares (`seat simulate`, `bridge run`). A flag given overrides
+/// the same key of `--config`; neither given: the default named in the help.
+#[derive(Debug, Clone, Default, clap::Args)]
 pub struct CommonArgs {
     /// Excitation: WNP, EM3, EM6 (paper Table 1), ISO7096-EM1…EM9, EN13490-IT1…IT4,
-    /// ISO5007-AG1…AG3, sine:FREQ_HZ:AMP_M_S2 or csv:PATH.
-    #[arg(long, default_value = "EM3")]
-    pub excitation: String,
-    /// Active or passive seat.
-    #[arg(long, value_enum, default_value_t = Control::Active)]
-    pub control: Control,
+    /// ISO5007-AG1…AG3, sine:FREQ_HZ:AMP_M_S2 or csv:PATH [default: EM3].
+    #[arg(long, allow_hyphen_values = true)]
+    pub excitation: Option<String>,
+    /// Active or passive seat [default: active].
+    #[arg(long, value_enum)]
+    pub control: Option<Control>,
     /// Suspended (operator) mass, kg (overrides plant.mass_kg of the config).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub mass: Option<f64>,
-    /// Duration of the run, s.
-    #[arg(long, default_value_t = 60.0)]
-    pub duration: f64,
-    /// Seed of the excitation noise.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
-    /// TOML config with [plant] and [controller] tables (defaults: Table A1 + calibration).
+    /// Duration of the run, s [default: 60].
+    #[arg(long, allow_negative_numbers = true)]
+    pub duration: Option<f64>,
+    /// Seed of the excitation noise [default: 1].
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// TOML config with [run], [plant], [controller], [daq] and [excitation] tables
+    /// (each optional; defaults: Table A1 + calibration). A run's `run.toml` repeats it.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Extra transport delay d, ticks (u_{k−1−d} drives step k).
-    #[arg(long, default_value_t = 0)]
-    pub delay_ticks: u32,
+    /// Extra transport delay d, ticks (u_{k−1−d} drives step k) [default: 0].
+    #[arg(long, allow_hyphen_values = true)]
+    pub delay_ticks: Option<u32>,
     /// Time dropped before the metrics, s [default: 5 s, or a quarter of runs shorter
     /// than 20 s].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub settle: Option<f64>,
 }
 
-/// Inputs after validation.
-#[derive(Debug, Clone)]
-pub struct RunInputs {
-    /// Plant parameters (mass applied).
+/// Every section of a run's configuration, resolved and validated: what `run.toml` holds.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunConfig {
+    /// `[run]`: mode, timing, watchdog, backend, supervision.
+    pub run: RunSection,
+    /// `[excitation]`: signal and seed.
+    pub excitation: ExcitationSection,
+    /// `[plant]` (the mass flag applied).
     pub plant: PlantParams,
-    /// Law parameters (passive: gains zero).
-    pub law: LawParams,
-    /// The excitation.
-    pub spec: SignalSpec,
-    /// Number of ticks after tick 0.
-    pub n_ticks: usize,
-    /// Time dropped before the metrics, s.
-    pub settle_s: f64,
-    /// The flags as given.
-    pub args: CommonArgs,
+    /// `[controller]` as configured (a passive run zeroes the gains: [`RunConfig::law`]).
+    pub controller: LawParams,
+    /// `[daq]`: channel map and calibration of a DAQ-backed plant.
+    pub daq: DaqConfig,
 }
 
 /// Reads a config file (or the defaults) into plant and law parameters.
 pub fn load_config(path: Option<&Path>) -> anyhow::Result<(PlantParams, LawParams)> {
+    let text = read_config(path)?;
+    let ctx = || config_context(path);
+    Ok((
+        PlantParams::from_toml_str(&text).with_context(ctx)?,
+        LawParams::from_toml_str(&text).with_context(ctx)?,
+    ))
+}
+
+fn config_context(path: Option<&Path>) -> String {
+    path.map(|p| format!("--config {}", p.display()))
+        .unwrap_or_else(|| "defaults".into())
+}
+
+fn read_config(path: Option<&Path>) -> anyhow::Result<String> {
     match path {
-        None => Ok((PlantParams::default(), LawParams::default())),
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("--config {}: cannot read", p.display()))?;
-            let plant = PlantParams::from_toml_str(&text)
-                .with_context(|| format!("--config {}", p.display()))?;
-            let law = LawParams::from_toml_str(&text)
-                .with_context(|| format!("--config {}", p.display()))?;
-            // [daq] is read by a DAQ-backed plant; check it here too, so a bad channel
-            // map fails before anything starts.
-            seat_plant::daq::DaqConfig::from_toml_str(&text)
-                .with_context(|| format!("--config {}", p.display()))?;
-            Ok((plant, law))
-        }
+        None => Ok(String::new()),
+        Some(p) => std::fs::read_to_string(p)
+            .with_context(|| format!("--config {}: cannot read", p.display())),
     }
 }
 
-impl CommonArgs {
-    /// Validates the flags and loads the config.
-    pub fn resolve(&self) -> anyhow::Result<RunInputs> {
-        if !(self.duration.is_finite() && self.duration > 0.0 && self.duration <= 86_400.0) {
-            bail!(
-                "--duration {}: must be a number of seconds in (0, 86400]",
-                self.duration
-            );
-        }
-        let settle = self.settle.unwrap_or(if self.duration > 20.0 {
-            DEFAULT_SETTLE_S
-        } else {
-            0.25 * self.duration
-        });
-        if !(settle.is_finite() && settle >= 0.0 && settle < self.duration) {
-            bail!(
-                "--settle {}: must be in [0, --duration = {}) s",
-                settle,
-                self.duration
-            );
-        }
-        if self.delay_ticks > 10_000 {
-            bail!("--delay-ticks {}: must be in [0, 10000]", self.delay_ticks);
-        }
-        let (mut plant, mut law) = load_config(self.config.as_deref())?;
-        if let Some(m) = self.mass {
+impl RunConfig {
+    /// Resolves flags (`run` for `[run]`, `excitation` for `[excitation]`, `mass`) over the
+    /// file `path`: each section parsed once and checked by its own validator.
+    pub fn resolve(
+        path: Option<&Path>,
+        run: RawRunSection,
+        excitation: RawExcitationSection,
+        mass_kg: Option<f64>,
+    ) -> anyhow::Result<(RunConfig, SignalSpec)> {
+        let text = read_config(path)?;
+        let ctx = || config_context(path);
+        let run = run
+            .or(RawRunSection::from_toml_str(&text).with_context(ctx)?)
+            .resolve()?;
+        let (excitation, spec) = excitation
+            .or(RawExcitationSection::from_toml_str(&text).with_context(ctx)?)
+            .resolve()?;
+        let mut plant = PlantParams::from_toml_str(&text).with_context(ctx)?;
+        if let Some(m) = mass_kg {
             plant.mass_kg = m;
             plant
                 .validate()
                 .map_err(|e| anyhow::anyhow!("--mass {m}: {}", e.allowed))?;
         }
-        if self.control == Control::Passive {
-            law = law.without_gains();
-        }
-        let spec = SignalSpec::by_name(&self.excitation)
-            .map_err(|e| anyhow::anyhow!("--excitation {}: {e}", self.excitation))?;
-        Ok(RunInputs {
+        let controller = LawParams::from_toml_str(&text).with_context(ctx)?;
+        // [daq] is read by a DAQ-backed plant; checked here too, so a bad channel map
+        // fails before anything starts.
+        let daq = DaqConfig::from_toml_str(&text).with_context(ctx)?;
+        let cfg = RunConfig {
+            run,
+            excitation,
             plant,
-            law,
+            controller,
+            daq,
+        };
+        Ok((cfg, spec))
+    }
+
+    /// The law the controller runs (passive: gains zero).
+    pub fn law(&self) -> LawParams {
+        match self.run.control {
+            Control::Active => self.controller,
+            Control::Passive => self.controller.without_gains(),
+        }
+    }
+
+    /// The whole configuration as TOML, every field explicit.
+    pub fn to_toml(&self) -> anyhow::Result<String> {
+        Ok(format!(
+            "# The resolved configuration of this run: `bridge run --config run.toml --out DIR`\n# repeats it; its processes read the sections they need.\n{}",
+            toml::to_string(self).context("run.toml: cannot serialise")?
+        ))
+    }
+
+    /// Writes [`RunConfig::to_toml`] to `path`.
+    pub fn write(&self, path: &Path) -> anyhow::Result<()> {
+        std::fs::write(path, self.to_toml()?)
+            .with_context(|| format!("{}: cannot write", path.display()))
+    }
+}
+
+/// Inputs after validation.
+#[derive(Debug, Clone)]
+pub struct RunInputs {
+    /// The resolved configuration.
+    pub cfg: RunConfig,
+    /// The excitation.
+    pub spec: SignalSpec,
+    /// The --config file given, if any.
+    pub config_path: Option<PathBuf>,
+}
+
+impl CommonArgs {
+    /// The `[run]` keys these flags set.
+    pub fn raw_run(&self) -> RawRunSection {
+        RawRunSection {
+            control: self.control,
+            duration_s: self.duration,
+            settle_s: self.settle,
+            delay_ticks: self.delay_ticks,
+            ..RawRunSection::default()
+        }
+    }
+
+    /// Resolves these flags plus `run` (further `[run]` flags) and `stall_after_tick`.
+    pub fn resolve_with(
+        &self,
+        run: RawRunSection,
+        stall_after_tick: Option<u64>,
+    ) -> anyhow::Result<RunInputs> {
+        let excitation = RawExcitationSection {
+            signal: self.excitation.clone(),
+            seed: self.seed,
+            stall_after_tick,
+        };
+        let (cfg, spec) = RunConfig::resolve(
+            self.config.as_deref(),
+            run.or(self.raw_run()),
+            excitation,
+            self.mass,
+        )?;
+        Ok(RunInputs {
+            cfg,
             spec,
-            n_ticks: (self.duration * FS_HZ).round() as usize,
-            settle_s: settle,
-            args: self.clone(),
+            config_path: self.config.clone(),
         })
+    }
+
+    /// Validates the flags and loads the config (`seat simulate`).
+    pub fn resolve(&self) -> anyhow::Result<RunInputs> {
+        self.resolve_with(RawRunSection::default(), None)
     }
 }
 
 impl RunInputs {
+    /// Number of ticks after tick 0.
+    pub fn n_ticks(&self) -> usize {
+        self.cfg.run.n_ticks() as usize
+    }
+
+    /// Time dropped before the metrics, s.
+    pub fn settle_s(&self) -> f64 {
+        self.cfg.run.settle_s
+    }
+
+    /// The plant parameters (mass applied).
+    pub fn plant(&self) -> &PlantParams {
+        &self.cfg.plant
+    }
+
     /// floor_0 … floor_N.
     pub fn floor(&self) -> anyhow::Result<Vec<f64>> {
-        let mut ex = Excitation::new(&self.spec, self.args.seed, FS_HZ)
-            .map_err(|e| anyhow::anyhow!("--excitation {}: {e}", self.args.excitation))?;
-        Ok((0..=self.n_ticks).map(|_| ex.next_acc()).collect())
+        let ex = &self.cfg.excitation;
+        let mut e = Excitation::new(&self.spec, ex.seed, crate::report::FS_HZ)
+            .map_err(|e| anyhow::anyhow!("--excitation {}: {e}", ex.signal))?;
+        Ok((0..=self.n_ticks()).map(|_| e.next_acc()).collect())
+    }
+
+    /// A title for report.md: `EXCITATION Control MASS kg`.
+    pub fn title(&self, what: &str) -> String {
+        format!(
+            "{what}: {} {:?} {} kg",
+            self.cfg.excitation.signal, self.cfg.run.control, self.cfg.plant.mass_kg
+        )
     }
 
     /// The inputs as JSON, for report.json.
     pub fn to_json(&self) -> serde_json::Value {
+        let c = &self.cfg;
         json!({
-            "excitation": self.args.excitation,
-            "control": self.args.control,
-            "mass_kg": self.plant.mass_kg,
-            "duration_s": self.args.duration,
-            "seed": self.args.seed,
-            "config": self.args.config.as_ref().map(|p| p.display().to_string()),
-            "delay_ticks": self.args.delay_ticks,
-            "settle_s": self.settle_s,
-            "plant": self.plant,
-            "controller": self.law,
+            "excitation": c.excitation.signal,
+            "control": c.run.control,
+            "mass_kg": c.plant.mass_kg,
+            "duration_s": c.run.duration_s,
+            "seed": c.excitation.seed,
+            "config": self.config_path.as_ref().map(|p| p.display().to_string()),
+            "delay_ticks": c.run.delay_ticks,
+            "settle_s": c.run.settle_s,
+            "plant": c.plant,
+            "controller": c.law(),
             "version": env!("CARGO_PKG_VERSION"),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// run.toml read back gives the same configuration, section by section.
+    #[test]
+    fn run_toml_round_trips() {
+        let a = CommonArgs {
+            control: Some(Control::Passive),
+            mass: Some(120.0),
+            delay_ticks: Some(3),
+            seed: Some(9),
+            ..CommonArgs::default()
+        };
+        let cfg = a.resolve().unwrap().cfg;
+        let text = cfg.to_toml().unwrap();
+        let dir = std::env::temp_dir().join(format!("seat-runtoml-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("run.toml");
+        std::fs::write(&p, &text).unwrap();
+        let again = CommonArgs {
+            config: Some(p),
+            ..CommonArgs::default()
+        }
+        .resolve()
+        .unwrap()
+        .cfg;
+        assert_eq!(again.run, cfg.run);
+        assert_eq!(again.excitation, cfg.excitation);
+        assert_eq!(again.plant, cfg.plant);
+        assert_eq!(again.controller, cfg.controller);
+        assert_eq!(again.daq, cfg.daq);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -1,8 +1,15 @@
 //! The HIL layer: latency statistics, recording and reports, and the `bridge` supervisor.
 
+pub mod analysis;
+pub mod assemble;
 pub mod inputs;
 pub mod latency;
 pub mod plot;
 pub mod record;
 pub mod report;
+pub mod roster;
+pub mod services;
+pub mod summary;
 pub mod supervise;
+pub mod sys;
+pub mod watch;

@@ -103,25 +103,3 @@ pub fn write_samples_csv(path: &Path, rows: &[Row]) -> std::io::Result<()> {
     }
     w.flush()
 }
-
-/// The columns the metrics need, pulled out of the rows.
-#[derive(Debug, Clone, Default)]
-pub struct Columns {
-    /// Floor acceleration, m/s².
-    pub floor_acc_m_s2: Vec<f64>,
-    /// Seat acceleration, m/s².
-    pub seat_acc_m_s2: Vec<f64>,
-    /// Relative displacement, m.
-    pub rel_disp_m: Vec<f64>,
-}
-
-impl Columns {
-    /// Extracts the columns.
-    pub fn from_rows(rows: &[Row]) -> Columns {
-        Columns {
-            floor_acc_m_s2: rows.iter().map(|r| r.telemetry.floor_acc_m_s2).collect(),
-            seat_acc_m_s2: rows.iter().map(|r| r.telemetry.seat_acc_m_s2).collect(),
-            rel_disp_m: rows.iter().map(|r| r.telemetry.rel_disp_m).collect(),
-        }
-    }
-}

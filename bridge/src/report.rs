@@ -1,8 +1,9 @@
 //! A run's folder: `report.json`, `report.md`, `samples.csv` and SVG plots, written the
 //! same way by `seat simulate` and `bridge run` (DESIGN.md, "A run's folder").
 
+use crate::analysis::{RunAnalysis, Spectra};
 use crate::plot::{Series, line_plot_svg};
-use crate::record::{Columns, Row, write_samples_csv};
+use crate::record::Row;
 use seat_protocol::TICK_NS;
 use serde::Serialize;
 use serde_json::{Map, Value, json};
@@ -15,9 +16,6 @@ pub const FS_HZ: f64 = 1e9 / TICK_NS as f64;
 /// Default time dropped at the start of a run before the metrics (the seat starts at
 /// rest while the floor is already moving), s.
 pub const DEFAULT_SETTLE_S: f64 = 5.0;
-
-/// Welch segment for the plotted spectra: 8 s (0.125 Hz resolution).
-pub const PLOT_SEGMENT: usize = 8192;
 
 /// The ISO measures of a run (paper Section 2.4; standards.md §3).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
@@ -42,34 +40,11 @@ pub struct VibrationMetrics {
     pub analysed_s: f64,
 }
 
-/// Computes the metrics of a recording, dropping `settle_s` at the start.
-/// `norm_density_kg_m3` is ρ_norm, for the normal-litre conversion.
+/// Computes the metrics of a recording held in memory, dropping `settle_s` at the start
+/// (the same accumulator the bridge feeds row by row). `rho_n` is ρ_norm, kg/m³, for the
+/// normal-litre conversion.
 pub fn vibration_metrics(rows: &[Row], settle_s: f64, rho_n: f64) -> VibrationMetrics {
-    let cols = Columns::from_rows(rows);
-    let n = rows.len();
-    let settle = ((settle_s * FS_HZ) as usize).min(n.saturating_sub(1));
-    if n < 2 {
-        return VibrationMetrics::default();
-    }
-    let wk_seat = seat_metrics::weighted_rms(&cols.seat_acc_m_s2, FS_HZ, settle);
-    let wk_floor = seat_metrics::weighted_rms(&cols.floor_acc_m_s2, FS_HZ, settle);
-    let analysed_s = (n - 1 - settle) as f64 / FS_HZ;
-    let air_kg = rows[n - 1].telemetry.m_in_total_kg - rows[settle].telemetry.m_in_total_kg;
-    VibrationMetrics {
-        seat: wk_seat / wk_floor,
-        max_rel_disp_mm: seat_metrics::peak_to_peak(&cols.rel_disp_m[settle..]) * 1e3,
-        rms_seat_acc_m_s2: seat_metrics::rms(&cols.seat_acc_m_s2[settle..]),
-        rms_floor_acc_m_s2: seat_metrics::rms(&cols.floor_acc_m_s2[settle..]),
-        wk_rms_seat_acc_m_s2: wk_seat,
-        wk_rms_floor_acc_m_s2: wk_floor,
-        air_consumption_nl_min: if analysed_s > 0.0 {
-            air_kg / rho_n * 1e3 / (analysed_s / 60.0)
-        } else {
-            0.0
-        },
-        settle_s: settle as f64 / FS_HZ,
-        analysed_s,
-    }
+    RunAnalysis::of_rows(rows, settle_s, rho_n).metrics.finish()
 }
 
 /// What a run's folder says.
@@ -162,20 +137,17 @@ impl Report {
 }
 
 /// Writes report.json, report.md, psd.svg and transmissibility.svg into `dir` (created if
-/// needed), and samples.csv too when `write_csv` (the bridge streams it while it runs).
+/// needed); no plots when `spectra` is None (too short a record).
 pub fn write_run_folder(
     dir: &Path,
     report: &Report,
-    rows: &[Row],
-    write_csv: bool,
+    spectra: Option<&Spectra>,
 ) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir)
         .map_err(|e| anyhow::anyhow!("--out {}: cannot create: {e}", dir.display()))?;
-    if write_csv {
-        write_samples_csv(&dir.join("samples.csv"), rows)?;
+    if let Some(sp) = spectra {
+        write_spectrum_plots(dir, sp)?;
     }
-    let settle = ((report.metrics.settle_s * FS_HZ) as usize).min(rows.len());
-    write_spectrum_plots(dir, rows, settle)?;
     std::fs::write(
         dir.join("report.json"),
         serde_json::to_string_pretty(&report.to_json())? + "\n",
@@ -185,16 +157,8 @@ pub fn write_run_folder(
 }
 
 /// psd.svg (floor and seat acceleration PSD) and transmissibility.svg (H1, 0.5–20 Hz).
-pub fn write_spectrum_plots(dir: &Path, rows: &[Row], settle: usize) -> anyhow::Result<()> {
-    let cols = Columns::from_rows(rows);
-    let floor = &cols.floor_acc_m_s2[settle..];
-    let seat = &cols.seat_acc_m_s2[settle..];
-    if floor.len() < 512 {
-        return Ok(());
-    }
-    let seg = PLOT_SEGMENT.min(floor.len() / 2).max(256);
-    let pf = seat_metrics::welch_psd(floor, FS_HZ, seg);
-    let ps = seat_metrics::welch_psd(seat, FS_HZ, seg);
+pub fn write_spectrum_plots(dir: &Path, sp: &Spectra) -> anyhow::Result<()> {
+    let (pf, ps) = (&sp.floor_psd, &sp.seat_psd);
     let band = |sp: &seat_metrics::Spectrum, lo: f64, hi: f64| -> Vec<(f64, f64)> {
         sp.freq_hz
             .iter()
@@ -211,23 +175,23 @@ pub fn write_spectrum_plots(dir: &Path, rows: &[Row], settle: usize) -> anyhow::
         &[
             Series {
                 name: "floor",
-                points: band(&pf, 0.5, 50.0),
+                points: band(pf, 0.5, 50.0),
             },
             Series {
                 name: "seat",
-                points: band(&ps, 0.5, 50.0),
+                points: band(ps, 0.5, 50.0),
             },
         ],
         true,
         true,
     )?;
-    let tr = seat_metrics::transmissibility_h1(floor, seat, FS_HZ, seg);
     // Where the floor carries (almost) no power, H1 is noise over noise: leave those
     // bins out (below 0.1 % of the floor PSD's maximum).
     let floor_max = pf.value.iter().cloned().fold(0.0, f64::max);
     let tr = seat_metrics::Spectrum {
-        freq_hz: tr.freq_hz.clone(),
-        value: tr
+        freq_hz: sp.h1.freq_hz.clone(),
+        value: sp
+            .h1
             .value
             .iter()
             .zip(&pf.value)

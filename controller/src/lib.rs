@@ -21,6 +21,32 @@ pub struct LawConfigError {
     pub allowed: String,
 }
 
+impl From<seat_protocol::config::RangeError> for LawConfigError {
+    fn from(e: seat_protocol::config::RangeError) -> Self {
+        LawConfigError {
+            field: e.field,
+            value: e.value,
+            allowed: format!("must be in {}", e.allowed),
+        }
+    }
+}
+
+/// A bad `[controller]` section.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ControllerConfigError {
+    /// The TOML does not parse, or `[controller]` has a wrong key or type.
+    #[error("config{table}: {message}")]
+    Toml {
+        /// ` [controller]` or "" (the whole document).
+        table: &'static str,
+        /// The parser's message, on one line.
+        message: String,
+    },
+    /// A value out of range.
+    #[error(transparent)]
+    Field(#[from] LawConfigError),
+}
+
 /// Gains, set values and limits (Table A1 "Active" column by default), `[controller]`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -82,15 +108,9 @@ impl LawParams {
     /// Checks every field.
     pub fn validate(&self) -> Result<(), LawConfigError> {
         let check = |field: &str, v: f64, lo: f64, hi: f64, unit: &str| {
-            if v.is_finite() && v >= lo && v <= hi {
-                Ok(())
-            } else {
-                Err(LawConfigError {
-                    field: format!("controller.{field}"),
-                    value: format!("{v}"),
-                    allowed: format!("must be a finite number in [{lo}, {hi}] {unit}"),
-                })
-            }
+            seat_protocol::config::check_range(&format!("controller.{field}"), v, lo..=hi, unit)
+                .map(|_| ())
+                .map_err(LawConfigError::from)
         };
         check("k1_v_s2_m", self.k1_v_s2_m, 0.0, 100.0, "V·s²/m")?;
         check("k2_v_s_m", self.k2_v_s_m, 0.0, 1000.0, "V·s/m")?;
@@ -104,19 +124,24 @@ impl LawParams {
     }
 
     /// Reads `[controller]` from a TOML document (other tables are left alone).
-    pub fn from_toml_str(text: &str) -> Result<LawParams, anyhow::Error> {
+    pub fn from_toml_str(text: &str) -> Result<LawParams, ControllerConfigError> {
         #[derive(Deserialize)]
         struct Doc {
             #[serde(default)]
             controller: Option<toml::Value>,
         }
         let fold = |s: String| s.split_whitespace().collect::<Vec<_>>().join(" ");
-        let doc: Doc =
-            toml::from_str(text).map_err(|e| anyhow::anyhow!("config: {}", fold(e.to_string())))?;
+        let doc: Doc = toml::from_str(text).map_err(|e| ControllerConfigError::Toml {
+            table: "",
+            message: fold(e.to_string()),
+        })?;
         let params: LawParams = match doc.controller {
-            Some(v) => v.try_into().map_err(|e: toml::de::Error| {
-                anyhow::anyhow!("config [controller]: {}", fold(e.to_string()))
-            })?,
+            Some(v) => v
+                .try_into()
+                .map_err(|e: toml::de::Error| ControllerConfigError::Toml {
+                    table: " [controller]",
+                    message: fold(e.to_string()),
+                })?,
             None => LawParams::default(),
         };
         params.validate()?;

@@ -15,6 +15,7 @@
 pub mod csvcell;
 pub mod daq;
 pub mod excitation;
+pub mod excitation_section;
 pub mod model;
 pub mod params;
 pub mod seat;

@@ -2,15 +2,18 @@
 //! leaves open (damper, friction, end-stops; identified by `seat calibrate` on the
 //! passive column of Table 3), read from the `[plant]` section of a TOML file.
 //!
-//! Two stages: [`RawPlantParams`] is what serde reads (every field optional, unknown
-//! keys rejected); [`PlantParams::validate`] checks each value (finite, in range, units)
-//! and fails with one line naming the field, the value and what is allowed.
+//! Two stages: serde reads `[plant]` into [`PlantParams`] (every field defaults to
+//! Table A1 / the calibration, unknown keys rejected); [`PlantParams::validate`] checks
+//! each value (finite, in range, units) with the workspace's one range check
+//! (`seat_protocol::config::check_range`) and fails with one line naming the field, the
+//! value and what is allowed.
 
 use serde::{Deserialize, Serialize};
 
-/// The top-level tables of a run's config file: `[plant]` (here), `[controller]`
-/// (seat-controller) and `[daq]` (`daq::DaqConfig`).
-pub const CONFIG_TABLES: [&str; 3] = ["plant", "controller", "daq"];
+/// The top-level tables of a run's config file: `[run]` (`seat_protocol::config`),
+/// `[plant]` (here), `[controller]` (seat-controller), `[daq]` (`daq::DaqConfig`) and
+/// `[excitation]` (`excitation_section`).
+pub const CONFIG_TABLES: [&str; 5] = ["run", "plant", "controller", "daq", "excitation"];
 
 /// A parameter that failed validation.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -24,17 +27,40 @@ pub struct ParamError {
     pub allowed: String,
 }
 
-/// Checks that `v` is finite and inside `[lo, hi]`.
-pub fn check_range(field: &str, v: f64, lo: f64, hi: f64, unit: &str) -> Result<f64, ParamError> {
-    if v.is_finite() && v >= lo && v <= hi {
-        Ok(v)
-    } else {
-        Err(ParamError {
-            field: field.to_string(),
-            value: format!("{v}"),
-            allowed: format!("must be a finite number in [{lo}, {hi}] {unit}"),
-        })
+impl From<seat_protocol::config::RangeError> for ParamError {
+    fn from(e: seat_protocol::config::RangeError) -> Self {
+        ParamError {
+            field: e.field,
+            value: e.value,
+            allowed: format!("must be in {}", e.allowed),
+        }
     }
+}
+
+/// A bad config file as the plant reads it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PlantConfigError {
+    /// The TOML does not parse, or `[plant]` has a wrong key or type.
+    #[error("config{table}: {message}")]
+    Toml {
+        /// ` [plant]` or "" (the whole document).
+        table: &'static str,
+        /// The parser's message, on one line.
+        message: String,
+    },
+    /// A top-level key that is none of [`CONFIG_TABLES`].
+    #[error(
+        "config: unknown top-level key `{0}`: allowed tables are [run], [plant], [controller], [daq], [excitation]"
+    )]
+    UnknownTable(String),
+    /// A value out of range.
+    #[error(transparent)]
+    Param(#[from] ParamError),
+}
+
+/// Checks that `v` is finite and inside `[lo, hi]` (the shared range check).
+pub fn check_range(field: &str, v: f64, lo: f64, hi: f64, unit: &str) -> Result<f64, ParamError> {
+    Ok(seat_protocol::config::check_range(field, v, lo..=hi, unit)?)
 }
 
 /// Air spring (paper Eqs 2–4, Table A1).
@@ -391,7 +417,7 @@ impl PlantParams {
     /// Reads `[plant]` from a TOML document. The other tables of a run's config
     /// ([`CONFIG_TABLES`]) are read by their own owners; any other top-level key is
     /// refused.
-    pub fn from_toml_str(text: &str) -> Result<PlantParams, anyhow::Error> {
+    pub fn from_toml_str(text: &str) -> Result<PlantParams, PlantConfigError> {
         #[derive(Deserialize)]
         struct Doc {
             #[serde(default)]
@@ -399,22 +425,24 @@ impl PlantParams {
             #[serde(flatten)]
             rest: std::collections::BTreeMap<String, toml::Value>,
         }
-        let doc: Doc = toml::from_str(text)
-            .map_err(|e| anyhow::anyhow!("config: {}", one_line(&e.to_string())))?;
+        let doc: Doc = toml::from_str(text).map_err(|e| PlantConfigError::Toml {
+            table: "",
+            message: one_line(&e.to_string()),
+        })?;
         if let Some(k) = doc
             .rest
             .keys()
             .find(|k| !CONFIG_TABLES.contains(&k.as_str()))
         {
-            anyhow::bail!(
-                "config: unknown top-level key `{k}`: allowed tables are {}",
-                CONFIG_TABLES.map(|t| format!("[{t}]")).join(", ")
-            );
+            return Err(PlantConfigError::UnknownTable(k.clone()));
         }
         let params: PlantParams = match doc.plant {
-            Some(v) => v.try_into().map_err(|e: toml::de::Error| {
-                anyhow::anyhow!("config [plant]: {}", one_line(&e.to_string()))
-            })?,
+            Some(v) => v
+                .try_into()
+                .map_err(|e: toml::de::Error| PlantConfigError::Toml {
+                    table: " [plant]",
+                    message: one_line(&e.to_string()),
+                })?,
             None => PlantParams::default(),
         };
         params.validate()?;

@@ -236,10 +236,16 @@ fn replay_backend_produces_a_full_report() {
     }
 }
 
-/// A DAQ plant on a missing card fails with one line that names the device.
+/// A DAQ plant started by hand with a rig file on a missing card fails with one line
+/// that names the device.
 #[test]
 fn comedi_backend_without_a_card_is_a_clear_error() {
-    let o = run(Command::new(bin("plant")).args(["--run", "nocard", "--backend", "comedi"]));
+    let s = Scratch::new("nocard");
+    let rig = s.path("rig.toml");
+    std::fs::write(&rig, "[run]\nplant_backend = \"comedi\"\n").unwrap();
+    let o = run(Command::new(bin("plant"))
+        .args(["--run", "nocard", "--config"])
+        .arg(&rig));
     assert_eq!(o.status.code(), Some(2));
     let e = stderr(&o);
     assert_eq!(e.trim().lines().count(), 1, "{e}");

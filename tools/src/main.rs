@@ -33,7 +33,7 @@ fn main() {
         Cmd::Paper(a) => seat_tools::paper::run(&a),
     };
     if let Err(e) = result {
-        eprintln!("error: {e:#}");
+        eprintln!("seat: error: {e:#}");
         std::process::exit(2);
     }
 }

@@ -2,8 +2,10 @@
 
 use crate::sim;
 use anyhow::bail;
+use seat_bridge::analysis::RunAnalysis;
 use seat_bridge::inputs::CommonArgs;
-use seat_bridge::report::{FS_HZ, Report, vibration_metrics, write_run_folder};
+use seat_bridge::record::write_samples_csv;
+use seat_bridge::report::{FS_HZ, Report, write_run_folder};
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -23,23 +25,17 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
     let inputs = a.common.resolve()?;
     let floor = inputs.floor()?;
     let t0 = std::time::Instant::now();
-    let (rows, fault) = sim::simulate(
-        &inputs.plant,
-        &inputs.law,
-        &floor,
-        inputs.args.delay_ticks as usize,
-    );
+    let cfg = &inputs.cfg;
+    let (rows, fault) = sim::simulate(&cfg.plant, &cfg.law(), &floor, cfg.run.delay_ticks as usize);
     let elapsed = t0.elapsed().as_secs_f64();
-    let metrics = vibration_metrics(
-        &rows,
-        inputs.settle_s,
-        inputs.plant.valve.norm_density_kg_m3,
-    );
+    let analysis =
+        RunAnalysis::of_rows(&rows, cfg.run.settle_s, cfg.plant.valve.norm_density_kg_m3);
+    let metrics = analysis.metrics.finish();
     let mut extra = serde_json::Map::new();
     extra.insert("mode".into(), json!("in-process"));
     extra.insert(
         "ticks".into(),
-        json!({"expected": inputs.n_ticks + 1, "recorded": rows.len(), "gaps": 0}),
+        json!({"expected": inputs.n_ticks() + 1, "recorded": rows.len(), "gaps": 0}),
     );
     extra.insert("wall_time_s".into(), json!(elapsed));
     extra.insert(
@@ -50,22 +46,22 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
             .unwrap_or(serde_json::Value::Null),
     );
     let report = Report {
-        title: format!(
-            "seat simulate: {} {:?} {} kg",
-            inputs.args.excitation, inputs.args.control, inputs.plant.mass_kg
-        ),
+        title: inputs.title("seat simulate"),
         inputs: inputs.to_json(),
         metrics,
         extra,
         md_sections: fault.iter().map(|f| format!("## Fault\n\n{f}")).collect(),
         cut_short: fault.is_some(),
     };
-    write_run_folder(&a.out, &report, &rows, true)?;
+    std::fs::create_dir_all(&a.out)
+        .map_err(|e| anyhow::anyhow!("--out {}: cannot create: {e}", a.out.display()))?;
+    write_samples_csv(&a.out.join("samples.csv"), &rows)?;
+    write_run_folder(&a.out, &report, analysis.spectra.finish().as_ref())?;
     println!(
         "{} {:?} m={} kg: SEAT {:.3}, max rel. displacement {:.1} mm, air {:.1} Nl/min ({} ticks in {:.2} s, {:.0}× real time) → {}",
-        inputs.args.excitation,
-        inputs.args.control,
-        inputs.plant.mass_kg,
+        cfg.excitation.signal,
+        cfg.run.control,
+        cfg.plant.mass_kg,
         metrics.seat,
         metrics.max_rel_disp_mm,
         metrics.air_consumption_nl_min,

@@ -13,6 +13,7 @@
 
 pub mod cli;
 pub mod clock;
+pub mod config;
 pub mod names;
 pub mod ports;
 pub mod process;

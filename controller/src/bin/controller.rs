@@ -2,24 +2,14 @@
 //! sensor sample (iceoryx2 event, time-triggered sleep-then-poll, or pure spin),
 //! answers with u_k = g(y_k), and stamps every step of the way for the bridge.
 
-use clap::{Parser, ValueEnum};
+use clap::Parser;
 use seat_controller::{ControlLaw, LawParams, Measurement};
+use seat_protocol::config::{Control, MemberConfig, Wake};
 use seat_protocol::ports::{Role, open_event, open_pubsub, publish, wait_event_until};
 use seat_protocol::process::{Member, ProcessArgs};
 use seat_protocol::signals::{install_stop_handler, stop_requested};
 use seat_protocol::*;
 use std::time::Duration;
-
-/// How the controller waits for the next sensor sample.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-enum Wake {
-    /// Block on the plant's iceoryx2 event (no CPU while waiting; ~50 µs wake-up).
-    Event,
-    /// Sleep on an absolute deadline to t_k − tail, then poll.
-    Timed,
-    /// Busy-poll all the time (one core).
-    Spin,
-}
 
 #[derive(Parser, Debug)]
 #[command(
@@ -31,18 +21,10 @@ struct Args {
     /// Run name (namespace) to join.
     #[arg(long)]
     run: String,
-    /// TOML config ([controller] table).
+    /// The run's configuration (the bridge's OUT/run.toml): [run] (wake, spin tail,
+    /// control, rt) and [controller]. Without it: every default.
     #[arg(long)]
     config: Option<std::path::PathBuf>,
-    /// Passive: all gains zero.
-    #[arg(long)]
-    passive: bool,
-    /// Wake strategy in real-time mode.
-    #[arg(long, value_enum, default_value_t = Wake::Event)]
-    wake: Wake,
-    /// Spin tail before t_k for `timed`, µs.
-    #[arg(long, default_value_t = 30)]
-    spin_us: u64,
     #[command(flatten)]
     process: ProcessArgs,
 }
@@ -58,21 +40,18 @@ fn main() {
 
 fn run(args: &Args) -> anyhow::Result<()> {
     check_run_name(&args.run)?;
-    let mut params = match &args.config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .map_err(|e| anyhow::anyhow!("--config {}: {e}", path.display()))?;
-            LawParams::from_toml_str(&text)
-                .map_err(|e| anyhow::anyhow!("--config {}: {e}", path.display()))?
-        }
-        None => LawParams::default(),
-    };
-    if args.passive {
+    let cfg = MemberConfig::read(args.config.as_deref()).map_err(anyhow::Error::msg)?;
+    let mut params = LawParams::from_toml_str(&cfg.text).map_err(|e| match &args.config {
+        Some(p) => anyhow::anyhow!("--config {}: {e}", p.display()),
+        None => anyhow::anyhow!("{e}"),
+    })?;
+    if cfg.run.control == Control::Passive {
         params = params.without_gains();
     }
     let law = ControlLaw::new(params);
-    let timeout = args.process.timeout()?;
-    let rt_bits = args.process.apply_rt("controller");
+    let wake = cfg.run.controller_wake;
+    let timeout = cfg.timeout(&args.process).map_err(anyhow::Error::msg)?;
+    let rt_bits = cfg.apply_rt("controller", cfg.run.controller_cpu, &args.process);
     let mut member = Member::join(&args.run, Role::Controller, timeout)?;
     let stop = || stop_requested();
     let node = &member.node;
@@ -101,13 +80,13 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let mode = RunMode::from_u32(go.mode).unwrap_or(RunMode::Lockstep);
     let n = go.n_ticks;
     let t0 = go.t0_ns;
-    let spin_ns = args.spin_us * 1000;
+    let spin_ns = cfg.run.spin_us * 1000;
     let mut next_k: u64 = 0;
     let mut polls: u64 = 0;
 
     loop {
         // 1. Wake for tick next_k.
-        let wake_ns = match (mode, args.wake) {
+        let wake_ns = match (mode, wake) {
             (RunMode::Lockstep, _) | (RunMode::Realtime, Wake::Spin) => now_ns(),
             (RunMode::Realtime, Wake::Timed) => wait_until_ns(tick_time_ns(t0, next_k), spin_ns),
             (RunMode::Realtime, Wake::Event) => {
@@ -133,7 +112,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             if polls.is_multiple_of(256) && member.should_stop() {
                 return Ok(());
             }
-            match (mode, args.wake) {
+            match (mode, wake) {
                 (RunMode::Lockstep, _) => std::thread::yield_now(),
                 (RunMode::Realtime, Wake::Spin) => std::hint::spin_loop(),
                 (RunMode::Realtime, Wake::Timed) => {
@@ -154,7 +133,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             }
         }
         let Some(y) = newest else {
-            if mode == RunMode::Realtime && args.wake == Wake::Timed {
+            if mode == RunMode::Realtime && wake == Wake::Timed {
                 next_k += 1;
             }
             if member.should_stop() {

@@ -3,9 +3,11 @@
 //! shaker demand; the simulated plant takes them as the floor motion.
 
 use clap::Parser;
-use seat_plant::excitation::{Excitation, FloorIntegrator, SignalSpec};
+use seat_plant::excitation::{Excitation, FloorIntegrator};
+use seat_plant::excitation_section::ExcitationSection;
+use seat_protocol::config::MemberConfig;
 use seat_protocol::ports::{FLOOR_LEAD, LOCKSTEP_WINDOW, Role, open_pubsub, publish};
-use seat_protocol::process::Member;
+use seat_protocol::process::{Member, ProcessArgs};
 use seat_protocol::signals::{install_stop_handler, stop_requested};
 use seat_protocol::*;
 use std::time::Duration;
@@ -20,18 +22,12 @@ struct Args {
     /// Run name (namespace) to join.
     #[arg(long)]
     run: String,
-    /// Signal name (see `seat simulate --help`).
-    #[arg(long, default_value = "EM3")]
-    excitation: String,
-    /// Noise seed.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// Fault injection for tests: stop publishing after this tick (the process stays).
+    /// The run's configuration (the bridge's OUT/run.toml): [run] (connect timeout) and
+    /// [excitation] (signal, seed). Without it: every default.
     #[arg(long)]
-    stall_after: Option<u64>,
-    /// How long to wait for the bridge, s.
-    #[arg(long, default_value_t = 30.0)]
-    connect_timeout_s: f64,
+    config: Option<std::path::PathBuf>,
+    #[command(flatten)]
+    process: ProcessArgs,
 }
 
 /// How often the excitation wakes in real time, ticks (< FLOOR_LEAD).
@@ -49,12 +45,16 @@ fn main() {
 fn run(args: &Args) -> anyhow::Result<()> {
     check_run_name(&args.run)?;
     let fs = 1e9 / TICK_NS as f64;
-    let spec = SignalSpec::by_name(&args.excitation)
-        .map_err(|e| anyhow::anyhow!("--excitation {}: {e}", args.excitation))?;
-    let mut ex = Excitation::new(&spec, args.seed, fs)
-        .map_err(|e| anyhow::anyhow!("--excitation {}: {e}", args.excitation))?;
+    let cfg = MemberConfig::read(args.config.as_deref()).map_err(anyhow::Error::msg)?;
+    let (ex_cfg, spec) =
+        ExcitationSection::from_toml_str(&cfg.text).map_err(|e| match &args.config {
+            Some(p) => anyhow::anyhow!("--config {}: {e}", p.display()),
+            None => anyhow::anyhow!("{e}"),
+        })?;
+    let mut ex = Excitation::new(&spec, ex_cfg.seed, fs)
+        .map_err(|e| anyhow::anyhow!("excitation.signal {}: {e}", ex_cfg.signal))?;
     let mut integ = FloorIntegrator::new(fs);
-    let timeout = Duration::from_secs_f64(args.connect_timeout_s.clamp(0.1, 3600.0));
+    let timeout = cfg.timeout(&args.process).map_err(anyhow::Error::msg)?;
     let mut member = Member::join(&args.run, Role::Excitation, timeout)?;
     let stop = || stop_requested();
     let floor = open_pubsub::<FloorSample>(&member.node, &args.run, Stream::Floor, timeout, &stop)?
@@ -83,7 +83,9 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 current + FLOOR_LEAD
             }
         };
-        let limit = limit.min(n).min(args.stall_after.unwrap_or(u64::MAX));
+        let limit = limit
+            .min(n)
+            .min(ex_cfg.stall_after_tick.unwrap_or(u64::MAX));
         while k <= limit {
             let acc = ex.next_acc();
             let (vel, disp) = integ.push(acc);

@@ -15,6 +15,7 @@ use seat_plant::daq::{
 use seat_plant::model::ValveInput;
 use seat_plant::params::PlantParams;
 use seat_plant::seat::{Seat, Sensors};
+use seat_protocol::config::MemberConfig;
 use seat_protocol::ports::{Role, drain, open_event, open_pubsub, publish, wait_event_until};
 use seat_protocol::process::{Member, ProcessArgs};
 use seat_protocol::signals::{install_stop_handler, stop_requested};
@@ -23,70 +24,72 @@ use std::time::Duration;
 
 #[derive(Parser, Debug)]
 #[command(name = "plant", version, about = "The seat process of a seat-hil run")]
-struct Args {
+struct Cli {
     /// Run name (namespace) to join.
     #[arg(long)]
     run: String,
-    /// Backend: `sim` (the simulated seat, bit-identical to `seat simulate`), `sim-daq`
-    /// (the simulated seat behind the DAQ boundary: volts, ADC resolution, noise, the
-    /// calibration of [daq]), `replay` (recorded rig data, [daq.replay] path, open loop),
-    /// `comedi` (a real card; build with `--features comedi`). The DAQ backends run in
-    /// real time only.
-    #[arg(long, default_value = "sim")]
-    backend: String,
-    /// TOML config ([plant] table).
+    /// The run's configuration: the bridge's OUT/run.toml, or for a plant started by
+    /// hand a rig file with the same sections. Read: [run] (plant_backend — `sim`,
+    /// `sim-daq`, `replay` or `comedi`; delay, watchdog, budget and spin ticks; rt,
+    /// plant_cpu; connect timeout), [plant] and [daq]. Without it: every default.
     #[arg(long)]
     config: Option<std::path::PathBuf>,
-    /// Suspended mass, kg (overrides plant.mass_kg).
-    #[arg(long)]
-    mass: Option<f64>,
-    /// Extra transport delay d, ticks.
-    #[arg(long, default_value_t = 0)]
-    delay_ticks: u32,
-    /// Ticks without a fresh command before the valves go to the safe state.
-    #[arg(long, default_value_t = 5)]
-    watchdog_ticks: u32,
-    /// Actuation budget: a command older than this many ticks is a budget violation.
-    #[arg(long, default_value_t = 5)]
-    budget_ticks: u32,
-    /// Spin tail before each deadline, µs (sleep to t_k − tail, then spin).
-    #[arg(long, default_value_t = 30)]
-    spin_us: u64,
-    /// After publishing, spin this long for the command before blocking on its event, µs.
-    #[arg(long, default_value_t = 20)]
-    wait_spin_us: u64,
     #[command(flatten)]
     process: ProcessArgs,
 }
 
+/// The plant's settings, resolved from `--config` (each section by its own validator).
+struct Args {
+    run: String,
+    backend: String,
+    params: PlantParams,
+    daq: DaqConfig,
+    delay_ticks: u32,
+    watchdog_ticks: u32,
+    budget_ticks: u32,
+    spin_us: u64,
+    wait_spin_us: u64,
+    timeout: Duration,
+    rt_bits: u32,
+}
+
+impl Args {
+    /// Reads the file and applies the real-time settings it asks for.
+    fn from_cli(cli: &Cli) -> anyhow::Result<Args> {
+        let cfg = MemberConfig::read(cli.config.as_deref()).map_err(anyhow::Error::msg)?;
+        let ctx = |e: &dyn std::fmt::Display| match &cli.config {
+            Some(p) => anyhow::anyhow!("--config {}: {e}", p.display()),
+            None => anyhow::anyhow!("{e}"),
+        };
+        let params = PlantParams::from_toml_str(&cfg.text).map_err(|e| ctx(&e))?;
+        let daq = DaqConfig::from_toml_str(&cfg.text).map_err(|e| ctx(&e))?;
+        let r = &cfg.run;
+        Ok(Args {
+            run: cli.run.clone(),
+            backend: r.plant_backend.as_str().to_string(),
+            params,
+            daq,
+            delay_ticks: r.delay_ticks,
+            watchdog_ticks: r.watchdog_ticks,
+            budget_ticks: r.budget_ticks,
+            spin_us: r.spin_us,
+            wait_spin_us: r.wait_spin_us,
+            timeout: cfg.timeout(&cli.process).map_err(anyhow::Error::msg)?,
+            rt_bits: cfg.apply_rt("plant", r.plant_cpu, &cli.process),
+        })
+    }
+}
+
 fn main() {
     install_stop_handler();
-    let args = seat_protocol::cli::parse::<Args>();
-    match run(&args) {
+    let cli = seat_protocol::cli::parse::<Cli>();
+    match Args::from_cli(&cli).and_then(|args| run(&args)) {
         Ok(code) => std::process::exit(code),
         Err(e) => {
             eprintln!("plant: error: {e:#}");
             std::process::exit(2);
         }
     }
-}
-
-fn load_params(args: &Args) -> anyhow::Result<PlantParams> {
-    let mut p = match &args.config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .map_err(|e| anyhow::anyhow!("--config {}: {e}", path.display()))?;
-            PlantParams::from_toml_str(&text)
-                .map_err(|e| anyhow::anyhow!("--config {}: {e}", path.display()))?
-        }
-        None => PlantParams::default(),
-    };
-    if let Some(m) = args.mass {
-        p.mass_kg = m;
-        p.validate()
-            .map_err(|e| anyhow::anyhow!("--mass {m}: {}", e.allowed))?;
-    }
-    Ok(p)
 }
 
 /// A command with the time the plant had it in hand.
@@ -393,38 +396,13 @@ fn run_rig(
 
 fn run(args: &Args) -> anyhow::Result<i32> {
     check_run_name(&args.run)?;
-    let allowed = ["sim", "sim-daq", "replay", "comedi"];
-    if !allowed.contains(&args.backend.as_str()) {
-        anyhow::bail!(
-            "--backend {}: allowed: {}",
-            args.backend,
-            allowed.join(", ")
-        );
-    }
     if args.backend == "comedi" && cfg!(not(feature = "comedi")) {
         anyhow::bail!(
-            "--backend comedi: this plant was built without the `comedi` feature (cargo build --release -p seat-plant --features comedi)"
+            "[run] plant_backend = comedi: this plant was built without the `comedi` feature (cargo build --release -p seat-plant --features comedi)"
         );
     }
-    if args.watchdog_ticks == 0 || args.watchdog_ticks > 10_000 {
-        anyhow::bail!(
-            "--watchdog-ticks {}: must be in [1, 10000]",
-            args.watchdog_ticks
-        );
-    }
-    if args.delay_ticks > 10_000 {
-        anyhow::bail!("--delay-ticks {}: must be in [0, 10000]", args.delay_ticks);
-    }
-    let params = load_params(args)?;
-    let daq_cfg = match &args.config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .map_err(|e| anyhow::anyhow!("--config {}: {e}", path.display()))?;
-            DaqConfig::from_toml_str(&text)
-                .map_err(|e| anyhow::anyhow!("--config {}: {e}", path.display()))?
-        }
-        None => DaqConfig::from_toml_str("")?,
-    };
+    let params = args.params;
+    let daq_cfg = &args.daq;
     // Open the backend before joining: a missing card or file fails here, clearly.
     let mut rig: Option<Box<dyn RigIo>> = match args.backend.as_str() {
         "sim" => None,
@@ -455,8 +433,8 @@ fn run(args: &Args) -> anyhow::Result<i32> {
         "replay" => BackendKind::Replay,
         _ => BackendKind::Daq,
     };
-    let timeout = args.process.timeout()?;
-    let rt_bits = args.process.apply_rt("plant");
+    let timeout = args.timeout;
+    let rt_bits = args.rt_bits;
     let mut member = Member::join(&args.run, Role::Plant, timeout)?;
     let stop = || stop_requested();
     let node = &member.node;

@@ -1,0 +1,333 @@
+//! The report builder of `bridge run`: timing statistics accumulated row by row
+//! ([`RunStats`]), then one [`RunReport`] — report.json/report.md contents, the latency
+//! histograms and the console summary — from named inputs ([`ReportInputs`]).
+
+use crate::analysis::RunAnalysis;
+use crate::inputs::RunInputs;
+use crate::latency::{LatencyHist, LatencySummary, format_table};
+use crate::record::Row;
+use crate::report::{FS_HZ, Report};
+use crate::roster::Roster;
+use seat_protocol::config::Mode;
+use seat_protocol::ports::Role;
+use seat_protocol::process::describe_rt;
+use seat_protocol::*;
+use serde_json::{Map, Value, json};
+
+/// A contiguous stretch of ticks in the safe state.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct Episode {
+    /// First tick.
+    pub start_tick: u64,
+    /// Length, ticks.
+    pub ticks: u64,
+}
+
+/// The latency histograms of a run, by name.
+pub type Hists = Vec<(&'static str, LatencyHist)>;
+
+/// Tick counts, flags and latencies, accumulated as rows are recorded.
+pub struct RunStats {
+    realtime: bool,
+    hists: [LatencyHist; 8],
+    /// Rows recorded.
+    pub rows: u64,
+    misses: u64,
+    violations: u64,
+    underruns: u64,
+    safe_ticks: u64,
+    episodes: Vec<Episode>,
+    gaps: u64,
+    prev: Option<Row>,
+}
+
+const HIST_NAMES: [&str; 8] = [
+    "sensor_to_command",
+    "command_arrival_vs_deadline",
+    "tick_lateness",
+    "sensor_publish_after_deadline",
+    "controller_tick_lateness",
+    "controller_wakeup",
+    "plant_step_compute",
+    "law_compute",
+];
+
+impl RunStats {
+    /// Real-time runs also time the deadlines.
+    pub fn new(mode: Mode) -> Self {
+        RunStats {
+            realtime: mode == Mode::Realtime,
+            hists: std::array::from_fn(|_| LatencyHist::new()),
+            rows: 0,
+            misses: 0,
+            violations: 0,
+            underruns: 0,
+            safe_ticks: 0,
+            episodes: Vec::new(),
+            gaps: 0,
+            prev: None,
+        }
+    }
+
+    /// Takes the next recorded row.
+    pub fn push(&mut self, r: &Row) {
+        let (t, c) = (&r.telemetry, &r.command);
+        let [s2c, arrival, late, publish, ctl_late, ctl_wake, step, law] = &mut self.hists;
+        self.gaps += match &self.prev {
+            Some(p) => t.seq.saturating_sub(p.telemetry.seq + 1),
+            None => t.seq,
+        };
+        self.misses += (t.flags & STATUS_DEADLINE_MISS != 0) as u64;
+        self.violations += (t.flags & STATUS_BUDGET_VIOLATION != 0) as u64;
+        self.underruns += (t.flags & STATUS_FLOOR_UNDERRUN != 0) as u64;
+        if t.flags & STATUS_SAFE_STATE != 0 {
+            self.safe_ticks += 1;
+            match self.episodes.last_mut() {
+                Some(e) if e.start_tick + e.ticks == t.seq => e.ticks += 1,
+                _ => self.episodes.push(Episode {
+                    start_tick: t.seq,
+                    ticks: 1,
+                }),
+            }
+        }
+        step.record(t.step_ns);
+        if c.publish_ns > 0 {
+            law.record(c.compute_ns);
+            ctl_wake.record(c.receive_ns.saturating_sub(t.publish_ns));
+        }
+        if self.realtime {
+            late.record(t.wake_ns.saturating_sub(t.scheduled_ns));
+            publish.record(t.publish_ns.saturating_sub(t.scheduled_ns));
+            if c.wake_ns > 0 {
+                ctl_late.record_signed(c.wake_ns as i64 - t.scheduled_ns as i64);
+            }
+        }
+        // Arrival of command k is carried by the telemetry of tick k + 1.
+        if let Some(p) = &self.prev {
+            let arr = t.command_arrival_ns;
+            if arr > 0 && t.seq == p.telemetry.seq + 1 {
+                s2c.record(arr.saturating_sub(p.telemetry.publish_ns));
+                if self.realtime {
+                    arrival.record_signed(arr as i64 - t.scheduled_ns as i64);
+                }
+            }
+        }
+        self.prev = Some(*r);
+        self.rows += 1;
+    }
+}
+
+/// What the report of a `bridge run` is built from.
+pub struct ReportInputs<'a> {
+    /// The resolved inputs.
+    pub inputs: &'a RunInputs,
+    /// The run's name.
+    pub run: &'a str,
+    /// The processes, reaped.
+    pub roster: &'a Roster,
+    /// The timing statistics.
+    pub stats: RunStats,
+    /// The vibration measures and spectra.
+    pub analysis: &'a RunAnalysis,
+    /// Wall time of the run, s.
+    pub wall_s: f64,
+    /// CPU time of the bridge over the run, s.
+    pub bridge_cpu_s: f64,
+    /// Peak resident size of the bridge, MB.
+    pub bridge_peak_rss_mb: Option<f64>,
+    /// Why the run ended early.
+    pub cut_short: Option<String>,
+    /// The fault watch's list.
+    pub faults: Vec<String>,
+    /// t_0 of the run, ns.
+    pub t0_ns: u64,
+}
+
+/// What a `bridge run` reports.
+pub struct RunReport {
+    /// report.json / report.md contents.
+    pub report: Report,
+    /// The latency histograms (latency.hlog, latency.svg).
+    pub hists: Hists,
+    /// The console summary.
+    pub summary: String,
+}
+
+fn cpu_json(x: &ReportInputs) -> Value {
+    let mut cpu = Map::new();
+    let wall = x.wall_s.max(1e-9);
+    let mut total = x.bridge_cpu_s;
+    for p in &x.roster.procs {
+        cpu.insert(
+            format!("{}_pct_of_core", p.role.as_str()),
+            json!(100.0 * p.cpu_s / wall),
+        );
+        total += p.cpu_s;
+    }
+    cpu.insert(
+        "bridge_pct_of_core".into(),
+        json!(100.0 * x.bridge_cpu_s / wall),
+    );
+    cpu.insert("total_pct_of_core".into(), json!(100.0 * total / wall));
+    cpu.insert("note".into(), json!("CPU time from wait4/getrusage over the wall time of the run; processes started by hand are not counted"));
+    Value::Object(cpu)
+}
+
+fn header_json(x: &ReportInputs) -> Value {
+    let r = &x.inputs.cfg.run;
+    let hellos = &x.roster.hellos;
+    let rt_of = |role: Role| {
+        hellos
+            .get(&(role as u32))
+            .map(|h| describe_rt(h.rt_applied))
+            .unwrap_or_default()
+    };
+    let mut h = json!({
+        "run": x.run,
+        "mode": r.mode,
+        "controller_wake": r.controller_wake,
+        "rt_requested": r.rt,
+        "plant_sched": rt_of(Role::Plant),
+        "controller_sched": rt_of(Role::Controller),
+        "pinning": if r.rt { format!("plant CPU {}, controller CPU {}", r.plant_cpu, r.controller_cpu) } else { "none".into() },
+        "timer_slack": "1 ns requested by plant and controller (see *_sched for what took effect)",
+        "spin_tail_us": r.spin_us,
+        "watchdog_ticks": r.watchdog_ticks,
+        "kernel": crate::sys::kernel(),
+        "nproc": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0),
+        "backend": hellos.get(&(Role::Plant as u32)).map(|h| match h.backend { 0 => "sim", 1 => "replay", _ => "daq" }).unwrap_or("?"),
+        "iceoryx2": "0.10.0",
+        "protocol_version": PROTOCOL_VERSION,
+    });
+    let procs = x.roster.summary_json(x.t0_ns, x.bridge_peak_rss_mb);
+    h["processes"] = procs["processes"].clone();
+    h
+}
+
+fn timing_md(x: &ReportInputs, extra: &Map<String, Value>, table: &str) -> String {
+    let s = &x.stats;
+    let r = &x.inputs.cfg.run;
+    let n_expected = x.inputs.n_ticks() + 1;
+    let hdr = |k: &str| extra["header"][k].as_str().unwrap_or("?").to_string();
+    let faults = if x.faults.is_empty() {
+        "none".to_string()
+    } else {
+        x.faults
+            .iter()
+            .map(|f| format!("- {f}"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    format!(
+        "## Timing ({} mode, controller wake `{}`)\n\nTicks expected {n_expected}, recorded {}, gaps {}; deadline misses {}; budget violations {}; floor underruns {}; safe-state ticks {}. Wall time {:.2} s ({:.1}× real time).\n\n```\n{table}```\n\n![latency percentiles](latency.svg)\n\nRun header: backend {}, plant {}, controller {}, kernel {}.\n\n## Faults\n\n{faults}\n",
+        match r.mode {
+            Mode::Realtime => "real-time",
+            Mode::Lockstep => "lockstep",
+        },
+        r.controller_wake.as_str(),
+        s.rows,
+        s.gaps,
+        s.misses,
+        s.violations,
+        s.underruns,
+        s.safe_ticks,
+        x.wall_s,
+        s.rows as f64 / FS_HZ / x.wall_s.max(1e-9),
+        hdr("backend"),
+        hdr("plant_sched"),
+        hdr("controller_sched"),
+        hdr("kernel"),
+    )
+}
+
+/// Builds the report of a `bridge run` (keys of report.json as before this split).
+pub fn build_report(mut x: ReportInputs) -> anyhow::Result<RunReport> {
+    let n_expected = x.inputs.n_ticks() as u64 + 1;
+    let r = x.inputs.cfg.run.clone();
+    let stats = std::mem::replace(&mut x.stats, RunStats::new(r.mode));
+    let mut stats = stats;
+    stats.gaps = match &stats.prev {
+        Some(last) => stats.gaps + (n_expected - 1).saturating_sub(last.telemetry.seq),
+        None => n_expected,
+    };
+    let gaps = stats.gaps;
+    for e in &stats.episodes {
+        x.faults.push(format!(
+            "tick {}: valves in the safe state for {} ticks (watchdog {} ticks)",
+            e.start_tick, e.ticks, r.watchdog_ticks
+        ));
+    }
+    let hists: Hists = HIST_NAMES.into_iter().zip(stats.hists.clone()).collect();
+    let mut lat = Map::new();
+    for (name, h) in &hists {
+        lat.insert((*name).into(), serde_json::to_value(h.summary())?);
+    }
+    let metrics = x.analysis.metrics.finish();
+    let speed = stats.rows as f64 / FS_HZ / x.wall_s.max(1e-9);
+    let mut extra = Map::new();
+    extra.insert("mode".into(), json!(r.mode));
+    extra.insert(
+        "ticks".into(),
+        json!({"expected": n_expected, "recorded": stats.rows, "gaps": gaps}),
+    );
+    extra.insert("deadline_misses".into(), json!(stats.misses));
+    extra.insert("budget_violations".into(), json!(stats.violations));
+    extra.insert("floor_underruns".into(), json!(stats.underruns));
+    extra.insert(
+        "safe_state".into(),
+        json!({"ticks": stats.safe_ticks, "episodes": stats.episodes}),
+    );
+    extra.insert("faults".into(), json!(x.faults));
+    extra.insert("cut_short_reason".into(), json!(x.cut_short));
+    extra.insert("latency_ns".into(), Value::Object(lat));
+    extra.insert("cpu".into(), cpu_json(&x));
+    extra.insert("wall_time_s".into(), json!(x.wall_s));
+    extra.insert("speed_x_real_time".into(), json!(speed));
+    extra.insert("header".into(), header_json(&x));
+    extra.insert("t0_ns".into(), json!(x.t0_ns));
+    extra.insert(
+        "controller_restarts".into(),
+        json!(x.roster.controller_restarts),
+    );
+    let mut peak = Map::new();
+    peak.insert("bridge".into(), json!(x.bridge_peak_rss_mb));
+    for p in &x.roster.procs {
+        peak.insert(p.role.as_str().into(), json!(p.peak_rss_mb));
+    }
+    extra.insert("peak_rss_mb".into(), Value::Object(peak));
+    let present: Vec<(&str, LatencySummary)> = hists
+        .iter()
+        .filter(|(_, h)| h.count() > 0)
+        .map(|(n, h)| (*n, h.summary()))
+        .collect();
+    let refs: Vec<(&str, &LatencySummary)> = present.iter().map(|(n, s)| (*n, s)).collect();
+    let table = format_table(&refs);
+    x.stats = stats;
+    let md = timing_md(&x, &extra, &table);
+    let mut inputs_json = x.inputs.to_json();
+    inputs_json["mode"] = json!(r.mode);
+    inputs_json["controller_wake"] = json!(r.controller_wake);
+    inputs_json["rt"] = json!(r.rt);
+    let summary = format!(
+        "bridge: SEAT {:.3}, max rel. displacement {:.1} mm; ticks {}/{n_expected}, gaps {gaps}, misses {}, violations {}, safe ticks {}\n{table}",
+        metrics.seat,
+        metrics.max_rel_disp_mm,
+        x.stats.rows,
+        x.stats.misses,
+        x.stats.violations,
+        x.stats.safe_ticks
+    );
+    let report = Report {
+        title: x.inputs.title("bridge run"),
+        inputs: inputs_json,
+        metrics,
+        extra,
+        md_sections: vec![md],
+        cut_short: x.cut_short.is_some(),
+    };
+    Ok(RunReport {
+        report,
+        hists,
+        summary,
+    })
+}
