@@ -135,7 +135,7 @@ impl MetricsAccumulator {
         if n < 2 {
             return VibrationMetrics::default();
         }
-        let (stats, count, settle, m_in_settle) = if self.settle_target <= n - 1 {
+        let (stats, count, settle, m_in_settle) = if self.settle_target < n {
             (
                 self.stats,
                 self.analysed,

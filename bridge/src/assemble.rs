@@ -75,6 +75,7 @@ impl Assembler {
     }
 
     fn in_window(&mut self, seq: u64) -> bool {
+        self.last_data = Instant::now();
         if seq < self.next || seq > self.n {
             return false;
         }
@@ -107,9 +108,6 @@ impl Assembler {
     pub fn poll(&mut self, svc: &RunServices) -> anyhow::Result<(usize, usize)> {
         let t = svc.drain_telemetry(|t| self.take_telemetry(t))?;
         let c = svc.drain_commands(|c| self.take_command(c))?;
-        if t + c > 0 {
-            self.last_data = Instant::now();
-        }
         Ok((t, c))
     }
 
@@ -212,23 +210,25 @@ mod tests {
             .collect();
         assert_eq!(seqs, vec![0, 1, 2]); // 3 waits: not yet 50 ticks behind
         for k in 6..=60 {
-            a.take_telemetry(tele(k, 0));
-            a.take_command(cmd(k));
+            a.take_telemetry(tele(k, 0)); // their commands never come
         }
         let rows: Vec<Row> = std::iter::from_fn(|| a.next_row()).collect();
         assert_eq!(rows[0].telemetry.seq, 4); // 3 given up as a gap
         assert_eq!(rows[1].telemetry.seq, 5);
         assert_eq!(rows[1].command, CommandSample::default()); // never came
-        assert_eq!(rows.last().unwrap().telemetry.seq, 9); // 10 waits for 60 > 10 + 50
+        assert_eq!(rows.last().unwrap().telemetry.seq, 9); // 10 waits: 60 > 10 + 50 is false
         a.take_telemetry(tele(61, STATUS_LAST));
         a.take_telemetry(tele(0, 0)); // stale: ignored
         let rest: Vec<Row> = std::iter::from_fn(|| a.next_row()).collect();
-        assert_eq!(rest.last().unwrap().telemetry.seq, 60);
+        assert_eq!(rest.len(), 1);
+        assert_eq!(rest[0].telemetry.seq, 10);
         assert!(!a.done());
-        // The plant's last tick, without its command: emitted after the silence.
+        // The plant's last tick came: after the silence the rest goes without commands.
         std::thread::sleep(LAST_SILENCE + Duration::from_millis(20));
-        let last = a.next_row().unwrap();
-        assert_eq!(last.telemetry.seq, 61);
+        let tail: Vec<u64> = std::iter::from_fn(|| a.next_row())
+            .map(|r| r.telemetry.seq)
+            .collect();
+        assert_eq!(tail, (11..=61).collect::<Vec<_>>());
         assert!(a.done());
         assert_eq!(a.recorded_seq(), 200);
     }

@@ -402,7 +402,7 @@ fn run(args: &Args) -> anyhow::Result<i32> {
         );
     }
     let params = args.params;
-    let daq_cfg = &args.daq;
+    let daq_cfg = args.daq.clone();
     // Open the backend before joining: a missing card or file fails here, clearly.
     let mut rig: Option<Box<dyn RigIo>> = match args.backend.as_str() {
         "sim" => None,
