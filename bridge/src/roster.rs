@@ -102,8 +102,9 @@ impl Roster {
         for role in [Role::Excitation, Role::Controller, Role::Plant] {
             let child = if attach.contains(&role) {
                 eprintln!(
-                    "bridge: waiting for a {} started by hand with `--run {run}`",
-                    role.as_str()
+                    "bridge: waiting for a {} started by hand with `--run {run} --config {}`",
+                    role.as_str(),
+                    config.display()
                 );
                 None
             } else {

@@ -204,6 +204,25 @@ fn header_json(x: &ReportInputs) -> Value {
     h
 }
 
+fn inputs_json(inputs: &RunInputs) -> Value {
+    let r = &inputs.cfg.run;
+    let mut v = inputs.to_json();
+    v["mode"] = json!(r.mode);
+    v["controller_wake"] = json!(r.controller_wake);
+    v["rt"] = json!(r.rt);
+    v
+}
+
+/// Peak resident size of every process, MB (`null`: not known — started by hand).
+fn peak_rss_json(x: &ReportInputs) -> Value {
+    let mut peak = Map::new();
+    peak.insert("bridge".into(), json!(x.bridge_peak_rss_mb));
+    for p in &x.roster.procs {
+        peak.insert(p.role.as_str().into(), json!(p.peak_rss_mb));
+    }
+    Value::Object(peak)
+}
+
 fn timing_md(x: &ReportInputs, extra: &Map<String, Value>, table: &str) -> String {
     let s = &x.stats;
     let r = &x.inputs.cfg.run;
@@ -289,12 +308,7 @@ pub fn build_report(mut x: ReportInputs) -> anyhow::Result<RunReport> {
         "controller_restarts".into(),
         json!(x.roster.controller_restarts),
     );
-    let mut peak = Map::new();
-    peak.insert("bridge".into(), json!(x.bridge_peak_rss_mb));
-    for p in &x.roster.procs {
-        peak.insert(p.role.as_str().into(), json!(p.peak_rss_mb));
-    }
-    extra.insert("peak_rss_mb".into(), Value::Object(peak));
+    extra.insert("peak_rss_mb".into(), peak_rss_json(&x));
     let present: Vec<(&str, LatencySummary)> = hists
         .iter()
         .filter(|(_, h)| h.count() > 0)
@@ -304,10 +318,6 @@ pub fn build_report(mut x: ReportInputs) -> anyhow::Result<RunReport> {
     let table = format_table(&refs);
     x.stats = stats;
     let md = timing_md(&x, &extra, &table);
-    let mut inputs_json = x.inputs.to_json();
-    inputs_json["mode"] = json!(r.mode);
-    inputs_json["controller_wake"] = json!(r.controller_wake);
-    inputs_json["rt"] = json!(r.rt);
     let summary = format!(
         "bridge: SEAT {:.3}, max rel. displacement {:.1} mm; ticks {}/{n_expected}, gaps {gaps}, misses {}, violations {}, safe ticks {}\n{table}",
         metrics.seat,
@@ -319,7 +329,7 @@ pub fn build_report(mut x: ReportInputs) -> anyhow::Result<RunReport> {
     );
     let report = Report {
         title: x.inputs.title("bridge run"),
-        inputs: inputs_json,
+        inputs: inputs_json(x.inputs),
         metrics,
         extra,
         md_sections: vec![md],

@@ -158,28 +158,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         mode: cfg.mode.to_wire() as u32,
         reserved: 0,
     };
-    roster.connect(&svc, &mut control, cfg.connect_timeout_s)?;
-    // Give lazily formed connections a moment, then go.
-    std::thread::sleep(Duration::from_millis(50));
-    let (wall_start, cpu_start) = (Instant::now(), crate::sys::own_cpu_s());
-    control.phase = RunPhase::Run as u32;
-    control.t0_ns = match cfg.mode {
-        Mode::Realtime => now_ns() + 200_000_000,
-        Mode::Lockstep => 0,
-    };
-    svc.publish_control(control)?;
-    let processes_json = a.out.join("processes.json");
-    roster.write_processes_json(&processes_json, control.t0_ns)?;
-    if !a.quiet {
-        eprintln!(
-            "bridge: run '{run}' {} {} {:?} {} kg, {} ticks",
-            cfg.mode.as_str(),
-            inputs.cfg.excitation.signal,
-            cfg.control,
-            inputs.cfg.plant.mass_kg,
-            cfg.n_ticks() + 1
-        );
-    }
+    let (wall_start, cpu_start) = go(a, &inputs, &run, &svc, &mut roster, &mut control)?;
     let (tx, rx) = bounded(1 << 14);
     let rec = recorder(a.out.join("samples.csv"), rx);
     let mut sink = Sink {
@@ -201,36 +180,93 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     let wall_s = wall_start.elapsed().as_secs_f64();
     roster.stop_all(&svc, &mut control);
     svc.close();
-    let Sink {
-        tx,
-        analysis,
-        stats,
-        watch,
-    } = sink;
-    drop(tx);
+    drop(sink.tx);
     let csv_rows = rec
         .join()
         .map_err(|_| anyhow::anyhow!("recorder thread panicked"))??;
-    let bridge_peak_rss_mb = crate::sys::own_peak_rss_mb();
-    let cut_short = watch.cut_short.clone();
-    let out = build_report(ReportInputs {
-        inputs: &inputs,
-        run: &run,
-        roster: &roster,
-        stats,
-        analysis: &analysis,
+    let ended = Ended {
+        roster,
+        analysis: sink.analysis,
+        stats: sink.stats,
+        watch: sink.watch,
         wall_s,
         bridge_cpu_s: crate::sys::own_cpu_s() - cpu_start,
+        t0_ns: control.t0_ns,
+        csv_rows,
+    };
+    report(a, &inputs, &run, ended)
+}
+
+/// Waits for every process, gives the go (t_0), writes processes.json; returns the wall
+/// clock and the bridge's CPU time at the go.
+fn go(
+    a: &RunArgs,
+    inputs: &RunInputs,
+    run: &str,
+    svc: &RunServices,
+    roster: &mut Roster,
+    control: &mut RunControl,
+) -> anyhow::Result<(Instant, f64)> {
+    let cfg = &inputs.cfg.run;
+    roster.connect(svc, control, cfg.connect_timeout_s)?;
+    // Give lazily formed connections a moment, then go.
+    std::thread::sleep(Duration::from_millis(50));
+    let (wall_start, cpu_start) = (Instant::now(), crate::sys::own_cpu_s());
+    control.phase = RunPhase::Run as u32;
+    control.t0_ns = match cfg.mode {
+        Mode::Realtime => now_ns() + 200_000_000,
+        Mode::Lockstep => 0,
+    };
+    svc.publish_control(*control)?;
+    roster.write_processes_json(&a.out.join("processes.json"), control.t0_ns)?;
+    if !a.quiet {
+        eprintln!(
+            "bridge: run '{run}' {} {} {:?} {} kg, {} ticks",
+            cfg.mode.as_str(),
+            inputs.cfg.excitation.signal,
+            cfg.control,
+            inputs.cfg.plant.mass_kg,
+            cfg.n_ticks() + 1
+        );
+    }
+    Ok((wall_start, cpu_start))
+}
+
+/// A run that has ended: its processes reaped, its rows written.
+struct Ended {
+    roster: Roster,
+    analysis: RunAnalysis,
+    stats: RunStats,
+    watch: FaultWatch,
+    wall_s: f64,
+    bridge_cpu_s: f64,
+    t0_ns: u64,
+    csv_rows: u64,
+}
+
+/// Writes the run's folder (report, plots, latency files, the final processes.json);
+/// returns the exit code (1: cut short).
+fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Result<i32> {
+    let bridge_peak_rss_mb = crate::sys::own_peak_rss_mb();
+    let cut_short = e.watch.cut_short.clone();
+    let out = build_report(ReportInputs {
+        inputs,
+        run,
+        roster: &e.roster,
+        stats: e.stats,
+        analysis: &e.analysis,
+        wall_s: e.wall_s,
+        bridge_cpu_s: e.bridge_cpu_s,
         bridge_peak_rss_mb,
         cut_short: cut_short.clone(),
-        faults: watch.faults,
-        t0_ns: control.t0_ns,
+        faults: e.watch.faults,
+        t0_ns: e.t0_ns,
     })?;
-    write_run_folder(&a.out, &out.report, analysis.spectra.finish().as_ref())?;
+    write_run_folder(&a.out, &out.report, e.analysis.spectra.finish().as_ref())?;
     write_latency_files(&a.out, &out.hists)?;
-    let procs = roster.summary_json(control.t0_ns, bridge_peak_rss_mb);
+    let procs = e.roster.summary_json(e.t0_ns, bridge_peak_rss_mb);
     std::fs::write(
-        &processes_json,
+        a.out.join("processes.json"),
         serde_json::to_string_pretty(&procs)? + "\n",
     )?;
     if let Some(reason) = &cut_short {
@@ -238,7 +274,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     }
     if !a.quiet {
         eprintln!("{}", out.summary);
-        eprintln!("bridge: {csv_rows} rows → {}", a.out.display());
+        eprintln!("bridge: {} rows → {}", e.csv_rows, a.out.display());
     }
     Ok(if cut_short.is_some() { 1 } else { 0 })
 }
