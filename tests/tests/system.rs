@@ -175,6 +175,100 @@ fn bad_input_is_one_line_and_exit_2() {
     }
 }
 
+/// Negative numbers reach the validator: the answer is the flag's range, after the
+/// binary's name, in one line; the same range check answers for `seat simulate` and
+/// `bridge run`.
+#[test]
+fn negative_numbers_get_the_range() {
+    let s = Scratch::new("neg");
+    for (bin_name, args, needle) in [
+        (
+            "seat",
+            &["simulate", "--mass", "-5"][..],
+            "--mass -5: must be in [1, 500] kg",
+        ),
+        (
+            "bridge",
+            &["run", "--mass", "-5"][..],
+            "--mass -5: must be in [1, 500] kg",
+        ),
+        (
+            "seat",
+            &["simulate", "--duration", "-2"][..],
+            "--duration (run.duration_s) -2: must be in (0, 86400] s",
+        ),
+        (
+            "bridge",
+            &["run", "--connect-timeout-s", "-1"][..],
+            "--connect-timeout-s (run.connect_timeout_s) -1",
+        ),
+        (
+            "bridge",
+            &["run", "--watchdog-ticks", "0"][..],
+            "--watchdog-ticks (run.watchdog_ticks) 0: must be in [1, 10000]",
+        ),
+    ] {
+        let o = run(Command::new(bin(bin_name))
+            .args(args)
+            .arg("--out")
+            .arg(s.path("x")));
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        let e = stderr(&o);
+        assert_eq!(e.trim().lines().count(), 1, "{args:?}: {e}");
+        assert!(
+            e.starts_with(&format!("{bin_name}: error: ")),
+            "{args:?}: {e}"
+        );
+        assert!(e.contains(needle), "{args:?}: {e}");
+    }
+}
+
+/// The bridge writes the resolved configuration as OUT/run.toml; a run from that file
+/// alone repeats the first one sample for sample.
+#[test]
+fn run_toml_repeats_the_run() {
+    let _serial = serial();
+    let s = Scratch::new("again");
+    let args = [
+        "--mode",
+        "lockstep",
+        "--excitation",
+        "EM6",
+        "--duration",
+        "2",
+        "--seed",
+        "5",
+        "--delay-ticks",
+        "2",
+        "--mass",
+        "90",
+    ];
+    let o = bridge_run(&s, "first", &args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let toml = s.path("first").join("run.toml");
+    let text = std::fs::read_to_string(&toml).unwrap();
+    for key in [
+        "[run]",
+        "mode = \"lockstep\"",
+        "delay_ticks = 2",
+        "[excitation]",
+        "seed = 5",
+        "mass_kg = 90.0",
+        "[controller]",
+        "[daq]",
+    ] {
+        assert!(text.contains(key), "run.toml lacks {key}:\n{text}");
+    }
+    let o = bridge_run(&s, "again", &["--config", toml.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(samples(&s.path("first")), samples(&s.path("again")));
+    let r = report(&s.path("again"));
+    for role in ["bridge", "plant", "controller", "excitation"] {
+        let mb = r["peak_rss_mb"][role].as_f64().unwrap_or(0.0);
+        assert!(mb > 0.0 && mb < 100.0, "{role}: {mb} MB");
+    }
+}
+
 /// The replay backend (recorded rig data, open loop) drives a full real-time run and
 /// report; the recorded columns come back as they were recorded.
 #[test]

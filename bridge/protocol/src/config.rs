@@ -390,7 +390,7 @@ impl RunSection {
 
     /// Number of ticks after tick 0 (the run has `n_ticks() + 1`).
     pub fn n_ticks(&self) -> u64 {
-        (self.duration_s * 1e9 / crate::TICK_NS as f64).round() as u64
+        (self.duration_s * (1e9 / crate::TICK_NS as f64)).round() as u64
     }
 
     /// Reads `[run]` from a whole configuration file (absent: all defaults) and validates.
