@@ -3,6 +3,11 @@
 //! answers with u_k = g(y_k), and stamps every step of the way for the bridge.
 
 use clap::Parser;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
 use seat_controller::{ControlLaw, LawParams, Measurement};
 use seat_protocol::config::{Control, MemberConfig, Wake};
 use seat_protocol::ports::{Role, open_event, open_pubsub, publish, wait_event_until};
@@ -38,8 +43,40 @@ fn main() {
     }
 }
 
-fn run(args: &Args) -> anyhow::Result<()> {
-    check_run_name(&args.run)?;
+/// The controller's ports of a run.
+struct Ports {
+    sensors: Subscriber<ipc::Service, SensorSample, ()>,
+    commands: Publisher<ipc::Service, CommandSample, ()>,
+    sensors_evt: Listener<ipc::Service>,
+    cmd_evt: Notifier<ipc::Service>,
+}
+
+fn open_ports(member: &Member, timeout: Duration) -> anyhow::Result<Ports> {
+    let stop = || stop_requested();
+    let (node, run) = (&member.node, member.run.as_str());
+    Ok(Ports {
+        sensors: open_pubsub::<SensorSample>(node, run, Stream::Sensors, timeout, &stop)?
+            .subscriber_builder()
+            .buffer_size(64)
+            .create()
+            .map_err(|e| anyhow::anyhow!("sensors subscriber: {e:?}"))?,
+        commands: open_pubsub::<CommandSample>(node, run, Stream::Command, timeout, &stop)?
+            .publisher_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("command publisher: {e:?}"))?,
+        sensors_evt: open_event(node, run, Stream::Sensors, timeout, &stop)?
+            .listener_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("sensors listener: {e:?}"))?,
+        cmd_evt: open_event(node, run, Stream::Command, timeout, &stop)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("command notifier: {e:?}"))?,
+    })
+}
+
+/// The law of `--config` ([controller], passive per [run] control) and the file.
+fn load_law(args: &Args) -> anyhow::Result<(ControlLaw, MemberConfig)> {
     let cfg = MemberConfig::read(args.config.as_deref()).map_err(anyhow::Error::msg)?;
     let mut params = LawParams::from_toml_str(&cfg.text).map_err(|e| match &args.config {
         Some(p) => anyhow::anyhow!("--config {}: {e}", p.display()),
@@ -48,31 +85,67 @@ fn run(args: &Args) -> anyhow::Result<()> {
     if cfg.run.control == Control::Passive {
         params = params.without_gains();
     }
-    let law = ControlLaw::new(params);
+    Ok((ControlLaw::new(params), cfg))
+}
+
+/// u_k = g(y_k) (Eqs 10–11), published with its time stamps, and the plant notified.
+fn answer(law: &ControlLaw, ports: &Ports, y: &SensorSample, wake_ns: u64) -> anyhow::Result<()> {
+    let receive_ns = now_ns();
+    let c = law.compute(&Measurement {
+        seat_acc_m_s2: y.seat_acc_m_s2,
+        rel_vel_m_s: y.rel_vel_m_s,
+        rel_disp_m: y.rel_disp_m,
+    });
+    let compute_ns = now_ns() - receive_ns;
+    let publish_ns = now_ns();
+    publish(
+        &ports.commands,
+        CommandSample {
+            seq: y.seq,
+            sensor_publish_ns: y.publish_ns,
+            receive_ns,
+            wake_ns,
+            publish_ns,
+            compute_ns,
+            u_v: c.u_v,
+            u_i_v: c.u_i_v,
+            u_e_v: c.u_e_v,
+            flags: 0,
+            protocol_version: PROTOCOL_VERSION,
+        },
+    )?;
+    let _ = ports.cmd_evt.notify();
+    Ok(())
+}
+
+/// Wakes for the tick scheduled at `t_k_ns` as `wake` says (lockstep: at once); returns
+/// the wake-up time, ns.
+fn wake_for_tick(
+    mode: RunMode,
+    wake: Wake,
+    t_k_ns: u64,
+    spin_ns: u64,
+    evt: &Listener<ipc::Service>,
+) -> u64 {
+    match (mode, wake) {
+        (RunMode::Lockstep, _) | (RunMode::Realtime, Wake::Spin) => now_ns(),
+        (RunMode::Realtime, Wake::Timed) => wait_until_ns(t_k_ns, spin_ns),
+        (RunMode::Realtime, Wake::Event) => {
+            wait_event_until(evt, now_ns() + 2_000_000);
+            now_ns()
+        }
+    }
+}
+
+fn run(args: &Args) -> anyhow::Result<()> {
+    check_run_name(&args.run)?;
+    let (law, cfg) = load_law(args)?;
     let wake = cfg.run.controller_wake;
     let timeout = cfg.timeout(&args.process).map_err(anyhow::Error::msg)?;
     let rt_bits = cfg.apply_rt("controller", cfg.run.controller_cpu, &args.process);
     let mut member = Member::join(&args.run, Role::Controller, timeout)?;
-    let stop = || stop_requested();
-    let node = &member.node;
-    let run = args.run.clone();
-    let sensors = open_pubsub::<SensorSample>(node, &run, Stream::Sensors, timeout, &stop)?
-        .subscriber_builder()
-        .buffer_size(64)
-        .create()
-        .map_err(|e| anyhow::anyhow!("sensors subscriber: {e:?}"))?;
-    let commands = open_pubsub::<CommandSample>(node, &run, Stream::Command, timeout, &stop)?
-        .publisher_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("command publisher: {e:?}"))?;
-    let sensors_evt = open_event(node, &run, Stream::Sensors, timeout, &stop)?
-        .listener_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("sensors listener: {e:?}"))?;
-    let cmd_evt = open_event(node, &run, Stream::Command, timeout, &stop)?
-        .notifier_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("command notifier: {e:?}"))?;
+    let ports = open_ports(&member, timeout)?;
+    let (sensors, sensors_evt) = (&ports.sensors, &ports.sensors_evt);
 
     let Some(go) = member.wait_for_go(BackendKind::Sim, rt_bits, timeout)? else {
         return Ok(());
@@ -86,14 +159,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
 
     loop {
         // 1. Wake for tick next_k.
-        let wake_ns = match (mode, wake) {
-            (RunMode::Lockstep, _) | (RunMode::Realtime, Wake::Spin) => now_ns(),
-            (RunMode::Realtime, Wake::Timed) => wait_until_ns(tick_time_ns(t0, next_k), spin_ns),
-            (RunMode::Realtime, Wake::Event) => {
-                wait_event_until(&sensors_evt, now_ns() + 2_000_000);
-                now_ns()
-            }
-        };
+        let wake_ns = wake_for_tick(mode, wake, tick_time_ns(t0, next_k), spin_ns, sensors_evt);
         // 2. Take the next sensor sample: in lockstep every one in order (each is
         //    waited for); in real time the newest (older ones are stale: skip them).
         let mut newest: Option<SensorSample> = None;
@@ -124,7 +190,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
                         break;
                     }
                     if now > tick_time_ns(t0, next_k) + spin_ns {
-                        wait_event_until(&sensors_evt, give_up);
+                        wait_event_until(sensors_evt, give_up);
                     } else {
                         std::hint::spin_loop();
                     }
@@ -141,32 +207,8 @@ fn run(args: &Args) -> anyhow::Result<()> {
             }
             continue;
         };
-        let receive_ns = now_ns();
         // 3. The law (Eqs 10–11).
-        let c = law.compute(&Measurement {
-            seat_acc_m_s2: y.seat_acc_m_s2,
-            rel_vel_m_s: y.rel_vel_m_s,
-            rel_disp_m: y.rel_disp_m,
-        });
-        let compute_ns = now_ns() - receive_ns;
-        let publish_ns = now_ns();
-        publish(
-            &commands,
-            CommandSample {
-                seq: y.seq,
-                sensor_publish_ns: y.publish_ns,
-                receive_ns,
-                wake_ns,
-                publish_ns,
-                compute_ns,
-                u_v: c.u_v,
-                u_i_v: c.u_i_v,
-                u_e_v: c.u_e_v,
-                flags: 0,
-                protocol_version: PROTOCOL_VERSION,
-            },
-        )?;
-        let _ = cmd_evt.notify();
+        answer(&law, &ports, &y, wake_ns)?;
         next_k = y.seq + 1;
         if y.flags & STATUS_LAST != 0 || y.seq >= n {
             break;
