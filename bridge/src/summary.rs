@@ -204,6 +204,17 @@ fn header_json(x: &ReportInputs) -> Value {
     h
 }
 
+/// The console/Markdown table of the histograms that recorded anything.
+fn latency_table(hists: &Hists) -> String {
+    let present: Vec<(&str, LatencySummary)> = hists
+        .iter()
+        .filter(|(_, h)| h.count() > 0)
+        .map(|(n, h)| (*n, h.summary()))
+        .collect();
+    let refs: Vec<(&str, &LatencySummary)> = present.iter().map(|(n, s)| (*n, s)).collect();
+    format_table(&refs)
+}
+
 fn inputs_json(inputs: &RunInputs) -> Value {
     let r = &inputs.cfg.run;
     let mut v = inputs.to_json();
@@ -309,13 +320,7 @@ pub fn build_report(mut x: ReportInputs) -> anyhow::Result<RunReport> {
         json!(x.roster.controller_restarts),
     );
     extra.insert("peak_rss_mb".into(), peak_rss_json(&x));
-    let present: Vec<(&str, LatencySummary)> = hists
-        .iter()
-        .filter(|(_, h)| h.count() > 0)
-        .map(|(n, h)| (*n, h.summary()))
-        .collect();
-    let refs: Vec<(&str, &LatencySummary)> = present.iter().map(|(n, s)| (*n, s)).collect();
-    let table = format_table(&refs);
+    let table = latency_table(&hists);
     x.stats = stats;
     let md = timing_md(&x, &extra, &table);
     let summary = format!(
