@@ -7,6 +7,7 @@ use seat_metrics::WkFilter;
 use seat_plant::model::ValveInput;
 use seat_plant::params::PlantParams;
 use seat_plant::seat::Seat;
+use seat_plant::tick::TickRules;
 use std::hint::black_box;
 
 fn plant_step(c: &mut Criterion) {
@@ -67,9 +68,13 @@ fn in_process_loop(c: &mut Criterion) {
     g.bench_function("em3_10s_active", |b| {
         b.iter(|| {
             let mut last = 0.0;
-            seat_tools::sim::run_loop(&plant, &law, black_box(&floor), 0, |v| {
-                last = v.seat.sensors().rel_disp_m
-            })
+            seat_tools::sim::run_loop(
+                &plant,
+                &law,
+                black_box(&floor),
+                TickRules::with_delay(0),
+                |v| last = v.seat.sensors().rel_disp_m,
+            )
             .unwrap();
             black_box(last)
         })

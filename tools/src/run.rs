@@ -26,7 +26,12 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
     let floor = inputs.floor()?;
     let t0 = std::time::Instant::now();
     let cfg = &inputs.cfg;
-    let (rows, fault) = sim::simulate(&cfg.plant, &cfg.law(), &floor, cfg.run.delay_ticks as usize);
+    let rules = seat_plant::tick::TickRules {
+        delay_ticks: cfg.run.delay_ticks,
+        watchdog_ticks: cfg.run.watchdog_ticks,
+        budget_ticks: cfg.run.budget_ticks,
+    };
+    let (rows, fault) = sim::simulate(&cfg.plant, &cfg.law(), &floor, rules);
     let elapsed = t0.elapsed().as_secs_f64();
     let analysis =
         RunAnalysis::of_rows(&rows, cfg.run.settle_s, cfg.plant.valve.norm_density_kg_m3);

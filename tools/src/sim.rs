@@ -52,23 +52,22 @@ pub struct TickView<'a> {
 }
 
 /// Runs ticks 0..=N over `floor` (N + 1 samples) with an extra transport delay of
-/// `delay_ticks`; calls `sink` at every tick. Stops at a numerical fault.
+/// `rules.delay_ticks`; calls `sink` at every tick. Stops at a numerical fault.
 ///
-/// The command is chosen by the plant's own [`TickPolicy`] (the plant's default watchdog
-/// and budget) over the schedule where every command is in hand as soon as it is
+/// The command is chosen by the plant's own [`TickPolicy`] with the run's `rules`
+/// (delay, watchdog, budget) over the schedule where every command is in hand as soon as it is
 /// computed: no miss, no safe state, and a budget violation exactly when the plant has
 /// one (1 + d > budget), so the rows equal a lockstep run's column for column.
 pub fn run_loop(
     plant: &PlantParams,
     law: &LawParams,
     floor: &[f64],
-    delay_ticks: usize,
+    rules: TickRules,
     mut sink: impl FnMut(&TickView<'_>),
 ) -> Result<(), NumericFault> {
     let mut seat = Seat::new(*plant);
     let law = ControlLaw::new(*law);
-    let delay_ticks = u32::try_from(delay_ticks).unwrap_or(u32::MAX);
-    let mut policy = TickPolicy::new(TickRules::with_delay(delay_ticks));
+    let mut policy = TickPolicy::new(rules);
     for (k, &floor_k) in floor.iter().enumerate() {
         let k = k as u64;
         let applied = policy.choose(Step::into_tick(k));
@@ -104,10 +103,10 @@ pub fn simulate(
     plant: &PlantParams,
     law: &LawParams,
     floor: &[f64],
-    delay_ticks: usize,
+    rules: TickRules,
 ) -> (Vec<Row>, Option<NumericFault>) {
     let mut rows = Vec::with_capacity(floor.len());
-    let r = run_loop(plant, law, floor, delay_ticks, |v| rows.push(row_of(v)));
+    let r = run_loop(plant, law, floor, rules, |v| rows.push(row_of(v)));
     (rows, r.err())
 }
 
@@ -138,7 +137,8 @@ pub fn simulate_traces(
         rel_disp_m: Vec::with_capacity(n),
         m_in_total_kg: Vec::with_capacity(n),
     };
-    run_loop(plant, law, floor, delay_ticks, |v| {
+    let delay = u32::try_from(delay_ticks).unwrap_or(u32::MAX);
+    run_loop(plant, law, floor, TickRules::with_delay(delay), |v| {
         let y = v.seat.sensors();
         t.floor_acc_m_s2.push(v.floor_m_s2);
         t.seat_acc_m_s2.push(y.seat_acc_m_s2);
