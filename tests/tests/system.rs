@@ -262,6 +262,12 @@ fn run_toml_repeats_the_run() {
     let o = bridge_run(&s, "again", &["--config", toml.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(samples(&s.path("first")), samples(&s.path("again")));
+    // The in-process run reads the same file, equals the lockstep run, and writes its own.
+    let o = simulate(&s, "sim", &["--config", toml.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(samples(&s.path("first")), samples(&s.path("sim")));
+    let sim_toml = std::fs::read_to_string(s.path("sim").join("run.toml")).unwrap();
+    assert!(sim_toml.contains("seed = 5") && sim_toml.contains("delay_ticks = 2"));
     let r = report(&s.path("again"));
     for role in ["bridge", "plant", "controller", "excitation"] {
         let mb = r["peak_rss_mb"][role].as_f64().unwrap_or(0.0);

@@ -60,6 +60,7 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
     };
     std::fs::create_dir_all(&a.out)
         .map_err(|e| anyhow::anyhow!("--out {}: cannot create: {e}", a.out.display()))?;
+    cfg.write(&a.out.join("run.toml"))?;
     write_samples_csv(&a.out.join("samples.csv"), &rows)?;
     write_run_folder(&a.out, &report, analysis.spectra.finish().as_ref())?;
     println!(
