@@ -11,13 +11,20 @@
 //!   threads, one thread), on the rig's clock; the plant re-spawns this binary with
 //!   the hidden `--peer` flags.
 //!
-//! One case after another, each in its own namespace (`bench<pid>x<n>`). The `rt`
+//! Interleaved ([`slices`]): every case × variant runs in short slices (`--slice-s`),
+//! round-robin (round 1: every pair once, round 2: every pair again, …), so that the
+//! host's drift over the run hits all of them alike; each slice in its own namespace
+//! (`bench<pid>x<n>`). The host probe ([`seat_bridge::host`]) runs during every slice
+//! with the plant's wake settings, so each row carries the host's floor measured
+//! during that case's own slices. The `rt`
 //! variant is the rig's `--rt`: SCHED_FIFO 80, mlockall, plant on CPU 0, controller on
 //! CPU 1, timer slack 1 ns ([`seat_protocol::sys`]); what the kernel granted is reported.
 
 mod link;
+mod md;
 mod out;
 mod rig;
+mod slices;
 
 use std::collections::BTreeSet;
 use std::io::Read;
@@ -38,9 +45,16 @@ use link::{Direct, Link, Sock};
 /// `seat bench` flags.
 #[derive(Args, Debug, Clone)]
 pub struct BenchArgs {
-    /// Seconds per case and variant (1 kHz ticks).
-    #[arg(long, default_value_t = 10.0, value_name = "S")]
-    pub duration_s: f64,
+    /// Total seconds per case and variant (1 kHz ticks), run as --duration-s /
+    /// --slice-s slices (a whole number of them); default 10 s.
+    #[arg(long, value_name = "S", conflicts_with = "rounds")]
+    pub duration_s: Option<f64>,
+    /// Seconds per slice: every case × variant runs one slice per round, round-robin.
+    #[arg(long, default_value_t = 2.0, value_name = "S")]
+    pub slice_s: f64,
+    /// Number of rounds (slices per case and variant), instead of --duration-s.
+    #[arg(long, value_name = "N")]
+    pub rounds: Option<u32>,
     /// Comma list of cases, or "all": iox-event, iox-timed, iox-spin, uds, udp,
     /// crossbeam, bare.
     #[arg(long, default_value = "all", value_name = "LIST")]
@@ -52,7 +66,8 @@ pub struct BenchArgs {
     /// the rig cases' run folders under rig/.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Spin tail before each absolute deadline of the link cases' plant, µs.
+    /// Spin tail before each absolute deadline, µs: the link cases' plant, the rig's
+    /// `--spin-us` and the host probe.
     #[arg(long, default_value_t = 30, value_name = "US")]
     pub tail_us: u64,
     #[doc(hidden)]
@@ -165,6 +180,9 @@ pub struct CaseResult {
     pub oneway: LatencyHist,
     /// Commands not in the plant's hands by t_{k+1}.
     pub misses: u64,
+    /// The host floor the rig measured itself (report.json `host` + its histogram in
+    /// latency.hlog), when the bridge has the probe; None for the link cases.
+    pub rig_host: Option<rig::RigHost>,
     /// The plant side.
     pub plant: Side,
     /// The controller side (None for `bare`).
@@ -185,8 +203,12 @@ struct PeerReport {
 /// Validated settings of one bench invocation.
 struct Plan {
     out: PathBuf,
+    /// Ticks per slice.
     ticks: u64,
-    duration_s: f64,
+    /// Seconds per slice.
+    slice_s: f64,
+    /// Slices per case and variant.
+    rounds: u32,
     tail_us: u64,
     cases: Vec<Case>,
     variants: Vec<bool>,
@@ -220,9 +242,7 @@ fn parse_list<T: Copy + Ord>(
 
 impl Plan {
     fn from_args(a: &BenchArgs) -> Result<Plan> {
-        if !(a.duration_s.is_finite() && a.duration_s >= 0.1 && a.duration_s <= 3600.0) {
-            bail!("--duration-s {}: must be in [0.1, 3600] s", a.duration_s);
-        }
+        let (slice_s, rounds) = slicing(a.slice_s, a.duration_s, a.rounds)?;
         if a.tail_us > 500 {
             bail!(
                 "--tail-us {}: must be in [0, 500] µs (half a tick)",
@@ -252,13 +272,41 @@ impl Plan {
             .with_context(|| format!("--out {}: cannot create it", out.display()))?;
         Ok(Plan {
             out,
-            ticks: (a.duration_s * 1000.0).round() as u64,
-            duration_s: a.duration_s,
+            ticks: (slice_s * 1000.0).round() as u64,
+            slice_s,
+            rounds,
             tail_us: a.tail_us,
             cases,
             variants,
         })
     }
+}
+
+/// Checks --slice-s and --duration-s / --rounds → (seconds per slice, rounds).
+fn slicing(slice_s: f64, duration_s: Option<f64>, rounds: Option<u32>) -> Result<(f64, u32)> {
+    if !(slice_s.is_finite() && (0.1..=600.0).contains(&slice_s)) {
+        bail!("--slice-s {slice_s}: must be in [0.1, 600] s");
+    }
+    let rounds = match (rounds, duration_s) {
+        (Some(n), _) if !(1..=10_000).contains(&n) => {
+            bail!("--rounds {n}: must be in [1, 10000]")
+        }
+        (Some(n), _) => n,
+        (None, d) => {
+            let d = d.unwrap_or(10.0);
+            if !(d.is_finite() && (0.1..=36_000.0).contains(&d)) {
+                bail!("--duration-s {d}: must be in [0.1, 36000] s");
+            }
+            let n = (d / slice_s).round();
+            if n < 1.0 || (n * slice_s - d).abs() > 1e-6 * d.max(1.0) {
+                bail!(
+                    "--duration-s {d}: must be a whole number (at least 1) of --slice-s {slice_s} s slices (or give --rounds)"
+                );
+            }
+            n as u32
+        }
+    };
+    Ok((slice_s, rounds))
 }
 
 fn variant_name(rt: bool) -> &'static str {
@@ -277,16 +325,24 @@ pub fn run(args: &BenchArgs) -> Result<()> {
 // ---------------------------------------------------------------------------------------
 // one case
 
-/// Runs one case + variant in namespace `run`.
-fn run_case(plan: &Plan, case: Case, rt: bool, run: &str) -> Result<CaseResult> {
+/// Runs one slice (`round`, from 1) of one case + variant in namespace `run`.
+fn run_case(plan: &Plan, case: Case, rt: bool, round: u32, run: &str) -> Result<CaseResult> {
     if let Some(wake) = case.rig_wake() {
         let dir = plan
             .out
             .join("rig")
-            .join(format!("{}.{}", case.name(), variant_name(rt)));
-        return rig::run_rig(wake, rt, plan.duration_s, run, &dir);
+            .join(format!("{}.{}", case.name(), variant_name(rt)))
+            .join(format!("slice{round}"));
+        return rig::run_rig(&rig::RigSlice {
+            wake,
+            rt,
+            duration_s: plan.slice_s,
+            spin_us: plan.tail_us,
+            run,
+            out: &dir,
+        });
     }
-    let budget = Duration::from_secs_f64(plan.duration_s + 30.0);
+    let budget = Duration::from_secs_f64(plan.slice_s + 30.0);
     let (plant_fd, ctrl) = match case {
         Case::Uds | Case::Udp => {
             let (a, b) = socket_pair(case)?;
@@ -313,6 +369,7 @@ fn run_case(plan: &Plan, case: Case, rt: bool, run: &str) -> Result<CaseResult> 
         late: hist(1)?,
         oneway: hist(2)?,
         misses: report.misses,
+        rig_host: None,
         plant: report.plant,
         controller: report.controller,
     })

@@ -1,31 +1,18 @@
-//! Running the plan and writing what it measured: the table on stdout, `bench.json`,
-//! `bench.hlog` (one tag per case.variant.{rtt,late,oneway}) and `bench-percentiles.svg`.
+//! Running the plan and writing what it measured: the table on stdout and in
+//! `bench.md` ([`md`]), `bench.json`, `bench.hlog` (one tag per
+//! case.variant.{rtt,late,oneway,host}, and host.{plain,rt} for the whole run) and
+//! `bench-percentiles.svg`.
 
 use anyhow::{Context, Result, bail};
-use seat_bridge::latency::{self, LatencyHist, LatencySummary, fmt_us};
+use seat_bridge::latency::{self, LatencyHist, LatencySummary};
 use serde::Serialize;
 
-use super::{Case, CaseResult, Plan, Side, run_case, variant_name};
+use super::md;
+use super::slices::{self, HostFloor, Outcome, SliceInfo};
+use super::{CaseResult, Plan, Side, variant_name};
 
 /// Version of iceoryx2 the workspace pins (Cargo.toml `iceoryx2 = "=0.10.0"`).
 const ICEORYX2_VERSION: &str = "0.10.0";
-
-/// One case + variant: what it measured, or why it failed.
-struct Outcome {
-    case: Case,
-    rt: bool,
-    result: Result<CaseResult, String>,
-    start_offset_s: f64,
-}
-
-impl Outcome {
-    fn label(&self) -> String {
-        format!("{}/{}", self.case.name(), variant_name(self.rt))
-    }
-    fn tag(&self) -> String {
-        format!("{}.{}", self.case.name(), variant_name(self.rt))
-    }
-}
 
 #[derive(Serialize)]
 struct Machine {
@@ -42,6 +29,34 @@ struct Machine {
 }
 
 #[derive(Serialize)]
+struct HostJson {
+    /// The probe's wake-up lateness during the case's slices, ns.
+    lateness_ns: LatencySummary,
+    steal_pct: f64,
+    sched: Vec<String>,
+    source: Vec<&'static str>,
+    probe_cpu_pct_of_core: Option<f64>,
+}
+
+impl HostJson {
+    fn of(f: &HostFloor) -> HostJson {
+        HostJson {
+            lateness_ns: f.hist.summary(),
+            steal_pct: f.steal_pct,
+            sched: f.sched.iter().cloned().collect(),
+            source: f.sources.iter().copied().collect(),
+            probe_cpu_pct_of_core: f.probe_cpu_pct,
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct Ratios {
+    round_trip_p99_over_host_p99: Option<f64>,
+    lateness_p99_over_host_p99: Option<f64>,
+}
+
+#[derive(Serialize)]
 struct CaseJson {
     case: &'static str,
     variant: &'static str,
@@ -54,7 +69,17 @@ struct CaseJson {
     misses: u64,
     plant: Option<Side>,
     controller: Option<Side>,
-    start_offset_s: f64,
+    host: HostJson,
+    ratios: Ratios,
+    slices: Vec<SliceInfo>,
+}
+
+#[derive(Serialize)]
+struct WholeRunHost {
+    variant: &'static str,
+    #[serde(flatten)]
+    host: HostJson,
+    line: String,
 }
 
 #[derive(Serialize)]
@@ -62,10 +87,14 @@ struct BenchJson {
     tool: &'static str,
     command_line: String,
     machine: Machine,
-    duration_s: f64,
+    slice_s: f64,
+    rounds: u32,
+    duration_s_per_case: f64,
     tail_us: u64,
     cases: Vec<&'static str>,
     variants: Vec<&'static str>,
+    /// The host probe over every slice of each variant.
+    host_whole_run: Vec<WholeRunHost>,
     results: Vec<CaseJson>,
 }
 
@@ -113,105 +142,39 @@ fn command_line() -> String {
     std::env::args().map(quote).collect::<Vec<_>>().join(" ")
 }
 
-fn cell(s: &LatencySummary, v: i64) -> String {
-    if s.count == 0 {
-        "-".into()
-    } else {
-        fmt_us(v as f64)
-    }
-}
-
-fn table(outcomes: &[Outcome]) -> String {
-    let mut t = format!(
-        "{:<10} {:<7} {:>7} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>6} {:>7} {:>7}\n",
-        "case",
-        "variant",
-        "n",
-        "p50",
-        "p90",
-        "p99",
-        "p99.9",
-        "p99.99",
-        "max",
-        "misses",
-        "cpu-pl%",
-        "cpu-ct%"
-    );
-    for o in outcomes {
-        let (name, variant) = (o.case.name(), variant_name(o.rt));
-        match &o.result {
-            Ok(r) => {
-                let s = r.rtt.summary();
-                let ct = r
-                    .controller
-                    .as_ref()
-                    .map_or("-".into(), |c| format!("{:.1}", c.cpu_pct));
-                t.push_str(&format!(
-                    "{name:<10} {variant:<7} {:>7} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>6} {:>7.1} {ct:>7}\n",
-                    s.count,
-                    cell(&s, s.p50),
-                    cell(&s, s.p90),
-                    cell(&s, s.p99),
-                    cell(&s, s.p999),
-                    cell(&s, s.p9999),
-                    cell(&s, s.max),
-                    r.misses,
-                    r.plant.cpu_pct,
-                ));
-            }
-            Err(e) => t.push_str(&format!("{name:<10} {variant:<7} FAILED: {e}\n")),
-        }
-    }
-    t
-}
-
 fn sub_table(outcomes: &[Outcome], pick: fn(&CaseResult) -> &LatencyHist) -> String {
     let rows: Vec<(String, LatencySummary)> = outcomes
         .iter()
-        .filter_map(|o| Some((o.label(), pick(o.result.as_ref().ok()?).summary())))
+        .filter_map(|o| Some((o.label(), pick(o.result.as_ref()?).summary())))
         .collect();
     let refs: Vec<(&str, &LatencySummary)> = rows.iter().map(|(n, s)| (n.as_str(), s)).collect();
     latency::format_table(&refs)
 }
 
-fn print_progress(o: &Outcome) {
-    match &o.result {
-        Ok(r) => {
-            let s = r.rtt.summary();
-            eprintln!(
-                "  {:<16} round trip: n={} p50={} p99={} max={} µs, misses={}",
-                o.label(),
-                s.count,
-                cell(&s, s.p50),
-                cell(&s, s.p99),
-                cell(&s, s.max),
-                r.misses
-            );
-            let sides = std::iter::once(("plant", &r.plant))
-                .chain(r.controller.iter().map(|c| ("controller", c)));
-            for (who, side) in sides {
-                for x in &side.refused {
-                    eprintln!("  {:<16} rt refused ({who}): {x}", "");
-                }
-            }
-        }
-        Err(e) => eprintln!("  {:<16} FAILED: {e}", o.label()),
-    }
+fn host_table(outcomes: &[Outcome]) -> String {
+    let rows: Vec<(String, LatencySummary)> = outcomes
+        .iter()
+        .map(|o| (o.label(), o.host.hist.summary()))
+        .collect();
+    let refs: Vec<(&str, &LatencySummary)> = rows.iter().map(|(n, s)| (n.as_str(), s)).collect();
+    latency::format_table(&refs)
 }
 
-/// Runs every case of the plan, prints the tables, writes the files; fails (after
-/// writing) when a case failed, naming each with its reason.
+/// Runs the interleaved schedule, prints the tables, writes the files; fails (after
+/// writing) when a slice failed, naming each case and slice with its reason.
 pub fn orchestrate(plan: &Plan) -> Result<()> {
     let start_epoch_s = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0.0, |d| d.as_secs_f64());
     let start = std::time::Instant::now();
     let mut machine = machine();
+    let pairs = plan.cases.len() * plan.variants.len();
     eprintln!(
-        "seat bench: {} case(s) x {} variant(s), {} s each ({} ticks at 1 kHz); {} CPUs, {}",
+        "seat bench: {} case(s) x {} variant(s), {} round(s) of {} s slices ({} ticks at 1 kHz each), round-robin; {} CPUs, {}",
         plan.cases.len(),
         plan.variants.len(),
-        plan.duration_s,
+        plan.rounds,
+        plan.slice_s,
         plan.ticks,
         machine.nproc,
         machine.kernel
@@ -222,100 +185,125 @@ pub fn orchestrate(plan: &Plan) -> Result<()> {
             l[0]
         );
     }
-    let mut outcomes = Vec::new();
-    for &case in &plan.cases {
-        for &rt in &plan.variants {
-            let run = format!("bench{}x{}", std::process::id(), outcomes.len() + 1);
-            let start_offset_s = start.elapsed().as_secs_f64();
-            let result = run_case(plan, case, rt, &run).map_err(|e| format!("{e:#}"));
-            let _ = seat_protocol::clean_up_namespace(&run, std::time::Duration::from_secs(2));
-            let o = Outcome {
-                case,
-                rt,
-                result,
-                start_offset_s,
-            };
-            print_progress(&o);
-            outcomes.push(o);
-        }
+    let mut outcomes = slices::run_all(plan, start);
+    let whole = slices::whole_run(&outcomes);
+    let host_lines: Vec<String> = whole
+        .iter()
+        .map(|(rt, f)| md::host_line(*rt, f, plan.tail_us))
+        .collect();
+    let rows = md::rows(&outcomes);
+    let failed = md::failures(&outcomes);
+    println!();
+    for l in &host_lines {
+        println!("{l}");
     }
-    println!(
-        "\nround trip at 1 kHz (µs): sensors published → command in the plant's hands; misses = not there by the next tick; cpu = % of one core"
-    );
-    print!("{}", table(&outcomes));
+    println!();
+    print!("{}", md::text(&rows));
+    println!("{}", md::LEGEND);
     println!("\nplant tick lateness (wake - t_k)");
     print!("{}", sub_table(&outcomes, |r| &r.late));
     println!("\none way plant -> controller (controller has the sample - sensors published)");
     print!("{}", sub_table(&outcomes, |r| &r.oneway));
+    println!("\nhost probe during each case's slices (wake - t_k)");
+    print!("{}", host_table(&outcomes));
+    for f in &failed {
+        println!("FAILED: {f}");
+    }
     machine.loadavg_end = loadavg();
-    write_files(plan, machine, &mut outcomes, start_epoch_s)?;
-    let failed: Vec<String> = outcomes
+    let head = md::MdHead {
+        start_epoch_s,
+        command: &command_line(),
+        kernel: &machine.kernel,
+        nproc: machine.nproc,
+        schedule: format!(
+            "{} round(s) × {} s slices per case and variant ({} pairs, round-robin), host probe in every slice.",
+            plan.rounds, plan.slice_s, pairs
+        ),
+        host_lines: host_lines.clone(),
+    };
+    let md_path = plan.out.join("bench.md");
+    std::fs::write(&md_path, md::bench_md(&head, &rows, &failed))
+        .with_context(|| format!("writing {}", md_path.display()))?;
+    let whole_json = whole
         .iter()
-        .filter_map(|o| {
-            o.result
-                .as_ref()
-                .err()
-                .map(|e| format!("{}: {e}", o.label()))
+        .zip(host_lines)
+        .map(|((rt, f), line)| WholeRunHost {
+            variant: variant_name(*rt),
+            host: HostJson::of(f),
+            line,
         })
         .collect();
+    write_files(
+        plan,
+        machine,
+        &mut outcomes,
+        whole,
+        whole_json,
+        start_epoch_s,
+    )?;
+    println!("wrote {}", md_path.display());
     if !failed.is_empty() {
-        bail!(
-            "{} of {} case(s) failed: {}",
-            failed.len(),
-            outcomes.len(),
-            failed.join("; ")
-        );
+        bail!("{} slice(s) failed: {}", failed.len(), failed.join("; "));
     }
     Ok(())
+}
+
+fn case_json(o: &Outcome) -> CaseJson {
+    let r = o.result.as_ref();
+    let sum =
+        |pick: fn(&CaseResult) -> &LatencyHist| r.map(|r| pick(r).summary()).unwrap_or_default();
+    let failures = o.failures();
+    let h = o.host.hist.summary();
+    CaseJson {
+        case: o.case.name(),
+        variant: variant_name(o.rt),
+        status: if failures.is_empty() {
+            "ok".into()
+        } else {
+            format!("failed: {}", failures.join("; "))
+        },
+        setup: o.case.setup(),
+        ticks: r.map_or(0, |r| r.ticks),
+        round_trip: sum(|r| &r.rtt),
+        lateness: sum(|r| &r.late),
+        one_way: sum(|r| &r.oneway),
+        misses: r.map_or(0, |r| r.misses),
+        plant: r.map(|r| r.plant.clone()),
+        controller: r.and_then(|r| r.controller.clone()),
+        host: HostJson::of(&o.host),
+        ratios: Ratios {
+            round_trip_p99_over_host_p99: md::ratio(&sum(|r| &r.rtt), &h),
+            lateness_p99_over_host_p99: md::ratio(&sum(|r| &r.late), &h),
+        },
+        slices: o.slices.clone(),
+    }
 }
 
 fn write_files(
     plan: &Plan,
     machine: Machine,
     outcomes: &mut [Outcome],
+    mut whole: Vec<(bool, HostFloor)>,
+    host_whole_run: Vec<WholeRunHost>,
     start_epoch_s: f64,
 ) -> Result<()> {
-    let results = outcomes
-        .iter()
-        .map(|o| {
-            let r = o.result.as_ref().ok();
-            let sum = |pick: fn(&CaseResult) -> &LatencyHist| {
-                r.map(|r| pick(r).summary()).unwrap_or_default()
-            };
-            CaseJson {
-                case: o.case.name(),
-                variant: variant_name(o.rt),
-                status: o
-                    .result
-                    .as_ref()
-                    .err()
-                    .map_or("ok".into(), |e| format!("failed: {e}")),
-                setup: o.case.setup(),
-                ticks: r.map_or(0, |r| r.ticks),
-                round_trip: sum(|r| &r.rtt),
-                lateness: sum(|r| &r.late),
-                one_way: sum(|r| &r.oneway),
-                misses: r.map_or(0, |r| r.misses),
-                plant: r.map(|r| r.plant.clone()),
-                controller: r.and_then(|r| r.controller.clone()),
-                start_offset_s: o.start_offset_s,
-            }
-        })
-        .collect();
     let json = BenchJson {
         tool: "seat bench",
         command_line: command_line(),
         machine,
-        duration_s: plan.duration_s,
+        slice_s: plan.slice_s,
+        rounds: plan.rounds,
+        duration_s_per_case: plan.slice_s * f64::from(plan.rounds),
         tail_us: plan.tail_us,
         cases: plan.cases.iter().map(|c| c.name()).collect(),
         variants: plan.variants.iter().map(|&v| variant_name(v)).collect(),
-        results,
+        host_whole_run,
+        results: outcomes.iter().map(case_json).collect(),
     };
     let json_path = plan.out.join("bench.json");
     std::fs::write(&json_path, serde_json::to_string_pretty(&json)? + "\n")
         .with_context(|| format!("writing {}", json_path.display()))?;
-    let (hlog_path, svg_path) = write_hists(plan, outcomes, start_epoch_s)?;
+    let (hlog_path, svg_path) = write_hists(plan, outcomes, &mut whole, start_epoch_s)?;
     println!(
         "\nwrote {}, {}, {}",
         json_path.display(),
@@ -325,29 +313,41 @@ fn write_files(
     Ok(())
 }
 
-/// bench.hlog (every histogram, spans on the bench's clock) and the round-trip SVG.
+/// bench.hlog (every histogram; a case's span runs from its first slice's start to its
+/// last slice's end on the bench's clock) and the round-trip SVG.
 fn write_hists(
     plan: &Plan,
     outcomes: &mut [Outcome],
+    whole: &mut [(bool, HostFloor)],
     start_epoch_s: f64,
 ) -> Result<(std::path::PathBuf, std::path::PathBuf)> {
     let mut tagged: Vec<(String, &LatencyHist)> = Vec::new();
     let mut series: Vec<(String, &LatencyHist)> = Vec::new();
+    let mut end_s: f64 = 0.0;
     for o in outcomes.iter_mut() {
-        let off = o.start_offset_s;
-        if let Ok(r) = &mut o.result {
+        let (first, last) = o.span_s();
+        end_s = end_s.max(last);
+        o.host.hist.set_span(first, last - first);
+        if let Some(r) = &mut o.result {
             for h in [&mut r.rtt, &mut r.late, &mut r.oneway] {
-                h.set_span(off, plan.duration_s);
+                h.set_span(first, last - first);
             }
         }
     }
+    for (_, f) in whole.iter_mut() {
+        f.hist.set_span(0.0, end_s);
+    }
     for o in outcomes.iter() {
-        if let Ok(r) = &o.result {
+        if let Some(r) = &o.result {
             tagged.push((format!("{}.rtt", o.tag()), &r.rtt));
             tagged.push((format!("{}.late", o.tag()), &r.late));
             tagged.push((format!("{}.oneway", o.tag()), &r.oneway));
             series.push((o.label(), &r.rtt));
         }
+        tagged.push((format!("{}.host", o.tag()), &o.host.hist));
+    }
+    for (rt, f) in whole.iter() {
+        tagged.push((format!("host.{}", variant_name(*rt)), &f.hist));
     }
     let refs: Vec<(&str, &LatencyHist)> = tagged.iter().map(|(t, h)| (t.as_str(), *h)).collect();
     let hlog_path = plan.out.join("bench.hlog");

@@ -1,7 +1,9 @@
 //! The iceoryx2 cases run the rig itself: `bridge run --mode realtime` with the real
 //! plant, controller and excitation processes, their services, QoS, handshake and
 //! control law. The numbers come from the run's `report.json` (`latency_ns.*`,
-//! `deadline_misses`, `cpu`, `header.*_sched`) and `latency.hlog`.
+//! `deadline_misses`, `cpu`, `header.*_sched`) and `latency.hlog`. When the bridge runs
+//! the host probe itself (report.json `host`, its histogram in latency.hlog under one of
+//! [`HOST_TAGS`]), that is read too ([`RigHost`]).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -23,6 +25,36 @@ const HISTS: [(&str, &str); 3] = [
     ("controller_wakeup", "one way"),
 ];
 
+/// Tags latency.hlog may hold the bridge's host-probe histogram under.
+pub const HOST_TAGS: [&str; 2] = ["host_lateness", "host"];
+
+/// The host floor a rig run measured itself.
+#[derive(Debug, Clone)]
+pub struct RigHost {
+    /// The probe's wake-up lateness, ns.
+    pub hist: LatencyHist,
+    /// report.json `host.steal_pct`.
+    pub steal_pct: f64,
+    /// report.json `host.probe.sched` ("?" when absent).
+    pub sched: String,
+}
+
+/// One rig slice to run.
+pub struct RigSlice<'a> {
+    /// `--controller-wake`.
+    pub wake: &'a str,
+    /// `--rt`.
+    pub rt: bool,
+    /// `--duration`, s.
+    pub duration_s: f64,
+    /// `--spin-us` (the plant's spin tail, as the bench's host probe uses).
+    pub spin_us: u64,
+    /// `--run` namespace.
+    pub run: &'a str,
+    /// `--out` folder.
+    pub out: &'a Path,
+}
+
 /// The `bridge` binary beside the running `seat` (as the bridge finds its children).
 fn bridge_exe() -> Result<PathBuf> {
     let me = std::env::current_exe().context("current_exe")?;
@@ -37,14 +69,16 @@ fn bridge_exe() -> Result<PathBuf> {
     }
 }
 
-/// Runs one rig case: `bridge run --mode realtime --controller-wake WAKE [--rt]` for
-/// `duration_s` into `out`, in the run namespace `run`.
-pub fn run_rig(wake: &str, rt: bool, duration_s: f64, run: &str, out: &Path) -> Result<CaseResult> {
+/// Runs one rig slice: `bridge run --mode realtime --controller-wake WAKE --spin-us US
+/// [--rt]` for `duration_s` into `out`, in the run namespace `run`.
+pub fn run_rig(s: &RigSlice) -> Result<CaseResult> {
+    let (rt, duration_s, out) = (s.rt, s.duration_s, s.out);
     let exe = bridge_exe()?;
     let mut cmd = Command::new(&exe);
-    cmd.args(["run", "--mode", "realtime", "--quiet", "--run", run])
+    cmd.args(["run", "--mode", "realtime", "--quiet", "--run", s.run])
         .args(["--duration", &duration_s.to_string()])
-        .args(["--controller-wake", wake])
+        .args(["--controller-wake", s.wake])
+        .args(["--spin-us", &s.spin_us.to_string()])
         .arg("--out")
         .arg(out)
         .stdin(Stdio::null())
@@ -115,7 +149,9 @@ pub fn read_run(out: &Path) -> Result<CaseResult> {
             refused: Vec::new(),
         })
     };
+    let rig_host = rig_host(&report, &hists);
     Ok(CaseResult {
+        rig_host,
         ticks: report["ticks"]["recorded"].as_u64().unwrap_or(0),
         rtt: hist("sensor_to_command"),
         late: hist("tick_lateness"),
@@ -123,6 +159,23 @@ pub fn read_run(out: &Path) -> Result<CaseResult> {
         misses: num(&report["deadline_misses"], "deadline_misses")? as u64,
         plant: side("plant")?,
         controller: Some(side("controller")?),
+    })
+}
+
+/// report.json's `host` with its histogram from latency.hlog, when both are there and
+/// agree on the count (a summary alone cannot be accumulated over slices).
+fn rig_host(report: &Value, hists: &[(String, LatencyHist)]) -> Option<RigHost> {
+    let host = report.get("host")?;
+    let count = host["lateness_ns"]["count"].as_u64()?;
+    let hist = hists
+        .iter()
+        .find(|(t, h)| HOST_TAGS.contains(&t.as_str()) && h.count() == count)?
+        .1
+        .clone();
+    Some(RigHost {
+        hist,
+        steal_pct: host["steal_pct"].as_f64().unwrap_or(0.0),
+        sched: host["probe"]["sched"].as_str().unwrap_or("?").to_string(),
     })
 }
 
