@@ -180,6 +180,9 @@ pub struct CaseResult {
     pub oneway: LatencyHist,
     /// Commands not in the plant's hands by t_{k+1}.
     pub misses: u64,
+    /// t_0 of the tick loop, CLOCK_MONOTONIC ns (the host probe's window is t_0 …
+    /// t_0 + ticks ms).
+    pub t0_ns: u64,
     /// The host floor the rig measured itself (report.json `host` + its histogram in
     /// latency.hlog), when the bridge has the probe; None for the link cases.
     pub rig_host: Option<rig::RigHost>,
@@ -193,6 +196,7 @@ pub struct CaseResult {
 #[derive(Debug, Serialize, Deserialize)]
 struct PeerReport {
     ticks: u64,
+    t0_ns: u64,
     misses: u64,
     /// LatencyHist::to_bytes as hex: round trip, lateness, one way.
     hists: [String; 3],
@@ -369,6 +373,7 @@ fn run_case(plan: &Plan, case: Case, rt: bool, round: u32, run: &str) -> Result<
         late: hist(1)?,
         oneway: hist(2)?,
         misses: report.misses,
+        t0_ns: report.t0_ns,
         rig_host: None,
         plant: report.plant,
         controller: report.controller,
@@ -524,6 +529,7 @@ fn run_peer(a: &BenchArgs, role: &str) -> Result<()> {
             side.cpu_pct = link::controller_loop(&mut s, Who::Process)?;
             PeerReport {
                 ticks: 0,
+                t0_ns: 0,
                 misses: 0,
                 hists: Default::default(),
                 plant: Side::default(),
@@ -580,6 +586,7 @@ fn plant_peer<L: Link<seat_protocol::SensorSample, seat_protocol::CommandSample>
     plant.cpu_pct = o.cpu_pct;
     Ok(PeerReport {
         ticks: o.ticks,
+        t0_ns: o.t0_ns,
         misses: o.misses,
         hists: [&o.rtt, &o.late, &o.oneway].map(|h| hex(&h.to_bytes())),
         plant,

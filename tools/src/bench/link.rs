@@ -255,6 +255,8 @@ pub struct PlantOut {
     pub ticks: u64,
     /// CPU over the tick loop, % of one core.
     pub cpu_pct: f64,
+    /// t_0 of the tick loop, CLOCK_MONOTONIC ns.
+    pub t0_ns: u64,
 }
 
 fn marker(seq: u64) -> SensorSample {
@@ -319,6 +321,7 @@ pub fn plant_loop<L: Link<SensorSample, CommandSample>>(
         ..Default::default()
     };
     let t0 = now_ns() + START_LEAD_NS;
+    o.t0_ns = t0;
     let (cpu0, wall0) = (rusage(who).cpu_s, now_ns());
     for k in 0..ticks {
         let tk = tick_time_ns(t0, k);

@@ -152,6 +152,9 @@ pub fn read_run(out: &Path) -> Result<CaseResult> {
     let rig_host = rig_host(&report, &hists);
     Ok(CaseResult {
         rig_host,
+        t0_ns: report["t0_ns"]
+            .as_u64()
+            .ok_or_else(|| anyhow!("{}: report.json has no t0_ns", out.display()))?,
         ticks: report["ticks"]["recorded"].as_u64().unwrap_or(0),
         rtt: hist("sensor_to_command"),
         late: hist("tick_lateness"),

@@ -5,6 +5,11 @@
 //! 1 ns; rt = SCHED_FIFO 80 on the plant's CPU 0, as `--rt` gives the plant). A case's
 //! histograms, misses, CPU and host floor accumulate over its own slices ([`Outcome`]).
 //!
+//! The probe starts before the case's processes and stops after them; what counts is
+//! its lateness on the grid points inside the case's own ticks (t_0 … t_0 + ticks ms,
+//! read back from the probe's [`LatenessRing`] by tick), so process start-up and
+//! shut-down of the slice do not enter the floor.
+//!
 //! The probe runs in the bench process, beside the case (so under rt it shares CPU 0 and
 //! FIFO priority 80 with the plant, as the bridge's own probe does). When the rig reports
 //! its own probe (report.json `host` with its histogram, [`super::rig::RigHost`]), that
@@ -14,7 +19,7 @@ use std::collections::BTreeSet;
 use std::time::Instant;
 
 use anyhow::{Context, Result, anyhow};
-use seat_bridge::host::{HostProbe, HostRun, ProbeSettings};
+use seat_bridge::host::{HostProbe, HostRun, LatenessRing, ProbeSettings};
 use seat_bridge::latency::{LatencyHist, fmt_us};
 use seat_protocol::clock::{TICK_NS, now_ns};
 use seat_protocol::sys::rt_request;
@@ -204,7 +209,7 @@ impl Outcome {
     }
 
     /// Records one slice's result (or failure) and its host floor.
-    fn add_slice(&mut self, mut info: SliceInfo, r: Result<(CaseResult, Option<HostRun>)>) {
+    fn add_slice(&mut self, mut info: SliceInfo, r: Result<(CaseResult, Option<SliceProbe>)>) {
         match r.and_then(|(r, probe)| self.slice_host(r, probe, &mut info)) {
             Ok(r) => {
                 info.ticks = r.ticks;
@@ -223,16 +228,16 @@ impl Outcome {
     fn slice_host(
         &mut self,
         mut r: CaseResult,
-        probe: Option<HostRun>,
+        probe: Option<SliceProbe>,
         info: &mut SliceInfo,
     ) -> Result<CaseResult> {
         self.rig_probes = r.rig_host.is_some();
         let (hist, steal, sched, source) = match (r.rig_host.take(), &probe) {
             (Some(h), _) => (h.hist, h.steal_pct, h.sched, SOURCE_RIG),
             (None, Some(p)) => (
-                p.hist.clone(),
-                p.report.steal_pct,
-                p.report.probe.sched.clone(),
+                p.window(r.t0_ns, r.ticks)?,
+                p.run.report.steal_pct,
+                p.run.report.probe.sched.clone(),
                 SOURCE_BENCH,
             ),
             (None, None) => {
@@ -246,7 +251,7 @@ impl Outcome {
         }
         if let Some(p) = &probe {
             self.host
-                .add_probe_cpu(p.report.probe.cpu_pct_of_core, p.hist.count());
+                .add_probe_cpu(p.run.report.probe.cpu_pct_of_core, p.run.hist.count());
         }
         info.host_p99_ns = Some(hist.summary().p99);
         info.host_steal_pct = Some(steal);
@@ -269,11 +274,60 @@ fn merge_side(a: &mut Side, b: &Side, n0: u64, n1: u64) {
     }
 }
 
+/// Grid points of slack the probe's ring keeps beyond the slice's ticks (start-up and
+/// shut-down of the case's processes), 2 min.
+const RING_SLACK_TICKS: u64 = 120_000;
+
+/// The bench's probe of one slice, stopped.
+pub struct SliceProbe {
+    /// What the probe reported over its whole life.
+    pub run: HostRun,
+    ring: std::sync::Arc<LatenessRing>,
+    t0_ns: u64,
+}
+
+impl SliceProbe {
+    fn window(&self, case_t0_ns: u64, ticks: u64) -> Result<LatencyHist> {
+        window(&self.ring, self.t0_ns, case_t0_ns, ticks)
+    }
+}
+
+/// The lateness of a probe with grid origin `probe_t0_ns` on its grid points within a
+/// case's ticks, `case_t0_ns` … `case_t0_ns` + ticks·T (each must still be in the ring).
+fn window(
+    ring: &LatenessRing,
+    probe_t0_ns: u64,
+    case_t0_ns: u64,
+    ticks: u64,
+) -> Result<LatencyHist> {
+    let first = case_t0_ns.saturating_sub(probe_t0_ns).div_ceil(TICK_NS);
+    let end_ns = (case_t0_ns + ticks * TICK_NS).saturating_sub(probe_t0_ns);
+    let last = end_ns.div_ceil(TICK_NS); // exclusive
+    let mut h = LatencyHist::new();
+    let mut lost = 0u64;
+    for k in first..last {
+        match ring.get(k) {
+            Some(v) => h.record(v),
+            None => lost += 1,
+        }
+    }
+    if lost > 0 || last <= first {
+        return Err(anyhow!(
+            "host probe: {lost} of {} grid points within the case's ticks are missing from its ring",
+            last.saturating_sub(first)
+        ));
+    }
+    Ok(h)
+}
+
 /// The host probe for one slice of a case with the plant side's settings.
-fn start_probe(plan: &Plan, rt: bool) -> Result<HostProbe> {
+fn start_probe(plan: &Plan, rt: bool) -> Result<(HostProbe, u64)> {
     let req = rt_request(rt, rt.then_some(0));
-    let s = ProbeSettings::new(now_ns() + TICK_NS, plan.tail_us * 1000, req);
-    HostProbe::start(s).context("starting the host probe")
+    let t0_ns = now_ns() + TICK_NS;
+    let mut s = ProbeSettings::new(t0_ns, plan.tail_us * 1000, req);
+    s.ring_ticks = (plan.ticks + RING_SLACK_TICKS) as usize;
+    let p = HostProbe::start(s).context("starting the host probe")?;
+    Ok((p, t0_ns))
 }
 
 /// One slice: probe on, case, probe off (also when the case failed).
@@ -282,17 +336,21 @@ fn run_slice(
     o: &Outcome,
     round: u32,
     run: &str,
-) -> Result<(CaseResult, Option<HostRun>)> {
+) -> Result<(CaseResult, Option<SliceProbe>)> {
     let probe = if o.rig_probes {
         None
     } else {
         Some(start_probe(plan, o.rt)?)
     };
     let r = run_case(plan, o.case, o.rt, round, run);
-    let host = probe
-        .map(HostProbe::stop)
-        .transpose()
-        .context("the host probe")?;
+    let host = match probe {
+        Some((p, t0_ns)) => {
+            let ring = p.ring();
+            let run = p.stop().context("the host probe")?;
+            Some(SliceProbe { run, ring, t0_ns })
+        }
+        None => None,
+    };
     Ok((r?, host))
 }
 
@@ -390,6 +448,25 @@ mod tests {
             });
         }
         r
+    }
+
+    #[test]
+    fn the_probe_window_is_the_case_s_ticks() {
+        let ring = LatenessRing::new(64);
+        for k in 0..40 {
+            ring.put(k, 1_000 * (k + 1));
+        }
+        // case t_0 half a tick after the probe's grid point 10, 5 ticks: points 11..=15
+        let t0 = 1_000_000_000;
+        let h = window(&ring, t0, t0 + 10 * TICK_NS + TICK_NS / 2, 5).unwrap();
+        assert_eq!((h.count(), h.min()), (5, 12_000));
+        assert!((h.max() - 16_000).abs() < 20, "{}", h.max()); // 3 significant digits
+        // on the grid: points 10..15
+        let h = window(&ring, t0, t0 + 10 * TICK_NS, 5).unwrap();
+        assert_eq!((h.count(), h.min()), (5, 11_000));
+        // beyond what the probe recorded: an error naming the loss
+        let e = window(&ring, t0, t0 + 38 * TICK_NS, 5).unwrap_err();
+        assert!(e.to_string().contains("3 of 5 grid points"), "{e}");
     }
 
     #[test]
