@@ -1,17 +1,21 @@
-//! Functional smoke test of `seat bench` (structure, no timing assertions). The
-//! iceoryx2 case runs the rig, so the workspace must be built (`bridge` beside `seat`).
+//! Functional smoke test of `seat bench` (structure, no timing assertions): two rounds
+//! of short slices, round-robin, a host floor for every case over exactly its own ticks,
+//! bench.md. The iceoryx2 case runs the rig, so the workspace must be built (`bridge`
+//! beside `seat`).
 
 use std::process::Command;
 
 #[test]
-fn bench_smoke_writes_json_hlog_svg() {
+fn bench_smoke_writes_json_hlog_svg_md() {
     let dir = std::env::temp_dir().join(format!("seat-bench-smoke-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let out = Command::new(env!("CARGO_BIN_EXE_seat"))
         .args([
             "bench",
-            "--duration-s",
+            "--slice-s",
             "0.3",
+            "--rounds",
+            "2",
             "--cases",
             "iox-spin,udp,bare",
             "--variants",
@@ -55,20 +59,48 @@ fn bench_smoke_writes_json_hlog_svg() {
             case == "bare",
             "{case}: controller side {r}"
         );
+        check_slices_and_host(case, r);
     }
-    // the iceoryx2 case is a real rig run: its own run folder, read back
-    let rig = dir.join("rig/iox-spin.plain");
-    let report: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(rig.join("report.json")).expect("rig report"),
-    )
-    .expect("rig report.json");
-    assert_eq!(report["header"]["controller_wake"], "spin");
+    // round-robin: every case's slice 1 starts before any case's slice 2
+    let start =
+        |r: &serde_json::Value, i: usize| r["slices"][i]["start_offset_s"].as_f64().unwrap();
+    let last_round1 = results.iter().map(|r| start(r, 0)).fold(f64::MIN, f64::max);
+    let first_round2 = results.iter().map(|r| start(r, 1)).fold(f64::MAX, f64::min);
+    assert!(last_round1 < first_round2, "not interleaved: {text}");
+    assert_eq!(json["rounds"], 2);
+    let whole = json["host_whole_run"].as_array().expect("host_whole_run");
+    assert_eq!(whole.len(), 1, "one variant: {whole:?}");
+    let per_case: u64 = results
+        .iter()
+        .map(|r| r["host"]["lateness_ns"]["count"].as_u64().unwrap())
+        .sum();
+    assert_eq!(whole[0]["lateness_ns"]["count"].as_u64(), Some(per_case));
+    // the iceoryx2 case is a real rig run per slice: its own run folders, read back and
+    // summed
+    let (mut rtt_count, mut misses) = (0, 0);
+    for slice in ["slice1", "slice2"] {
+        let rig = dir.join("rig/iox-spin.plain").join(slice);
+        let report: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(rig.join("report.json")).expect("rig report"),
+        )
+        .expect("rig report.json");
+        assert_eq!(report["header"]["controller_wake"], "spin");
+        assert_eq!(
+            report["header"]["spin_tail_us"], 30,
+            "the rig's spin = --tail-us"
+        );
+        rtt_count += report["latency_ns"]["sensor_to_command"]["count"]
+            .as_u64()
+            .unwrap();
+        misses += report["deadline_misses"].as_u64().unwrap();
+    }
     let rig_row = results.iter().find(|r| r["case"] == "iox-spin").unwrap();
     assert_eq!(
-        rig_row["round_trip"]["count"], report["latency_ns"]["sensor_to_command"]["count"],
+        rig_row["round_trip"]["count"].as_u64(),
+        Some(rtt_count),
         "bench and rig disagree"
     );
-    assert_eq!(rig_row["misses"], report["deadline_misses"]);
+    assert_eq!(rig_row["misses"].as_u64(), Some(misses));
     assert_eq!(json["machine"]["iceoryx2_version"], "0.10.0");
     assert!(
         json["command_line"]
@@ -83,12 +115,31 @@ fn bench_smoke_writes_json_hlog_svg() {
         "Tag=udp.plain.rtt,",
         "Tag=bare.plain.late,",
         "Tag=bare.plain.rtt,",
+        "Tag=udp.plain.host,",
+        "Tag=host.plain,",
     ] {
         assert!(hlog.contains(tag), "{tag} missing in bench.hlog");
     }
     let svg = std::fs::read_to_string(dir.join("bench-percentiles.svg")).expect("svg");
     assert!(svg.starts_with("<svg"));
     assert!(stdout.contains("iox-spin"), "table on stdout:\n{stdout}");
+    assert!(stdout.contains("Host floor, whole run, plain"), "{stdout}");
+
+    let md = std::fs::read_to_string(dir.join("bench.md")).expect("bench.md");
+    assert!(md.starts_with("seat bench, 20"), "date first: {md}");
+    assert!(md.contains("seat bench --slice-s 0.3"), "the command: {md}");
+    assert!(md.contains("Kernel Linux"), "{md}");
+    assert!(md.contains("Host floor, whole run, plain"), "{md}");
+    assert!(
+        md.contains("| host p99 | host p99.9 | rtt/host p99 |"),
+        "{md}"
+    );
+    for case in ["iox-spin", "udp", "bare"] {
+        assert!(
+            md.contains(&format!("| {case} | plain | 2/2 |")),
+            "{case}: {md}"
+        );
+    }
 
     // a bad flag value is a one-line error with exit code 2
     let bad = Command::new(env!("CARGO_BIN_EXE_seat"))
@@ -100,6 +151,56 @@ fn bench_smoke_writes_json_hlog_svg() {
     let err = String::from_utf8_lossy(&bad.stderr);
     assert_eq!(err.trim().lines().count(), 1, "{err}");
     assert!(err.contains("nope"));
+    // a duration that is not a whole number of slices is refused, not rounded
+    let bad = Command::new(env!("CARGO_BIN_EXE_seat"))
+        .args(["bench", "--duration-s", "5", "--slice-s", "2", "--out"])
+        .arg(&dir)
+        .output()
+        .expect("run seat bench");
+    assert_eq!(bad.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("--duration-s 5"), "{err}");
 
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Two slices, both ok, and a host floor over exactly the case's ticks (the bench's
+/// probe, windowed to them) with the ratios beside it.
+fn check_slices_and_host(case: &str, r: &serde_json::Value) {
+    let slices = r["slices"].as_array().expect("slices");
+    assert_eq!(slices.len(), 2, "{case}: {r}");
+    let mut ticks = 0;
+    for (i, s) in slices.iter().enumerate() {
+        assert_eq!(s["round"].as_u64(), Some(i as u64 + 1), "{case}: {s}");
+        assert_eq!(s["status"], "ok", "{case}: {s}");
+        assert!(s["host_p99_ns"].as_i64().is_some(), "{case}: {s}");
+        ticks += s["ticks"].as_u64().unwrap();
+    }
+    assert_eq!(r["ticks"].as_u64(), Some(ticks), "{case}: {r}");
+    let host = &r["host"];
+    let count = host["lateness_ns"]["count"].as_u64().unwrap_or(0);
+    if host["source"] == serde_json::json!(["bench probe"]) {
+        assert_eq!(
+            count, ticks,
+            "{case}: host floor over the case's ticks: {r}"
+        );
+        assert!(
+            host["probe_cpu_pct_of_core"].as_f64().is_some(),
+            "{case}: {r}"
+        );
+    } else {
+        assert!(count > 0, "{case}: {r}");
+    }
+    assert!(
+        host["sched"][0]
+            .as_str()
+            .is_some_and(|s| s.starts_with("SCHED_OTHER")),
+        "{case}: the probe runs as the plant side: {r}"
+    );
+    if host["lateness_ns"]["p99"].as_i64().unwrap_or(0) > 0 {
+        for k in ["round_trip_p99_over_host_p99", "lateness_p99_over_host_p99"] {
+            assert!(r["ratios"][k].as_f64().is_some(), "{case}: {k} {r}");
+        }
+    }
 }
