@@ -23,10 +23,10 @@
 mod link;
 mod md;
 mod out;
+mod plan;
 mod rig;
 mod slices;
 
-use std::collections::BTreeSet;
 use std::io::Read;
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
 use std::path::PathBuf;
@@ -41,6 +41,9 @@ use seat_protocol::sys::{Who, apply_rt, describe_rt, rt_request};
 use serde::{Deserialize, Serialize};
 
 use link::{Direct, Link, Sock};
+use plan::Plan;
+#[cfg(test)]
+use plan::parse_list;
 
 /// `seat bench` flags.
 #[derive(Args, Debug, Clone)]
@@ -202,115 +205,6 @@ struct PeerReport {
     hists: [String; 3],
     plant: Side,
     controller: Option<Side>,
-}
-
-/// Validated settings of one bench invocation.
-struct Plan {
-    out: PathBuf,
-    /// Ticks per slice.
-    ticks: u64,
-    /// Seconds per slice.
-    slice_s: f64,
-    /// Slices per case and variant.
-    rounds: u32,
-    tail_us: u64,
-    cases: Vec<Case>,
-    variants: Vec<bool>,
-}
-
-fn parse_list<T: Copy + Ord>(
-    flag: &str,
-    s: &str,
-    all: &[T],
-    parse: impl Fn(&str) -> Option<T>,
-    names: &str,
-) -> Result<Vec<T>> {
-    let mut seen = BTreeSet::new();
-    let mut out = Vec::new();
-    for item in s.split(',').map(str::trim).filter(|i| !i.is_empty()) {
-        let items =
-            if item == "all" {
-                all.to_vec()
-            } else {
-                vec![parse(item).ok_or_else(|| {
-                    anyhow!("{flag}: unknown value '{item}' (valid: {names}, all)")
-                })?]
-            };
-        out.extend(items.into_iter().filter(|v| seen.insert(*v)));
-    }
-    if out.is_empty() {
-        bail!("{flag}: empty list (valid: {names}, all)");
-    }
-    Ok(out)
-}
-
-impl Plan {
-    fn from_args(a: &BenchArgs) -> Result<Plan> {
-        let (slice_s, rounds) = slicing(a.slice_s, a.duration_s, a.rounds)?;
-        if a.tail_us > 500 {
-            bail!(
-                "--tail-us {}: must be in [0, 500] µs (half a tick)",
-                a.tail_us
-            );
-        }
-        let names: Vec<&str> = Case::ALL.iter().map(|c| c.name()).collect();
-        let cases = parse_list(
-            "--cases",
-            &a.cases,
-            &Case::ALL,
-            Case::parse,
-            &names.join(", "),
-        )?;
-        let variants = parse_list(
-            "--variants",
-            &a.variants,
-            &[false, true],
-            |s| ["plain", "rt"].iter().position(|v| *v == s).map(|i| i == 1),
-            "plain, rt",
-        )?;
-        let out = a
-            .out
-            .clone()
-            .ok_or_else(|| anyhow!("--out DIR is required"))?;
-        std::fs::create_dir_all(&out)
-            .with_context(|| format!("--out {}: cannot create it", out.display()))?;
-        Ok(Plan {
-            out,
-            ticks: (slice_s * 1000.0).round() as u64,
-            slice_s,
-            rounds,
-            tail_us: a.tail_us,
-            cases,
-            variants,
-        })
-    }
-}
-
-/// Checks --slice-s and --duration-s / --rounds → (seconds per slice, rounds).
-fn slicing(slice_s: f64, duration_s: Option<f64>, rounds: Option<u32>) -> Result<(f64, u32)> {
-    if !(slice_s.is_finite() && (0.1..=600.0).contains(&slice_s)) {
-        bail!("--slice-s {slice_s}: must be in [0.1, 600] s");
-    }
-    let rounds = match (rounds, duration_s) {
-        (Some(n), _) if !(1..=10_000).contains(&n) => {
-            bail!("--rounds {n}: must be in [1, 10000]")
-        }
-        (Some(n), _) => n,
-        (None, d) => {
-            let d = d.unwrap_or(10.0);
-            if !(d.is_finite() && (0.1..=36_000.0).contains(&d)) {
-                bail!("--duration-s {d}: must be in [0.1, 36000] s");
-            }
-            let n = (d / slice_s).round();
-            if n < 1.0 || (n * slice_s - d).abs() > 1e-6 * d.max(1.0) {
-                bail!(
-                    "--duration-s {d}: must be a whole number (at least 1) of --slice-s {slice_s} s slices (or give --rounds)"
-                );
-            }
-            n as u32
-        }
-    };
-    Ok((slice_s, rounds))
 }
 
 fn variant_name(rt: bool) -> &'static str {

@@ -160,6 +160,33 @@ fn host_table(outcomes: &[Outcome]) -> String {
     latency::format_table(&refs)
 }
 
+/// The tables on stdout.
+fn print_tables(
+    outcomes: &[Outcome],
+    host_lines: &[String],
+    rows: &[Vec<String>],
+    failed: &[String],
+) {
+    println!();
+    for l in host_lines {
+        println!("{l}");
+    }
+    println!();
+    print!("{}", md::text(rows));
+    println!("{}", md::LEGEND);
+    println!("\nplant tick lateness (wake - t_k)");
+    print!("{}", sub_table(outcomes, |r| &r.late));
+    println!("\none way plant -> controller (controller has the sample - sensors published)");
+    print!("{}", sub_table(outcomes, |r| &r.oneway));
+    println!(
+        "\nhost probe during each case's slices (wake - t_k, grid points within the case's ticks)"
+    );
+    print!("{}", host_table(outcomes));
+    for f in failed {
+        println!("FAILED: {f}");
+    }
+}
+
 /// Runs the interleaved schedule, prints the tables, writes the files; fails (after
 /// writing) when a slice failed, naming each case and slice with its reason.
 pub fn orchestrate(plan: &Plan) -> Result<()> {
@@ -193,22 +220,7 @@ pub fn orchestrate(plan: &Plan) -> Result<()> {
         .collect();
     let rows = md::rows(&outcomes);
     let failed = md::failures(&outcomes);
-    println!();
-    for l in &host_lines {
-        println!("{l}");
-    }
-    println!();
-    print!("{}", md::text(&rows));
-    println!("{}", md::LEGEND);
-    println!("\nplant tick lateness (wake - t_k)");
-    print!("{}", sub_table(&outcomes, |r| &r.late));
-    println!("\none way plant -> controller (controller has the sample - sensors published)");
-    print!("{}", sub_table(&outcomes, |r| &r.oneway));
-    println!("\nhost probe during each case's slices (wake - t_k)");
-    print!("{}", host_table(&outcomes));
-    for f in &failed {
-        println!("FAILED: {f}");
-    }
+    print_tables(&outcomes, &host_lines, &rows, &failed);
     machine.loadavg_end = loadavg();
     let head = md::MdHead {
         start_epoch_s,
