@@ -65,8 +65,9 @@ pub struct BenchArgs {
     /// Comma list of variants: plain, rt (the rig's --rt).
     #[arg(long, default_value = "plain,rt", value_name = "LIST")]
     pub variants: String,
-    /// Output directory (required): bench.json, bench.hlog, bench-percentiles.svg, and
-    /// the rig cases' run folders under rig/.
+    /// Output directory (required): bench.md (the table for the README), bench.json,
+    /// bench.hlog, bench-percentiles.svg, and the rig cases' run folders
+    /// rig/<case>.<variant>/slice<N>/.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Spin tail before each absolute deadline, µs: the link cases' plant, the rig's
