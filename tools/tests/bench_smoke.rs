@@ -204,3 +204,33 @@ fn check_slices_and_host(case: &str, r: &serde_json::Value) {
         }
     }
 }
+
+/// A slice that fails is named with its case, slice and reason (here: a `seat` without
+/// the `bridge` beside it), the other cases still run, and the exit is non-zero.
+#[test]
+fn a_failed_slice_names_its_case_slice_and_reason() {
+    let dir = std::env::temp_dir().join(format!("seat-bench-fail-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let seat = dir.join("seat");
+    std::fs::copy(env!("CARGO_BIN_EXE_seat"), &seat).expect("copy seat");
+    let out = Command::new(&seat)
+        .args(["bench", "--slice-s", "0.2", "--rounds", "2"])
+        .args(["--cases", "iox-event,bare", "--variants", "plain", "--out"])
+        .arg(dir.join("out"))
+        .output()
+        .expect("run seat bench");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    let last = stderr.trim().lines().last().unwrap_or("");
+    assert!(
+        last.contains("iox-event/plain slice 1 of 2: cannot find the `bridge` binary"),
+        "{stderr}"
+    );
+    assert!(last.contains("iox-event/plain slice 2 of 2:"), "{stderr}");
+    let md = std::fs::read_to_string(dir.join("out/bench.md")).expect("bench.md written");
+    assert!(md.contains("Failed slices:"), "{md}");
+    assert!(md.contains("| iox-event | plain | 0/2 |"), "{md}");
+    assert!(md.contains("| bare | plain | 2/2 | 400 |"), "{md}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
