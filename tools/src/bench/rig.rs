@@ -235,4 +235,24 @@ mod tests {
             (t.count, t.p50, t.p99, t.max)
         );
     }
+
+    #[test]
+    fn the_rig_s_own_probe_is_used_only_with_its_histogram() {
+        let mut h = LatencyHist::new();
+        for v in [10_000u64, 20_000, 900_000] {
+            h.record(v);
+        }
+        let report = serde_json::json!({"host": {"lateness_ns": {"count": 3, "p99": 900_000},
+            "steal_pct": 1.5, "probe": {"sched": "SCHED_OTHER+timerslack=1ns"}}});
+        let hists = vec![("host_lateness".to_string(), h.clone())];
+        let got = rig_host(&report, &hists).expect("report + histogram");
+        assert_eq!((got.hist.count(), got.steal_pct), (3, 1.5));
+        assert_eq!(got.sched, "SCHED_OTHER+timerslack=1ns");
+        // a summary without its histogram (or with another count) cannot be accumulated
+        assert!(rig_host(&report, &[]).is_none());
+        let other = vec![("host".to_string(), LatencyHist::new())];
+        assert!(rig_host(&report, &other).is_none());
+        // no host object: the bench's own probe is the floor
+        assert!(rig_host(&serde_json::json!({}), &hists).is_none());
+    }
 }
