@@ -16,9 +16,11 @@
 //! host's drift over the run hits all of them alike; each slice in its own namespace
 //! (`bench<pid>x<n>`). The host probe ([`seat_bridge::host`]) runs during every slice
 //! with the plant's wake settings, so each row carries the host's floor measured
-//! during that case's own slices. The `rt`
-//! variant is the rig's `--rt`: SCHED_FIFO 80, mlockall, plant on CPU 0, controller on
-//! CPU 1, timer slack 1 ns ([`seat_protocol::sys`]); what the kernel granted is reported.
+//! during that case's own slices; the table is also written as `bench.md` ([`md`]).
+//!
+//! The `rt` variant is the rig's `--rt`: SCHED_FIFO 80, mlockall, plant on CPU 0,
+//! controller on CPU 1, timer slack 1 ns ([`seat_protocol::sys`]); what the kernel
+//! granted is reported.
 
 mod link;
 mod md;
