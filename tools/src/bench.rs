@@ -11,15 +11,24 @@
 //!   threads, one thread), on the rig's clock; the plant re-spawns this binary with
 //!   the hidden `--peer` flags.
 //!
-//! One case after another, each in its own namespace (`bench<pid>x<n>`). The `rt`
-//! variant is the rig's `--rt`: SCHED_FIFO 80, mlockall, plant on CPU 0, controller on
-//! CPU 1, timer slack 1 ns ([`seat_protocol::sys`]); what the kernel granted is reported.
+//! Interleaved ([`slices`]): every case × variant runs in short slices (`--slice-s`),
+//! round-robin (round 1: every pair once, round 2: every pair again, …), so that the
+//! host's drift over the run hits all of them alike; each slice in its own namespace
+//! (`bench<pid>x<n>`). The host probe ([`seat_bridge::host`]) runs during every slice
+//! with the plant's wake settings, so each row carries the host's floor measured
+//! during that case's own slices; the table is also written as `bench.md` ([`md`]).
+//!
+//! The `rt` variant is the rig's `--rt`: SCHED_FIFO 80, mlockall, plant on CPU 0,
+//! controller on CPU 1, timer slack 1 ns ([`seat_protocol::sys`]); what the kernel
+//! granted is reported.
 
 mod link;
+mod md;
 mod out;
+mod plan;
 mod rig;
+mod slices;
 
-use std::collections::BTreeSet;
 use std::io::Read;
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
 use std::path::PathBuf;
@@ -34,13 +43,23 @@ use seat_protocol::sys::{Who, apply_rt, describe_rt, rt_request};
 use serde::{Deserialize, Serialize};
 
 use link::{Direct, Link, Sock};
+use plan::Plan;
+#[cfg(test)]
+use plan::parse_list;
 
 /// `seat bench` flags.
 #[derive(Args, Debug, Clone)]
 pub struct BenchArgs {
-    /// Seconds per case and variant (1 kHz ticks).
-    #[arg(long, default_value_t = 10.0, value_name = "S")]
-    pub duration_s: f64,
+    /// Total seconds per case and variant (1 kHz ticks), run as --duration-s /
+    /// --slice-s slices (a whole number of them); default 10 s.
+    #[arg(long, value_name = "S", conflicts_with = "rounds")]
+    pub duration_s: Option<f64>,
+    /// Seconds per slice: every case × variant runs one slice per round, round-robin.
+    #[arg(long, default_value_t = 2.0, value_name = "S")]
+    pub slice_s: f64,
+    /// Number of rounds (slices per case and variant), instead of --duration-s.
+    #[arg(long, value_name = "N")]
+    pub rounds: Option<u32>,
     /// Comma list of cases, or "all": iox-event, iox-timed, iox-spin, uds, udp,
     /// crossbeam, bare.
     #[arg(long, default_value = "all", value_name = "LIST")]
@@ -48,11 +67,13 @@ pub struct BenchArgs {
     /// Comma list of variants: plain, rt (the rig's --rt).
     #[arg(long, default_value = "plain,rt", value_name = "LIST")]
     pub variants: String,
-    /// Output directory (required): bench.json, bench.hlog, bench-percentiles.svg, and
-    /// the rig cases' run folders under rig/.
+    /// Output directory (required): bench.md (the table for the README), bench.json,
+    /// bench.hlog, bench-percentiles.svg, and the rig cases' run folders
+    /// rig/<case>.<variant>/slice<N>/.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Spin tail before each absolute deadline of the link cases' plant, µs.
+    /// Spin tail before each absolute deadline, µs: the link cases' plant, the rig's
+    /// `--spin-us` and the host probe.
     #[arg(long, default_value_t = 30, value_name = "US")]
     pub tail_us: u64,
     #[doc(hidden)]
@@ -165,6 +186,12 @@ pub struct CaseResult {
     pub oneway: LatencyHist,
     /// Commands not in the plant's hands by t_{k+1}.
     pub misses: u64,
+    /// t_0 of the tick loop, CLOCK_MONOTONIC ns (the host probe's window is t_0 …
+    /// t_0 + ticks ms).
+    pub t0_ns: u64,
+    /// The host floor the rig measured itself (report.json `host` + its histogram in
+    /// latency.hlog), when the bridge has the probe; None for the link cases.
+    pub rig_host: Option<rig::RigHost>,
     /// The plant side.
     pub plant: Side,
     /// The controller side (None for `bare`).
@@ -175,90 +202,12 @@ pub struct CaseResult {
 #[derive(Debug, Serialize, Deserialize)]
 struct PeerReport {
     ticks: u64,
+    t0_ns: u64,
     misses: u64,
     /// LatencyHist::to_bytes as hex: round trip, lateness, one way.
     hists: [String; 3],
     plant: Side,
     controller: Option<Side>,
-}
-
-/// Validated settings of one bench invocation.
-struct Plan {
-    out: PathBuf,
-    ticks: u64,
-    duration_s: f64,
-    tail_us: u64,
-    cases: Vec<Case>,
-    variants: Vec<bool>,
-}
-
-fn parse_list<T: Copy + Ord>(
-    flag: &str,
-    s: &str,
-    all: &[T],
-    parse: impl Fn(&str) -> Option<T>,
-    names: &str,
-) -> Result<Vec<T>> {
-    let mut seen = BTreeSet::new();
-    let mut out = Vec::new();
-    for item in s.split(',').map(str::trim).filter(|i| !i.is_empty()) {
-        let items =
-            if item == "all" {
-                all.to_vec()
-            } else {
-                vec![parse(item).ok_or_else(|| {
-                    anyhow!("{flag}: unknown value '{item}' (valid: {names}, all)")
-                })?]
-            };
-        out.extend(items.into_iter().filter(|v| seen.insert(*v)));
-    }
-    if out.is_empty() {
-        bail!("{flag}: empty list (valid: {names}, all)");
-    }
-    Ok(out)
-}
-
-impl Plan {
-    fn from_args(a: &BenchArgs) -> Result<Plan> {
-        if !(a.duration_s.is_finite() && a.duration_s >= 0.1 && a.duration_s <= 3600.0) {
-            bail!("--duration-s {}: must be in [0.1, 3600] s", a.duration_s);
-        }
-        if a.tail_us > 500 {
-            bail!(
-                "--tail-us {}: must be in [0, 500] µs (half a tick)",
-                a.tail_us
-            );
-        }
-        let names: Vec<&str> = Case::ALL.iter().map(|c| c.name()).collect();
-        let cases = parse_list(
-            "--cases",
-            &a.cases,
-            &Case::ALL,
-            Case::parse,
-            &names.join(", "),
-        )?;
-        let variants = parse_list(
-            "--variants",
-            &a.variants,
-            &[false, true],
-            |s| ["plain", "rt"].iter().position(|v| *v == s).map(|i| i == 1),
-            "plain, rt",
-        )?;
-        let out = a
-            .out
-            .clone()
-            .ok_or_else(|| anyhow!("--out DIR is required"))?;
-        std::fs::create_dir_all(&out)
-            .with_context(|| format!("--out {}: cannot create it", out.display()))?;
-        Ok(Plan {
-            out,
-            ticks: (a.duration_s * 1000.0).round() as u64,
-            duration_s: a.duration_s,
-            tail_us: a.tail_us,
-            cases,
-            variants,
-        })
-    }
 }
 
 fn variant_name(rt: bool) -> &'static str {
@@ -277,16 +226,24 @@ pub fn run(args: &BenchArgs) -> Result<()> {
 // ---------------------------------------------------------------------------------------
 // one case
 
-/// Runs one case + variant in namespace `run`.
-fn run_case(plan: &Plan, case: Case, rt: bool, run: &str) -> Result<CaseResult> {
+/// Runs one slice (`round`, from 1) of one case + variant in namespace `run`.
+fn run_case(plan: &Plan, case: Case, rt: bool, round: u32, run: &str) -> Result<CaseResult> {
     if let Some(wake) = case.rig_wake() {
         let dir = plan
             .out
             .join("rig")
-            .join(format!("{}.{}", case.name(), variant_name(rt)));
-        return rig::run_rig(wake, rt, plan.duration_s, run, &dir);
+            .join(format!("{}.{}", case.name(), variant_name(rt)))
+            .join(format!("slice{round}"));
+        return rig::run_rig(&rig::RigSlice {
+            wake,
+            rt,
+            duration_s: plan.slice_s,
+            spin_us: plan.tail_us,
+            run,
+            out: &dir,
+        });
     }
-    let budget = Duration::from_secs_f64(plan.duration_s + 30.0);
+    let budget = Duration::from_secs_f64(plan.slice_s + 30.0);
     let (plant_fd, ctrl) = match case {
         Case::Uds | Case::Udp => {
             let (a, b) = socket_pair(case)?;
@@ -313,6 +270,8 @@ fn run_case(plan: &Plan, case: Case, rt: bool, run: &str) -> Result<CaseResult> 
         late: hist(1)?,
         oneway: hist(2)?,
         misses: report.misses,
+        t0_ns: report.t0_ns,
+        rig_host: None,
         plant: report.plant,
         controller: report.controller,
     })
@@ -467,6 +426,7 @@ fn run_peer(a: &BenchArgs, role: &str) -> Result<()> {
             side.cpu_pct = link::controller_loop(&mut s, Who::Process)?;
             PeerReport {
                 ticks: 0,
+                t0_ns: 0,
                 misses: 0,
                 hists: Default::default(),
                 plant: Side::default(),
@@ -523,6 +483,7 @@ fn plant_peer<L: Link<seat_protocol::SensorSample, seat_protocol::CommandSample>
     plant.cpu_pct = o.cpu_pct;
     Ok(PeerReport {
         ticks: o.ticks,
+        t0_ns: o.t0_ns,
         misses: o.misses,
         hists: [&o.rtt, &o.late, &o.oneway].map(|h| hex(&h.to_bytes())),
         plant,
