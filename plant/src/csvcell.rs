@@ -1,5 +1,39 @@
 //! Cell-level helpers shared by the CSV readers (excitation files, replay recordings):
-//! header names, one checked number per cell, and a field quoted for a one-line error.
+//! the reader settings, the one-line form of a parse error, header names, the line of a
+//! row, one checked number per cell, and a field quoted for a one-line error.
+
+use std::io::Read;
+
+/// The CSV reader both formats use: a header line, rows of any length (checked per cell),
+/// every field trimmed.
+pub fn reader<R: Read>(source: R) -> csv::Reader<R> {
+    csv::ReaderBuilder::new()
+        .has_headers(true)
+        .flexible(true)
+        .trim(csv::Trim::All)
+        .from_reader(source)
+}
+
+/// A parse or read error of the `csv` crate as one line, `line N: ` first when known.
+pub fn error_line(e: &csv::Error) -> String {
+    let msg = match e.kind() {
+        csv::ErrorKind::Io(io) => io.to_string(),
+        _ => e.to_string(),
+    }
+    .replace('\n', " ");
+    match e.position() {
+        Some(p) => format!("line {}: {msg}", p.line()),
+        None => msg,
+    }
+}
+
+/// The file line of data row `rec`, the `rows_before`-th + 1 after the header (line 1)
+/// when the reader does not know it.
+pub fn row_line(rec: &csv::ByteRecord, rows_before: usize) -> u64 {
+    rec.position()
+        .map(|p| p.line())
+        .unwrap_or(rows_before as u64 + 2)
+}
 
 /// Quote and escape a CSV field for a one-line message, cut to 40 characters.
 pub fn show(raw: &[u8]) -> String {

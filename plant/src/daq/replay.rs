@@ -93,7 +93,7 @@ impl<R: Read> Read for Limited<R> {
     }
 }
 
-use crate::csvcell::show;
+use crate::csvcell::{self, show};
 
 /// Parses and checks replay CSV data (see the module docs) against `cal`'s channel map;
 /// `source_name` names it in errors.
@@ -114,28 +114,16 @@ pub fn read_replay_csv<R: Read>(
         path: path.clone(),
         problem,
     };
-    let mut rdr = csv::ReaderBuilder::new()
-        .has_headers(true)
-        .flexible(true)
-        .trim(csv::Trim::All)
-        .from_reader(Limited {
-            inner: reader,
-            left: REPLAY_MAX_BYTES,
-            hit: false,
-        });
+    let mut rdr = csvcell::reader(Limited {
+        inner: reader,
+        left: REPLAY_MAX_BYTES,
+        hit: false,
+    });
     let csv_err = |e: csv::Error, too_large: bool| {
         if too_large {
             return format!("larger than {REPLAY_MAX_BYTES} bytes; split the recording");
         }
-        let msg = match e.kind() {
-            csv::ErrorKind::Io(io) => io.to_string(),
-            _ => e.to_string(),
-        }
-        .replace('\n', " ");
-        match e.position() {
-            Some(p) => format!("line {}: {msg}", p.line()),
-            None => msg,
-        }
+        csvcell::error_line(&e)
     };
     let header = match rdr.byte_headers() {
         Ok(h) => h.clone(),
@@ -144,63 +132,7 @@ pub fn read_replay_csv<R: Read>(
             return Err(file_err(csv_err(e, hit)));
         }
     };
-    let names: Vec<String> = crate::csvcell::header_names(&header);
-    if names.iter().all(|n| n.is_empty()) {
-        return Err(file_err(format!(
-            "empty file; a header line with '{REPLAY_TIME_COLUMN}' and one column per input channel, then at least 1 data row, are required"
-        )));
-    }
-    let header_err = |column: &str, allowed: String| ReplayError::Value {
-        path: path.clone(),
-        line: 1,
-        column: column.to_string(),
-        value: show(names.join(",").as_bytes()),
-        allowed,
-    };
-    let find = |col: &str| -> Result<Option<usize>, ReplayError> {
-        let mut hits = names.iter().enumerate().filter(|(_, n)| *n == col);
-        let first = hits.next().map(|(i, _)| i);
-        if hits.next().is_some() {
-            return Err(header_err(col, "the column appears more than once".into()));
-        }
-        Ok(first)
-    };
-    let it = find(REPLAY_TIME_COLUMN)?.ok_or_else(|| {
-        header_err(
-            REPLAY_TIME_COLUMN,
-            format!("the header must contain the time column '{REPLAY_TIME_COLUMN}'"),
-        )
-    })?;
-    // Per fitted channel: (field index, column name, true if SI).
-    let mut cols: [Option<(usize, &'static str, bool)>; N_INPUTS] = [None; N_INPUTS];
-    for ch in InputChannel::ALL {
-        if !cal.has_input(ch) {
-            continue;
-        }
-        let (v_name, si_name) = column_names(ch);
-        cols[ch.index()] = match (find(v_name)?, find(si_name)?) {
-            (Some(i), None) => Some((i, v_name, false)),
-            (None, Some(i)) => Some((i, si_name, true)),
-            (Some(_), Some(_)) => {
-                return Err(header_err(
-                    v_name,
-                    format!("both '{v_name}' and '{si_name}' are present; keep one per channel"),
-                ));
-            }
-            (None, None) => {
-                return Err(header_err(
-                    v_name,
-                    format!(
-                        "daq.{} is fitted: the header needs '{v_name}' (V) or '{si_name}' ({})",
-                        ch.name(),
-                        ch.unit()
-                    ),
-                ));
-            }
-        };
-    }
-
-    let dt = 1.0 / REPLAY_FS_HZ;
+    let cols = Columns::find(&header, &path, cal)?;
     let mut volts: Vec<[f64; N_INPUTS]> = Vec::new();
     let mut t_prev: Option<f64> = None;
     let mut rec = csv::ByteRecord::new();
@@ -213,29 +145,124 @@ pub fn read_replay_csv<R: Read>(
                 return Err(file_err(csv_err(e, hit)));
             }
         }
-        let line = rec
-            .position()
-            .map(|p| p.line())
-            .unwrap_or(volts.len() as u64 + 2);
+        let line = csvcell::row_line(&rec, volts.len());
         if volts.len() >= REPLAY_MAX_ROWS {
             return Err(file_err(format!(
                 "more than {REPLAY_MAX_ROWS} data rows (line {line}); split the recording"
             )));
         }
+        let (t, row) = cols.parse(&rec, line, t_prev, cal, &path)?;
+        t_prev = Some(t);
+        volts.push(row);
+    }
+    if volts.is_empty() {
+        return Err(file_err("no data rows; at least 1 is required".into()));
+    }
+    Ok(ReplayData {
+        source: path.clone(),
+        columns: InputChannel::ALL.map(|ch| cols.inputs[ch.index()].map(|c| c.1)),
+        volts,
+    })
+}
+
+/// Where the columns of a replay file are, found from its header (line 1).
+struct Columns {
+    /// Field index of `t_s`.
+    time: usize,
+    /// Per fitted channel: (field index, column name, true if SI).
+    inputs: [Option<(usize, &'static str, bool)>; N_INPUTS],
+}
+
+impl Columns {
+    /// The time column and, per fitted channel of `cal`, its one volts or SI column.
+    fn find(header: &csv::ByteRecord, path: &str, cal: &Calibration) -> Result<Self, ReplayError> {
+        let names: Vec<String> = csvcell::header_names(header);
+        if names.iter().all(|n| n.is_empty()) {
+            return Err(ReplayError::File {
+                path: path.to_string(),
+                problem: format!(
+                    "empty file; a header line with '{REPLAY_TIME_COLUMN}' and one column per input channel, then at least 1 data row, are required"
+                ),
+            });
+        }
+        let header_err = |column: &str, allowed: String| ReplayError::Value {
+            path: path.to_string(),
+            line: 1,
+            column: column.to_string(),
+            value: show(names.join(",").as_bytes()),
+            allowed,
+        };
+        let find = |col: &str| -> Result<Option<usize>, ReplayError> {
+            let mut hits = names.iter().enumerate().filter(|(_, n)| *n == col);
+            let first = hits.next().map(|(i, _)| i);
+            if hits.next().is_some() {
+                return Err(header_err(col, "the column appears more than once".into()));
+            }
+            Ok(first)
+        };
+        let time = find(REPLAY_TIME_COLUMN)?.ok_or_else(|| {
+            header_err(
+                REPLAY_TIME_COLUMN,
+                format!("the header must contain the time column '{REPLAY_TIME_COLUMN}'"),
+            )
+        })?;
+        let mut inputs: [Option<(usize, &'static str, bool)>; N_INPUTS] = [None; N_INPUTS];
+        for ch in InputChannel::ALL {
+            if !cal.has_input(ch) {
+                continue;
+            }
+            let (v_name, si_name) = column_names(ch);
+            inputs[ch.index()] = match (find(v_name)?, find(si_name)?) {
+                (Some(i), None) => Some((i, v_name, false)),
+                (None, Some(i)) => Some((i, si_name, true)),
+                (Some(_), Some(_)) => {
+                    return Err(header_err(
+                        v_name,
+                        format!(
+                            "both '{v_name}' and '{si_name}' are present; keep one per channel"
+                        ),
+                    ));
+                }
+                (None, None) => {
+                    return Err(header_err(
+                        v_name,
+                        format!(
+                            "daq.{} is fitted: the header needs '{v_name}' (V) or '{si_name}' ({})",
+                            ch.name(),
+                            ch.unit()
+                        ),
+                    ));
+                }
+            };
+        }
+        Ok(Columns { time, inputs })
+    }
+
+    /// `(t_s, volts per channel)` of the row `rec` at file line `line`: its time checked
+    /// against the previous row's `t_prev`, every sample in volts inside its `range_v`.
+    fn parse(
+        &self,
+        rec: &csv::ByteRecord,
+        line: u64,
+        t_prev: Option<f64>,
+        cal: &Calibration,
+        path: &str,
+    ) -> Result<(f64, [f64; N_INPUTS]), ReplayError> {
         let value_err = |column: &str, raw: &[u8], allowed: String| ReplayError::Value {
-            path: path.clone(),
+            path: path.to_string(),
             line,
             column: column.to_string(),
             value: show(raw),
             allowed,
         };
         let get = |idx: usize, column: &str| -> Result<f64, ReplayError> {
-            crate::csvcell::cell_f64(&rec, idx).map_err(|p| value_err(column, &p.raw, p.allowed))
+            csvcell::cell_f64(rec, idx).map_err(|p| value_err(column, &p.raw, p.allowed))
         };
-        let t = get(it, REPLAY_TIME_COLUMN)?;
+        let t = get(self.time, REPLAY_TIME_COLUMN)?;
         if let Some(tp) = t_prev {
             let step = t - tp;
-            let raw = rec.get(it).unwrap_or(b"");
+            let dt = 1.0 / REPLAY_FS_HZ;
+            let raw = rec.get(self.time).unwrap_or(b"");
             if !(step > 0.0 && (step - dt).abs() <= REPLAY_STEP_TOL_S) {
                 return Err(value_err(
                     REPLAY_TIME_COLUMN,
@@ -246,10 +273,9 @@ pub fn read_replay_csv<R: Read>(
                 ));
             }
         }
-        t_prev = Some(t);
         let mut row = [0.0; N_INPUTS];
         for ch in InputChannel::ALL {
-            let Some((idx, name, is_si)) = cols[ch.index()] else {
+            let Some((idx, name, is_si)) = self.inputs[ch.index()] else {
                 continue;
             };
             let x = get(idx, name)?;
@@ -276,16 +302,8 @@ pub fn read_replay_csv<R: Read>(
             }
             row[ch.index()] = v;
         }
-        volts.push(row);
+        Ok((t, row))
     }
-    if volts.is_empty() {
-        return Err(file_err("no data rows; at least 1 is required".into()));
-    }
-    Ok(ReplayData {
-        source: path.clone(),
-        columns: InputChannel::ALL.map(|ch| cols[ch.index()].map(|c| c.1)),
-        volts,
-    })
 }
 
 /// Recorded rig data as a DAQ card (open loop).
