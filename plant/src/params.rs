@@ -222,21 +222,11 @@ impl Default for PlantParams {
     }
 }
 
-impl PlantParams {
-    /// Checks every field; the first bad one is reported.
-    pub fn validate(&self) -> Result<(), ParamError> {
+impl SpringParams {
+    /// Checks the `[plant.spring]` fields in order; the first bad one is reported.
+    fn validate(&self) -> Result<(), ParamError> {
         let r = check_range;
-        r("plant.mass_kg", self.mass_kg, 1.0, 500.0, "kg")?;
-        r(
-            "plant.suspension_mass_kg",
-            self.suspension_mass_kg,
-            0.0,
-            100.0,
-            "kg",
-        )?;
-        r("plant.gravity_m_s2", self.gravity_m_s2, 0.0, 30.0, "m/s²")?;
-        r("plant.set_height_m", self.set_height_m, 0.0, 1.0, "m")?;
-        let s = &self.spring;
+        let s = self;
         r("plant.spring.wall_area_m2", s.wall_area_m2, 0.0, 10.0, "m²")?;
         r(
             "plant.spring.effective_area_m2",
@@ -275,7 +265,16 @@ impl PlantParams {
             1e4,
             "J/(kg·K)",
         )?;
-        let v = &self.valve;
+        Ok(())
+    }
+}
+
+impl ValveParams {
+    /// Checks the `[plant.valve]` fields in order, then that the supply pressure exceeds
+    /// the atmosphere's; the first bad one is reported.
+    fn validate(&self) -> Result<(), ParamError> {
+        let r = check_range;
+        let v = self;
         r(
             "plant.valve.static_gain_m3_s_pa_v",
             v.static_gain_m3_s_pa_v,
@@ -343,7 +342,16 @@ impl PlantParams {
                 ),
             });
         }
-        let p = &self.passive;
+        Ok(())
+    }
+}
+
+impl PassiveParams {
+    /// Checks the `[plant.passive]` fields in order (the stroke against `set_height_m`,
+    /// m); the first bad one is reported.
+    fn validate(&self, set_height_m: f64) -> Result<(), ParamError> {
+        let r = check_range;
+        let p = self;
         r(
             "plant.passive.damper_compression_n_s_m",
             p.damper_compression_n_s_m,
@@ -370,7 +378,7 @@ impl PlantParams {
             "plant.passive.stroke_m",
             p.stroke_m,
             0.01,
-            2.0 * self.set_height_m,
+            2.0 * set_height_m,
             "m (at most twice plant.set_height_m)",
         )?;
         r(
@@ -387,6 +395,28 @@ impl PlantParams {
             1e5,
             "N·s/m",
         )?;
+        Ok(())
+    }
+}
+
+impl PlantParams {
+    /// Checks every field; the first bad one is reported.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        let r = check_range;
+        r("plant.mass_kg", self.mass_kg, 1.0, 500.0, "kg")?;
+        r(
+            "plant.suspension_mass_kg",
+            self.suspension_mass_kg,
+            0.0,
+            100.0,
+            "kg",
+        )?;
+        r("plant.gravity_m_s2", self.gravity_m_s2, 0.0, 30.0, "m/s²")?;
+        r("plant.set_height_m", self.set_height_m, 0.0, 1.0, "m")?;
+        self.spring.validate()?;
+        self.valve.validate()?;
+        self.passive.validate(self.set_height_m)?;
+        let v = &self.valve;
         // The spring must hold the seat at the set height below the supply pressure.
         let p_static = self.static_pressure_pa();
         if p_static >= v.supply_pressure_pa {
