@@ -232,6 +232,71 @@ fn setup(h: &Handle, device: &str, w: &Want<'_>) -> Result<Chan, DaqError> {
     })
 }
 
+/// Sets up every fitted input channel of `cfg` on `[daq.comedi] ai_subdevice`.
+fn setup_inputs(
+    handle: &Handle,
+    device: &str,
+    cfg: &DaqConfig,
+    cal: &Calibration,
+) -> Result<[Option<Chan>; N_INPUTS], DaqError> {
+    let input = |ch: InputChannel| -> Option<(u32, Aref)> {
+        match ch {
+            InputChannel::SeatAcc => Some((cfg.seat_acc.channel, cfg.seat_acc.aref)),
+            InputChannel::PlatformAcc => Some((cfg.platform_acc.channel, cfg.platform_acc.aref)),
+            InputChannel::Position => Some((cfg.position.channel, cfg.position.aref)),
+            InputChannel::Pressure => cfg.pressure.map(|p| (p.channel, p.aref)),
+        }
+    };
+    let mut ai = [None; N_INPUTS];
+    for ch in InputChannel::ALL {
+        let (Some((channel, aref)), Some(range_v)) = (input(ch), cal.input_range_v(ch)) else {
+            continue;
+        };
+        let w = Want {
+            name: ch.name(),
+            subdevice: cfg.comedi.ai_subdevice,
+            channel,
+            range_v,
+            aref,
+            subd_type: ffi::COMEDI_SUBD_AI,
+            subd_field: "daq.comedi.ai_subdevice",
+        };
+        ai[ch.index()] = Some(setup(handle, device, &w)?);
+    }
+    Ok(ai)
+}
+
+/// Sets up the three output channels of `cfg` on `[daq.comedi] ao_subdevice`.
+fn setup_outputs(
+    handle: &Handle,
+    device: &str,
+    cfg: &DaqConfig,
+    cal: &Calibration,
+) -> Result<[Chan; N_OUTPUTS], DaqError> {
+    let output = |ch: OutputChannel| -> (u32, Aref) {
+        match ch {
+            OutputChannel::InletValve => (cfg.inlet_valve.channel, cfg.inlet_valve.aref),
+            OutputChannel::ExhaustValve => (cfg.exhaust_valve.channel, cfg.exhaust_valve.aref),
+            OutputChannel::Shaker => (cfg.shaker.channel, cfg.shaker.aref),
+        }
+    };
+    let mut ao = Vec::with_capacity(N_OUTPUTS);
+    for ch in OutputChannel::ALL {
+        let (channel, aref) = output(ch);
+        let w = Want {
+            name: ch.name(),
+            subdevice: cfg.comedi.ao_subdevice,
+            channel,
+            range_v: cal.output_range_v(ch),
+            aref,
+            subd_type: ffi::COMEDI_SUBD_AO,
+            subd_field: "daq.comedi.ao_subdevice",
+        };
+        ao.push(setup(handle, device, &w)?);
+    }
+    Ok([ao[0], ao[1], ao[2]])
+}
+
 impl ComediDaq {
     /// Opens `[daq.comedi] device`, sets up every channel of `cfg` and writes the safe
     /// state. A missing device fails with [`ErrorKind::Device`](super::ErrorKind::Device)
@@ -258,56 +323,8 @@ impl ComediDaq {
             )));
         };
         let handle = Handle(ptr);
-        let ai_field = "daq.comedi.ai_subdevice";
-        let ao_field = "daq.comedi.ao_subdevice";
-        let input = |ch: InputChannel| -> Option<(u32, Aref)> {
-            match ch {
-                InputChannel::SeatAcc => Some((cfg.seat_acc.channel, cfg.seat_acc.aref)),
-                InputChannel::PlatformAcc => {
-                    Some((cfg.platform_acc.channel, cfg.platform_acc.aref))
-                }
-                InputChannel::Position => Some((cfg.position.channel, cfg.position.aref)),
-                InputChannel::Pressure => cfg.pressure.map(|p| (p.channel, p.aref)),
-            }
-        };
-        let mut ai = [None; N_INPUTS];
-        for ch in InputChannel::ALL {
-            let (Some((channel, aref)), Some(range_v)) = (input(ch), cal.input_range_v(ch)) else {
-                continue;
-            };
-            let w = Want {
-                name: ch.name(),
-                subdevice: c.ai_subdevice,
-                channel,
-                range_v,
-                aref,
-                subd_type: ffi::COMEDI_SUBD_AI,
-                subd_field: ai_field,
-            };
-            ai[ch.index()] = Some(setup(&handle, &device, &w)?);
-        }
-        let output = |ch: OutputChannel| -> (u32, Aref) {
-            match ch {
-                OutputChannel::InletValve => (cfg.inlet_valve.channel, cfg.inlet_valve.aref),
-                OutputChannel::ExhaustValve => (cfg.exhaust_valve.channel, cfg.exhaust_valve.aref),
-                OutputChannel::Shaker => (cfg.shaker.channel, cfg.shaker.aref),
-            }
-        };
-        let mut ao = Vec::with_capacity(N_OUTPUTS);
-        for ch in OutputChannel::ALL {
-            let (channel, aref) = output(ch);
-            let w = Want {
-                name: ch.name(),
-                subdevice: c.ao_subdevice,
-                channel,
-                range_v: cal.output_range_v(ch),
-                aref,
-                subd_type: ffi::COMEDI_SUBD_AO,
-                subd_field: ao_field,
-            };
-            ao.push(setup(&handle, &device, &w)?);
-        }
-        let ao: [Chan; N_OUTPUTS] = [ao[0], ao[1], ao[2]];
+        let ai = setup_inputs(&handle, &device, cfg, &cal)?;
+        let ao = setup_outputs(&handle, &device, cfg, &cal)?;
         let mut daq = ComediDaq {
             handle,
             device,
