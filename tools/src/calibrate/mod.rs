@@ -20,7 +20,6 @@
 //! noise. Runs are spread over the cores with rayon in a fixed order, so the result does
 //! not depend on the thread count.
 
-use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use seat_bridge::report::FS_HZ;
@@ -28,8 +27,13 @@ use seat_controller::LawParams;
 use seat_plant::excitation::{Excitation, SignalSpec};
 use seat_plant::params::{PassiveParams, PlantParams};
 use serde::Serialize;
-use serde_json::json;
 use std::path::PathBuf;
+
+mod nelder_mead;
+mod run;
+
+pub use nelder_mead::{NmResult, nelder_mead};
+pub use run::run;
 
 /// The passive column of the paper's Table 3 (m = 100 kg): (signal, SEAT, travel mm).
 pub const TABLE3_PASSIVE: [(&str, f64, f64); 3] = [
@@ -300,6 +304,17 @@ pub enum Knob {
 }
 
 impl Knob {
+    /// Every knob, in the order of [`PassiveParams`]'s fields.
+    pub const ALL: [Knob; 7] = [
+        Knob::DamperCompression,
+        Knob::DamperRebound,
+        Knob::Friction,
+        Knob::FrictionSmoothing,
+        Knob::Stroke,
+        Knob::EndstopStiffness,
+        Knob::EndstopDamping,
+    ];
+
     /// The field of `PassiveParams`.
     pub fn field(self) -> &'static str {
         match self {
@@ -492,166 +507,6 @@ impl Evaluator {
     }
 }
 
-/// Result of [`nelder_mead`].
-#[derive(Debug, Clone)]
-pub struct NmResult {
-    /// Best point.
-    pub x: Vec<f64>,
-    /// Cost there.
-    pub f: f64,
-    /// Evaluations used.
-    pub evals: usize,
-    /// Iterations.
-    pub iterations: usize,
-    /// Whether the tolerance was met (else the budget ran out).
-    pub converged: bool,
-}
-
-/// Nelder–Mead simplex minimisation (Lagarias et al. 1998 coefficients: reflection 1,
-/// expansion 2, contraction ½, shrink ½) from `x0` with initial steps `step` per
-/// coordinate. Stops after `max_evals` evaluations, or when both the spread of the cost
-/// over the simplex is below `f_tol` and every vertex is within `x_tol` of the best in
-/// every coordinate.
-pub fn nelder_mead(
-    mut f: impl FnMut(&[f64]) -> f64,
-    x0: &[f64],
-    step: &[f64],
-    max_evals: usize,
-    f_tol: f64,
-    x_tol: f64,
-) -> NmResult {
-    let n = x0.len();
-    let mut evals = 0usize;
-    let mut eval = |x: &[f64], evals: &mut usize| {
-        *evals += 1;
-        f(x)
-    };
-    let mut simplex: Vec<(Vec<f64>, f64)> = Vec::with_capacity(n + 1);
-    let f0 = eval(x0, &mut evals);
-    simplex.push((x0.to_vec(), f0));
-    for i in 0..n {
-        if evals >= max_evals {
-            break;
-        }
-        let mut x = x0.to_vec();
-        x[i] += step[i];
-        let fx = eval(&x, &mut evals);
-        simplex.push((x, fx));
-    }
-    let sort = |s: &mut Vec<(Vec<f64>, f64)>| s.sort_by(|a, b| a.1.total_cmp(&b.1));
-    sort(&mut simplex);
-    let mut iterations = 0;
-    let mut converged = false;
-    let lin = |a: &[f64], b: &[f64], t: f64| -> Vec<f64> {
-        a.iter().zip(b).map(|(a, b)| a + t * (b - a)).collect()
-    };
-    while simplex.len() == n + 1 && evals < max_evals {
-        let best = simplex[0].1;
-        let worst = simplex[n].1;
-        let spread_x = simplex[1..]
-            .iter()
-            .flat_map(|(x, _)| x.iter().zip(&simplex[0].0).map(|(a, b)| (a - b).abs()))
-            .fold(0.0, f64::max);
-        if worst - best <= f_tol && spread_x <= x_tol {
-            converged = true;
-            break;
-        }
-        iterations += 1;
-        // Centroid of all but the worst.
-        let mut c = vec![0.0; n];
-        for (x, _) in &simplex[..n] {
-            for (ci, xi) in c.iter_mut().zip(x) {
-                *ci += xi / n as f64;
-            }
-        }
-        let xw = simplex[n].0.clone();
-        let xr = lin(&c, &xw, -1.0);
-        let fr = eval(&xr, &mut evals);
-        if fr < simplex[0].1 {
-            let xe = lin(&c, &xw, -2.0);
-            let fe = if evals < max_evals {
-                eval(&xe, &mut evals)
-            } else {
-                f64::INFINITY
-            };
-            simplex[n] = if fe < fr { (xe, fe) } else { (xr, fr) };
-        } else if fr < simplex[n - 1].1 {
-            simplex[n] = (xr, fr);
-        } else {
-            // Contraction: outside if the reflection improved on the worst, else inside.
-            let (xc, fc) = if fr < simplex[n].1 {
-                let xc = lin(&c, &xw, -0.5);
-                let fc = eval(&xc, &mut evals);
-                (xc, fc)
-            } else {
-                let xc = lin(&c, &xw, 0.5);
-                let fc = eval(&xc, &mut evals);
-                (xc, fc)
-            };
-            if fc < fr.min(simplex[n].1) {
-                simplex[n] = (xc, fc);
-            } else {
-                let x_best = simplex[0].0.clone();
-                for v in simplex.iter_mut().skip(1) {
-                    if evals >= max_evals {
-                        break;
-                    }
-                    let x = lin(&x_best, &v.0, 0.5);
-                    let fx = eval(&x, &mut evals);
-                    *v = (x, fx);
-                }
-            }
-        }
-        sort(&mut simplex);
-    }
-    sort(&mut simplex);
-    NmResult {
-        x: simplex[0].0.clone(),
-        f: simplex[0].1,
-        evals,
-        iterations,
-        converged,
-    }
-}
-
-/// Parses `--start field=value,…` over [`START`].
-fn start_point(items: &[String]) -> anyhow::Result<PassiveParams> {
-    let mut p = START;
-    let knobs = [
-        Knob::DamperCompression,
-        Knob::DamperRebound,
-        Knob::Friction,
-        Knob::FrictionSmoothing,
-        Knob::Stroke,
-        Knob::EndstopStiffness,
-        Knob::EndstopDamping,
-    ];
-    for it in items {
-        let Some((k, v)) = it.split_once('=') else {
-            bail!("--start {it}: expected field=value");
-        };
-        let Some(knob) = knobs
-            .iter()
-            .find(|n| n.field() == k.trim() || n.flag_name() == k.trim())
-        else {
-            bail!(
-                "--start {it}: unknown field `{k}`; allowed: {}",
-                knobs.map(|n| n.field()).join(", ")
-            );
-        };
-        let v: f64 = v
-            .trim()
-            .parse()
-            .map_err(|_| anyhow::anyhow!("--start {it}: `{v}` is not a number"))?;
-        let (lo, hi) = knob.bounds();
-        if !(v.is_finite() && v >= lo && v <= hi) {
-            bail!("--start {it}: must be in [{lo}, {hi}]");
-        }
-        knob.set(&mut p, v);
-    }
-    Ok(p)
-}
-
 /// The TOML snippet of `p`.
 pub fn toml_snippet(p: &PassiveParams) -> String {
     format!(
@@ -681,190 +536,4 @@ pub fn round_sig(v: f64, digits: i32) -> f64 {
     let e = v.abs().log10().floor() as i32;
     let scale = 10f64.powi(digits - 1 - e);
     (v * scale).round() / scale
-}
-
-/// Runs `seat calibrate`.
-pub fn run(a: &CalibrateArgs) -> anyhow::Result<()> {
-    if !(a.duration.is_finite() && (10.0..=3600.0).contains(&a.duration)) {
-        bail!("--duration {}: must be in [10, 3600] s", a.duration);
-    }
-    if !(1..=64).contains(&a.seeds) {
-        bail!("--seeds {}: must be in [1, 64]", a.seeds);
-    }
-    if a.max_evals > 10_000 {
-        bail!("--max-evals {}: must be in [0, 10000]", a.max_evals);
-    }
-    if !(a.settle.is_finite() && (0.0..=60.0).contains(&a.settle)) {
-        bail!("--settle {}: must be in [0, 60] s", a.settle);
-    }
-    if a.fit.is_empty() {
-        bail!("--fit: name at least one parameter");
-    }
-    for (i, k) in a.fit.iter().enumerate() {
-        if a.fit[..i].contains(k) {
-            bail!("--fit: `{k}` given twice");
-        }
-    }
-    let start = start_point(&a.start)?;
-    std::fs::create_dir_all(&a.out).with_context(|| format!("--out {}", a.out.display()))?;
-
-    let ev = Evaluator {
-        seeds: (1..=a.seeds as u64).collect(),
-        duration_s: a.duration,
-        settle_s: a.settle,
-    };
-    let knobs = a.fit.clone();
-    let to_params = |x: &[f64]| -> Option<PassiveParams> {
-        let mut p = start;
-        for (k, &xi) in knobs.iter().zip(x) {
-            let v = xi.exp();
-            let (lo, hi) = k.bounds();
-            if !(lo..=hi).contains(&v) {
-                return None;
-            }
-            k.set(&mut p, v);
-        }
-        Some(p)
-    };
-    let x0: Vec<f64> = knobs.iter().map(|k| k.get(&start).ln()).collect();
-    let step = vec![0.5_f64; knobs.len()]; // ×1.65 per coordinate.
-    let pb = progress(a.max_evals.max(1) as u64, "calibrate");
-    let t0 = std::time::Instant::now();
-    let mut best = f64::INFINITY;
-    let mut history: Vec<serde_json::Value> = Vec::new();
-    let nm = if a.max_evals == 0 {
-        NmResult {
-            x: x0.clone(),
-            f: f64::NAN,
-            evals: 0,
-            iterations: 0,
-            converged: false,
-        }
-    } else {
-        nelder_mead(
-            |x| {
-                let c = match to_params(x) {
-                    Some(p) => ev.evaluate(&p).0,
-                    None => 1e6,
-                };
-                if c < best {
-                    best = c;
-                    pb.set_message(format!("best cost {best:.4}"));
-                }
-                history.push(json!({
-                    "x": knobs.iter().zip(x).map(|(k, v)| (k.field().to_string(), json!(v.exp()))).collect::<serde_json::Map<_, _>>(),
-                    "cost": c,
-                }));
-                pb.inc(1);
-                c
-            },
-            &x0,
-            &step,
-            a.max_evals,
-            1e-4,
-            1e-3,
-        )
-    };
-    pb.finish_and_clear();
-    // Round what goes into Default to 4 significant digits and report the cost there.
-    let mut fitted = to_params(&nm.x).unwrap_or(start);
-    for k in &knobs {
-        let v = round_sig(k.get(&fitted), 4);
-        k.set(&mut fitted, v);
-    }
-    let (cost, cells) = ev.evaluate(&fitted);
-    let (start_cost, start_cells) = ev.evaluate(&start);
-    let elapsed = t0.elapsed().as_secs_f64();
-
-    let invoked: Vec<String> = std::iter::once("seat".to_string())
-        .chain(std::env::args().skip(1))
-        .collect();
-    let canonical = format!(
-        "seat calibrate --duration {} --seeds {} --max-evals {} --fit {} --settle {}{} --out {}",
-        a.duration,
-        a.seeds,
-        a.max_evals,
-        knobs
-            .iter()
-            .map(|k| k.flag_name())
-            .collect::<Vec<_>>()
-            .join(","),
-        a.settle,
-        if a.start.is_empty() {
-            String::new()
-        } else {
-            format!(" --start {}", a.start.join(","))
-        },
-        a.out.display()
-    );
-    let fixed: Vec<&str> = [
-        Knob::DamperCompression,
-        Knob::DamperRebound,
-        Knob::Friction,
-        Knob::FrictionSmoothing,
-        Knob::Stroke,
-        Knob::EndstopStiffness,
-        Knob::EndstopDamping,
-    ]
-    .iter()
-    .filter(|k| !knobs.contains(k))
-    .map(|k| k.field())
-    .collect();
-    let doc = json!({
-        "fitted": fitted,
-        "fitted_fields": knobs.iter().map(|k| k.field()).collect::<Vec<_>>(),
-        "fixed_fields": fixed,
-        "start": start,
-        "cost": cost,
-        "cost_definition": "mean over WNP/EM3/EM6 of (e_SEAT/0.05)^2 + (e_travel/max(0.10, 2 mm/paper))^2, e = (ours - paper)/paper; ours = mean over seeds",
-        "start_cost": start_cost,
-        "cells": cells,
-        "start_cells": start_cells,
-        "target": "passive column of Table 3, m = 100 kg (never the active column or Table 4)",
-        "seeds": ev.seeds,
-        "duration_s": a.duration,
-        "settle_s": a.settle,
-        "travel_window_s": TRAVEL_WINDOW_S.min(a.duration),
-        "optimiser": {
-            "method": "Nelder-Mead in ln(parameter), initial step 0.5",
-            "evals": nm.evals,
-            "iterations": nm.iterations,
-            "converged": nm.converged,
-            "cost_unrounded": nm.f,
-        },
-        "history": history,
-        "wall_time_s": elapsed,
-        "command": invoked.join(" "),
-        "canonical_command": canonical,
-    });
-    let path = a.out.join("calibration.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&doc)? + "\n")
-        .with_context(|| format!("writing {}", path.display()))?;
-
-    println!(
-        "calibrate: cost {cost:.4} (start {start_cost:.4}) after {} evaluations{} in {elapsed:.0} s",
-        nm.evals,
-        if nm.converged { ", converged" } else { "" }
-    );
-    println!(
-        "{:<5} {:>7} {:>7} {:>7}   {:>8} {:>8} {:>7}",
-        "", "SEAT", "paper", "err%", "travel", "paper", "err%"
-    );
-    for c in &cells {
-        println!(
-            "{:<5} {:>7.3} {:>7.3} {:>+7.1}   {:>8.1} {:>8.1} {:>+7.1}   (SEAT sd {:.3}, travel sd {:.1} mm)",
-            c.signal,
-            c.seat.mean,
-            c.paper_seat,
-            c.seat_err_pct,
-            c.travel_mm.mean,
-            c.paper_travel_mm,
-            c.travel_err_pct,
-            c.seat.std,
-            c.travel_mm.std
-        );
-    }
-    println!("\n{}", toml_snippet(&fitted));
-    println!("→ {}", path.display());
-    Ok(())
 }
