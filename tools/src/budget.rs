@@ -58,8 +58,8 @@ pub struct Point {
     pub seat_change_pct: f64,
 }
 
-/// Runs `seat budget`.
-pub fn run(a: &BudgetArgs) -> anyhow::Result<()> {
+/// The flags' ranges; the first bad one is reported.
+fn check_args(a: &BudgetArgs) -> anyhow::Result<()> {
     if a.delays_ms.is_empty() || a.delays_ms.iter().any(|d| *d > 1000) {
         bail!(
             "--delays-ms {:?}: give 1 or more delays in [0, 1000] ms",
@@ -81,9 +81,14 @@ pub fn run(a: &BudgetArgs) -> anyhow::Result<()> {
     if a.seeds == 0 || a.seeds > 100 {
         bail!("--seeds {}: must be in [1, 100]", a.seeds);
     }
-    let (plant0, law) = seat_bridge::inputs::load_config(a.config.as_deref())?;
-    let n = (a.duration * FS_HZ) as usize;
-    let settle = (5.0 * FS_HZ) as usize;
+    Ok(())
+}
+
+/// One floor record of `n + 1` samples per excitation and seed: (name, seed, samples).
+type Floor = (String, u64, Vec<f64>);
+
+/// The floor records of every excitation × seed.
+fn floors(a: &BudgetArgs, n: usize) -> anyhow::Result<Vec<Floor>> {
     let mut floors = Vec::new();
     for name in &a.excitations {
         let spec =
@@ -97,6 +102,18 @@ pub fn run(a: &BudgetArgs) -> anyhow::Result<()> {
             ));
         }
     }
+    Ok(floors)
+}
+
+/// SEAT and travel of every floor × valve × delay, in parallel: (floor index, valve ms,
+/// delay ms, SEAT, travel mm).
+fn simulate_all(
+    a: &BudgetArgs,
+    floors: &[Floor],
+    plant0: PlantParams,
+    law: LawParams,
+    settle: usize,
+) -> anyhow::Result<Vec<(usize, f64, u32, f64, f64)>> {
     let mut jobs = Vec::new();
     for (fi, _) in floors.iter().enumerate() {
         for &v in &a.valve_ms {
@@ -105,8 +122,7 @@ pub fn run(a: &BudgetArgs) -> anyhow::Result<()> {
             }
         }
     }
-    let results: Vec<(usize, f64, u32, f64, f64)> = jobs
-        .par_iter()
+    jobs.par_iter()
         .map(|&(fi, v, d)| {
             let mut plant: PlantParams = plant0;
             plant.valve.time_constant_s = v * 1e-3;
@@ -116,7 +132,16 @@ pub fn run(a: &BudgetArgs) -> anyhow::Result<()> {
             let (s, disp) = seat_and_travel(&t, settle);
             Ok((fi, v, d, s, disp))
         })
-        .collect::<anyhow::Result<_>>()?;
+        .collect::<anyhow::Result<_>>()
+}
+
+/// The seed means per excitation × valve × delay, with the SEAT change against the
+/// first delay (d = 0) of the same excitation and valve.
+fn average(
+    a: &BudgetArgs,
+    floors: &[Floor],
+    results: &[(usize, f64, u32, f64, f64)],
+) -> Vec<Point> {
     let mut points = Vec::new();
     for name in &a.excitations {
         for &v in &a.valve_ms {
@@ -142,7 +167,12 @@ pub fn run(a: &BudgetArgs) -> anyhow::Result<()> {
             }
         }
     }
-    // Delay at which SEAT is 5 % worse than with none (linear interpolation).
+    points
+}
+
+/// Per excitation × valve, the delay at which SEAT is 5 % worse than with none (linear
+/// interpolation; null when not reached).
+fn thresholds(a: &BudgetArgs, points: &[Point]) -> Vec<serde_json::Value> {
     let mut thresholds = Vec::new();
     for name in &a.excitations {
         for &v in &a.valve_ms {
@@ -164,14 +194,23 @@ pub fn run(a: &BudgetArgs) -> anyhow::Result<()> {
             thresholds.push(serde_json::json!({"excitation": name, "valve_ms": v, "delay_ms_at_5pct_worse_seat": at}));
         }
     }
-    std::fs::create_dir_all(&a.out)?;
+    thresholds
+}
+
+/// budget.md: the table of the points and the thresholds.
+fn markdown(
+    a: &BudgetArgs,
+    mass_kg: f64,
+    points: &[Point],
+    thresholds: &[serde_json::Value],
+) -> String {
     let mut md = String::new();
     let _ = writeln!(
         md,
         "# seat budget\n\nIn-process seat, active (Table A1 gains), m = {} kg, {} s runs × {} seeds, first 5 s dropped.\n\n| excitation | t_0 (ms) | delay (ms) | SEAT | Δ SEAT (%) | travel (mm) |\n|---|---|---|---|---|---|",
-        plant0.mass_kg, a.duration, a.seeds
+        mass_kg, a.duration, a.seeds
     );
-    for p in &points {
+    for p in points {
         let _ = writeln!(
             md,
             "| {} | {} | {} | {:.4} | {:+.1} | {:.1} |",
@@ -182,7 +221,7 @@ pub fn run(a: &BudgetArgs) -> anyhow::Result<()> {
         md,
         "\n| excitation | t_0 (ms) | delay where SEAT is 5 % worse |\n|---|---|---|"
     );
-    for t in &thresholds {
+    for t in thresholds {
         let at = t["delay_ms_at_5pct_worse_seat"]
             .as_f64()
             .map(|d| format!("{d:.1} ms"))
@@ -195,16 +234,11 @@ pub fn run(a: &BudgetArgs) -> anyhow::Result<()> {
         );
     }
     let _ = writeln!(md, "\n![SEAT against delay](budget.svg)");
-    print!("{md}");
-    std::fs::write(a.out.join("budget.md"), &md)?;
-    std::fs::write(
-        a.out.join("budget.json"),
-        serde_json::to_string_pretty(&serde_json::json!({
-            "command": std::env::args().collect::<Vec<_>>().join(" "),
-            "points": points,
-            "thresholds": thresholds,
-        }))? + "\n",
-    )?;
+    md
+}
+
+/// budget.svg: SEAT against delay, one line per excitation × valve.
+fn plot(a: &BudgetArgs, points: &[Point]) -> anyhow::Result<()> {
     let labels: Vec<String> = a
         .excitations
         .iter()
@@ -235,4 +269,29 @@ pub fn run(a: &BudgetArgs) -> anyhow::Result<()> {
         false,
     )?;
     Ok(())
+}
+
+/// Runs `seat budget`.
+pub fn run(a: &BudgetArgs) -> anyhow::Result<()> {
+    check_args(a)?;
+    let (plant0, law) = seat_bridge::inputs::load_config(a.config.as_deref())?;
+    let n = (a.duration * FS_HZ) as usize;
+    let settle = (5.0 * FS_HZ) as usize;
+    let floors = floors(a, n)?;
+    let results = simulate_all(a, &floors, plant0, law, settle)?;
+    let points = average(a, &floors, &results);
+    let thresholds = thresholds(a, &points);
+    std::fs::create_dir_all(&a.out)?;
+    let md = markdown(a, plant0.mass_kg, &points, &thresholds);
+    print!("{md}");
+    std::fs::write(a.out.join("budget.md"), &md)?;
+    std::fs::write(
+        a.out.join("budget.json"),
+        serde_json::to_string_pretty(&serde_json::json!({
+            "command": std::env::args().collect::<Vec<_>>().join(" "),
+            "points": points,
+            "thresholds": thresholds,
+        }))? + "\n",
+    )?;
+    plot(a, &points)
 }
