@@ -61,9 +61,9 @@ fn spectra_figs(dir: &Path, fig: &str, sig: &str, cells: &[(&Cell, String)]) -> 
     )
 }
 
-/// Writes every SVG into `dir`.
-pub fn write_figures(dir: &Path, res: &PaperResults) -> anyhow::Result<()> {
-    // Fig 3.
+/// Fig 3: rms seat acceleration and travel against K1 for each (K2, K3), with the
+/// passive reference.
+fn fig3(dir: &Path, res: &PaperResults) -> anyhow::Result<()> {
     let mut rms = Vec::new();
     let mut trv = Vec::new();
     for &(k2, k3) in &FIG3_K2_K3 {
@@ -106,68 +106,79 @@ pub fn write_figures(dir: &Path, res: &PaperResults) -> anyhow::Result<()> {
         ("K1 (V·s²/m)", "(x − x_s)_max (mm)"),
         &trv,
         LIN,
-    )?;
-    for sig in SIGNALS {
-        // Fig 6: passive vs active at m̄.
-        let mut v = Vec::new();
-        for mode in [Mode::Passive, Mode::Active] {
-            if let Some(c) = res.cell(sig, mode, NOMINAL_MASS_KG) {
-                v.push((c, mode.key().to_string()));
-            }
+    )
+}
+
+/// Figs 6 (passive vs active at m̄), 8 (passive) and 9 (active) at Δm = ±0.5: spectra of
+/// signal `sig`.
+fn spectra_of_signal(dir: &Path, res: &PaperResults, sig: &str) -> anyhow::Result<()> {
+    // Fig 6: passive vs active at m̄.
+    let mut v = Vec::new();
+    for mode in [Mode::Passive, Mode::Active] {
+        if let Some(c) = res.cell(sig, mode, NOMINAL_MASS_KG) {
+            v.push((c, mode.key().to_string()));
         }
-        spectra_figs(dir, "fig6", sig, &v)?;
-        // Figs 8 (passive) and 9 (active): Δm = −0.5 and +0.5.
-        for (fig, mode) in [("fig8", Mode::Passive), ("fig9", Mode::Active)] {
-            let mut v = Vec::new();
-            for (m, dm) in [(50.0, "-0.5"), (150.0, "+0.5")] {
-                if let Some(c) = res.cell(sig, mode, m) {
-                    v.push((c, format!("{} Δm = {dm} ({m} kg)", mode.key())));
-                }
-            }
-            spectra_figs(dir, fig, sig, &v)?;
-        }
-        // Fig 10: SEAT and travel against mass.
-        let mut seat = Vec::new();
-        let mut disp = Vec::new();
-        for mode in [Mode::Passive, Mode::Active] {
-            let cs: Vec<&Cell> = res
-                .settings
-                .masses_kg
-                .iter()
-                .filter_map(|&m| res.cell(sig, mode, m))
-                .collect();
-            seat.push((
-                mode.key().to_string(),
-                cs.iter().map(|c| (c.mass_kg, c.stats.seat.mean)).collect(),
-            ));
-            disp.push((
-                mode.key().to_string(),
-                cs.iter()
-                    .map(|c| (c.mass_kg, c.stats.travel_mm.mean))
-                    .collect(),
-            ));
-        }
-        svg(
-            dir,
-            &format!("fig10_{sig}_seat.svg"),
-            &format!("Fig 10 {sig}: SEAT against mass"),
-            ("suspended mass m (kg)", "SEAT"),
-            &seat,
-            LIN,
-        )?;
-        svg(
-            dir,
-            &format!("fig10_{sig}_max_rel_disp.svg"),
-            &format!(
-                "Fig 10 {sig}: max relative displacement ({} s windows) against mass",
-                res.settings.travel_window_s
-            ),
-            ("suspended mass m (kg)", "(x − x_s)_max (mm)"),
-            &disp,
-            LIN,
-        )?;
     }
-    // Fig 7.
+    spectra_figs(dir, "fig6", sig, &v)?;
+    // Figs 8 (passive) and 9 (active): Δm = −0.5 and +0.5.
+    for (fig, mode) in [("fig8", Mode::Passive), ("fig9", Mode::Active)] {
+        let mut v = Vec::new();
+        for (m, dm) in [(50.0, "-0.5"), (150.0, "+0.5")] {
+            if let Some(c) = res.cell(sig, mode, m) {
+                v.push((c, format!("{} Δm = {dm} ({m} kg)", mode.key())));
+            }
+        }
+        spectra_figs(dir, fig, sig, &v)?;
+    }
+    Ok(())
+}
+
+/// Fig 10: SEAT and travel of signal `sig` against mass.
+fn fig10(dir: &Path, res: &PaperResults, sig: &str) -> anyhow::Result<()> {
+    // Fig 10: SEAT and travel against mass.
+    let mut seat = Vec::new();
+    let mut disp = Vec::new();
+    for mode in [Mode::Passive, Mode::Active] {
+        let cs: Vec<&Cell> = res
+            .settings
+            .masses_kg
+            .iter()
+            .filter_map(|&m| res.cell(sig, mode, m))
+            .collect();
+        seat.push((
+            mode.key().to_string(),
+            cs.iter().map(|c| (c.mass_kg, c.stats.seat.mean)).collect(),
+        ));
+        disp.push((
+            mode.key().to_string(),
+            cs.iter()
+                .map(|c| (c.mass_kg, c.stats.travel_mm.mean))
+                .collect(),
+        ));
+    }
+    svg(
+        dir,
+        &format!("fig10_{sig}_seat.svg"),
+        &format!("Fig 10 {sig}: SEAT against mass"),
+        ("suspended mass m (kg)", "SEAT"),
+        &seat,
+        LIN,
+    )?;
+    svg(
+        dir,
+        &format!("fig10_{sig}_max_rel_disp.svg"),
+        &format!(
+            "Fig 10 {sig}: max relative displacement ({} s windows) against mass",
+            res.settings.travel_window_s
+        ),
+        ("suspended mass m (kg)", "(x − x_s)_max (mm)"),
+        &disp,
+        LIN,
+    )
+}
+
+/// Fig 7: the air-spring force over a prescribed sine, one figure per frequency.
+fn fig7(dir: &Path, res: &PaperResults) -> anyhow::Result<()> {
     for &f in &super::FIG7_FREQ_HZ {
         let series: Vec<(String, Vec<(f64, f64)>)> = res
             .fig7
@@ -192,6 +203,16 @@ pub fn write_figures(dir: &Path, res: &PaperResults) -> anyhow::Result<()> {
         )?;
     }
     Ok(())
+}
+
+/// Writes every SVG into `dir`.
+pub fn write_figures(dir: &Path, res: &PaperResults) -> anyhow::Result<()> {
+    fig3(dir, res)?;
+    for sig in SIGNALS {
+        spectra_of_signal(dir, res, sig)?;
+        fig10(dir, res, sig)?;
+    }
+    fig7(dir, res)
 }
 
 fn mark(ok: bool) -> &'static str {
