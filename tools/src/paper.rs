@@ -22,6 +22,7 @@
 mod compute;
 mod json;
 mod kinematic;
+mod markdown;
 mod report;
 
 pub use compute::compute;
@@ -383,7 +384,7 @@ pub fn run(a: &PaperArgs) -> anyhow::Result<()> {
     let path = a.out.join("paper.json");
     std::fs::write(&path, serde_json::to_string_pretty(&json)? + "\n")
         .with_context(|| format!("writing {}", path.display()))?;
-    let md = report::markdown(&res, &json, &command, t0.elapsed().as_secs_f64());
+    let md = markdown::markdown(&res, &json, &command, t0.elapsed().as_secs_f64());
     std::fs::write(a.out.join("paper.md"), &md)
         .with_context(|| format!("writing {}", a.out.join("paper.md").display()))?;
     print!("{}", report::summary(&res));
