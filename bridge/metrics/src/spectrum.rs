@@ -115,8 +115,8 @@ pub fn welch_segment_count(n: usize, segment_len: usize) -> usize {
     (n - segment_len) / step + 1
 }
 
-/// Shared Welch engine. `y = None` computes only `sxx`.
-fn welch_core(x: &[f64], y: Option<&[f64]>, fs_hz: f64, segment_len: usize) -> CrossSpectra {
+/// The preconditions of the Welch functions (see their `# Panics`).
+fn check_welch_args(x: &[f64], y: Option<&[f64]>, fs_hz: f64, segment_len: usize) {
     assert!(
         fs_hz > 0.0 && fs_hz.is_finite(),
         "sampling rate must be positive and finite, got {fs_hz} Hz"
@@ -132,6 +132,18 @@ fn welch_core(x: &[f64], y: Option<&[f64]>, fs_hz: f64, segment_len: usize) -> C
             "cross-spectrum inputs must have equal lengths"
         );
     }
+}
+
+/// Periodic Hann window of `seg` samples.
+fn hann(seg: usize) -> Vec<f64> {
+    (0..seg)
+        .map(|i| 0.5 - 0.5 * (2.0 * PI * i as f64 / seg as f64).cos())
+        .collect()
+}
+
+/// Shared Welch engine. `y = None` computes only `sxx`.
+fn welch_core(x: &[f64], y: Option<&[f64]>, fs_hz: f64, segment_len: usize) -> CrossSpectra {
+    check_welch_args(x, y, fs_hz, segment_len);
     let n = x.len();
     let seg = segment_len.min(n);
     if seg < 2 {
@@ -141,10 +153,7 @@ fn welch_core(x: &[f64], y: Option<&[f64]>, fs_hz: f64, segment_len: usize) -> C
     let nseg = welch_segment_count(n, seg);
     let nbins = seg / 2 + 1;
 
-    // Periodic Hann window.
-    let window: Vec<f64> = (0..seg)
-        .map(|i| 0.5 - 0.5 * (2.0 * PI * i as f64 / seg as f64).cos())
-        .collect();
+    let window = hann(seg);
     let wss: f64 = window.iter().map(|w| w * w).sum();
     let base_scale = 1.0 / (fs_hz * wss * nseg as f64);
     let one_sided = |k: usize| -> f64 {
@@ -249,6 +258,14 @@ pub fn welch_csd(
     (c.freq_hz, c.sxy)
 }
 
+/// `f(k, S_xx[k])` for every bin `k` where the input has power, NaN where `S_xx = 0`.
+fn per_input_bin(sxx: &[f64], f: impl Fn(usize, f64) -> f64) -> Vec<f64> {
+    sxx.iter()
+        .enumerate()
+        .map(|(k, &sxx)| if sxx > 0.0 { f(k, sxx) } else { f64::NAN })
+        .collect()
+}
+
 /// H1 transmissibility estimate `|S_xy| / S_xx` from floor (input `x`) to seat (output `y`)
 /// accelerations as in ISO 10326-1 / ISO 7096 (dimensionless). Bins where `S_xx = 0`
 /// give NaN.
@@ -266,18 +283,7 @@ pub fn transmissibility_h1(
     segment_len: usize,
 ) -> Spectrum {
     let c = welch_core(input, Some(output), fs_hz, segment_len);
-    let value = c
-        .sxx
-        .iter()
-        .zip(&c.sxy)
-        .map(|(&sxx, sxy)| {
-            if sxx > 0.0 {
-                sxy.norm() / sxx
-            } else {
-                f64::NAN
-            }
-        })
-        .collect();
+    let value = per_input_bin(&c.sxx, |k, sxx| c.sxy[k].norm() / sxx);
     Spectrum {
         freq_hz: c.freq_hz,
         value,
@@ -296,18 +302,7 @@ pub fn transmissibility_psd_ratio(
     segment_len: usize,
 ) -> Spectrum {
     let c = welch_core(input, Some(output), fs_hz, segment_len);
-    let value = c
-        .sxx
-        .iter()
-        .zip(&c.syy)
-        .map(|(&sxx, &syy)| {
-            if sxx > 0.0 {
-                (syy / sxx).sqrt()
-            } else {
-                f64::NAN
-            }
-        })
-        .collect();
+    let value = per_input_bin(&c.sxx, |k, sxx| (c.syy[k] / sxx).sqrt());
     Spectrum {
         freq_hz: c.freq_hz,
         value,
