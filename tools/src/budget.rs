@@ -84,6 +84,9 @@ fn check_args(a: &BudgetArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// SEAT and travel of one run: (floor index, valve ms, delay ms, SEAT, travel mm).
+type Outcome = (usize, f64, u32, f64, f64);
+
 /// One floor record of `n + 1` samples per excitation and seed: (name, seed, samples).
 type Floor = (String, u64, Vec<f64>);
 
@@ -113,7 +116,7 @@ fn simulate_all(
     plant0: PlantParams,
     law: LawParams,
     settle: usize,
-) -> anyhow::Result<Vec<(usize, f64, u32, f64, f64)>> {
+) -> anyhow::Result<Vec<Outcome>> {
     let mut jobs = Vec::new();
     for (fi, _) in floors.iter().enumerate() {
         for &v in &a.valve_ms {
@@ -137,11 +140,7 @@ fn simulate_all(
 
 /// The seed means per excitation × valve × delay, with the SEAT change against the
 /// first delay (d = 0) of the same excitation and valve.
-fn average(
-    a: &BudgetArgs,
-    floors: &[Floor],
-    results: &[(usize, f64, u32, f64, f64)],
-) -> Vec<Point> {
+fn average(a: &BudgetArgs, floors: &[Floor], results: &[Outcome]) -> Vec<Point> {
     let mut points = Vec::new();
     for name in &a.excitations {
         for &v in &a.valve_ms {

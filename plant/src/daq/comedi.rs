@@ -171,7 +171,7 @@ fn setup(h: &Handle, device: &str, w: &Want<'_>) -> Result<Chan, DaqError> {
             strerror(e)
         ))
     };
-    // SAFETY (all calls below): `h` is an open device; the other arguments are plain values.
+    // SAFETY: `h` is an open device; the other arguments are plain values.
     let t = unsafe { ffi::comedi_get_subdevice_type(h.ptr(), w.subdevice) };
     if t < 0 {
         return Err(dev_err("comedi_get_subdevice_type"));
@@ -187,6 +187,7 @@ fn setup(h: &Handle, device: &str, w: &Want<'_>) -> Result<Chan, DaqError> {
             w.subdevice, w.name, w.subd_field
         )));
     }
+    // SAFETY: `h` is an open device; the other arguments are plain values.
     let n = unsafe { ffi::comedi_get_n_channels(h.ptr(), w.subdevice) };
     if n < 0 {
         return Err(dev_err("comedi_get_n_channels"));
@@ -203,6 +204,7 @@ fn setup(h: &Handle, device: &str, w: &Want<'_>) -> Result<Chan, DaqError> {
         }));
     }
     let [lo, hi] = w.range_v;
+    // SAFETY: `h` is an open device; the other arguments are plain values.
     let idx =
         unsafe { ffi::comedi_find_range(h.ptr(), w.subdevice, w.channel, ffi::UNIT_VOLT, lo, hi) };
     if idx < 0 {
@@ -211,12 +213,14 @@ fn setup(h: &Handle, device: &str, w: &Want<'_>) -> Result<Chan, DaqError> {
             w.name, w.subdevice, w.channel
         )));
     }
+    // SAFETY: `h` is an open device; the other arguments are plain values.
     let rp = unsafe { ffi::comedi_get_range(h.ptr(), w.subdevice, w.channel, idx as u32) };
     if rp.is_null() {
         return Err(dev_err("comedi_get_range"));
     }
     // SAFETY: non-null pointer into the device's range table, valid while it is open.
     let range = unsafe { *rp };
+    // SAFETY: `h` is an open device; the other arguments are plain values.
     let maxdata = unsafe { ffi::comedi_get_maxdata(h.ptr(), w.subdevice, w.channel) };
     if maxdata == 0 {
         return Err(dev_err("comedi_get_maxdata"));
