@@ -80,49 +80,57 @@ impl AccelChannel {
     }
 }
 
+/// The gain of a linear sensor: key under its section, value, magnitude range, unit.
+struct Gain<'a> {
+    key: &'a str,
+    value: f64,
+    lo: f64,
+    hi: f64,
+    unit: &'a str,
+}
+
+/// `[daq.SECTION]` of a linear sensor whose offset may lie anywhere in ±[`MAX_ABS_V`]:
+/// channel, volts span, gain magnitude, offset, in that order.
+fn check_linear_sensor(
+    section: &str,
+    channel: u32,
+    range_v: [f64; 2],
+    gain: Gain<'_>,
+    offset_v: f64,
+) -> Result<(), ParamError> {
+    let f = |k: &str| format!("daq.{section}.{k}");
+    check_channel(&f("channel"), channel)?;
+    check_span(&f("range_v"), range_v)?;
+    check_gain(&f(gain.key), gain.value, gain.lo, gain.hi, gain.unit)?;
+    check_range(&f("offset_v"), offset_v, -MAX_ABS_V, MAX_ABS_V, "V")?;
+    Ok(())
+}
+
 impl PositionChannel {
     /// Checks `[daq.position]`.
     fn validate(&self) -> Result<(), ParamError> {
-        check_channel("daq.position.channel", self.channel)?;
-        check_span("daq.position.range_v", self.range_v)?;
-        check_gain(
-            "daq.position.gain_v_per_m",
-            self.gain_v_per_m,
-            1e-2,
-            1e4,
-            "V/m",
-        )?;
-        check_range(
-            "daq.position.offset_v",
-            self.offset_v,
-            -MAX_ABS_V,
-            MAX_ABS_V,
-            "V",
-        )?;
-        Ok(())
+        let gain = Gain {
+            key: "gain_v_per_m",
+            value: self.gain_v_per_m,
+            lo: 1e-2,
+            hi: 1e4,
+            unit: "V/m",
+        };
+        check_linear_sensor("position", self.channel, self.range_v, gain, self.offset_v)
     }
 }
 
 impl PressureChannel {
     /// Checks `[daq.pressure]`.
     fn validate(&self) -> Result<(), ParamError> {
-        check_channel("daq.pressure.channel", self.channel)?;
-        check_span("daq.pressure.range_v", self.range_v)?;
-        check_gain(
-            "daq.pressure.gain_v_per_pa",
-            self.gain_v_per_pa,
-            1e-9,
-            1e-3,
-            "V/Pa",
-        )?;
-        check_range(
-            "daq.pressure.offset_v",
-            self.offset_v,
-            -MAX_ABS_V,
-            MAX_ABS_V,
-            "V",
-        )?;
-        Ok(())
+        let gain = Gain {
+            key: "gain_v_per_pa",
+            value: self.gain_v_per_pa,
+            lo: 1e-9,
+            hi: 1e-3,
+            unit: "V/Pa",
+        };
+        check_linear_sensor("pressure", self.channel, self.range_v, gain, self.offset_v)
     }
 }
 
