@@ -19,19 +19,21 @@
 //! The seeds (1001…) differ from the calibration's (1…), so the passive column is an
 //! out-of-sample check of the fit as well.
 
+mod compute;
+mod json;
 mod kinematic;
+mod markdown;
 mod report;
 
+pub use compute::compute;
+pub use json::to_json;
 pub use kinematic::{ForcePoint, prescribed_sine};
 
-use crate::calibrate::{CellStats, RunMetrics, RunSpec, Stat, progress};
+use crate::calibrate::{CellStats, Stat};
 use anyhow::{Context, bail};
-use rayon::prelude::*;
-use seat_bridge::report::FS_HZ;
 use seat_controller::LawParams;
 use seat_plant::params::PlantParams;
 use serde::Serialize;
-use serde_json::{Value, json};
 use std::path::PathBuf;
 
 /// The three signals of the paper.
@@ -159,93 +161,6 @@ pub struct Prefix {
     pub seat: f64,
     /// Peak-to-peak travel over it, mm.
     pub travel_mm: f64,
-}
-
-/// One job: a run, and what to extract beyond the metrics.
-#[derive(Debug, Clone)]
-struct Job {
-    run: RunSpec,
-    spectra: bool,
-    prefixes: Vec<f64>,
-}
-
-#[derive(Debug, Clone, Default)]
-struct JobOut {
-    metrics: RunMetrics,
-    spectra: Option<Spectra>,
-    prefixes: Vec<Prefix>,
-}
-
-fn band(f: &[f64], v: &[f64], lo: f64, hi: f64) -> Vec<(f64, f64)> {
-    f.iter()
-        .zip(v)
-        .filter(|(f, v)| **f >= lo && **f <= hi && v.is_finite() && **v > 0.0)
-        .map(|(f, v)| (*f, *v))
-        .collect()
-}
-
-impl Job {
-    fn execute(&self) -> JobOut {
-        let t = match self.run.traces() {
-            Ok(t) => t,
-            Err(_) => {
-                return JobOut {
-                    metrics: self.run.run(),
-                    ..JobOut::default()
-                };
-            }
-        };
-        let metrics = self.run.metrics(&t);
-        let settle = self.run.settle_samples();
-        let spectra = self.spectra.then(|| {
-            let fl = &t.floor_acc_m_s2[settle..];
-            let se = &t.seat_acc_m_s2[settle..];
-            let seg = SEGMENT.min(fl.len() / 2).max(256);
-            let pf = seat_metrics::welch_psd(fl, FS_HZ, seg);
-            let ps = seat_metrics::welch_psd(se, FS_HZ, seg);
-            let h = seat_metrics::transmissibility_h1(fl, se, FS_HZ, seg);
-            // |H1| is meaningless where the floor carries no power: bins whose floor PSD is
-            // below 1e-4 of its in-band peak are not drawn.
-            let peak = band(&pf.freq_hz, &pf.value, 0.5, 20.0)
-                .iter()
-                .map(|p| p.1)
-                .fold(0.0, f64::max);
-            let h_masked: Vec<f64> = h
-                .value
-                .iter()
-                .zip(&pf.value)
-                .map(|(&v, &g)| if g >= 1e-4 * peak { v } else { f64::NAN })
-                .collect();
-            Spectra {
-                floor_psd: band(&pf.freq_hz, &pf.value, 0.5, 20.0),
-                seat_psd: band(&ps.freq_hz, &ps.value, 0.5, 20.0),
-                transmissibility: band(&h.freq_hz, &h_masked, 0.5, 20.0),
-            }
-        });
-        let prefixes = if self.prefixes.is_empty() {
-            Vec::new()
-        } else {
-            let ws = seat_metrics::wk_weighted(&t.seat_acc_m_s2, FS_HZ);
-            let wf = seat_metrics::wk_weighted(&t.floor_acc_m_s2, FS_HZ);
-            self.prefixes
-                .iter()
-                .filter_map(|&l| {
-                    let end = settle + (l * FS_HZ).round() as usize;
-                    (end <= ws.len()).then(|| Prefix {
-                        length_s: l,
-                        seat: seat_metrics::rms(&ws[settle..end])
-                            / seat_metrics::rms(&wf[settle..end]),
-                        travel_mm: seat_metrics::peak_to_peak(&t.rel_disp_m[settle..end]) * 1e3,
-                    })
-                })
-                .collect()
-        };
-        JobOut {
-            metrics,
-            spectra,
-            prefixes,
-        }
-    }
 }
 
 /// Passive or active.
@@ -404,159 +319,6 @@ fn resolve(a: &PaperArgs) -> anyhow::Result<Settings> {
     })
 }
 
-/// Computes everything (no files written).
-pub fn compute(s: &Settings) -> PaperResults {
-    let t0 = std::time::Instant::now();
-    let spec = |signal: &str, law: LawParams, mass: f64, seed: u64| RunSpec {
-        plant: PlantParams {
-            mass_kg: mass,
-            ..s.plant
-        },
-        law,
-        signal: signal.to_string(),
-        seed,
-        settle_s: s.settle_s,
-        duration_s: s.duration_s,
-        window_s: s.travel_window_s,
-    };
-    let law_of = |m: Mode| match m {
-        Mode::Passive => LawParams {
-            k1_v_s2_m: 0.0,
-            k2_v_s_m: 0.0,
-            k3_v_m: 0.0,
-            ..s.controller
-        },
-        Mode::Active => s.controller,
-    };
-    // Cells: signal × mode × mass × seed.
-    let mut keys = Vec::new();
-    let mut jobs = Vec::new();
-    for sig in SIGNALS {
-        for mode in [Mode::Passive, Mode::Active] {
-            for &mass in &s.masses_kg {
-                keys.push((sig, mode, mass));
-                for (i, &seed) in s.seeds.iter().enumerate() {
-                    jobs.push(Job {
-                        run: spec(sig, law_of(mode), mass, seed),
-                        spectra: i == 0 && FIG7_MASSES_KG.contains(&mass),
-                        prefixes: if mass == NOMINAL_MASS_KG {
-                            s.prefix_lengths_s.clone()
-                        } else {
-                            Vec::new()
-                        },
-                    });
-                }
-            }
-        }
-    }
-    let n_cell_jobs = jobs.len();
-    // Fig 3: WNP, m̄, K1 × (K2, K3), plus the passive reference.
-    let mut fig3_keys = Vec::new();
-    for &(k2, k3) in &FIG3_K2_K3 {
-        for &k1 in &FIG3_K1 {
-            fig3_keys.push((k1, k2, k3));
-            for &seed in &s.fig3_seeds {
-                let law = LawParams {
-                    k1_v_s2_m: k1,
-                    k2_v_s_m: k2,
-                    k3_v_m: k3,
-                    ..s.controller
-                };
-                jobs.push(Job {
-                    run: spec("WNP", law, NOMINAL_MASS_KG, seed),
-                    spectra: false,
-                    prefixes: Vec::new(),
-                });
-            }
-        }
-    }
-    let fig7_keys: Vec<(f64, f64)> = FIG7_FREQ_HZ
-        .iter()
-        .flat_map(|&f| FIG7_MASSES_KG.iter().map(move |&m| (f, m)))
-        .collect();
-    let pb = progress((jobs.len() + fig7_keys.len()) as u64, "paper");
-    let outs: Vec<JobOut> = jobs
-        .par_iter()
-        .map(|j| {
-            let o = j.execute();
-            pb.inc(1);
-            o
-        })
-        .collect();
-    let fig7: Vec<(f64, f64, Vec<ForcePoint>)> = fig7_keys
-        .par_iter()
-        .map(|&(f, m)| {
-            let plant = PlantParams {
-                mass_kg: m,
-                ..s.plant
-            };
-            let pts = prescribed_sine(
-                &plant,
-                f,
-                FIG7_AMP_M,
-                3,
-                s.fig7_steps_per_period,
-                (s.fig7_steps_per_period / 1000).max(1),
-            );
-            pb.inc(1);
-            (f, m, pts)
-        })
-        .collect();
-    pb.finish_and_clear();
-
-    let n = s.seeds.len();
-    let cells = keys
-        .iter()
-        .enumerate()
-        .map(|(i, &(signal, mode, mass_kg))| {
-            let o = &outs[i * n..(i + 1) * n];
-            let runs: Vec<RunMetrics> = o.iter().map(|x| x.metrics.clone()).collect();
-            Cell {
-                signal,
-                mode,
-                mass_kg,
-                stats: CellStats::of(&runs),
-                seat_by_seed: runs.iter().map(|r| r.seat).collect(),
-                travel_by_seed_mm: runs.iter().map(|r| Stat::of(&r.travel_mm).mean).collect(),
-                spectra: o[0].spectra.clone(),
-                prefixes: o.iter().map(|x| x.prefixes.clone()).collect(),
-            }
-        })
-        .collect();
-    let m3 = s.fig3_seeds.len();
-    let fig3 = fig3_keys
-        .iter()
-        .enumerate()
-        .map(|(i, &(k1, k2, k3))| {
-            let o = &outs[n_cell_jobs + i * m3..n_cell_jobs + (i + 1) * m3];
-            let runs: Vec<RunMetrics> = o.iter().map(|x| x.metrics.clone()).collect();
-            let st = CellStats::of(&runs);
-            Fig3Point {
-                k1,
-                k2,
-                k3,
-                rms_seat_acc_m_s2: st.rms_seat_acc_m_s2.mean,
-                max_rel_disp_mm: st.travel_mm.mean,
-                seat: st.seat.mean,
-                fault: st.fault,
-            }
-        })
-        .collect();
-    let mut res = PaperResults {
-        settings: s.clone(),
-        cells,
-        fig3,
-        fig3_passive: (f64::NAN, f64::NAN),
-        fig7,
-        wall_s: 0.0,
-    };
-    if let Some(c) = res.cell("WNP", Mode::Passive, NOMINAL_MASS_KG) {
-        res.fig3_passive = (c.stats.rms_seat_acc_m_s2.mean, c.stats.travel_mm.mean);
-    }
-    res.wall_s = t0.elapsed().as_secs_f64();
-    res
-}
-
 /// Percentage error of `ours` against `paper`.
 pub fn err_pct(ours: f64, paper: f64) -> f64 {
     (ours - paper) / paper * 100.0
@@ -607,158 +369,6 @@ pub fn delta(res: &PaperResults, signal: &str, mode: Mode, travel: bool) -> (f64
     (d, Stat::of(&per_seed).std)
 }
 
-/// paper.json.
-pub fn to_json(res: &PaperResults, command: &str) -> Value {
-    let s = &res.settings;
-    let mut t3 = serde_json::Map::new();
-    for (sig, ps, pd, as_, ad) in TABLE3 {
-        let mut row = serde_json::Map::new();
-        for (mode, paper_s, paper_d) in [(Mode::Passive, ps, pd), (Mode::Active, as_, ad)] {
-            let Some(c) = res.cell(sig, mode, NOMINAL_MASS_KG) else {
-                continue;
-            };
-            let st = &c.stats;
-            row.insert(
-                mode.key().into(),
-                json!({
-                    "seat": st.seat.mean,
-                    "max_rel_disp_mm": st.travel_mm.mean,
-                    "paper_seat": paper_s,
-                    "paper_max_rel_disp_mm": paper_d,
-                    "seat_err_pct": err_pct(st.seat.mean, paper_s),
-                    "max_rel_disp_err_pct": err_pct(st.travel_mm.mean, paper_d),
-                    "seat_ok": err_pct(st.seat.mean, paper_s).abs() <= GOAL_SEAT_PCT,
-                    "max_rel_disp_ok": disp_ok(sig, st.travel_mm.mean, paper_d),
-                    "seat_scatter": st.seat,
-                    "seat_seed_cv_pct": st.seat.cv_pct(),
-                    "seat_by_seed": c.seat_by_seed,
-                    "max_rel_disp_scatter_mm": st.travel_mm,
-                    "max_rel_disp_by_seed_mm": c.travel_by_seed_mm,
-                    "rms_seat_acc_m_s2": st.rms_seat_acc_m_s2.mean,
-                    "mean_offset_mm": st.mean_offset_mm.mean,
-                    "air_nl_min": st.air_nl_min.mean,
-                    "fault": st.fault,
-                }),
-            );
-        }
-        if let (Some(p), Some(a)) = (
-            res.cell(sig, Mode::Passive, NOMINAL_MASS_KG),
-            res.cell(sig, Mode::Active, NOMINAL_MASS_KG),
-        ) {
-            let imp = |p: f64, a: f64| (p - a) / p * 100.0;
-            row.insert(
-                "improvement".into(),
-                json!({
-                    "seat_pct": imp(p.stats.seat.mean, a.stats.seat.mean),
-                    "max_rel_disp_pct": imp(p.stats.travel_mm.mean, a.stats.travel_mm.mean),
-                    "paper_seat_pct": imp(ps, as_),
-                    "paper_max_rel_disp_pct": imp(pd, ad),
-                }),
-            );
-        }
-        t3.insert(sig.into(), Value::Object(row));
-    }
-    let mut t4 = serde_json::Map::new();
-    for (sig, pps, ppd, pas, pad) in TABLE4 {
-        let mut row = serde_json::Map::new();
-        for (mode, paper_s, paper_d) in [(Mode::Passive, pps, ppd), (Mode::Active, pas, pad)] {
-            let (ds, ds_sd) = delta(res, sig, mode, false);
-            let (dd, dd_sd) = delta(res, sig, mode, true);
-            let by_mass: Vec<Value> = s
-                .masses_kg
-                .iter()
-                .filter_map(|&m| res.cell(sig, mode, m))
-                .map(|c| {
-                    json!({
-                        "mass_kg": c.mass_kg,
-                        "seat": c.stats.seat.mean,
-                        "seat_std": c.stats.seat.std,
-                        "max_rel_disp_mm": c.stats.travel_mm.mean,
-                        "max_rel_disp_std_mm": c.stats.travel_mm.std,
-                        "mean_offset_mm": c.stats.mean_offset_mm.mean,
-                        "fault": c.stats.fault,
-                    })
-                })
-                .collect();
-            row.insert(
-                mode.key().into(),
-                json!({
-                    "d_seat_pct": ds,
-                    "d_disp_pct": dd,
-                    "d_seat_pct_seed_std": ds_sd,
-                    "d_disp_pct_seed_std": dd_sd,
-                    "paper_d_seat_pct": paper_s,
-                    "paper_d_disp_pct": paper_d,
-                    "d_seat_err_pts": ds - paper_s,
-                    "d_disp_err_pts": dd - paper_d,
-                    "by_mass": by_mass,
-                }),
-            );
-        }
-        t4.insert(sig.into(), Value::Object(row));
-    }
-    let scatter: Vec<Value> = res
-        .cells
-        .iter()
-        .filter(|c| c.mass_kg == NOMINAL_MASS_KG)
-        .map(|c| {
-            let lengths: Vec<Value> = s
-                .prefix_lengths_s
-                .iter()
-                .enumerate()
-                .map(|(j, &l)| {
-                    let seat: Vec<f64> = c
-                        .prefixes
-                        .iter()
-                        .filter_map(|p| p.get(j).map(|x| x.seat))
-                        .collect();
-                    let tr: Vec<f64> = c
-                        .prefixes
-                        .iter()
-                        .filter_map(|p| p.get(j).map(|x| x.travel_mm))
-                        .collect();
-                    let st = Stat::of(&seat);
-                    json!({
-                        "length_s": l,
-                        "seat": st,
-                        "seat_seed_cv_pct": st.cv_pct(),
-                        "seat_max_dev_pct": seat.iter().map(|v| ((v - st.mean) / st.mean * 100.0).abs()).fold(0.0, f64::max),
-                        "travel_mm": Stat::of(&tr),
-                    })
-                })
-                .collect();
-            json!({"signal": c.signal, "mode": c.mode.key(), "by_length": lengths})
-        })
-        .collect();
-    json!({
-        "table3": t3,
-        "table4": t4,
-        "table4_delta_definition": "(max - min) over the masses / value at m = 100 kg x 100 %, of the seed-averaged SEAT and travel",
-        "seed_scatter": scatter,
-        "fig3": {"points": res.fig3, "passive_rms_seat_acc_m_s2": res.fig3_passive.0, "passive_max_rel_disp_mm": res.fig3_passive.1, "signal": "WNP", "mass_kg": NOMINAL_MASS_KG},
-        "fig7": res.fig7.iter().map(|(f, m, pts)| {
-            let fs: Vec<f64> = pts.iter().map(|p| p.force_n).collect();
-            json!({"freq_hz": f, "mass_kg": m, "amplitude_m": FIG7_AMP_M,
-                   "force_min_n": fs.iter().copied().fold(f64::INFINITY, f64::min),
-                   "force_max_n": fs.iter().copied().fold(f64::NEG_INFINITY, f64::max)})
-        }).collect::<Vec<_>>(),
-        "run": {
-            "duration_s": s.duration_s,
-            "settle_s": s.settle_s,
-            "travel_window_s": s.travel_window_s,
-            "seeds": s.seeds,
-            "fig3_seeds": s.fig3_seeds,
-            "masses_kg": s.masses_kg,
-            "quick": s.quick,
-            "wall_time_s": res.wall_s,
-            "threads": rayon::current_num_threads(),
-            "command": command,
-        },
-        "plant": s.plant,
-        "controller": s.controller,
-    })
-}
-
 /// Runs `seat paper`.
 pub fn run(a: &PaperArgs) -> anyhow::Result<()> {
     let t0 = std::time::Instant::now();
@@ -774,7 +384,7 @@ pub fn run(a: &PaperArgs) -> anyhow::Result<()> {
     let path = a.out.join("paper.json");
     std::fs::write(&path, serde_json::to_string_pretty(&json)? + "\n")
         .with_context(|| format!("writing {}", path.display()))?;
-    let md = report::markdown(&res, &json, &command, t0.elapsed().as_secs_f64());
+    let md = markdown::markdown(&res, &json, &command, t0.elapsed().as_secs_f64());
     std::fs::write(a.out.join("paper.md"), &md)
         .with_context(|| format!("writing {}", a.out.join("paper.md").display()))?;
     print!("{}", report::summary(&res));

@@ -171,7 +171,7 @@ fn setup(h: &Handle, device: &str, w: &Want<'_>) -> Result<Chan, DaqError> {
             strerror(e)
         ))
     };
-    // SAFETY (all calls below): `h` is an open device; the other arguments are plain values.
+    // SAFETY: `h` is an open device; the other arguments are plain values.
     let t = unsafe { ffi::comedi_get_subdevice_type(h.ptr(), w.subdevice) };
     if t < 0 {
         return Err(dev_err("comedi_get_subdevice_type"));
@@ -187,6 +187,7 @@ fn setup(h: &Handle, device: &str, w: &Want<'_>) -> Result<Chan, DaqError> {
             w.subdevice, w.name, w.subd_field
         )));
     }
+    // SAFETY: `h` is an open device; the other arguments are plain values.
     let n = unsafe { ffi::comedi_get_n_channels(h.ptr(), w.subdevice) };
     if n < 0 {
         return Err(dev_err("comedi_get_n_channels"));
@@ -203,6 +204,7 @@ fn setup(h: &Handle, device: &str, w: &Want<'_>) -> Result<Chan, DaqError> {
         }));
     }
     let [lo, hi] = w.range_v;
+    // SAFETY: `h` is an open device; the other arguments are plain values.
     let idx =
         unsafe { ffi::comedi_find_range(h.ptr(), w.subdevice, w.channel, ffi::UNIT_VOLT, lo, hi) };
     if idx < 0 {
@@ -211,12 +213,14 @@ fn setup(h: &Handle, device: &str, w: &Want<'_>) -> Result<Chan, DaqError> {
             w.name, w.subdevice, w.channel
         )));
     }
+    // SAFETY: `h` is an open device; the other arguments are plain values.
     let rp = unsafe { ffi::comedi_get_range(h.ptr(), w.subdevice, w.channel, idx as u32) };
     if rp.is_null() {
         return Err(dev_err("comedi_get_range"));
     }
     // SAFETY: non-null pointer into the device's range table, valid while it is open.
     let range = unsafe { *rp };
+    // SAFETY: `h` is an open device; the other arguments are plain values.
     let maxdata = unsafe { ffi::comedi_get_maxdata(h.ptr(), w.subdevice, w.channel) };
     if maxdata == 0 {
         return Err(dev_err("comedi_get_maxdata"));
@@ -230,6 +234,71 @@ fn setup(h: &Handle, device: &str, w: &Want<'_>) -> Result<Chan, DaqError> {
         maxdata,
         range_v: w.range_v,
     })
+}
+
+/// Sets up every fitted input channel of `cfg` on `[daq.comedi] ai_subdevice`.
+fn setup_inputs(
+    handle: &Handle,
+    device: &str,
+    cfg: &DaqConfig,
+    cal: &Calibration,
+) -> Result<[Option<Chan>; N_INPUTS], DaqError> {
+    let input = |ch: InputChannel| -> Option<(u32, Aref)> {
+        match ch {
+            InputChannel::SeatAcc => Some((cfg.seat_acc.channel, cfg.seat_acc.aref)),
+            InputChannel::PlatformAcc => Some((cfg.platform_acc.channel, cfg.platform_acc.aref)),
+            InputChannel::Position => Some((cfg.position.channel, cfg.position.aref)),
+            InputChannel::Pressure => cfg.pressure.map(|p| (p.channel, p.aref)),
+        }
+    };
+    let mut ai = [None; N_INPUTS];
+    for ch in InputChannel::ALL {
+        let (Some((channel, aref)), Some(range_v)) = (input(ch), cal.input_range_v(ch)) else {
+            continue;
+        };
+        let w = Want {
+            name: ch.name(),
+            subdevice: cfg.comedi.ai_subdevice,
+            channel,
+            range_v,
+            aref,
+            subd_type: ffi::COMEDI_SUBD_AI,
+            subd_field: "daq.comedi.ai_subdevice",
+        };
+        ai[ch.index()] = Some(setup(handle, device, &w)?);
+    }
+    Ok(ai)
+}
+
+/// Sets up the three output channels of `cfg` on `[daq.comedi] ao_subdevice`.
+fn setup_outputs(
+    handle: &Handle,
+    device: &str,
+    cfg: &DaqConfig,
+    cal: &Calibration,
+) -> Result<[Chan; N_OUTPUTS], DaqError> {
+    let output = |ch: OutputChannel| -> (u32, Aref) {
+        match ch {
+            OutputChannel::InletValve => (cfg.inlet_valve.channel, cfg.inlet_valve.aref),
+            OutputChannel::ExhaustValve => (cfg.exhaust_valve.channel, cfg.exhaust_valve.aref),
+            OutputChannel::Shaker => (cfg.shaker.channel, cfg.shaker.aref),
+        }
+    };
+    let mut ao = Vec::with_capacity(N_OUTPUTS);
+    for ch in OutputChannel::ALL {
+        let (channel, aref) = output(ch);
+        let w = Want {
+            name: ch.name(),
+            subdevice: cfg.comedi.ao_subdevice,
+            channel,
+            range_v: cal.output_range_v(ch),
+            aref,
+            subd_type: ffi::COMEDI_SUBD_AO,
+            subd_field: "daq.comedi.ao_subdevice",
+        };
+        ao.push(setup(handle, device, &w)?);
+    }
+    Ok([ao[0], ao[1], ao[2]])
 }
 
 impl ComediDaq {
@@ -258,56 +327,8 @@ impl ComediDaq {
             )));
         };
         let handle = Handle(ptr);
-        let ai_field = "daq.comedi.ai_subdevice";
-        let ao_field = "daq.comedi.ao_subdevice";
-        let input = |ch: InputChannel| -> Option<(u32, Aref)> {
-            match ch {
-                InputChannel::SeatAcc => Some((cfg.seat_acc.channel, cfg.seat_acc.aref)),
-                InputChannel::PlatformAcc => {
-                    Some((cfg.platform_acc.channel, cfg.platform_acc.aref))
-                }
-                InputChannel::Position => Some((cfg.position.channel, cfg.position.aref)),
-                InputChannel::Pressure => cfg.pressure.map(|p| (p.channel, p.aref)),
-            }
-        };
-        let mut ai = [None; N_INPUTS];
-        for ch in InputChannel::ALL {
-            let (Some((channel, aref)), Some(range_v)) = (input(ch), cal.input_range_v(ch)) else {
-                continue;
-            };
-            let w = Want {
-                name: ch.name(),
-                subdevice: c.ai_subdevice,
-                channel,
-                range_v,
-                aref,
-                subd_type: ffi::COMEDI_SUBD_AI,
-                subd_field: ai_field,
-            };
-            ai[ch.index()] = Some(setup(&handle, &device, &w)?);
-        }
-        let output = |ch: OutputChannel| -> (u32, Aref) {
-            match ch {
-                OutputChannel::InletValve => (cfg.inlet_valve.channel, cfg.inlet_valve.aref),
-                OutputChannel::ExhaustValve => (cfg.exhaust_valve.channel, cfg.exhaust_valve.aref),
-                OutputChannel::Shaker => (cfg.shaker.channel, cfg.shaker.aref),
-            }
-        };
-        let mut ao = Vec::with_capacity(N_OUTPUTS);
-        for ch in OutputChannel::ALL {
-            let (channel, aref) = output(ch);
-            let w = Want {
-                name: ch.name(),
-                subdevice: c.ao_subdevice,
-                channel,
-                range_v: cal.output_range_v(ch),
-                aref,
-                subd_type: ffi::COMEDI_SUBD_AO,
-                subd_field: ao_field,
-            };
-            ao.push(setup(&handle, &device, &w)?);
-        }
-        let ao: [Chan; N_OUTPUTS] = [ao[0], ao[1], ao[2]];
+        let ai = setup_inputs(&handle, &device, cfg, &cal)?;
+        let ao = setup_outputs(&handle, &device, cfg, &cal)?;
         let mut daq = ComediDaq {
             handle,
             device,
