@@ -62,6 +62,9 @@ pub struct Report {
     pub md_sections: Vec<String>,
     /// True when the run was cut short (Ctrl-C, a fault).
     pub cut_short: bool,
+    /// Warnings written at the top of report.md and as `warnings` in report.json (e.g.
+    /// a member that loaded another config file than the run's).
+    pub warnings: Vec<String>,
 }
 
 impl Report {
@@ -70,6 +73,7 @@ impl Report {
         let mut v = serde_json::to_value(self.metrics).expect("metrics serialise");
         let obj = v.as_object_mut().expect("metrics are an object");
         obj.insert("cut_short".into(), json!(self.cut_short));
+        obj.insert("warnings".into(), json!(self.warnings));
         obj.insert("inputs".into(), self.inputs.clone());
         for (k, x) in &self.extra {
             obj.insert(k.clone(), x.clone());
@@ -82,6 +86,9 @@ impl Report {
         let m = &self.metrics;
         let mut s = String::new();
         let _ = writeln!(s, "# {}\n", self.title);
+        for w in &self.warnings {
+            let _ = writeln!(s, "**Warning:** {w}\n");
+        }
         if self.cut_short {
             let _ = writeln!(
                 s,

@@ -2,15 +2,29 @@
 //! collect the hellos, reap, restart the controller, stop everyone at the end. A child
 //! is started as `ROLE --run NAME --config OUT/run.toml`: the resolved configuration is
 //! the only thing it is told.
+//!
+//! Every member announces what it is in its hello ([`Hello`]: backend, device, the config
+//! file it loaded and its FNV-1a 64, version); the roster checks it against what the
+//! bridge was told: a plant of another backend than `[run] plant_backend` is refused
+//! before the go (the run header must not call a real seat a simulation, and the run's
+//! settings were validated for that backend); a member that loaded another config file
+//! than this run's `run.toml` is a warning at the top of the report (a rig engineer may
+//! start the plant with the rig file the bridge's run.toml was resolved from).
+//!
+//! Death: the roster holds a pidfd (pidfd_open(2)) of every member, spawned or started
+//! by hand; [`Roster::wait`] sleeps in ppoll on them, so a member's end wakes the bridge
+//! at once, whoever its parent is.
 
 use crate::services::RunServices;
-use crate::sys::{Reaped, die_with_parent, try_reap};
+use crate::sys::{Reaped, die_with_parent, exit_of_non_child, pidfd_open, try_reap, wait_readable};
 use anyhow::{Context, bail};
+use seat_protocol::config::{Backend, RunSection};
 use seat_protocol::ports::Role;
 use seat_protocol::signals::stop_requested;
 use seat_protocol::*;
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
+use std::os::fd::{AsFd, OwnedFd};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -30,6 +44,25 @@ pub struct Proc {
     pub peak_rss_mb: Option<f64>,
     /// Process id (from its hello for processes started by hand).
     pub pid: u32,
+    /// Readable once the process has ended (None: not yet known, or already reaped).
+    pidfd: Option<OwnedFd>,
+    /// When the bridge saw it end, CLOCK_MONOTONIC ns.
+    pub ended_seen_ns: Option<u64>,
+}
+
+/// A member that ended, as the roster saw it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Exit {
+    /// Its role.
+    pub role: Role,
+    /// Its process id.
+    pub pid: u32,
+    /// True when it was started by hand (the bridge attached to it).
+    pub attached: bool,
+    /// "exit N", "killed by signal N", or why it is not known.
+    pub status: String,
+    /// When the bridge saw it end, CLOCK_MONOTONIC ns.
+    pub seen_ns: u64,
 }
 
 impl Proc {
@@ -48,6 +81,60 @@ impl Proc {
         let r = try_reap(self.child.as_ref()?.id())?;
         Some(self.take(r))
     }
+
+    /// A process started by hand whose pidfd says it ended: how (from /proc while it is a
+    /// zombie of its own parent).
+    fn reap_attached(&mut self) -> Option<String> {
+        if self.exit.is_some() || self.child.is_some() {
+            return None;
+        }
+        let fd = self.pidfd.as_ref()?;
+        wait_readable(&[fd.as_fd()], Duration::ZERO).first()?;
+        let status = exit_of_non_child(self.pid).unwrap_or_else(|| {
+            "exit status unknown: not the bridge's child, already reaped by its parent".into()
+        });
+        self.exit = Some(status.clone());
+        Some(status)
+    }
+
+    /// Reaps it if it ended (spawned or attached), noting when that was seen.
+    fn ended(&mut self) -> Option<Exit> {
+        let status = self.reap().or_else(|| self.reap_attached())?;
+        let seen_ns = now_ns();
+        self.ended_seen_ns = Some(seen_ns);
+        self.pidfd = None;
+        Some(Exit {
+            role: self.role,
+            pid: self.pid,
+            attached: self.child.is_none(),
+            status,
+            seen_ns,
+        })
+    }
+
+    /// Its line of processes.json / report.json: pid, who started it, and what it said it
+    /// is in its hello.
+    fn json(&self, hello: Option<&Hello>, t0_ns: u64) -> Value {
+        let h = hello.copied().unwrap_or_default();
+        let known = hello.is_some();
+        let text = |b: &[u8]| known.then(|| get_text(b));
+        json!({
+            "role": self.role.as_str(),
+            "pid": self.pid,
+            "started_by": if self.child.is_some() { "bridge" } else { "hand" },
+            "backend": text(&h.backend),
+            "device": text(&h.device),
+            "config_path": text(&h.config_path),
+            "config_hash": known.then(|| hash_text(h.config_hash)),
+            "version": text(&h.version),
+            "exit": self.exit,
+            "ended_seen_ns": self.ended_seen_ns,
+            "ended_seen_tick": self.ended_seen_ns
+                .filter(|_| t0_ns > 0)
+                .map(|ns| (ns as i64 - t0_ns as i64).div_euclid(TICK_NS as i64)),
+            "peak_rss_mb": self.peak_rss_mb,
+        })
+    }
 }
 
 /// The processes of a run.
@@ -60,6 +147,12 @@ pub struct Roster {
     pub hellos: BTreeMap<u32, Hello>,
     /// Controller restarts so far.
     pub controller_restarts: u32,
+    /// The plant backend the bridge was told (`[run] plant_backend` of run.toml).
+    expect_backend: Backend,
+    /// FNV-1a 64 of run.toml's bytes.
+    config_hash: u64,
+    /// Mismatches worth a warning at the top of the report, one line each.
+    pub warnings: Vec<String>,
 }
 
 fn sibling_exe(name: &str) -> anyhow::Result<PathBuf> {
@@ -98,6 +191,11 @@ fn spawn(role: Role, run: &str, config: &Path) -> anyhow::Result<Child> {
 impl Roster {
     /// Starts every role not in `attach` with `--run run --config config`.
     pub fn start(run: &str, config: &Path, attach: &[Role]) -> anyhow::Result<Roster> {
+        let text = std::fs::read_to_string(config)
+            .with_context(|| format!("{}: cannot read", config.display()))?;
+        let expect_backend = RunSection::from_toml_str(&text)
+            .with_context(|| format!("{}", config.display()))?
+            .plant_backend;
         let mut procs = Vec::new();
         for role in [Role::Excitation, Role::Controller, Role::Plant] {
             let child = if attach.contains(&role) {
@@ -110,13 +208,16 @@ impl Roster {
             } else {
                 Some(spawn(role, run, config)?)
             };
+            let pid = child.as_ref().map(|c| c.id()).unwrap_or(0);
             procs.push(Proc {
                 role,
-                pid: child.as_ref().map(|c| c.id()).unwrap_or(0),
+                pid,
+                pidfd: child.as_ref().and_then(|_| pidfd_open(pid).ok()),
                 child,
                 exit: None,
                 cpu_s: 0.0,
                 peak_rss_mb: None,
+                ended_seen_ns: None,
             });
         }
         Ok(Roster {
@@ -125,6 +226,9 @@ impl Roster {
             config: config.to_path_buf(),
             hellos: BTreeMap::new(),
             controller_restarts: 0,
+            expect_backend,
+            config_hash: fnv1a64(text.as_bytes()),
+            warnings: Vec::new(),
         })
     }
 
@@ -136,17 +240,79 @@ impl Roster {
         control: &mut RunControl,
         timeout_s: f64,
     ) -> anyhow::Result<()> {
-        let r = self.await_hellos(svc, timeout_s);
+        let r = self
+            .await_hellos(svc, timeout_s)
+            .and_then(|_| self.check_identities())
+            .and_then(|_| self.watch_attached());
         if r.is_err() {
             self.stop_all(svc, control);
         }
-        r?;
-        for p in self.procs.iter_mut() {
-            if let Some(h) = self.hellos.get(&(p.role as u32)) {
-                p.pid = h.pid;
+        r
+    }
+
+    /// Checks what each member said it is against what the bridge was told (see the
+    /// module doc): another plant backend is refused, another config file a warning.
+    fn check_identities(&mut self) -> anyhow::Result<()> {
+        let told = self.expect_backend.as_str();
+        for p in &self.procs {
+            let Some(h) = self.hellos.get(&(p.role as u32)) else {
+                continue;
+            };
+            let (by, path) = (started_by(p), get_text(&h.config_path));
+            if p.role == Role::Plant && get_text(&h.backend) != told {
+                bail!(
+                    "the plant (pid {}, {by}) runs backend {} (device {}, config {}), but this run was told plant_backend {told} ({}): start the bridge with --plant-backend {} or the plant with --config {}",
+                    h.pid,
+                    get_text(&h.backend),
+                    get_text(&h.device),
+                    if path.is_empty() { "none" } else { &path },
+                    self.config.display(),
+                    get_text(&h.backend),
+                    self.config.display()
+                );
+            }
+            if h.config_hash != self.config_hash {
+                self.warnings.push(format!(
+                    "the {} (pid {}, {by}) loaded config {} ({}), not this run's {} ({}): its settings may differ from the inputs below",
+                    p.role.as_str(),
+                    h.pid,
+                    if path.is_empty() { "none (every default)".to_string() } else { path },
+                    hash_text(h.config_hash),
+                    self.config.display(),
+                    hash_text(self.config_hash)
+                ));
             }
         }
         Ok(())
+    }
+
+    /// Takes each attached member's pid from its hello and opens its pidfd.
+    fn watch_attached(&mut self) -> anyhow::Result<()> {
+        for p in self.procs.iter_mut().filter(|p| p.child.is_none()) {
+            let Some(h) = self.hellos.get(&(p.role as u32)) else {
+                continue;
+            };
+            p.pid = h.pid;
+            p.pidfd = Some(pidfd_open(h.pid).with_context(|| {
+                format!(
+                    "the {} (pid {}) said hello but cannot be watched (pidfd_open)",
+                    p.role.as_str(),
+                    h.pid
+                )
+            })?);
+        }
+        Ok(())
+    }
+
+    /// Sleeps up to `timeout`, waking at once when a member (spawned or attached) ends.
+    pub fn wait(&self, timeout: Duration) {
+        let fds: Vec<_> = self
+            .procs
+            .iter()
+            .filter(|p| p.exit.is_none())
+            .filter_map(|p| p.pidfd.as_ref().map(|f| f.as_fd()))
+            .collect();
+        wait_readable(&fds, timeout);
     }
 
     fn await_hellos(&mut self, svc: &RunServices, timeout_s: f64) -> anyhow::Result<()> {
@@ -170,10 +336,11 @@ impl Roster {
                     );
                 }
             }
-            if let Some((role, text)) = self.reap_any() {
+            if let Some(x) = self.reap_any() {
                 bail!(
-                    "the {} process ended before the run started ({text}); see its message above",
-                    role.as_str()
+                    "the {} process ended before the run started ({}); see its message above",
+                    x.role.as_str(),
+                    x.status
                 );
             }
             if stop_requested() {
@@ -196,11 +363,9 @@ impl Roster {
         Ok(())
     }
 
-    /// Reaps whichever child has ended (one per call).
-    pub fn reap_any(&mut self) -> Option<(Role, String)> {
-        self.procs
-            .iter_mut()
-            .find_map(|p| p.reap().map(|t| (p.role, t)))
+    /// Reaps whichever member has ended, spawned or attached (one per call).
+    pub fn reap_any(&mut self) -> Option<Exit> {
+        self.procs.iter_mut().find_map(|p| p.ended())
     }
 
     /// Starts a new controller in place of the one that ended; returns its pid.
@@ -212,6 +377,8 @@ impl Roster {
             p.child = Some(child);
             p.exit = None;
             p.pid = pid;
+            p.pidfd = pidfd_open(pid).ok();
+            p.ended_seen_ns = None;
         }
         Ok(pid)
     }
@@ -247,34 +414,48 @@ impl Roster {
         }
     }
 
-    /// Who is in the run, for people and tools that attach (and for fault tests).
-    pub fn write_processes_json(&self, path: &Path, t0_ns: u64) -> anyhow::Result<()> {
-        let processes: Vec<Value> = self
-            .procs
+    /// The plant's backend as the plant announced it ("?" before its hello).
+    pub fn plant_backend(&self) -> String {
+        self.hellos
+            .get(&(Role::Plant as u32))
+            .map(|h| get_text(&h.backend))
+            .unwrap_or_else(|| "?".into())
+    }
+
+    fn procs_json(&self, t0_ns: u64) -> Vec<Value> {
+        self.procs
             .iter()
-            .map(|p| json!({"role": p.role.as_str(), "pid": p.pid}))
-            .collect();
+            .map(|p| p.json(self.hellos.get(&(p.role as u32)), t0_ns))
+            .collect()
+    }
+
+    /// Who is in the run and what each said it is, for people and tools that attach (and
+    /// for fault tests).
+    pub fn write_processes_json(&self, path: &Path, t0_ns: u64) -> anyhow::Result<()> {
         let v = json!({
             "run": self.run, "t0_ns": t0_ns, "bridge_pid": std::process::id(),
-            "processes": processes
+            "processes": self.procs_json(t0_ns)
         });
         std::fs::write(path, serde_json::to_string_pretty(&v)? + "\n")
             .with_context(|| format!("{}: cannot write", path.display()))
     }
 
-    /// The processes with how they ended and their peak resident size, for report.json
-    /// and the final processes.json (`bridge_peak_rss_mb`: VmHWM of the bridge).
+    /// The processes with what they said they are, how they ended and their peak
+    /// resident size, for report.json and the final processes.json
+    /// (`bridge_peak_rss_mb`: VmHWM of the bridge).
     pub fn summary_json(&self, t0_ns: u64, bridge_peak_rss_mb: Option<f64>) -> Value {
         json!({
             "run": self.run, "t0_ns": t0_ns, "bridge_pid": std::process::id(),
             "bridge_peak_rss_mb": bridge_peak_rss_mb,
-            "processes": self.procs.iter().map(|p| json!({
-                "role": p.role.as_str(),
-                "pid": p.pid,
-                "started_by": if p.child.is_some() { "bridge" } else { "hand" },
-                "exit": p.exit,
-                "peak_rss_mb": p.peak_rss_mb,
-            })).collect::<Vec<_>>(),
+            "processes": self.procs_json(t0_ns),
         })
+    }
+}
+
+fn started_by(p: &Proc) -> &'static str {
+    if p.child.is_some() {
+        "started by the bridge"
+    } else {
+        "started by hand"
     }
 }

@@ -195,7 +195,7 @@ fn header_json(x: &ReportInputs) -> Value {
         "watchdog_ticks": r.watchdog_ticks,
         "kernel": crate::sys::kernel(),
         "nproc": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0),
-        "backend": hellos.get(&(Role::Plant as u32)).map(|h| match h.backend { 0 => "sim", 1 => "replay", _ => "daq" }).unwrap_or("?"),
+        "backend": x.roster.plant_backend(),
         "iceoryx2": "0.10.0",
         "protocol_version": PROTOCOL_VERSION,
     });
@@ -339,6 +339,7 @@ pub fn build_report(mut x: ReportInputs) -> anyhow::Result<RunReport> {
         extra,
         md_sections: vec![md],
         cut_short: x.cut_short.is_some(),
+        warnings: x.roster.warnings.clone(),
     };
     Ok(RunReport {
         report,

@@ -306,10 +306,10 @@ fn supervise(
             svc.publish_control(*control)?;
             last_ctl = Instant::now();
         }
-        if let Some((role, text)) = roster.reap_any() {
-            let tick = control.recorded_seq;
+        if let Some(x) = roster.reap_any() {
+            let tick = control.recorded_seq.max(asm.max_tele());
             let left = roster.controller_restarts < cfg.max_controller_restarts;
-            match sink.watch.process_ended(cfg, role, &text, tick, left) {
+            match sink.watch.process_ended(cfg, &x, tick, left) {
                 OnExit::Restart => {
                     let pid = roster.restart_controller()?;
                     sink.watch.restarted(tick, pid);
@@ -336,7 +336,8 @@ fn supervise(
                 sink.watch.safe_ticks,
             );
         }
-        std::thread::sleep(match cfg.mode {
+        // A member's end wakes this sleep at once (pidfd).
+        roster.wait(match cfg.mode {
             // The recorded streams buffer 8 s; waking every 5 ms keeps the bridge off
             // the two cores the plant and controller need.
             Mode::Realtime => Duration::from_millis(5),

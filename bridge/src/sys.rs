@@ -109,3 +109,65 @@ pub fn die_with_parent() -> std::io::Result<()> {
     }
     Ok(())
 }
+
+/// A pidfd (pidfd_open(2), Linux ≥ 5.3) of process `pid`: readable once the process has
+/// ended, whether or not it is the bridge's child. Err: the process is gone (ESRCH) or
+/// the kernel has no pidfd.
+pub fn pidfd_open(pid: u32) -> std::io::Result<std::os::fd::OwnedFd> {
+    use std::os::fd::FromRawFd;
+    // SAFETY: pidfd_open takes a pid and flags and returns a new fd or -1.
+    let fd = unsafe { libc::syscall(libc::SYS_pidfd_open, pid as libc::pid_t, 0) };
+    if fd < 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    // SAFETY: fd is a fresh descriptor that nothing else owns.
+    Ok(unsafe { std::os::fd::OwnedFd::from_raw_fd(fd as i32) })
+}
+
+/// Waits up to `timeout` for any of `fds` to become readable (ppoll, ns resolution);
+/// returns the indices of those that are (empty: the timeout passed, or a signal).
+pub fn wait_readable(fds: &[std::os::fd::BorrowedFd], timeout: std::time::Duration) -> Vec<usize> {
+    use std::os::fd::AsRawFd;
+    let mut p: Vec<libc::pollfd> = fds
+        .iter()
+        .map(|f| libc::pollfd {
+            fd: f.as_raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        })
+        .collect();
+    let ts = libc::timespec {
+        tv_sec: timeout.as_secs() as libc::time_t,
+        tv_nsec: timeout.subsec_nanos() as libc::c_long,
+    };
+    if p.is_empty() {
+        std::thread::sleep(timeout);
+        return Vec::new();
+    }
+    // SAFETY: p is a valid array of p.len() pollfds; ts a valid timespec; no sigmask.
+    let n = unsafe { libc::ppoll(p.as_mut_ptr(), p.len() as _, &ts, std::ptr::null()) };
+    if n <= 0 {
+        return Vec::new();
+    }
+    (0..p.len()).filter(|&i| p[i].revents != 0).collect()
+}
+
+/// How a process that is not the bridge's child ended, from /proc/PID/stat while it is a
+/// zombie (field 52, exit_code, in wait(2) encoding); None once its parent reaped it.
+pub fn exit_of_non_child(pid: u32) -> Option<String> {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    let after = &s[s.rfind(')')? + 1..];
+    let f: Vec<&str> = after.split_whitespace().collect();
+    // f[0] is field 3 (state); field 52 is f[49].
+    if f.first() != Some(&"Z") {
+        return None;
+    }
+    let status: libc::c_int = f.get(49)?.parse().ok()?;
+    Some(if libc::WIFEXITED(status) {
+        format!("exit {}", libc::WEXITSTATUS(status))
+    } else if libc::WIFSIGNALED(status) {
+        format!("killed by signal {}", libc::WTERMSIG(status))
+    } else {
+        format!("status {status}")
+    })
+}

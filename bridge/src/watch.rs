@@ -3,6 +3,7 @@
 //! excitation, a process that ended, a signal, a silence).
 
 use crate::record::Row;
+use crate::roster::Exit;
 use seat_protocol::config::{Mode, RunSection};
 use seat_protocol::ports::Role;
 use seat_protocol::*;
@@ -88,24 +89,33 @@ impl FaultWatch {
         }
     }
 
-    /// A process ended at `tick`; `restarts_left` says whether a controller restart is
-    /// still allowed.
+    /// A process ended, seen at tick `tick` (the highest recorded); `restarts_left` says
+    /// whether a controller restart is still allowed. A controller started by hand is
+    /// not replaced by one the bridge starts: the run goes on with the plant's watchdog
+    /// (real time) or stops (lockstep).
     pub fn process_ended(
         &mut self,
         run: &RunSection,
-        role: Role,
-        text: &str,
+        x: &Exit,
         tick: i64,
         restarts_left: bool,
     ) -> OnExit {
-        self.faults.push(format!(
-            "tick {tick}: the {} process ended ({text})",
-            role.as_str()
-        ));
-        if role == Role::Controller && run.restart_controller && restarts_left {
+        let role = x.role.as_str();
+        let what = if x.attached {
+            format!(
+                "the attached {role} (pid {}) died ({}), seen {}",
+                x.pid,
+                x.status,
+                seen_at(x.seen_ns)
+            )
+        } else {
+            format!("the {role} process ended ({})", x.status)
+        };
+        self.faults.push(format!("tick {tick}: {what}"));
+        if x.role == Role::Controller && run.restart_controller && restarts_left && !x.attached {
             OnExit::Restart
-        } else if role == Role::Plant || run.mode == Mode::Lockstep {
-            self.cut(format!("the {} process ended ({text})", role.as_str()));
+        } else if x.role == Role::Plant || run.mode == Mode::Lockstep {
+            self.cut(what);
             OnExit::Stop
         } else {
             OnExit::Continue
@@ -137,4 +147,10 @@ impl FaultWatch {
     pub fn signal(&mut self, sig: i32) {
         self.cut(format!("stopped by signal {sig}"));
     }
+}
+
+/// "at CLOCK_MONOTONIC N ns" — the time the death was seen, for the fault line (the tick
+/// it falls in is in processes.json, `ended_seen_tick`).
+fn seen_at(ns: u64) -> String {
+    format!("at monotonic {:.3} s", ns as f64 * 1e-9)
 }

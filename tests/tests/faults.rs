@@ -419,7 +419,8 @@ fn foreign_protocol_is_refused() {
     assert_eq!(o.status.code(), Some(2));
     let e = stderr(&o);
     assert!(
-        e.contains("another payload") && e.contains("protocol v1"),
+        e.contains("another payload")
+            && e.contains(&format!("protocol v{}", seat_protocol::PROTOCOL_VERSION)),
         "{e}"
     );
     let mut peer = Command::new(env!("CARGO_BIN_EXE_fake_peer"))
@@ -430,7 +431,8 @@ fn foreign_protocol_is_refused() {
     let _ = peer.kill();
     let _ = peer.wait();
     assert_eq!(code, Some(2), "{err}");
-    assert!(err.contains("protocol v99") && err.contains("v1"), "{err}");
+    let ours = format!("v{}", seat_protocol::PROTOCOL_VERSION);
+    assert!(err.contains("protocol v99") && err.contains(&ours), "{err}");
 }
 
 /// A full /dev/shm gives a clear error, not a crash (a 4 MiB tmpfs in a private mount

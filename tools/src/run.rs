@@ -57,6 +57,7 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
         extra,
         md_sections: fault.iter().map(|f| format!("## Fault\n\n{f}")).collect(),
         cut_short: fault.is_some(),
+        warnings: Vec::new(),
     };
     std::fs::create_dir_all(&a.out)
         .map_err(|e| anyhow::anyhow!("--out {}: cannot create: {e}", a.out.display()))?;

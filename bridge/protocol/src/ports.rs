@@ -413,7 +413,8 @@ mod tests {
             );
             let text = e.to_string();
             assert!(
-                text.contains("another payload") && text.contains("protocol v1"),
+                text.contains("another payload")
+                    && text.contains(&format!("protocol v{PROTOCOL_VERSION}")),
                 "{text}"
             );
             let Err(missing) =

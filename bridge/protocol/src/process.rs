@@ -71,6 +71,66 @@ pub enum GoError {
 #[error("--connect-timeout-s {0}: must be in (0, 3600] s")]
 pub struct TimeoutRangeError(pub f64);
 
+/// What a member announces it is in its [`Hello`]: what produces its output, the device
+/// behind it, the config file it loaded (path and FNV-1a 64 of its bytes), its version.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Identity {
+    /// See [`Hello::backend`].
+    pub backend: String,
+    /// See [`Hello::device`].
+    pub device: String,
+    /// The `--config` file as given (None: none, every default).
+    pub config_path: Option<std::path::PathBuf>,
+    /// [`fnv1a64`] of the file's bytes (0 without a file).
+    pub config_hash: u64,
+    /// The member binary's package version (`env!("CARGO_PKG_VERSION")` of the binary).
+    pub version: String,
+}
+
+impl Identity {
+    /// The identity of a member that loaded `text` from `config_path` (None: no file).
+    pub fn new(
+        backend: &str,
+        device: &str,
+        config_path: Option<&std::path::Path>,
+        text: &str,
+        version: &str,
+    ) -> Identity {
+        Identity {
+            backend: backend.to_string(),
+            device: device.to_string(),
+            config_path: config_path.map(|p| p.to_path_buf()),
+            config_hash: if config_path.is_some() {
+                fnv1a64(text.as_bytes())
+            } else {
+                0
+            },
+            version: version.to_string(),
+        }
+    }
+
+    /// The hello of this identity for `role`.
+    pub fn hello(&self, role: Role, rt_applied: u32) -> Hello {
+        let path = self
+            .config_path
+            .as_ref()
+            .map(|p| p.display().to_string())
+            .unwrap_or_default();
+        Hello {
+            role: role as u32,
+            protocol_version: PROTOCOL_VERSION,
+            pid: std::process::id(),
+            rt_applied,
+            layout: layout_signature(),
+            config_hash: self.config_hash,
+            backend: put_text(&self.backend),
+            device: put_text(&self.device),
+            config_path: put_text(&path),
+            version: put_text(&self.version),
+        }
+    }
+}
+
 /// A process's membership in a run: node, hello and run-control ports.
 pub struct Member {
     /// The node (in the run's namespace).
@@ -114,20 +174,8 @@ impl Member {
     }
 
     /// Says hello (after every other port of the process exists).
-    pub fn hello(&self, backend: BackendKind, rt_applied: u32) -> Result<(), PublishError> {
-        publish(
-            &self.hello,
-            Hello {
-                role: self.role as u32,
-                protocol_version: PROTOCOL_VERSION,
-                pid: std::process::id(),
-                backend: backend as u32,
-                layout: layout_signature(),
-                rt_applied,
-                reserved: 0,
-            },
-        )
-        .map(|_| ())
+    pub fn hello(&self, id: &Identity, rt_applied: u32) -> Result<(), PublishError> {
+        publish(&self.hello, id.hello(self.role, rt_applied)).map(|_| ())
     }
 
     /// Drains the control stream; returns the newest phase.
@@ -160,7 +208,7 @@ impl Member {
     /// or stop / a signal (None), or `timeout` passes (error).
     pub fn wait_for_go(
         &mut self,
-        backend: BackendKind,
+        id: &Identity,
         rt_applied: u32,
         timeout: Duration,
     ) -> Result<Option<RunControl>, GoError> {
@@ -168,7 +216,7 @@ impl Member {
         let mut last_hello: Option<std::time::Instant> = None;
         loop {
             if last_hello.is_none_or(|t| t.elapsed() > Duration::from_millis(50)) {
-                self.hello(backend, rt_applied)
+                self.hello(id, rt_applied)
                     .map_err(|source| GoError::Hello {
                         run: self.run.clone(),
                         source,

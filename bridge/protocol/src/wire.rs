@@ -3,7 +3,7 @@
 use iceoryx2::prelude::*;
 
 /// Version of the wire protocol; part of every payload's type name.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// Status flag: the plant holds the valves in the safe state (both closed).
 pub const STATUS_SAFE_STATE: u32 = 1 << 0;
@@ -17,18 +17,6 @@ pub const STATUS_FLOOR_UNDERRUN: u32 = 1 << 3;
 pub const STATUS_NUMERIC_FAULT: u32 = 1 << 4;
 /// Status flag: the last sample of the run.
 pub const STATUS_LAST: u32 = 1 << 5;
-
-/// Which backend produces the plant's samples (run header field).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u32)]
-pub enum BackendKind {
-    /// The simulated seat of the paper.
-    Sim = 0,
-    /// Replay of recorded rig data.
-    Replay = 1,
-    /// A real DAQ card.
-    Daq = 2,
-}
 
 /// excitation → plant, bridge: the floor (cabin platform) motion of one tick.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
@@ -230,9 +218,21 @@ impl RunMode {
     }
 }
 
-/// any process → bridge: "I am here" with what I am.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("seat-hil/Hello/v1")]
+/// Bytes of [`Hello::backend`].
+pub const HELLO_BACKEND_LEN: usize = 16;
+/// Bytes of [`Hello::device`].
+pub const HELLO_DEVICE_LEN: usize = 96;
+/// Bytes of [`Hello::config_path`].
+pub const HELLO_PATH_LEN: usize = 160;
+/// Bytes of [`Hello::version`].
+pub const HELLO_VERSION_LEN: usize = 32;
+
+/// any process → bridge: "I am here" with what I am (v2: adds what the member runs —
+/// backend, device, the config file it loaded and its hash, its version). The strings are
+/// UTF-8, NUL-padded fixed byte arrays; a longer one is cut at a character boundary and
+/// ends in `...` (see [`put_text`]).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("seat-hil/Hello/v2")]
 #[repr(C)]
 pub struct Hello {
     /// Role: 0 plant, 1 controller, 2 excitation.
@@ -241,14 +241,76 @@ pub struct Hello {
     pub protocol_version: u32,
     /// Process id.
     pub pid: u32,
-    /// [`BackendKind`] (plant only).
-    pub backend: u32,
-    /// Sizes of the payload types as the sender sees them: floor, sensors, command, telemetry.
-    pub layout: [u32; 4],
     /// Real-time settings that took effect (`process::RT_*` bits).
     pub rt_applied: u32,
-    /// Reserved, 0.
-    pub reserved: u32,
+    /// Sizes of the payload types as the sender sees them: floor, sensors, command, telemetry.
+    pub layout: [u32; 4],
+    /// FNV-1a 64 of the bytes of the config file the member loaded (0: none, defaults).
+    pub config_hash: u64,
+    /// What produces the member's output: the plant's backend (`sim`, `sim-daq`,
+    /// `replay`, `comedi`), the controller's `[run] control` (`active`, `passive`), the
+    /// excitation's signal.
+    pub backend: [u8; HELLO_BACKEND_LEN],
+    /// The device behind it: the card (`/dev/comedi0`), the replay file, `simulated`;
+    /// `-` for members without one.
+    pub device: [u8; HELLO_DEVICE_LEN],
+    /// The config file the member loaded, as it was given (empty: none, defaults).
+    pub config_path: [u8; HELLO_PATH_LEN],
+    /// The member binary's package version.
+    pub version: [u8; HELLO_VERSION_LEN],
+}
+
+impl Default for Hello {
+    fn default() -> Self {
+        Hello {
+            role: 0,
+            protocol_version: 0,
+            pid: 0,
+            rt_applied: 0,
+            layout: [0; 4],
+            config_hash: 0,
+            backend: [0; HELLO_BACKEND_LEN],
+            device: [0; HELLO_DEVICE_LEN],
+            config_path: [0; HELLO_PATH_LEN],
+            version: [0; HELLO_VERSION_LEN],
+        }
+    }
+}
+
+/// `s` as a NUL-padded fixed byte array; longer than `N` bytes: cut at a character
+/// boundary to at most `N − 3` bytes and ended with `...`.
+pub fn put_text<const N: usize>(s: &str) -> [u8; N] {
+    let mut out = [0u8; N];
+    if s.len() <= N {
+        out[..s.len()].copy_from_slice(s.as_bytes());
+        return out;
+    }
+    let mut cut = N.saturating_sub(3);
+    while !s.is_char_boundary(cut) {
+        cut -= 1;
+    }
+    out[..cut].copy_from_slice(&s.as_bytes()[..cut]);
+    out[cut..cut + 3.min(N)].copy_from_slice(&b"..."[..3.min(N)]);
+    out
+}
+
+/// The text of a [`put_text`] array (up to the first NUL; invalid UTF-8 replaced).
+pub fn get_text(b: &[u8]) -> String {
+    let end = b.iter().position(|&c| c == 0).unwrap_or(b.len());
+    String::from_utf8_lossy(&b[..end]).into_owned()
+}
+
+/// FNV-1a 64 (offset basis 0xcbf29ce484222325, prime 0x100000001b3) of `bytes`: the
+/// hash a member announces of the config file it loaded.
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
+        (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
+/// A config hash as it is written in reports: `fnv1a64:` and 16 hex digits.
+pub fn hash_text(h: u64) -> String {
+    format!("fnv1a64:{h:016x}")
 }
 
 /// The payload sizes this build uses, for [`Hello::layout`].
@@ -259,4 +321,27 @@ pub fn layout_signature() -> [u32; 4] {
         size_of::<CommandSample>() as u32,
         size_of::<Telemetry>() as u32,
     ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn text_fits_or_is_cut_with_a_marker() {
+        let a: [u8; 8] = put_text("sim-daq");
+        assert_eq!(get_text(&a), "sim-daq");
+        let b: [u8; 8] = put_text("/dev/comedi10");
+        assert_eq!(get_text(&b), "/dev/...");
+        // A cut never splits a character: "µ" is 2 bytes, 5 bytes are left before the marker.
+        let c: [u8; 8] = put_text("abcdµµµ");
+        assert_eq!(get_text(&c), "abcd...");
+    }
+
+    #[test]
+    fn fnv1a64_matches_the_published_vectors() {
+        assert_eq!(fnv1a64(b""), 0xcbf2_9ce4_8422_2325);
+        assert_eq!(fnv1a64(b"a"), 0xaf63_dc4c_8601_ec8c);
+        assert_eq!(fnv1a64(b"foobar"), 0x8594_4171_f739_67e8);
+    }
 }

@@ -11,7 +11,7 @@ use iceoryx2::prelude::*;
 use seat_controller::{ControlLaw, LawParams, Measurement};
 use seat_protocol::config::{Control, MemberConfig, Wake};
 use seat_protocol::ports::{Role, open_event, open_pubsub, publish, wait_event_until};
-use seat_protocol::process::{Member, ProcessArgs};
+use seat_protocol::process::{Identity, Member, ProcessArgs};
 use seat_protocol::signals::{install_stop_handler, stop_requested};
 use seat_protocol::*;
 use std::time::Duration;
@@ -143,11 +143,21 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let wake = cfg.run.controller_wake;
     let timeout = cfg.timeout(&args.process).map_err(anyhow::Error::msg)?;
     let rt_bits = cfg.apply_rt("controller", cfg.run.controller_cpu, &args.process);
+    let id = Identity::new(
+        match cfg.run.control {
+            Control::Active => "active",
+            Control::Passive => "passive",
+        },
+        "-",
+        args.config.as_deref(),
+        &cfg.text,
+        env!("CARGO_PKG_VERSION"),
+    );
     let mut member = Member::join(&args.run, Role::Controller, timeout)?;
     let ports = open_ports(&member, timeout)?;
     let (sensors, sensors_evt) = (&ports.sensors, &ports.sensors_evt);
 
-    let Some(go) = member.wait_for_go(BackendKind::Sim, rt_bits, timeout)? else {
+    let Some(go) = member.wait_for_go(&id, rt_bits, timeout)? else {
         return Ok(());
     };
     let mode = RunMode::from_u32(go.mode).unwrap_or(RunMode::Lockstep);

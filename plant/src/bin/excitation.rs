@@ -7,7 +7,7 @@ use seat_plant::excitation::{Excitation, FloorIntegrator};
 use seat_plant::excitation_section::ExcitationSection;
 use seat_protocol::config::MemberConfig;
 use seat_protocol::ports::{FLOOR_LEAD, LOCKSTEP_WINDOW, Role, open_pubsub, publish};
-use seat_protocol::process::{Member, ProcessArgs};
+use seat_protocol::process::{Identity, Member, ProcessArgs};
 use seat_protocol::signals::{install_stop_handler, stop_requested};
 use seat_protocol::*;
 use std::time::Duration;
@@ -55,13 +55,20 @@ fn run(args: &Args) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("excitation.signal {}: {e}", ex_cfg.signal))?;
     let mut integ = FloorIntegrator::new(fs);
     let timeout = cfg.timeout(&args.process).map_err(anyhow::Error::msg)?;
+    let id = Identity::new(
+        &ex_cfg.signal.to_string(),
+        "-",
+        args.config.as_deref(),
+        &cfg.text,
+        env!("CARGO_PKG_VERSION"),
+    );
     let mut member = Member::join(&args.run, Role::Excitation, timeout)?;
     let stop = || stop_requested();
     let floor = open_pubsub::<FloorSample>(&member.node, &args.run, Stream::Floor, timeout, &stop)?
         .publisher_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("floor publisher: {e:?}"))?;
-    let Some(go) = member.wait_for_go(BackendKind::Sim, 0, timeout)? else {
+    let Some(go) = member.wait_for_go(&id, 0, timeout)? else {
         return Ok(());
     };
     let mode = RunMode::from_u32(go.mode).unwrap_or(RunMode::Lockstep);

@@ -13,7 +13,7 @@ use seat_plant::params::PlantParams;
 use seat_plant::rig::{LoopSettings, PlantIo, Ports, SimSeat, run_plant};
 use seat_protocol::config::MemberConfig;
 use seat_protocol::ports::Role;
-use seat_protocol::process::{Member, ProcessArgs};
+use seat_protocol::process::{Identity, Member, ProcessArgs};
 use seat_protocol::signals::{install_stop_handler, stop_requested};
 use seat_protocol::*;
 use std::time::Duration;
@@ -47,6 +47,8 @@ struct Args {
     wait_spin_us: u64,
     timeout: Duration,
     rt_bits: u32,
+    /// What the plant announces in its hello.
+    identity: Identity,
 }
 
 impl Args {
@@ -60,9 +62,17 @@ impl Args {
         let params = PlantParams::from_toml_str(&cfg.text).map_err(|e| ctx(&e))?;
         let daq = DaqConfig::from_toml_str(&cfg.text).map_err(|e| ctx(&e))?;
         let r = &cfg.run;
+        let backend = r.plant_backend.as_str();
+        let identity = Identity::new(
+            backend,
+            &device_of(backend, &daq),
+            cli.config.as_deref(),
+            &cfg.text,
+            env!("CARGO_PKG_VERSION"),
+        );
         Ok(Args {
             run: cli.run.clone(),
-            backend: r.plant_backend.as_str().to_string(),
+            backend: backend.to_string(),
             params,
             daq,
             delay_ticks: r.delay_ticks,
@@ -72,6 +82,7 @@ impl Args {
             wait_spin_us: r.wait_spin_us,
             timeout: cfg.timeout(&cli.process).map_err(anyhow::Error::msg)?,
             rt_bits: cfg.apply_rt("plant", r.plant_cpu, &cli.process),
+            identity,
         })
     }
 }
@@ -97,15 +108,10 @@ fn run(args: &Args) -> anyhow::Result<i32> {
     }
     // Open the backend before joining: a missing card or file fails here, clearly.
     let mut io = open_backend(&args.backend, args.params, &args.daq)?;
-    let backend_kind = match args.backend.as_str() {
-        "sim" | "sim-daq" => BackendKind::Sim,
-        "replay" => BackendKind::Replay,
-        _ => BackendKind::Daq,
-    };
     let (timeout, rt_bits) = (args.timeout, args.rt_bits);
     let mut member = Member::join(&args.run, Role::Plant, timeout)?;
     let ports = Ports::open(&member, timeout, &|| stop_requested())?;
-    let Some(go) = member.wait_for_go(backend_kind, rt_bits, timeout)? else {
+    let Some(go) = member.wait_for_go(&args.identity, rt_bits, timeout)? else {
         return Ok(0);
     };
     let mode = RunMode::from_u32(go.mode).unwrap_or(RunMode::Lockstep);
@@ -129,6 +135,17 @@ fn loop_settings(args: &Args, mode: RunMode) -> LoopSettings {
         budget_ticks: args.budget_ticks,
         spin_us: args.spin_us,
         wait_spin_us: args.wait_spin_us,
+    }
+}
+
+/// The device behind `backend`, for the hello: the card, the replay file, or the
+/// simulated seat.
+fn device_of(backend: &str, daq: &DaqConfig) -> String {
+    match backend {
+        "comedi" => daq.comedi.device.clone(),
+        "replay" => daq.replay.path.clone().unwrap_or_default(),
+        "sim-daq" => "simulated DAQ ([daq.sim])".to_string(),
+        _ => "simulated seat".to_string(),
     }
 }
 
