@@ -165,7 +165,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         tx,
         analysis: RunAnalysis::new(cfg.settle_s, inputs.cfg.plant.valve.norm_density_kg_m3),
         stats: RunStats::new(cfg.mode),
-        watch: FaultWatch::new(cfg),
+        watch: FaultWatch::new(cfg, control.t0_ns),
     };
     let mut asm = Assembler::new(cfg.n_ticks());
     supervise(

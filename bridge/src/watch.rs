@@ -36,13 +36,16 @@ pub struct FaultWatch {
     pub misses: u64,
     /// Safe-state ticks so far (for the progress line).
     pub safe_ticks: u64,
+    /// t_0 of the run, CLOCK_MONOTONIC ns (0 in lockstep), for the tick a death was seen.
+    t0_ns: u64,
 }
 
 impl FaultWatch {
-    /// A watch with the run's underrun limit.
-    pub fn new(run: &RunSection) -> Self {
+    /// A watch with the run's underrun limit, for a run that went at `t0_ns`.
+    pub fn new(run: &RunSection, t0_ns: u64) -> Self {
         FaultWatch {
             underrun_limit: run.underrun_limit_ticks,
+            t0_ns,
             ..FaultWatch::default()
         }
     }
@@ -106,7 +109,7 @@ impl FaultWatch {
                 "the attached {role} (pid {}) died ({}), seen {}",
                 x.pid,
                 x.status,
-                seen_at(x.seen_ns)
+                seen_at(x.seen_ns, self.t0_ns, tick)
             )
         } else {
             format!("the {role} process ended ({})", x.status)
@@ -149,8 +152,16 @@ impl FaultWatch {
     }
 }
 
-/// "at CLOCK_MONOTONIC N ns" — the time the death was seen, for the fault line (the tick
-/// it falls in is in processes.json, `ended_seen_tick`).
-fn seen_at(ns: u64) -> String {
-    format!("at monotonic {:.3} s", ns as f64 * 1e-9)
+/// When a death was seen: the tick its time falls in (real time), or after which
+/// recorded tick (lockstep, t_0 = 0).
+fn seen_at(seen_ns: u64, t0_ns: u64, tick: i64) -> String {
+    if t0_ns == 0 || seen_ns < t0_ns {
+        return format!("after tick {tick}");
+    }
+    let into = seen_ns - t0_ns;
+    let k = into / TICK_NS;
+    format!(
+        "at tick {k} (+{:.2} ms after tick {tick} was due)",
+        (into as f64 - tick as f64 * TICK_NS as f64) * 1e-6
+    )
 }
