@@ -422,6 +422,27 @@ impl Roster {
             .unwrap_or_else(|| "?".into())
     }
 
+    /// The plant as the run header's line says it: backend, device, config and hash, who
+    /// started it.
+    pub fn plant_line(&self) -> String {
+        let Some(p) = self.procs.iter().find(|p| p.role == Role::Plant) else {
+            return "?".into();
+        };
+        match self.hellos.get(&(Role::Plant as u32)) {
+            Some(h) => format!(
+                "{} (device {}; config {} {}; plant v{}, pid {}, {})",
+                get_text(&h.backend),
+                get_text(&h.device),
+                get_text(&h.config_path),
+                hash_text(h.config_hash),
+                get_text(&h.version),
+                h.pid,
+                started_by(p)
+            ),
+            None => "?".into(),
+        }
+    }
+
     fn procs_json(&self, t0_ns: u64) -> Vec<Value> {
         self.procs
             .iter()

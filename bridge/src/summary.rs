@@ -196,6 +196,7 @@ fn header_json(x: &ReportInputs) -> Value {
         "kernel": crate::sys::kernel(),
         "nproc": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0),
         "backend": x.roster.plant_backend(),
+        "plant_member": x.roster.plant_line(),
         "iceoryx2": "0.10.0",
         "protocol_version": PROTOCOL_VERSION,
     });
@@ -263,7 +264,7 @@ fn timing_md(x: &ReportInputs, extra: &Map<String, Value>, table: &str) -> Strin
         s.safe_ticks,
         x.wall_s,
         s.rows as f64 / FS_HZ / x.wall_s.max(1e-9),
-        hdr("backend"),
+        hdr("plant_member"),
         hdr("plant_sched"),
         hdr("controller_sched"),
         hdr("kernel"),
