@@ -169,7 +169,10 @@ fn attached_sim_daq_plant_is_what_the_report_says() {
         assert_eq!(c["config_hash"], want_hash);
     }
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
-    let line = md.lines().find(|l| l.starts_with("Run header:")).unwrap_or_default();
+    let line = md
+        .lines()
+        .find(|l| l.starts_with("Run header:"))
+        .unwrap_or_default();
     assert!(
         line.starts_with("Run header: backend sim-daq (device simulated DAQ")
             && line.contains(&run_toml.display().to_string())

@@ -137,27 +137,27 @@ fn wake_for_tick(
     }
 }
 
+/// What the controller announces in its hello: its `[run] control`, the config it loaded.
+fn identity(args: &Args, cfg: &MemberConfig) -> Identity {
+    let control = match cfg.run.control {
+        Control::Active => "active",
+        Control::Passive => "passive",
+    };
+    let version = env!("CARGO_PKG_VERSION");
+    Identity::new(control, "-", args.config.as_deref(), &cfg.text, version)
+}
+
 fn run(args: &Args) -> anyhow::Result<()> {
     check_run_name(&args.run)?;
     let (law, cfg) = load_law(args)?;
     let wake = cfg.run.controller_wake;
     let timeout = cfg.timeout(&args.process).map_err(anyhow::Error::msg)?;
     let rt_bits = cfg.apply_rt("controller", cfg.run.controller_cpu, &args.process);
-    let id = Identity::new(
-        match cfg.run.control {
-            Control::Active => "active",
-            Control::Passive => "passive",
-        },
-        "-",
-        args.config.as_deref(),
-        &cfg.text,
-        env!("CARGO_PKG_VERSION"),
-    );
     let mut member = Member::join(&args.run, Role::Controller, timeout)?;
     let ports = open_ports(&member, timeout)?;
     let (sensors, sensors_evt) = (&ports.sensors, &ports.sensors_evt);
 
-    let Some(go) = member.wait_for_go(&id, rt_bits, timeout)? else {
+    let Some(go) = member.wait_for_go(&identity(args, &cfg), rt_bits, timeout)? else {
         return Ok(());
     };
     let mode = RunMode::from_u32(go.mode).unwrap_or(RunMode::Lockstep);

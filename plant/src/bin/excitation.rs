@@ -42,6 +42,12 @@ fn main() {
     }
 }
 
+/// What the excitation announces in its hello: its signal, the config it loaded.
+fn identity(args: &Args, cfg: &MemberConfig, signal: &str) -> Identity {
+    let version = env!("CARGO_PKG_VERSION");
+    Identity::new(signal, "-", args.config.as_deref(), &cfg.text, version)
+}
+
 fn run(args: &Args) -> anyhow::Result<()> {
     check_run_name(&args.run)?;
     let fs = 1e9 / TICK_NS as f64;
@@ -55,20 +61,13 @@ fn run(args: &Args) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("excitation.signal {}: {e}", ex_cfg.signal))?;
     let mut integ = FloorIntegrator::new(fs);
     let timeout = cfg.timeout(&args.process).map_err(anyhow::Error::msg)?;
-    let id = Identity::new(
-        &ex_cfg.signal.to_string(),
-        "-",
-        args.config.as_deref(),
-        &cfg.text,
-        env!("CARGO_PKG_VERSION"),
-    );
     let mut member = Member::join(&args.run, Role::Excitation, timeout)?;
     let stop = || stop_requested();
     let floor = open_pubsub::<FloorSample>(&member.node, &args.run, Stream::Floor, timeout, &stop)?
         .publisher_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("floor publisher: {e:?}"))?;
-    let Some(go) = member.wait_for_go(&id, 0, timeout)? else {
+    let Some(go) = member.wait_for_go(&identity(args, &cfg, &ex_cfg.signal), 0, timeout)? else {
         return Ok(());
     };
     let mode = RunMode::from_u32(go.mode).unwrap_or(RunMode::Lockstep);
