@@ -195,7 +195,8 @@ fn header_json(x: &ReportInputs) -> Value {
         "watchdog_ticks": r.watchdog_ticks,
         "kernel": crate::sys::kernel(),
         "nproc": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0),
-        "backend": hellos.get(&(Role::Plant as u32)).map(|h| match h.backend { 0 => "sim", 1 => "replay", _ => "daq" }).unwrap_or("?"),
+        "backend": x.roster.plant_backend(),
+        "plant_member": x.roster.plant_line(),
         "iceoryx2": "0.10.0",
         "protocol_version": PROTOCOL_VERSION,
     });
@@ -263,7 +264,7 @@ fn timing_md(x: &ReportInputs, extra: &Map<String, Value>, table: &str) -> Strin
         s.safe_ticks,
         x.wall_s,
         s.rows as f64 / FS_HZ / x.wall_s.max(1e-9),
-        hdr("backend"),
+        hdr("plant_member"),
         hdr("plant_sched"),
         hdr("controller_sched"),
         hdr("kernel"),
@@ -339,6 +340,7 @@ pub fn build_report(mut x: ReportInputs) -> anyhow::Result<RunReport> {
         extra,
         md_sections: vec![md],
         cut_short: x.cut_short.is_some(),
+        warnings: x.roster.warnings.clone(),
     };
     Ok(RunReport {
         report,

@@ -3,6 +3,7 @@
 //! excitation, a process that ended, a signal, a silence).
 
 use crate::record::Row;
+use crate::roster::Exit;
 use seat_protocol::config::{Mode, RunSection};
 use seat_protocol::ports::Role;
 use seat_protocol::*;
@@ -35,13 +36,16 @@ pub struct FaultWatch {
     pub misses: u64,
     /// Safe-state ticks so far (for the progress line).
     pub safe_ticks: u64,
+    /// t_0 of the run, CLOCK_MONOTONIC ns (0 in lockstep), for the tick a death was seen.
+    t0_ns: u64,
 }
 
 impl FaultWatch {
-    /// A watch with the run's underrun limit.
-    pub fn new(run: &RunSection) -> Self {
+    /// A watch with the run's underrun limit, for a run that went at `t0_ns`.
+    pub fn new(run: &RunSection, t0_ns: u64) -> Self {
         FaultWatch {
             underrun_limit: run.underrun_limit_ticks,
+            t0_ns,
             ..FaultWatch::default()
         }
     }
@@ -88,24 +92,33 @@ impl FaultWatch {
         }
     }
 
-    /// A process ended at `tick`; `restarts_left` says whether a controller restart is
-    /// still allowed.
+    /// A process ended, seen at tick `tick` (the highest recorded); `restarts_left` says
+    /// whether a controller restart is still allowed. A controller started by hand is
+    /// not replaced by one the bridge starts: the run goes on with the plant's watchdog
+    /// (real time) or stops (lockstep).
     pub fn process_ended(
         &mut self,
         run: &RunSection,
-        role: Role,
-        text: &str,
+        x: &Exit,
         tick: i64,
         restarts_left: bool,
     ) -> OnExit {
-        self.faults.push(format!(
-            "tick {tick}: the {} process ended ({text})",
-            role.as_str()
-        ));
-        if role == Role::Controller && run.restart_controller && restarts_left {
+        let role = x.role.as_str();
+        let what = if x.attached {
+            format!(
+                "the attached {role} (pid {}) died ({}), seen {}",
+                x.pid,
+                x.status,
+                seen_at(x.seen_ns, self.t0_ns, tick)
+            )
+        } else {
+            format!("the {role} process ended ({})", x.status)
+        };
+        self.faults.push(format!("tick {tick}: {what}"));
+        if x.role == Role::Controller && run.restart_controller && restarts_left && !x.attached {
             OnExit::Restart
-        } else if role == Role::Plant || run.mode == Mode::Lockstep {
-            self.cut(format!("the {} process ended ({text})", role.as_str()));
+        } else if x.role == Role::Plant || run.mode == Mode::Lockstep {
+            self.cut(what);
             OnExit::Stop
         } else {
             OnExit::Continue
@@ -137,4 +150,18 @@ impl FaultWatch {
     pub fn signal(&mut self, sig: i32) {
         self.cut(format!("stopped by signal {sig}"));
     }
+}
+
+/// When a death was seen: the tick its time falls in (real time), or after which
+/// recorded tick (lockstep, t_0 = 0).
+fn seen_at(seen_ns: u64, t0_ns: u64, tick: i64) -> String {
+    if t0_ns == 0 || seen_ns < t0_ns {
+        return format!("after tick {tick}");
+    }
+    let into = seen_ns - t0_ns;
+    let k = into / TICK_NS;
+    format!(
+        "at tick {k} (+{:.2} ms after tick {tick} was due)",
+        (into as f64 - tick as f64 * TICK_NS as f64) * 1e-6
+    )
 }

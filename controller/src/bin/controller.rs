@@ -11,7 +11,7 @@ use iceoryx2::prelude::*;
 use seat_controller::{ControlLaw, LawParams, Measurement};
 use seat_protocol::config::{Control, MemberConfig, Wake};
 use seat_protocol::ports::{Role, open_event, open_pubsub, publish, wait_event_until};
-use seat_protocol::process::{Member, ProcessArgs};
+use seat_protocol::process::{Identity, Member, ProcessArgs};
 use seat_protocol::signals::{install_stop_handler, stop_requested};
 use seat_protocol::*;
 use std::time::Duration;
@@ -137,6 +137,16 @@ fn wake_for_tick(
     }
 }
 
+/// What the controller announces in its hello: its `[run] control`, the config it loaded.
+fn identity(args: &Args, cfg: &MemberConfig) -> Identity {
+    let control = match cfg.run.control {
+        Control::Active => "active",
+        Control::Passive => "passive",
+    };
+    let version = env!("CARGO_PKG_VERSION");
+    Identity::new(control, "-", args.config.as_deref(), &cfg.text, version)
+}
+
 fn run(args: &Args) -> anyhow::Result<()> {
     check_run_name(&args.run)?;
     let (law, cfg) = load_law(args)?;
@@ -147,7 +157,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let ports = open_ports(&member, timeout)?;
     let (sensors, sensors_evt) = (&ports.sensors, &ports.sensors_evt);
 
-    let Some(go) = member.wait_for_go(BackendKind::Sim, rt_bits, timeout)? else {
+    let Some(go) = member.wait_for_go(&identity(args, &cfg), rt_bits, timeout)? else {
         return Ok(());
     };
     let mode = RunMode::from_u32(go.mode).unwrap_or(RunMode::Lockstep);

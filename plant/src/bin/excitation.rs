@@ -7,7 +7,7 @@ use seat_plant::excitation::{Excitation, FloorIntegrator};
 use seat_plant::excitation_section::ExcitationSection;
 use seat_protocol::config::MemberConfig;
 use seat_protocol::ports::{FLOOR_LEAD, LOCKSTEP_WINDOW, Role, open_pubsub, publish};
-use seat_protocol::process::{Member, ProcessArgs};
+use seat_protocol::process::{Identity, Member, ProcessArgs};
 use seat_protocol::signals::{install_stop_handler, stop_requested};
 use seat_protocol::*;
 use std::time::Duration;
@@ -42,6 +42,12 @@ fn main() {
     }
 }
 
+/// What the excitation announces in its hello: its signal, the config it loaded.
+fn identity(args: &Args, cfg: &MemberConfig, signal: &str) -> Identity {
+    let version = env!("CARGO_PKG_VERSION");
+    Identity::new(signal, "-", args.config.as_deref(), &cfg.text, version)
+}
+
 fn run(args: &Args) -> anyhow::Result<()> {
     check_run_name(&args.run)?;
     let fs = 1e9 / TICK_NS as f64;
@@ -61,7 +67,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
         .publisher_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("floor publisher: {e:?}"))?;
-    let Some(go) = member.wait_for_go(BackendKind::Sim, 0, timeout)? else {
+    let Some(go) = member.wait_for_go(&identity(args, &cfg, &ex_cfg.signal), 0, timeout)? else {
         return Ok(());
     };
     let mode = RunMode::from_u32(go.mode).unwrap_or(RunMode::Lockstep);
