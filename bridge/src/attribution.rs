@@ -9,9 +9,9 @@
 //! the plant's hands when it woke for tick j. That command had the window
 //! W = (d + 1)·T (T = 1 ms) to travel the loop:
 //!
-//! (This is the simulated plant's convention: the flag sits on the tick whose step the
-//! command drives. The DAQ loop flags the tick whose read precedes the write of u_w, so
-//! there w = j − d: [`Attribution::new_daq`]. The window is the same.)
+//! (One convention for every backend since the one plant loop (`seat_plant::rig`): the
+//! flag sits on the tick whose step the command drives, `Step(j)` of `seat_plant::tick`,
+//! for the simulated seat and the DAQ plants alike.)
 //!
 //! * P = `publish_ns(y_w) − t_w` — the plant: its wake-up lateness at tick w plus its step;
 //! * C = `publish_ns(u_w) − publish_ns(y_w)` — the controller: its wake-up, the law, the
@@ -63,6 +63,8 @@
 //! was pushed, so the probe has long passed it even when it was itself delayed;
 //! [`Attribution::finish`] classifies the rest and returns the [`AttributionReport`]
 //! (report.json's keys; [`AttributionReport::markdown`] the report.md paragraph).
+//! Every classified miss, budget violation and episode start is also queued as an
+//! [`Event`] with its evidence; [`Attribution::take_events`] drains them (misses.csv).
 //! Memory is a fixed ring of `d + DEFER_TICKS + 2` ticks plus one entry per episode.
 
 use crate::host::ProbeLookup;
@@ -257,6 +259,62 @@ pub struct Attribution {
     streak: Option<Streak>,
     last_streak: Option<Cause>,
     out: AttributionReport,
+    events: Vec<Event>,
+}
+
+/// What kind of attributed event an [`Event`] is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EventKind {
+    /// A deadline miss.
+    Miss,
+    /// A budget violation.
+    Budget,
+    /// The first tick of a safe-state episode.
+    Safe,
+}
+
+impl EventKind {
+    /// "miss", "budget", "safe".
+    pub fn as_str(self) -> &'static str {
+        match self {
+            EventKind::Miss => "miss",
+            EventKind::Budget => "budget",
+            EventKind::Safe => "safe",
+        }
+    }
+}
+
+impl Cause {
+    /// "host", "plant", "controller", "loop", "unattributed".
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Cause::Host => "host",
+            Cause::Plant => "plant",
+            Cause::Controller => "controller",
+            Cause::Loop => "loop",
+            Cause::Unattributed => "unattributed",
+        }
+    }
+}
+
+/// One attributed event with the evidence of the sensor tick w = j − 1 − d it is about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Event {
+    /// Tick j whose telemetry carries the flag.
+    pub tick: u64,
+    /// Miss, budget violation or start of a safe-state episode.
+    pub kind: EventKind,
+    /// The cause given.
+    pub cause: Cause,
+    /// The sensor tick w (None: j < 1 + d).
+    pub sensor_tick: Option<u64>,
+    /// P = publish_ns(y_w) − t_w, ns (None: w not recorded or no schedule).
+    pub plant_late_ns: Option<u64>,
+    /// The probe's lateness at tick w, ns (None: no sample).
+    pub probe_late_ns: Option<u64>,
+    /// C = publish_ns(u_w) − publish_ns(y_w), ns (None: u_w never recorded).
+    pub controller_ns: Option<u64>,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -284,19 +342,10 @@ impl Streak {
 }
 
 impl Attribution {
-    /// An accumulator for a simulated plant with extra delay `delay_ticks` (the `d` of
-    /// u_{k−1−d}): a miss flagged at tick j is about u_{j−1−d}.
+    /// An accumulator for a run with extra delay `delay_ticks` (the `d` of u_{k−1−d}):
+    /// a miss flagged at tick j is about u_{j−1−d} (every backend).
     pub fn new(delay_ticks: u32) -> Attribution {
-        Attribution::with_lag(delay_ticks, delay_ticks as u64 + 1)
-    }
-
-    /// An accumulator for a DAQ-backed plant, which flags at tick j the miss of the
-    /// command it writes after its read at t_j: u_{j−d}.
-    pub fn new_daq(delay_ticks: u32) -> Attribution {
-        Attribution::with_lag(delay_ticks, delay_ticks as u64)
-    }
-
-    fn with_lag(delay_ticks: u32, flag_lag: u64) -> Attribution {
+        let flag_lag = delay_ticks as u64 + 1;
         let len = (delay_ticks as usize + DEFER_TICKS as usize + 2).next_power_of_two();
         Attribution {
             delay: delay_ticks as u64,
@@ -307,6 +356,7 @@ impl Attribution {
             streak: None,
             last_streak: None,
             out: AttributionReport::default(),
+            events: Vec::new(),
         }
     }
 
@@ -359,6 +409,7 @@ impl Attribution {
         if t.flags & STATUS_DEADLINE_MISS != 0 {
             let cause = self.miss_cause(t.seq, probe);
             self.out.deadline_misses_by_cause.add(cause, 1);
+            self.event(t.seq, EventKind::Miss, cause, probe);
             let s = self.streak.get_or_insert(Streak {
                 first: cause,
                 counts: ByCause::default(),
@@ -374,15 +425,19 @@ impl Attribution {
             .unwrap_or(Cause::Unattributed);
         if t.flags & STATUS_BUDGET_VIOLATION != 0 {
             self.out.budget_violations_by_cause.add(inherited, 1);
+            self.event(t.seq, EventKind::Budget, inherited, probe);
         }
         if t.flags & STATUS_SAFE_STATE != 0 {
             match self.out.safe_state_episodes.last_mut() {
                 Some(e) if e.start_tick + e.ticks == t.seq => e.ticks += 1,
-                _ => self.out.safe_state_episodes.push(CausedEpisode {
-                    start_tick: t.seq,
-                    ticks: 1,
-                    cause: inherited,
-                }),
+                _ => {
+                    self.out.safe_state_episodes.push(CausedEpisode {
+                        start_tick: t.seq,
+                        ticks: 1,
+                        cause: inherited,
+                    });
+                    self.event(t.seq, EventKind::Safe, inherited, probe);
+                }
             }
             let cause = self
                 .out
@@ -391,6 +446,33 @@ impl Attribution {
                 .map_or(inherited, |e| e.cause);
             self.out.safe_state_ticks_by_cause.add(cause, 1);
         }
+    }
+
+    /// Queues an event of tick `j` with the evidence of its sensor tick.
+    fn event(&mut self, j: u64, kind: EventKind, cause: Cause, probe: &impl ProbeLookup) {
+        let w = j.checked_sub(self.flag_lag);
+        let tw = w.and_then(|w| self.get(w)).filter(|t| t.scheduled_ns > 0);
+        self.events.push(Event {
+            tick: j,
+            kind,
+            cause,
+            sensor_tick: w,
+            plant_late_ns: tw.map(|t| t.publish_ns.saturating_sub(t.scheduled_ns)),
+            probe_late_ns: w.and_then(|w| probe.lateness_ns(w)),
+            controller_ns: tw
+                .and_then(|t| t.command.map(|c| c.publish_ns.saturating_sub(t.publish_ns))),
+        });
+    }
+
+    /// The events classified since the last call, in tick order.
+    pub fn take_events(&mut self) -> Vec<Event> {
+        std::mem::take(&mut self.events)
+    }
+
+    /// Classifies every tick still pending (their events are then in
+    /// [`Attribution::take_events`]); [`Attribution::finish`] afterwards adds nothing.
+    pub fn flush(&mut self, probe: &impl ProbeLookup) {
+        self.classify_up_to(self.newest, probe);
     }
 
     /// The cause of a miss flagged at tick `j` (module docs, "Thresholds").

@@ -14,4 +14,5 @@ pub mod services;
 pub mod summary;
 pub mod supervise;
 pub mod sys;
+pub mod timing;
 pub mod watch;

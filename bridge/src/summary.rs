@@ -141,6 +141,8 @@ pub struct ReportInputs<'a> {
     pub faults: Vec<String>,
     /// t_0 of the run, ns.
     pub t0_ns: u64,
+    /// The host probe and the attribution.
+    pub timing: crate::timing::TimingOut,
 }
 
 /// What a `bridge run` reports.
@@ -235,6 +237,7 @@ fn peak_rss_json(x: &ReportInputs) -> Value {
 }
 
 fn timing_md(x: &ReportInputs, extra: &Map<String, Value>, table: &str) -> String {
+    let top = x.timing.markdown(x.inputs.cfg.run.budget_ticks);
     let s = &x.stats;
     let r = &x.inputs.cfg.run;
     let n_expected = x.inputs.n_ticks() + 1;
@@ -249,7 +252,7 @@ fn timing_md(x: &ReportInputs, extra: &Map<String, Value>, table: &str) -> Strin
             .join("\n")
     };
     format!(
-        "## Timing ({} mode, controller wake `{}`)\n\nTicks expected {n_expected}, recorded {}, gaps {}; deadline misses {}; budget violations {}; floor underruns {}; safe-state ticks {}. Wall time {:.2} s ({:.1}× real time).\n\n```\n{table}```\n\n![latency percentiles](latency.svg)\n\nRun header: backend {}, plant {}, controller {}, kernel {}.\n\n## Faults\n\n{faults}\n",
+        "## Timing ({} mode, controller wake `{}`)\n\n{top}Ticks expected {n_expected}, recorded {}, gaps {}; deadline misses {}; budget violations {}; floor underruns {}; safe-state ticks {}. Wall time {:.2} s ({:.1}× real time).\n\n```\n{table}```\n\n![latency percentiles](latency.svg)\n\nRun header: backend {}, plant {}, controller {}, kernel {}.\n\n## Faults\n\n{faults}\n",
         match r.mode {
             Mode::Realtime => "real-time",
             Mode::Lockstep => "lockstep",
@@ -287,7 +290,10 @@ pub fn build_report(mut x: ReportInputs) -> anyhow::Result<RunReport> {
             e.start_tick, e.ticks, r.watchdog_ticks
         ));
     }
-    let hists: Hists = HIST_NAMES.into_iter().zip(stats.hists.clone()).collect();
+    let mut hists: Hists = HIST_NAMES.into_iter().zip(stats.hists.clone()).collect();
+    if let Some(h) = &x.timing.host {
+        hists.push(("host_probe_lateness", h.hist.clone()));
+    }
     let mut lat = Map::new();
     for (name, h) in &hists {
         lat.insert((*name).into(), serde_json::to_value(h.summary())?);
@@ -320,6 +326,7 @@ pub fn build_report(mut x: ReportInputs) -> anyhow::Result<RunReport> {
         json!(x.roster.controller_restarts),
     );
     extra.insert("peak_rss_mb".into(), peak_rss_json(&x));
+    x.timing.json_into(&mut extra, r.budget_ticks);
     let table = latency_table(&hists);
     x.stats = stats;
     let md = timing_md(&x, &extra, &table);

@@ -12,6 +12,7 @@ use crate::report::write_run_folder;
 use crate::roster::Roster;
 use crate::services::RunServices;
 use crate::summary::{Hists, ReportInputs, RunStats, build_report};
+use crate::timing::{Timing, TimingOut};
 use crate::watch::{FaultWatch, OnExit};
 use anyhow::{Context, bail};
 use crossbeam::channel::{Receiver, Sender, bounded};
@@ -76,9 +77,31 @@ pub struct RunArgs {
     /// ticks [default: 1000].
     #[arg(long, allow_hyphen_values = true)]
     pub underrun_limit_ticks: Option<u64>,
+    /// Run the host probe (the host's floor on the plant's 1 ms grid) [default: on].
+    #[arg(long, value_enum)]
+    pub host_probe: Option<OnOff>,
+    /// With --rt: pin the plant and the controller (and the probe) to their CPUs
+    /// [default: on].
+    #[arg(long, value_enum)]
+    pub pin: Option<OnOff>,
     /// Fault injection (tests): the excitation stops publishing after this tick.
     #[arg(long, hide = true)]
     pub inject_excitation_stall_after: Option<u64>,
+}
+
+/// A setting that is on or off (`--host-probe on|off`, `--pin on|off`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum OnOff {
+    /// On.
+    On,
+    /// Off.
+    Off,
+}
+
+impl OnOff {
+    fn is_on(self) -> bool {
+        self == OnOff::On
+    }
 }
 
 impl RunArgs {
@@ -95,6 +118,8 @@ impl RunArgs {
             restart_controller: self.restart_controller.then_some(true),
             max_controller_restarts: self.max_controller_restarts,
             underrun_limit_ticks: self.underrun_limit_ticks,
+            host_probe: self.host_probe.map(OnOff::is_on),
+            pin: self.pin.map(OnOff::is_on),
             ..RawRunSection::default()
         }
     }
@@ -113,12 +138,13 @@ impl RunArgs {
 }
 
 /// Where every recorded row goes: the CSV recorder thread, the analysis, the timing
-/// statistics and the fault watch. Nothing is kept per tick.
+/// statistics, the attribution and the fault watch. Nothing is kept per tick.
 struct Sink {
     tx: Sender<Row>,
     analysis: RunAnalysis,
     stats: RunStats,
     watch: FaultWatch,
+    timing: Timing,
 }
 
 impl Sink {
@@ -126,6 +152,7 @@ impl Sink {
         self.analysis.push(&r);
         self.stats.push(&r);
         self.watch.row(&r);
+        self.timing.row(&r);
         let _ = self.tx.send(r);
     }
 }
@@ -159,6 +186,12 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         reserved: 0,
     };
     let (wall_start, cpu_start) = go(a, &inputs, &run, &svc, &mut roster, &mut control)?;
+    let pids: Vec<(String, u32)> = roster
+        .procs
+        .iter()
+        .map(|p| (p.role.as_str().to_string(), p.pid))
+        .collect();
+    let timing = Timing::start(cfg, control.t0_ns, &pids, &a.out)?;
     let (tx, rx) = bounded(1 << 14);
     let rec = recorder(a.out.join("samples.csv"), rx);
     let mut sink = Sink {
@@ -166,6 +199,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         analysis: RunAnalysis::new(cfg.settle_s, inputs.cfg.plant.valve.norm_density_kg_m3),
         stats: RunStats::new(cfg.mode),
         watch: FaultWatch::new(cfg),
+        timing,
     };
     let mut asm = Assembler::new(cfg.n_ticks());
     supervise(
@@ -178,6 +212,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         &mut control,
     )?;
     let wall_s = wall_start.elapsed().as_secs_f64();
+    let timing = sink.timing.finish()?;
     roster.stop_all(&svc, &mut control);
     svc.close();
     drop(sink.tx);
@@ -193,6 +228,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         bridge_cpu_s: crate::sys::own_cpu_s() - cpu_start,
         t0_ns: control.t0_ns,
         csv_rows,
+        timing,
     };
     report(a, &inputs, &run, ended)
 }
@@ -242,6 +278,7 @@ struct Ended {
     bridge_cpu_s: f64,
     t0_ns: u64,
     csv_rows: u64,
+    timing: TimingOut,
 }
 
 /// Writes the run's folder (report, plots, latency files, the final processes.json);
@@ -261,6 +298,7 @@ fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Resul
         cut_short: cut_short.clone(),
         faults: e.watch.faults,
         t0_ns: e.t0_ns,
+        timing: e.timing,
     })?;
     write_run_folder(&a.out, &out.report, e.analysis.spectra.finish().as_ref())?;
     write_latency_files(&a.out, &out.hists)?;
@@ -313,6 +351,7 @@ fn supervise(
                 OnExit::Restart => {
                     let pid = roster.restart_controller()?;
                     sink.watch.restarted(tick, pid);
+                    sink.timing.watch("controller", pid);
                 }
                 OnExit::Continue => {}
                 OnExit::Stop => break,
@@ -396,6 +435,7 @@ fn write_latency_files(dir: &Path, hists: &Hists) -> anyhow::Result<()> {
                 *n,
                 "sensor_to_command"
                     | "tick_lateness"
+                    | "host_probe_lateness"
                     | "controller_wakeup"
                     | "sensor_publish_after_deadline"
             )

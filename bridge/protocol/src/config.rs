@@ -208,6 +208,10 @@ pub struct RawRunSection {
     pub restart_controller: Option<bool>,
     /// See [`RunSection::max_controller_restarts`].
     pub max_controller_restarts: Option<u32>,
+    /// See [`RunSection::host_probe`].
+    pub host_probe: Option<bool>,
+    /// See [`RunSection::pin`].
+    pub pin: Option<bool>,
 }
 
 /// `[run]`, resolved and validated: every field explicit.
@@ -253,6 +257,11 @@ pub struct RunSection {
     pub restart_controller: bool,
     /// At most this many controller restarts per run: [0, 1000].
     pub max_controller_restarts: u32,
+    /// Run the bridge's host probe (the host's floor on the plant's grid) in real time.
+    pub host_probe: bool,
+    /// With `rt`: pin the plant and the controller to their CPUs (false: SCHED_FIFO and
+    /// mlockall without pinning).
+    pub pin: bool,
 }
 
 /// Default settle time, s.
@@ -282,7 +291,9 @@ impl RawRunSection {
             underrun_limit_ticks,
             plant_backend,
             restart_controller,
-            max_controller_restarts
+            max_controller_restarts,
+            host_probe,
+            pin
         )
     }
 
@@ -325,6 +336,8 @@ impl RawRunSection {
             plant_backend: self.plant_backend.unwrap_or_default(),
             restart_controller: self.restart_controller.unwrap_or(false),
             max_controller_restarts: self.max_controller_restarts.unwrap_or(10),
+            host_probe: self.host_probe.unwrap_or(true),
+            pin: self.pin.unwrap_or(true),
         };
         r.validate()?;
         Ok(r)
@@ -447,7 +460,9 @@ impl MemberConfig {
     /// `name`; returns the `RT_*` bits that took effect.
     pub fn apply_rt(&self, name: &str, cpu_when_rt: usize, p: &crate::process::ProcessArgs) -> u32 {
         let rt = p.rt || self.run.rt;
-        let cpu = p.cpu.or(self.run.rt.then_some(cpu_when_rt));
+        let cpu = p
+            .cpu
+            .or((self.run.rt && self.run.pin).then_some(cpu_when_rt));
         let (bits, refused) = crate::process::apply_rt(&crate::process::rt_request(rt, cpu));
         for r in &refused {
             eprintln!("{name}: refused: {r}");

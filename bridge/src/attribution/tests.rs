@@ -378,22 +378,35 @@ fn json_keys_and_markdown() {
 }
 
 #[test]
-fn the_daq_loop_flags_the_tick_of_the_read() {
-    // The DAQ loop flags at tick 10 the miss of u_10 (d = 0): tick 10's own command.
+fn events_carry_the_evidence_of_the_sensor_tick() {
+    // Tick 10's miss is about y_9, published 700 µs late with the probe on time.
     let s = |k| match k {
-        10 => Some(tick(10, 700 * US, Some(60 * US), STATUS_DEADLINE_MISS)),
+        9 => Some(tick(9, 700 * US, Some(60 * US), 0)),
+        10 => Some(tick(10, 0, Some(60 * US), STATUS_DEADLINE_MISS)),
         _ => None,
     };
     let ring = LatenessRing::new(64);
-    let mut a = Attribution::new_daq(0);
+    for k in 0..50 {
+        ring.put(k, 5 * US);
+    }
+    let mut a = Attribution::new(0);
     for k in 0..50 {
         a.push(s(k).unwrap_or_else(|| on_time(k)), &ring);
     }
+    a.flush(&ring);
+    let e = a.take_events();
+    assert_eq!(e.len(), 1, "{e:?}");
+    assert_eq!(
+        (e[0].tick, e[0].kind, e[0].cause),
+        (10, EventKind::Miss, Cause::Plant)
+    );
+    assert_eq!(e[0].sensor_tick, Some(9));
+    assert_eq!(e[0].plant_late_ns, Some(710 * US));
+    assert_eq!(e[0].controller_ns, Some(60 * US));
+    assert_eq!(e[0].probe_late_ns, Some(5 * US));
+    assert!(a.take_events().is_empty());
     assert_eq!(
         a.finish(&ring).deadline_misses_by_cause,
         only(Cause::Plant, 1)
     );
-    // The simulated convention reads the same row as a miss of u_9 (on time): the loop's.
-    let r = run(50, 0, s, |_| Some(0));
-    assert_eq!(r.deadline_misses_by_cause, only(Cause::Loop, 1));
 }

@@ -1,0 +1,331 @@
+//! The run's timing evidence wired into `bridge run` (issue 10, items 1–2): the host
+//! probe ([`crate::host`]) started at the go with the plant's wake settings, every
+//! recorded row attributed ([`crate::attribution`]) in tick order, and `misses.csv`, one
+//! line per attributed event ([`MISSES_COLUMNS`]).
+//!
+//! Lockstep runs have no deadlines: no probe, no attribution, no misses.csv (the
+//! report says "lockstep: no deadlines").
+
+use crate::attribution::{Attribution, AttributionReport, Event};
+use crate::host::{HostProbe, HostRun, LatenessRing, NoProbe, ProbeSettings};
+use crate::record::Row;
+use anyhow::Context;
+use seat_protocol::config::{Mode, RunSection};
+use seat_protocol::process::rt_request;
+use serde_json::{Map, Value, json};
+use std::io::Write;
+use std::path::Path;
+use std::sync::Arc;
+
+/// The columns of misses.csv: the flagged tick j, the event kind (miss, budget, safe =
+/// first tick of a safe-state episode), the cause, the sensor tick w = j − 1 − d the
+/// event is about, P = the plant's publish of y_w after t_w, the probe's lateness at w,
+/// C = u_w's publish after y_w's (empty: not recorded).
+pub const MISSES_COLUMNS: [&str; 7] = [
+    "tick",
+    "kind",
+    "cause",
+    "sensor_tick",
+    "plant_late_us",
+    "probe_late_us",
+    "controller_us",
+];
+
+/// Why a run has no probe, or that it has one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ProbeState {
+    /// The probe ran.
+    On,
+    /// `[run] host_probe = false`.
+    Off,
+    /// Lockstep: no deadlines.
+    Lockstep,
+}
+
+/// What the timing evidence of a run came to.
+pub struct TimingOut {
+    /// The probe's report and histogram (None: no probe).
+    pub host: Option<HostRun>,
+    /// The attribution (None: lockstep).
+    pub attribution: Option<AttributionReport>,
+    /// Whether the probe ran.
+    pub probe: ProbeState,
+}
+
+impl TimingOut {
+    /// A run without timing evidence (lockstep).
+    pub fn lockstep() -> TimingOut {
+        TimingOut {
+            host: None,
+            attribution: None,
+            probe: ProbeState::Lockstep,
+        }
+    }
+}
+
+/// The probe, the attribution and the misses.csv writer of a running run.
+pub struct Timing {
+    probe: Option<HostProbe>,
+    ring: Option<Arc<LatenessRing>>,
+    attribution: Option<Attribution>,
+    csv: Option<std::io::BufWriter<std::fs::File>>,
+    state: ProbeState,
+    error: Option<std::io::Error>,
+}
+
+impl Timing {
+    /// Starts the probe (real time with `host_probe`; before t_0, which is in the
+    /// future at the go) watching `pids`, and opens `out/misses.csv` (real time).
+    pub fn start(
+        cfg: &RunSection,
+        t0_ns: u64,
+        pids: &[(String, u32)],
+        out: &Path,
+    ) -> anyhow::Result<Timing> {
+        let state = match (cfg.mode, cfg.host_probe) {
+            (Mode::Lockstep, _) => ProbeState::Lockstep,
+            (Mode::Realtime, true) => ProbeState::On,
+            (Mode::Realtime, false) => ProbeState::Off,
+        };
+        let mut t = Timing {
+            probe: None,
+            ring: None,
+            attribution: None,
+            csv: None,
+            state,
+            error: None,
+        };
+        if state == ProbeState::Lockstep {
+            return Ok(t);
+        }
+        if state == ProbeState::On {
+            let cpu = (cfg.rt && cfg.pin).then_some(cfg.plant_cpu);
+            let mut s = ProbeSettings::new(t0_ns, cfg.spin_us * 1000, rt_request(cfg.rt, cpu));
+            s.last_tick = Some(cfg.n_ticks());
+            s.pids = pids.iter().filter(|(_, p)| *p > 0).cloned().collect();
+            let probe = HostProbe::start(s)?;
+            t.ring = Some(probe.ring());
+            t.probe = Some(probe);
+        }
+        t.attribution = Some(Attribution::new(cfg.delay_ticks));
+        let path = out.join("misses.csv");
+        let f =
+            std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+        let mut w = std::io::BufWriter::new(f);
+        writeln!(w, "{}", MISSES_COLUMNS.join(","))?;
+        t.csv = Some(w);
+        Ok(t)
+    }
+
+    /// Watches one more process (a restarted controller).
+    pub fn watch(&self, name: &str, pid: u32) {
+        if let Some(p) = &self.probe {
+            p.watch(name, pid);
+        }
+    }
+
+    /// Attributes the next recorded row (tick order) and writes the events it settled.
+    pub fn row(&mut self, r: &Row) {
+        let Some(a) = &mut self.attribution else {
+            return;
+        };
+        let t = crate::attribution::TickTimes::from_row(r);
+        match &self.ring {
+            Some(ring) => a.push(t, ring),
+            None => a.push(t, &NoProbe),
+        }
+        self.write_events();
+    }
+
+    fn write_events(&mut self) {
+        let (Some(a), Some(w)) = (&mut self.attribution, &mut self.csv) else {
+            return;
+        };
+        for e in a.take_events() {
+            if let Err(err) = write_event(w, &e)
+                && self.error.is_none()
+            {
+                self.error = Some(err);
+            }
+        }
+    }
+
+    /// Stops the probe, classifies the last ticks, closes misses.csv.
+    pub fn finish(mut self) -> anyhow::Result<TimingOut> {
+        if let Some(a) = &mut self.attribution {
+            match &self.ring {
+                Some(ring) => a.flush(ring),
+                None => a.flush(&NoProbe),
+            }
+        }
+        self.write_events();
+        if let Some(w) = &mut self.csv
+            && let Err(e) = w.flush()
+        {
+            self.error.get_or_insert(e);
+        }
+        if let Some(e) = self.error {
+            return Err(e).context("writing misses.csv");
+        }
+        let host = self.probe.map(HostProbe::stop).transpose()?;
+        let attribution = match (self.attribution, &self.ring) {
+            (Some(a), Some(ring)) => Some(a.finish(ring)),
+            (Some(a), None) => Some(a.finish(&NoProbe)),
+            (None, _) => None,
+        };
+        Ok(TimingOut {
+            host,
+            attribution,
+            probe: self.state,
+        })
+    }
+}
+
+impl TimingOut {
+    /// report.json's timing keys: `host_probe`, `host`, `attribution`, and (real time)
+    /// `deadline_misses_by_cause`, `budget_violations_by_cause`,
+    /// `safe_state_ticks_by_cause`, `safe_state_episodes`, `misses_without_probe`,
+    /// `timing_verdict`.
+    pub fn json_into(&self, extra: &mut Map<String, Value>, budget_ticks: u32) {
+        extra.insert("host_probe".into(), json!(self.probe.as_str()));
+        extra.insert(
+            "host".into(),
+            self.host.as_ref().map_or(Value::Null, |h| json!(h.report)),
+        );
+        let Some(a) = &self.attribution else {
+            extra.insert("attribution".into(), json!(LOCKSTEP));
+            return;
+        };
+        extra.insert(
+            "attribution".into(),
+            json!({"ticks": a.ticks, "rules": "seat_bridge::attribution"}),
+        );
+        for (k, v) in [
+            (
+                "deadline_misses_by_cause",
+                json!(a.deadline_misses_by_cause),
+            ),
+            (
+                "budget_violations_by_cause",
+                json!(a.budget_violations_by_cause),
+            ),
+            (
+                "safe_state_ticks_by_cause",
+                json!(a.safe_state_ticks_by_cause),
+            ),
+            ("safe_state_episodes", json!(a.safe_state_episodes)),
+            ("misses_without_probe", json!(a.misses_without_probe)),
+        ] {
+            extra.insert(k.into(), v);
+        }
+        let (m, b) = (&a.deadline_misses_by_cause, &a.budget_violations_by_cause);
+        extra.insert(
+            "timing_verdict".into(),
+            json!({
+                "judged_by": "the rig's own share (plant + controller + loop)",
+                "rig_deadline_misses": m.rig(),
+                "rig_misses_per_10k_ticks": 1e4 * m.rig() as f64 / a.ticks.max(1) as f64,
+                "loop_misses_per_10k_ticks": 1e4 * m.loop_ as f64 / a.ticks.max(1) as f64,
+                "rig_budget_violations": b.rig(),
+                "rig_safe_state_ticks": a.safe_state_ticks_by_cause.rig(),
+                "budget_ticks": budget_ticks,
+                "budget_kept_by_rig": b.rig() == 0,
+            }),
+        );
+    }
+
+    /// The lines that open report.md's timing section: the host floor, the verdict on
+    /// the rig's own share, the attribution paragraph.
+    pub fn markdown(&self, budget_ticks: u32) -> String {
+        let floor = match (&self.host, self.probe) {
+            (Some(h), _) => h.summary_line(),
+            (None, ProbeState::Off) => {
+                "Host floor: not measured (`[run] host_probe = false`); misses the plant \
+                 made late cannot be told from the machine's and count as the plant's."
+                    .into()
+            }
+            (None, _) => format!("Host floor: {LOCKSTEP}."),
+        };
+        let Some(a) = &self.attribution else {
+            return format!("{floor}\n\nAttribution: {LOCKSTEP}.\n\n");
+        };
+        let (m, b) = (&a.deadline_misses_by_cause, &a.budget_violations_by_cause);
+        let verdict = format!(
+            "**Timing verdict (the rig's own share):** {} budget violations and {} deadline \
+             misses ({:.2} per 10,000 ticks; the loop itself {}) caused by the rig — {}. The \
+             machine's share: {} misses, {} budget violations.",
+            b.rig(),
+            m.rig(),
+            1e4 * m.rig() as f64 / a.ticks.max(1) as f64,
+            m.loop_,
+            if b.rig() == 0 {
+                format!("the rig kept the {budget_ticks} ms actuation budget")
+            } else {
+                format!("the rig violated the {budget_ticks} ms actuation budget")
+            },
+            m.host,
+            b.host,
+        );
+        format!(
+            "{floor}\n\n{verdict}\n\n{} Each event: misses.csv.\n\n",
+            a.markdown()
+        )
+    }
+}
+
+impl ProbeState {
+    /// "on", "off", "lockstep: no deadlines".
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ProbeState::On => "on",
+            ProbeState::Off => "off",
+            ProbeState::Lockstep => LOCKSTEP,
+        }
+    }
+}
+
+const LOCKSTEP: &str = "lockstep: no deadlines";
+
+fn us(ns: Option<u64>) -> String {
+    ns.map(|v| format!("{:.1}", v as f64 / 1000.0))
+        .unwrap_or_default()
+}
+
+/// One misses.csv line ([`MISSES_COLUMNS`]).
+fn write_event(w: &mut impl Write, e: &Event) -> std::io::Result<()> {
+    writeln!(
+        w,
+        "{},{},{},{},{},{},{}",
+        e.tick,
+        e.kind.as_str(),
+        e.cause.as_str(),
+        e.sensor_tick.map(|v| v.to_string()).unwrap_or_default(),
+        us(e.plant_late_ns),
+        us(e.probe_late_ns),
+        us(e.controller_ns),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::attribution::{Cause, EventKind};
+
+    #[test]
+    fn a_misses_line_has_every_column_and_empty_fields_for_missing_evidence() {
+        let mut buf = Vec::new();
+        let e = Event {
+            tick: 11,
+            kind: EventKind::Miss,
+            cause: Cause::Controller,
+            sensor_tick: Some(10),
+            plant_late_ns: Some(42_000),
+            probe_late_ns: None,
+            controller_ns: None,
+        };
+        write_event(&mut buf, &e).unwrap();
+        let line = String::from_utf8(buf).unwrap();
+        assert_eq!(line, "11,miss,controller,10,42.0,,\n");
+        assert_eq!(line.trim_end().split(',').count(), MISSES_COLUMNS.len());
+    }
+}
