@@ -191,7 +191,7 @@ fn header_json(x: &ReportInputs) -> Value {
         "rt_requested": r.rt,
         "plant_sched": rt_of(Role::Plant),
         "controller_sched": rt_of(Role::Controller),
-        "pinning": if r.rt { format!("plant CPU {}, controller CPU {}", r.plant_cpu, r.controller_cpu) } else { "none".into() },
+        "pinning": if r.rt && r.pin { format!("plant CPU {}, controller CPU {}", r.plant_cpu, r.controller_cpu) } else { "none".into() },
         "timer_slack": "1 ns requested by plant and controller (see *_sched for what took effect)",
         "spin_tail_us": r.spin_us,
         "watchdog_ticks": r.watchdog_ticks,

@@ -1,0 +1,221 @@
+//! Timing a user can trust (issue 10): each cause of a deadline miss faked for real and
+//! found in misses.csv with that cause. The assertions look only at the lines inside
+//! the injected window, so the host's own noise elsewhere in the run cannot fail them.
+
+use seat_systests::*;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// The bridge of a test, killed (SIGKILL, by its pid) if the test ends before it does;
+/// its children die with it (PR_SET_PDEATHSIG).
+struct Bridge(Option<Child>);
+
+impl Bridge {
+    fn start(s: &Scratch, out: &str, extra: &[&str]) -> Bridge {
+        let c = Command::new(bin("bridge"))
+            .args(["run", "--quiet", "--run", &s.run, "--out"])
+            .arg(s.path(out))
+            .args(extra)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start bridge");
+        Bridge(Some(c))
+    }
+
+    fn finish(mut self) -> (Option<i32>, String) {
+        let o = self
+            .0
+            .take()
+            .unwrap()
+            .wait_with_output()
+            .expect("bridge wait");
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    }
+}
+
+impl Drop for Bridge {
+    fn drop(&mut self) {
+        if let Some(c) = &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// A process stopped with SIGSTOP, continued on drop (also when the test panics).
+struct Stopped(i32);
+
+impl Stopped {
+    fn new(pid: i32) -> Stopped {
+        signal(pid, libc::SIGSTOP);
+        Stopped(pid)
+    }
+}
+
+impl Drop for Stopped {
+    fn drop(&mut self) {
+        signal(self.0, libc::SIGCONT);
+    }
+}
+
+fn signal(pid: i32, sig: i32) {
+    // SAFETY: plain kill(2) of a process this test started (through the bridge).
+    assert_eq!(unsafe { libc::kill(pid, sig) }, 0, "kill({pid}, {sig})");
+}
+
+/// Waits for processes.json (written at the go); returns t0_ns and the pid of `role`.
+fn wait_for_go(dir: &Path, role: &str) -> (u64, i32) {
+    let start = Instant::now();
+    loop {
+        if let Ok(text) = std::fs::read_to_string(dir.join("processes.json"))
+            && let Ok(v) = serde_json::from_str::<serde_json::Value>(&text)
+        {
+            let pid = v["processes"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|p| p["role"] == role)
+                .and_then(|p| p["pid"].as_i64())
+                .unwrap() as i32;
+            return (v["t0_ns"].as_u64().unwrap(), pid);
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "run did not start"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// Stops `role` at tick 1500 of a 3 s run for `stop`; returns the run's folder and the
+/// ticks (by the test's clock) the process was stopped and continued at.
+fn run_with_stop(s: &Scratch, role: &str, stop: Duration) -> (u64, u64) {
+    let bridge = Bridge::start(s, "out", &["--duration", "3"]);
+    let (t0, pid) = wait_for_go(&s.path("out"), role);
+    seat_protocol::sleep_until_ns(t0 + 1500 * seat_protocol::TICK_NS);
+    let stop_ns = seat_protocol::now_ns();
+    let stopped = Stopped::new(pid);
+    std::thread::sleep(stop);
+    drop(stopped);
+    let cont_ns = seat_protocol::now_ns();
+    let (code, err) = bridge.finish();
+    assert_eq!(code, Some(0), "{err}");
+    let tick = |ns: u64| (ns - t0) / seat_protocol::TICK_NS;
+    (tick(stop_ns), tick(cont_ns))
+}
+
+/// One misses.csv line.
+#[derive(Debug)]
+struct Line {
+    kind: String,
+    cause: String,
+    sensor_tick: Option<u64>,
+}
+
+fn misses(dir: &Path) -> Vec<Line> {
+    let text = std::fs::read_to_string(dir.join("misses.csv")).expect("misses.csv");
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next(),
+        Some("tick,kind,cause,sensor_tick,plant_late_us,probe_late_us,controller_us")
+    );
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            assert_eq!(f.len(), 7, "{l}");
+            Line {
+                kind: f[1].into(),
+                cause: f[2].into(),
+                sensor_tick: f[3].parse().ok(),
+            }
+        })
+        .collect()
+}
+
+/// The miss lines whose sensor tick is in `from..=to`, and how many of them have `cause`.
+fn window(lines: &[Line], from: u64, to: u64, cause: &str) -> (usize, usize) {
+    let w: Vec<&Line> = lines
+        .iter()
+        .filter(|l| l.kind == "miss" && l.sensor_tick.is_some_and(|k| (from..=to).contains(&k)))
+        .collect();
+    let n = w.iter().filter(|l| l.cause == cause).count();
+    (w.len(), n)
+}
+
+fn assert_counts_match(dir: &Path, lines: &[Line]) {
+    let r = report(dir);
+    let n_miss = lines.iter().filter(|l| l.kind == "miss").count() as u64;
+    assert_eq!(r["deadline_misses"].as_u64(), Some(n_miss));
+    let by = &r["deadline_misses_by_cause"];
+    let sum: u64 = ["host", "plant", "controller", "loop", "unattributed"]
+        .iter()
+        .map(|c| by[c].as_u64().unwrap())
+        .sum();
+    assert_eq!(sum, n_miss, "{by}");
+    assert_eq!(r["host_probe"], "on");
+    assert!(r["host"]["lateness_ns"]["count"].as_u64().unwrap() > 2500);
+}
+
+/// The plant stopped for 20 ms while the host probe (in the bridge) keeps waking on time:
+/// the misses of that window are the plant's.
+#[test]
+fn a_stopped_plant_is_blamed_on_the_plant() {
+    let _serial = serial();
+    let s = Scratch::new("tplant");
+    let (stop, cont) = run_with_stop(&s, "plant", Duration::from_millis(20));
+    let lines = misses(&s.path("out"));
+    assert_counts_match(&s.path("out"), &lines);
+    let (n, plant) = window(&lines, stop.saturating_sub(1), cont + 1, "plant");
+    eprintln!("plant stopped ticks {stop}..{cont}: {n} misses in the window, {plant} the plant's");
+    assert!(
+        plant >= 5,
+        "{plant} of {n} misses in {stop}..={cont} the plant's: {lines:?}"
+    );
+    assert!(4 * plant >= 3 * n, "{plant} of {n} the plant's");
+}
+
+/// The controller stopped for 3 ms while the plant keeps time: the misses of that window
+/// are the controller's.
+#[test]
+fn a_stopped_controller_is_blamed_on_the_controller() {
+    let _serial = serial();
+    let s = Scratch::new("tctl");
+    let (stop, cont) = run_with_stop(&s, "controller", Duration::from_millis(3));
+    let lines = misses(&s.path("out"));
+    assert_counts_match(&s.path("out"), &lines);
+    let (n, ctl) = window(&lines, stop.saturating_sub(1), cont + 1, "controller");
+    eprintln!("controller stopped ticks {stop}..{cont}: {n} misses in the window, {ctl} its");
+    assert!(
+        ctl >= 1,
+        "{ctl} of {n} misses in {stop}..={cont} the controller's: {lines:?}"
+    );
+    assert!(4 * ctl >= 3 * n, "{ctl} of {n} the controller's");
+}
+
+/// Without the probe the report says so; lockstep has no deadlines to attribute.
+#[test]
+fn probe_off_and_lockstep_say_what_they_lack() {
+    let _serial = serial();
+    let s = Scratch::new("tnoprobe");
+    let (code, err) =
+        Bridge::start(&s, "off", &["--duration", "1", "--host-probe", "off"]).finish();
+    assert_eq!(code, Some(0), "{err}");
+    let r = report(&s.path("off"));
+    assert_eq!(r["host_probe"], "off");
+    assert!(r["host"].is_null());
+    assert!(r["deadline_misses_by_cause"].is_object());
+    assert!(s.path("off").join("misses.csv").exists());
+    let md = std::fs::read_to_string(s.path("off").join("report.md")).unwrap();
+    assert!(md.contains("Host floor: not measured"), "{md}");
+    let (code, err) = Bridge::start(&s, "ls", &["--duration", "1", "--mode", "lockstep"]).finish();
+    assert_eq!(code, Some(0), "{err}");
+    let r = report(&s.path("ls"));
+    assert_eq!(r["attribution"], "lockstep: no deadlines");
+    assert!(r["host"].is_null());
+    assert!(!s.path("ls").join("misses.csv").exists());
+}
