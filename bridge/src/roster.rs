@@ -35,8 +35,9 @@ pub struct Proc {
 impl Proc {
     fn take(&mut self, r: Reaped) -> String {
         self.exit = Some(r.status.clone());
-        self.cpu_s += r.cpu_s;
-        self.peak_rss_mb = Some(self.peak_rss_mb.unwrap_or(0.0).max(r.peak_rss_mb));
+        self.cpu_s += r.usage.cpu_s;
+        let peak_mb = r.usage.max_rss_kib as f64 * 1024.0 / 1e6;
+        self.peak_rss_mb = Some(self.peak_rss_mb.unwrap_or(0.0).max(peak_mb));
         r.status
     }
 
@@ -45,7 +46,7 @@ impl Proc {
         if self.exit.is_some() {
             return None;
         }
-        let r = try_reap(self.child.as_ref()?.id())?;
+        let r = try_reap(self.child.as_ref()?)?;
         Some(self.take(r))
     }
 }

@@ -1,82 +1,19 @@
-//! The bridge's system calls (wait4/rusage, getrusage, uname, /proc/self/status), in one
-//! small module so they can be swapped for `seat_protocol::sys` in one place.
+//! The bridge's system calls that `seat_protocol::sys` does not have (statvfs, prctl);
+//! wait4/rusage, getrusage and uname are `seat_protocol::sys`'s ([`try_reap`],
+//! [`own_cpu_s`], [`own_peak_rss_mb`], [`kernel`] are thin uses of it).
 
-/// What wait4 reports for a child that has ended.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Reaped {
-    /// "exit N", "killed by signal N" or "status N".
-    pub status: String,
-    /// User + system CPU time of the child, s.
-    pub cpu_s: f64,
-    /// Peak resident set size of the child (ru_maxrss), MB (10⁶ bytes).
-    pub peak_rss_mb: f64,
-}
-
-fn tv_s(tv: libc::timeval) -> f64 {
-    tv.tv_sec as f64 + tv.tv_usec as f64 * 1e-6
-}
-
-/// Reaps child `pid` if it has exited (wait4 with WNOHANG).
-pub fn try_reap(pid: u32) -> Option<Reaped> {
-    let pid = pid as libc::pid_t;
-    let mut status: libc::c_int = 0;
-    // SAFETY: rusage is plain data, zero is a valid initial value.
-    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
-    // SAFETY: valid pointers; pid is our own child.
-    let r = unsafe { libc::wait4(pid, &mut status, libc::WNOHANG, &mut ru) };
-    if r != pid {
-        return None;
-    }
-    let text = if libc::WIFEXITED(status) {
-        format!("exit {}", libc::WEXITSTATUS(status))
-    } else if libc::WIFSIGNALED(status) {
-        format!("killed by signal {}", libc::WTERMSIG(status))
-    } else {
-        format!("status {status}")
-    };
-    Some(Reaped {
-        status: text,
-        cpu_s: tv_s(ru.ru_utime) + tv_s(ru.ru_stime),
-        // Linux reports ru_maxrss in KiB.
-        peak_rss_mb: ru.ru_maxrss as f64 * 1024.0 / 1e6,
-    })
-}
+pub use seat_protocol::sys::{Reaped, kernel, try_reap};
+use seat_protocol::sys::{Who, rusage};
 
 /// CPU time (user + system) of this process so far, s.
 pub fn own_cpu_s() -> f64 {
-    // SAFETY: rusage is plain data; getrusage writes into it.
-    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
-    // SAFETY: valid pointer to a rusage.
-    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut ru) };
-    tv_s(ru.ru_utime) + tv_s(ru.ru_stime)
+    rusage(Who::Process).cpu_s
 }
 
-/// Peak resident set size of this process (VmHWM of /proc/self/status), MB (10⁶ bytes);
-/// None where /proc is not readable.
+/// Peak resident set size of this process (ru_maxrss), MB (10⁶ bytes).
 pub fn own_peak_rss_mb() -> Option<f64> {
-    let s = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
-    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kib * 1024.0 / 1e6)
-}
-
-/// `sysname release version` of the running kernel.
-pub fn kernel() -> String {
-    // SAFETY: utsname is plain data.
-    let mut u: libc::utsname = unsafe { std::mem::zeroed() };
-    // SAFETY: valid pointer to a utsname.
-    if unsafe { libc::uname(&mut u) } != 0 {
-        return "unknown".into();
-    }
-    let f = |a: &[libc::c_char]| {
-        let b: Vec<u8> = a
-            .iter()
-            .take_while(|c| **c != 0)
-            .map(|c| *c as u8)
-            .collect();
-        String::from_utf8_lossy(&b).into_owned()
-    };
-    format!("{} {} {}", f(&u.sysname), f(&u.release), f(&u.version))
+    let kib = rusage(Who::Process).max_rss_kib;
+    (kib > 0).then(|| kib as f64 * 1024.0 / 1e6)
 }
 
 /// Free bytes of the file system holding `path` (statvfs).

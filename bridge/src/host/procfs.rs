@@ -166,23 +166,15 @@ pub fn read_switches(pid: u32) -> Result<Switches, ProcError> {
     parse_status_switches(pid, &text)
 }
 
-/// CPU time (user + system) and context switches of the calling thread
-/// (`getrusage(RUSAGE_THREAD)`).
+/// CPU time (user + system, `seat_protocol::sys::rusage(Who::Thread)`) and context
+/// switches (`/proc/thread-self/status`; zero when unreadable) of the calling thread.
 pub fn thread_usage() -> (f64, Switches) {
-    // SAFETY: a zeroed rusage is valid plain data; getrusage only writes into it.
-    let ru = unsafe {
-        let mut ru: libc::rusage = std::mem::zeroed();
-        libc::getrusage(libc::RUSAGE_THREAD, &mut ru);
-        ru
-    };
-    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-    (
-        tv(ru.ru_utime) + tv(ru.ru_stime),
-        Switches {
-            voluntary: ru.ru_nvcsw as u64,
-            involuntary: ru.ru_nivcsw as u64,
-        },
-    )
+    let cpu_s = seat_protocol::sys::rusage(seat_protocol::sys::Who::Thread).cpu_s;
+    let sw = std::fs::read_to_string("/proc/thread-self/status")
+        .ok()
+        .and_then(|t| parse_status_switches(std::process::id(), &t).ok())
+        .unwrap_or_default();
+    (cpu_s, sw)
 }
 
 /// The context switches of one watched process over the run.
