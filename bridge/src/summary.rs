@@ -171,6 +171,18 @@ fn cpu_json(x: &ReportInputs) -> Value {
         json!(100.0 * x.bridge_cpu_s / wall),
     );
     cpu.insert("total_pct_of_core".into(), json!(100.0 * total / wall));
+    if let Some(h) = &x.timing.host {
+        // The probe is a thread of the bridge: its CPU is inside bridge_pct_of_core.
+        let probe_s = h.report.probe.cpu_s;
+        cpu.insert(
+            "host_probe_pct_of_core".into(),
+            json!(100.0 * probe_s / wall),
+        );
+        cpu.insert(
+            "total_without_probe_pct_of_core".into(),
+            json!(100.0 * (total - probe_s) / wall),
+        );
+    }
     cpu.insert("note".into(), json!("CPU time from wait4/getrusage over the wall time of the run; processes started by hand are not counted"));
     Value::Object(cpu)
 }
