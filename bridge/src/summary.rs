@@ -29,7 +29,7 @@ pub type Hists = Vec<(&'static str, LatencyHist)>;
 /// Tick counts, flags and latencies, accumulated as rows are recorded.
 pub struct RunStats {
     realtime: bool,
-    hists: [LatencyHist; 8],
+    hists: [LatencyHist; 9],
     /// Rows recorded.
     pub rows: u64,
     misses: u64,
@@ -41,7 +41,7 @@ pub struct RunStats {
     prev: Option<Row>,
 }
 
-const HIST_NAMES: [&str; 8] = [
+const HIST_NAMES: [&str; 9] = [
     "sensor_to_command",
     "command_arrival_vs_deadline",
     "tick_lateness",
@@ -50,6 +50,7 @@ const HIST_NAMES: [&str; 8] = [
     "controller_wakeup",
     "plant_step_compute",
     "law_compute",
+    "command_return",
 ];
 
 impl RunStats {
@@ -72,7 +73,17 @@ impl RunStats {
     /// Takes the next recorded row.
     pub fn push(&mut self, r: &Row) {
         let (t, c) = (&r.telemetry, &r.command);
-        let [s2c, arrival, late, publish, ctl_late, ctl_wake, step, law] = &mut self.hists;
+        let [
+            s2c,
+            arrival,
+            late,
+            publish,
+            ctl_late,
+            ctl_wake,
+            step,
+            law,
+            back,
+        ] = &mut self.hists;
         self.gaps += match &self.prev {
             Some(p) => t.seq.saturating_sub(p.telemetry.seq + 1),
             None => t.seq,
@@ -107,6 +118,9 @@ impl RunStats {
             let arr = t.command_arrival_ns;
             if arr > 0 && t.seq == p.telemetry.seq + 1 {
                 s2c.record(arr.saturating_sub(p.telemetry.publish_ns));
+                if p.command.publish_ns > 0 && p.command.seq == p.telemetry.seq {
+                    back.record(arr.saturating_sub(p.command.publish_ns));
+                }
                 if self.realtime {
                     arrival.record_signed(arr as i64 - t.scheduled_ns as i64);
                 }
