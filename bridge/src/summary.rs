@@ -29,7 +29,7 @@ pub type Hists = Vec<(&'static str, LatencyHist)>;
 /// Tick counts, flags and latencies, accumulated as rows are recorded.
 pub struct RunStats {
     realtime: bool,
-    hists: [LatencyHist; 8],
+    hists: [LatencyHist; 9],
     /// Rows recorded.
     pub rows: u64,
     misses: u64,
@@ -41,7 +41,7 @@ pub struct RunStats {
     prev: Option<Row>,
 }
 
-const HIST_NAMES: [&str; 8] = [
+const HIST_NAMES: [&str; 9] = [
     "sensor_to_command",
     "command_arrival_vs_deadline",
     "tick_lateness",
@@ -50,6 +50,7 @@ const HIST_NAMES: [&str; 8] = [
     "controller_wakeup",
     "plant_step_compute",
     "law_compute",
+    "command_return",
 ];
 
 impl RunStats {
@@ -72,7 +73,17 @@ impl RunStats {
     /// Takes the next recorded row.
     pub fn push(&mut self, r: &Row) {
         let (t, c) = (&r.telemetry, &r.command);
-        let [s2c, arrival, late, publish, ctl_late, ctl_wake, step, law] = &mut self.hists;
+        let [
+            s2c,
+            arrival,
+            late,
+            publish,
+            ctl_late,
+            ctl_wake,
+            step,
+            law,
+            back,
+        ] = &mut self.hists;
         self.gaps += match &self.prev {
             Some(p) => t.seq.saturating_sub(p.telemetry.seq + 1),
             None => t.seq,
@@ -107,6 +118,9 @@ impl RunStats {
             let arr = t.command_arrival_ns;
             if arr > 0 && t.seq == p.telemetry.seq + 1 {
                 s2c.record(arr.saturating_sub(p.telemetry.publish_ns));
+                if p.command.publish_ns > 0 && p.command.seq == p.telemetry.seq {
+                    back.record(arr.saturating_sub(p.command.publish_ns));
+                }
                 if self.realtime {
                     arrival.record_signed(arr as i64 - t.scheduled_ns as i64);
                 }
@@ -141,6 +155,8 @@ pub struct ReportInputs<'a> {
     pub faults: Vec<String>,
     /// t_0 of the run, ns.
     pub t0_ns: u64,
+    /// The host probe and the attribution.
+    pub timing: crate::timing::TimingOut,
 }
 
 /// What a `bridge run` reports.
@@ -169,6 +185,18 @@ fn cpu_json(x: &ReportInputs) -> Value {
         json!(100.0 * x.bridge_cpu_s / wall),
     );
     cpu.insert("total_pct_of_core".into(), json!(100.0 * total / wall));
+    if let Some(h) = &x.timing.host {
+        // The probe is a thread of the bridge: its CPU is inside bridge_pct_of_core.
+        let probe_s = h.report.probe.cpu_s;
+        cpu.insert(
+            "host_probe_pct_of_core".into(),
+            json!(100.0 * probe_s / wall),
+        );
+        cpu.insert(
+            "total_without_probe_pct_of_core".into(),
+            json!(100.0 * (total - probe_s) / wall),
+        );
+    }
     cpu.insert("note".into(), json!("CPU time from wait4/getrusage over the wall time of the run; processes started by hand are not counted"));
     Value::Object(cpu)
 }
@@ -189,7 +217,7 @@ fn header_json(x: &ReportInputs) -> Value {
         "rt_requested": r.rt,
         "plant_sched": rt_of(Role::Plant),
         "controller_sched": rt_of(Role::Controller),
-        "pinning": if r.rt { format!("plant CPU {}, controller CPU {}", r.plant_cpu, r.controller_cpu) } else { "none".into() },
+        "pinning": if r.rt && r.pin { format!("plant CPU {}, controller CPU {}", r.plant_cpu, r.controller_cpu) } else { "none".into() },
         "timer_slack": "1 ns requested by plant and controller (see *_sched for what took effect)",
         "spin_tail_us": r.spin_us,
         "watchdog_ticks": r.watchdog_ticks,
@@ -236,6 +264,7 @@ fn peak_rss_json(x: &ReportInputs) -> Value {
 }
 
 fn timing_md(x: &ReportInputs, extra: &Map<String, Value>, table: &str) -> String {
+    let top = x.timing.markdown(x.inputs.cfg.run.budget_ticks);
     let s = &x.stats;
     let r = &x.inputs.cfg.run;
     let n_expected = x.inputs.n_ticks() + 1;
@@ -250,7 +279,7 @@ fn timing_md(x: &ReportInputs, extra: &Map<String, Value>, table: &str) -> Strin
             .join("\n")
     };
     format!(
-        "## Timing ({} mode, controller wake `{}`)\n\nTicks expected {n_expected}, recorded {}, gaps {}; deadline misses {}; budget violations {}; floor underruns {}; safe-state ticks {}. Wall time {:.2} s ({:.1}× real time).\n\n```\n{table}```\n\n![latency percentiles](latency.svg)\n\nRun header: backend {}, plant {}, controller {}, kernel {}.\n\n## Faults\n\n{faults}\n",
+        "## Timing ({} mode, controller wake `{}`)\n\n{top}Ticks expected {n_expected}, recorded {}, gaps {}; deadline misses {}; budget violations {}; floor underruns {}; safe-state ticks {}. Wall time {:.2} s ({:.1}× real time).\n\n```\n{table}```\n\n![latency percentiles](latency.svg)\n\nRun header: backend {}, plant {}, controller {}, kernel {}.\n\n## Faults\n\n{faults}\n",
         match r.mode {
             Mode::Realtime => "real-time",
             Mode::Lockstep => "lockstep",
@@ -288,7 +317,10 @@ pub fn build_report(mut x: ReportInputs) -> anyhow::Result<RunReport> {
             e.start_tick, e.ticks, r.watchdog_ticks
         ));
     }
-    let hists: Hists = HIST_NAMES.into_iter().zip(stats.hists.clone()).collect();
+    let mut hists: Hists = HIST_NAMES.into_iter().zip(stats.hists.clone()).collect();
+    if let Some(h) = &x.timing.host {
+        hists.push(("host_probe_lateness", h.hist.clone()));
+    }
     let mut lat = Map::new();
     for (name, h) in &hists {
         lat.insert((*name).into(), serde_json::to_value(h.summary())?);
@@ -321,6 +353,7 @@ pub fn build_report(mut x: ReportInputs) -> anyhow::Result<RunReport> {
         json!(x.roster.controller_restarts),
     );
     extra.insert("peak_rss_mb".into(), peak_rss_json(&x));
+    x.timing.json_into(&mut extra, r.budget_ticks);
     let table = latency_table(&hists);
     x.stats = stats;
     let md = timing_md(&x, &extra, &table);
