@@ -3,7 +3,7 @@
 //! control law. The numbers come from the run's `report.json` (`latency_ns.*`,
 //! `deadline_misses`, `cpu`, `header.*_sched`) and `latency.hlog`. When the bridge runs
 //! the host probe itself (report.json `host`, its histogram in latency.hlog under one of
-//! [`HOST_TAGS`]), that is read too ([`RigHost`]).
+//! [`HOST_TAG`]), that is read too ([`RigHost`]).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -25,8 +25,8 @@ const HISTS: [(&str, &str); 3] = [
     ("controller_wakeup", "one way"),
 ];
 
-/// Tags latency.hlog may hold the bridge's host-probe histogram under.
-pub const HOST_TAGS: [&str; 2] = ["host_lateness", "host"];
+/// The tag of the bridge's host-probe histogram in latency.hlog (`bridge/src/summary.rs`).
+pub const HOST_TAG: &str = "host_probe_lateness";
 
 /// The host floor a rig run measured itself.
 #[derive(Debug, Clone)]
@@ -172,7 +172,7 @@ fn rig_host(report: &Value, hists: &[(String, LatencyHist)]) -> Option<RigHost> 
     let count = host["lateness_ns"]["count"].as_u64()?;
     let hist = hists
         .iter()
-        .find(|(t, h)| HOST_TAGS.contains(&t.as_str()) && h.count() == count)?
+        .find(|(t, h)| t == HOST_TAG && h.count() == count)?
         .1
         .clone();
     Some(RigHost {
@@ -244,13 +244,13 @@ mod tests {
         }
         let report = serde_json::json!({"host": {"lateness_ns": {"count": 3, "p99": 900_000},
             "steal_pct": 1.5, "probe": {"sched": "SCHED_OTHER+timerslack=1ns"}}});
-        let hists = vec![("host_lateness".to_string(), h.clone())];
+        let hists = vec![(HOST_TAG.to_string(), h.clone())];
         let got = rig_host(&report, &hists).expect("report + histogram");
         assert_eq!((got.hist.count(), got.steal_pct), (3, 1.5));
         assert_eq!(got.sched, "SCHED_OTHER+timerslack=1ns");
         // a summary without its histogram (or with another count) cannot be accumulated
         assert!(rig_host(&report, &[]).is_none());
-        let other = vec![("host".to_string(), LatencyHist::new())];
+        let other = vec![(HOST_TAG.to_string(), LatencyHist::new())];
         assert!(rig_host(&report, &other).is_none());
         // no host object: the bench's own probe is the floor
         assert!(rig_host(&serde_json::json!({}), &hists).is_none());
