@@ -435,18 +435,15 @@ const PALETTE: [(u8, u8, u8); 14] = [
     (0, 0, 0),
 ];
 
-/// Draws the latency percentile spectrum as SVG: x is the percentile on a log
-/// "1/(1−q)" axis from 0 % to 99.999 %, y the latency in µs on a log axis. Each series is
-/// drawn up to its own resolution (q = 1 − 1/n) and ends at its max. Non-positive values
-/// are clipped to the bottom of the axis.
-pub fn percentile_svg(
-    path: impl AsRef<Path>,
-    title: &str,
-    series: &[(&str, &LatencyHist)],
-) -> anyhow::Result<()> {
-    use plotters::prelude::*;
+/// Right end of the percentile axis: log10(1/(1 − q)) = 5, i.e. 99.999 %.
+const PCT_X_MAX: f64 = 5.0;
 
-    const X_MAX: f64 = 5.0;
+/// The named curves of [`percentile_svg`] (x on the percentile axis, y in µs, each up to
+/// its own resolution and ending at its max) and the y range (lo, hi) in µs: decades around
+/// the positive values, clipped at 10 ns (below that is clock-read noise).
+fn percentile_curves(
+    series: &[(&str, &LatencyHist)],
+) -> (Vec<(String, Vec<(f64, f64)>)>, f64, f64) {
     const STEPS: usize = 250;
     let mut curves: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
     let (mut ymin, mut ymax) = (f64::INFINITY, 0.0f64);
@@ -455,10 +452,10 @@ pub fn percentile_svg(
         if n == 0 {
             continue;
         }
-        let x_end = (n as f64).log10().clamp(0.0, X_MAX);
+        let x_end = (n as f64).log10().clamp(0.0, PCT_X_MAX);
         let mut pts = Vec::with_capacity(STEPS + 2);
         for i in 0..=STEPS {
-            let x = X_MAX * i as f64 / STEPS as f64;
+            let x = PCT_X_MAX * i as f64 / STEPS as f64;
             if x > x_end {
                 break;
             }
@@ -478,10 +475,23 @@ pub fn percentile_svg(
         ymin = 0.1;
         ymax = 1000.0;
     }
-    // below 10 ns is clock-read noise: clip there
     let y_lo = 10f64.powf((ymin.log10() - 0.1).floor()).max(0.01);
     let y_hi = 10f64.powf((ymax.log10() + 0.1).ceil()).max(y_lo * 10.0);
+    (curves, y_lo, y_hi)
+}
 
+/// Draws the latency percentile spectrum as SVG: x is the percentile on a log
+/// "1/(1−q)" axis from 0 % to 99.999 %, y the latency in µs on a log axis. Each series is
+/// drawn up to its own resolution (q = 1 − 1/n) and ends at its max. Non-positive values
+/// are clipped to the bottom of the axis.
+pub fn percentile_svg(
+    path: impl AsRef<Path>,
+    title: &str,
+    series: &[(&str, &LatencyHist)],
+) -> anyhow::Result<()> {
+    use plotters::prelude::*;
+
+    let (curves, y_lo, y_hi) = percentile_curves(series);
     let root = SVGBackend::new(path.as_ref(), (1100, 700)).into_drawing_area();
     root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)
@@ -490,7 +500,7 @@ pub fn percentile_svg(
         .margin_right(45)
         .x_label_area_size(45)
         .y_label_area_size(70)
-        .build_cartesian_2d(0f64..X_MAX, (y_lo..y_hi).log_scale())?;
+        .build_cartesian_2d(0f64..PCT_X_MAX, (y_lo..y_hi).log_scale())?;
     chart
         .configure_mesh()
         .x_labels(6)
