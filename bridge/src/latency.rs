@@ -435,17 +435,18 @@ const PALETTE: [(u8, u8, u8); 14] = [
     (0, 0, 0),
 ];
 
+/// A named curve of the percentile plot: (x on the percentile axis, y in µs) points.
+type Curve = (String, Vec<(f64, f64)>);
+
 /// Right end of the percentile axis: log10(1/(1 − q)) = 5, i.e. 99.999 %.
 const PCT_X_MAX: f64 = 5.0;
 
 /// The named curves of [`percentile_svg`] (x on the percentile axis, y in µs, each up to
 /// its own resolution and ending at its max) and the y range (lo, hi) in µs: decades around
 /// the positive values, clipped at 10 ns (below that is clock-read noise).
-fn percentile_curves(
-    series: &[(&str, &LatencyHist)],
-) -> (Vec<(String, Vec<(f64, f64)>)>, f64, f64) {
+fn percentile_curves(series: &[(&str, &LatencyHist)]) -> (Vec<Curve>, f64, f64) {
     const STEPS: usize = 250;
-    let mut curves: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
+    let mut curves: Vec<Curve> = Vec::new();
     let (mut ymin, mut ymax) = (f64::INFINITY, 0.0f64);
     for (name, h) in series {
         let n = h.count();
