@@ -173,6 +173,16 @@ fn bad_input_is_one_line_and_exit_2() {
         assert!(e.contains(needle), "{args:?}: {e}");
         assert!(!e.contains("panicked"), "{e}");
     }
+    // A member started by hand without a file checks its connect timeout by the same rule.
+    for v in ["NaN", "inf", "0", "5000"] {
+        let o = run(Command::new(bin("excitation")).args(["--run", "x", "--connect-timeout-s", v]));
+        assert_eq!(o.status.code(), Some(2), "{v}: {}", stderr(&o));
+        let e = stderr(&o);
+        assert_eq!(
+            e.trim(),
+            format!("excitation: error: --connect-timeout-s {v}: must be in (0, 3600] s")
+        );
+    }
 }
 
 /// Negative numbers reach the validator: the answer is the flag's range, after the

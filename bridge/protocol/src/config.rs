@@ -23,6 +23,18 @@ pub struct RangeError {
     pub allowed: String,
 }
 
+/// The connect timeout's one rule, for `[run] connect_timeout_s` and the
+/// `--connect-timeout-s` of a member started by hand without a file: (0, 3600] s.
+pub fn check_connect_timeout(field: &str, seconds: f64) -> Result<std::time::Duration, RangeError> {
+    check_range(
+        field,
+        seconds,
+        (Bound::Excluded(0.0), Bound::Included(3600.0)),
+        "s",
+    )
+    .map(std::time::Duration::from_secs_f64)
+}
+
 /// Checks `value` against `range` (NaN is never inside a bounded range: every
 /// comparison with NaN is false). `unit` follows the range in the message (may be "").
 pub fn check_range<T, R>(field: &str, value: T, range: R, unit: &str) -> Result<T, RangeError>
@@ -374,11 +386,9 @@ impl RunSection {
         check_range("run.budget_ticks", self.budget_ticks, 1..=10_000, "")?;
         check_range("--spin-us (run.spin_us)", self.spin_us, 0..=900, "µs")?;
         check_range("run.wait_spin_us", self.wait_spin_us, 0..=900, "µs")?;
-        check_range(
+        check_connect_timeout(
             "--connect-timeout-s (run.connect_timeout_s)",
             self.connect_timeout_s,
-            (Bound::Excluded(0.0), Bound::Included(3600.0)),
-            "s",
         )?;
         check_range(
             "--underrun-limit-ticks (run.underrun_limit_ticks)",

@@ -66,11 +66,6 @@ pub enum GoError {
     },
 }
 
-/// `--connect-timeout-s` out of range.
-#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
-#[error("--connect-timeout-s {0}: must be in (0, 3600] s")]
-pub struct TimeoutRangeError(pub f64);
-
 /// What a member announces it is in its [`Hello`]: what produces its output, the device
 /// behind it, the config file it loaded (path and FNV-1a 64 of its bytes), its version.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -258,13 +253,8 @@ pub struct ProcessArgs {
 
 impl ProcessArgs {
     /// The connect timeout, checked: (0, 3600] s.
-    pub fn timeout(&self) -> Result<Duration, TimeoutRangeError> {
-        let t = self.connect_timeout_s;
-        if t.is_finite() && t > 0.0 && t <= 3600.0 {
-            Ok(Duration::from_secs_f64(t))
-        } else {
-            Err(TimeoutRangeError(t))
-        }
+    pub fn timeout(&self) -> Result<Duration, crate::config::RangeError> {
+        crate::config::check_connect_timeout("--connect-timeout-s", self.connect_timeout_s)
     }
 
     /// Applies the real-time settings asked for; prints each refusal under `name`.
