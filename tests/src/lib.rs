@@ -71,6 +71,19 @@ impl Drop for Scratch {
     }
 }
 
+/// Starts `bridge run --quiet --run <the scratch's run> --out <scratch>/<out> <extra>` in
+/// the background (stdout dropped, stderr piped), for tests that act on a running rig.
+pub fn spawn_bridge(s: &Scratch, out: &str, extra: &[&str]) -> std::process::Child {
+    Command::new(bin("bridge"))
+        .args(["run", "--quiet", "--run", &s.run, "--out"])
+        .arg(s.path(out))
+        .args(extra)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start bridge")
+}
+
 /// Runs a command to completion.
 pub fn run(cmd: &mut Command) -> Output {
     cmd.output().expect("spawn")

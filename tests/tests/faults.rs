@@ -3,19 +3,8 @@
 
 use seat_systests::*;
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command};
 use std::time::{Duration, Instant};
-
-fn start_bridge(s: &Scratch, out: &str, extra: &[&str]) -> Child {
-    Command::new(bin("bridge"))
-        .args(["run", "--quiet", "--run", &s.run, "--out"])
-        .arg(s.path(out))
-        .args(extra)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start bridge")
-}
 
 /// Waits for `processes.json` (written at the go) and returns (t0_ns, role → pid).
 fn wait_for_go(dir: &Path) -> (u64, Vec<(String, i32)>) {
@@ -110,7 +99,7 @@ fn controller_killed_goes_safe_then_resumes() {
     let _serial = serial();
     let s = Scratch::new("ctlkill");
     let watchdog = 5u64;
-    let child = start_bridge(
+    let child = spawn_bridge(
         &s,
         "out",
         &[
@@ -180,7 +169,7 @@ fn controller_killed_goes_safe_then_resumes() {
 fn plant_killed_stops_the_run_and_keeps_the_recording() {
     let _serial = serial();
     let s = Scratch::new("plantkill");
-    let child = start_bridge(&s, "out", &["--duration", "6"]);
+    let child = spawn_bridge(&s, "out", &["--duration", "6"]);
     let (t0, procs) = wait_for_go(&s.path("out"));
     sleep_until_tick(t0, 1000);
     let kill_ns = seat_protocol::now_ns();
@@ -214,7 +203,7 @@ fn plant_killed_stops_the_run_and_keeps_the_recording() {
 fn excitation_stall_is_counted_and_ends_the_run() {
     let _serial = serial();
     let s = Scratch::new("stall");
-    let child = start_bridge(
+    let child = spawn_bridge(
         &s,
         "out",
         &[
@@ -253,7 +242,7 @@ fn excitation_stall_is_counted_and_ends_the_run() {
 fn sigterm_to_the_bridge_flushes_and_cuts_short() {
     let _serial = serial();
     let s = Scratch::new("sigterm");
-    let child = start_bridge(&s, "out", &["--duration", "10"]);
+    let child = spawn_bridge(&s, "out", &["--duration", "10"]);
     let (t0, _) = wait_for_go(&s.path("out"));
     sleep_until_tick(t0, 800);
     kill(child.id() as i32, libc::SIGTERM);
@@ -283,7 +272,7 @@ fn sigterm_to_the_bridge_flushes_and_cuts_short() {
 fn after_a_bridge_crash_the_next_run_starts_clean() {
     let _serial = serial();
     let s = Scratch::new("crash");
-    let child = start_bridge(&s, "a", &["--duration", "20"]);
+    let child = spawn_bridge(&s, "a", &["--duration", "20"]);
     let (t0, procs) = wait_for_go(&s.path("a"));
     sleep_until_tick(t0, 300);
     kill(child.id() as i32, libc::SIGKILL);
@@ -322,7 +311,7 @@ fn numerical_fault_stops_safely_without_nan() {
     let _serial = serial();
     let s = Scratch::new("numfault");
     // 300 m/s² at 5 Hz crushes the air spring within a few dozen ticks.
-    let child = start_bridge(
+    let child = spawn_bridge(
         &s,
         "out",
         &["--duration", "2", "--excitation", "sine:5:300"],
@@ -375,8 +364,8 @@ fn two_runs_at_once_are_isolated() {
         "--control",
         "passive",
     ];
-    let ca = start_bridge(&a, "br", &[&["--mode", "lockstep"][..], &args_a].concat());
-    let cb = start_bridge(&b, "br", &[&["--mode", "lockstep"][..], &args_b].concat());
+    let ca = spawn_bridge(&a, "br", &[&["--mode", "lockstep"][..], &args_a].concat());
+    let cb = spawn_bridge(&b, "br", &[&["--mode", "lockstep"][..], &args_b].concat());
     let (code_a, err_a) = finish(ca);
     let (code_b, err_b) = finish(cb);
     assert_eq!(code_a, Some(0), "{err_a}");
@@ -403,7 +392,7 @@ fn two_runs_at_once_are_isolated() {
 fn foreign_protocol_is_refused() {
     let _serial = serial();
     let s = Scratch::new("proto");
-    let child = start_bridge(
+    let child = spawn_bridge(
         &s,
         "out",
         &[

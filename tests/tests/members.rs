@@ -45,17 +45,15 @@ impl Drop for Guard {
 }
 
 fn bridge(s: &Scratch, attach: &str, extra: &[&str]) -> Guard {
-    Guard(Some(
-        Command::new(bin("bridge"))
-            .args(["run", "--quiet", "--run", &s.run, "--attach", attach])
-            .args(["--connect-timeout-s", "15", "--out"])
-            .arg(s.path("out"))
-            .args(extra)
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("start bridge"),
-    ))
+    Guard(Some(spawn_bridge(
+        s,
+        "out",
+        &[
+            &["--attach", attach, "--connect-timeout-s", "15"][..],
+            extra,
+        ]
+        .concat(),
+    )))
 }
 
 /// `role --run RUN --config CONFIG`, started as a rig engineer would.

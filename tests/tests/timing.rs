@@ -4,7 +4,7 @@
 
 use seat_systests::*;
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::Child;
 use std::time::{Duration, Instant};
 
 /// The bridge of a test, killed (SIGKILL, by its pid) if the test ends before it does;
@@ -13,15 +13,7 @@ struct Bridge(Option<Child>);
 
 impl Bridge {
     fn start(s: &Scratch, out: &str, extra: &[&str]) -> Bridge {
-        let c = Command::new(bin("bridge"))
-            .args(["run", "--quiet", "--run", &s.run, "--out"])
-            .arg(s.path(out))
-            .args(extra)
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("start bridge");
-        Bridge(Some(c))
+        Bridge(Some(spawn_bridge(s, out, extra)))
     }
 
     fn finish(mut self) -> (Option<i32>, String) {
