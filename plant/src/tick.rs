@@ -195,6 +195,15 @@ pub struct Choice {
 }
 
 impl TickRules {
+    /// The rules of a run's `[run]` section (delay, watchdog, budget).
+    pub fn of_run(run: &seat_protocol::config::RunSection) -> Self {
+        TickRules {
+            delay_ticks: run.delay_ticks,
+            watchdog_ticks: run.watchdog_ticks,
+            budget_ticks: run.budget_ticks,
+        }
+    }
+
     /// Delay `delay_ticks` with the default watchdog and budget.
     pub fn with_delay(delay_ticks: u32) -> Self {
         TickRules {

@@ -26,11 +26,7 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
     let floor = inputs.floor()?;
     let t0 = std::time::Instant::now();
     let cfg = &inputs.cfg;
-    let rules = seat_plant::tick::TickRules {
-        delay_ticks: cfg.run.delay_ticks,
-        watchdog_ticks: cfg.run.watchdog_ticks,
-        budget_ticks: cfg.run.budget_ticks,
-    };
+    let rules = seat_plant::tick::TickRules::of_run(&cfg.run);
     let (rows, fault) = sim::simulate(&cfg.plant, &cfg.law(), &floor, rules);
     let elapsed = t0.elapsed().as_secs_f64();
     let analysis =
