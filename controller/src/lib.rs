@@ -158,6 +158,21 @@ pub struct Measurement {
     pub rel_vel_m_s: f64,
     /// x − x_s, m.
     pub rel_disp_m: f64,
+    /// Air-spring pressure p_as (absolute), Pa: the static part tells the load (for
+    /// laws scheduled on it; the paper's law does not read it).
+    pub p_as_pa: f64,
+}
+
+impl From<&seat_protocol::SensorSample> for Measurement {
+    /// What the law reads from the sensors stream.
+    fn from(y: &seat_protocol::SensorSample) -> Measurement {
+        Measurement {
+            seat_acc_m_s2: y.seat_acc_m_s2,
+            rel_vel_m_s: y.rel_vel_m_s,
+            rel_disp_m: y.rel_disp_m,
+            p_as_pa: y.p_as_pa,
+        }
+    }
 }
 
 /// What the law answers.
@@ -171,7 +186,8 @@ pub struct Command {
     pub u_e_v: f64,
 }
 
-/// The triple-feedback-loop law.
+/// The triple-feedback-loop law. `compute` takes `&mut self` so that a law may keep
+/// state between ticks (an integral term, a filter); the paper's law keeps none.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControlLaw {
     /// Its parameters.
@@ -184,9 +200,16 @@ impl ControlLaw {
         ControlLaw { params }
     }
 
+    /// Replaces the parameters (already validated by the caller); takes effect at the
+    /// next [`ControlLaw::compute`], i.e. at a tick boundary. The one way a running law
+    /// changes (live tuning, schedules).
+    pub fn set_params(&mut self, params: LawParams) {
+        self.params = params;
+    }
+
     /// u_k = g(y_k): Eq 10, then the split and saturation of Eq 11.
     #[inline]
-    pub fn compute(&self, y: &Measurement) -> Command {
+    pub fn compute(&mut self, y: &Measurement) -> Command {
         let p = &self.params;
         let u = p.k1_v_s2_m * (p.acc_set_m_s2 - y.seat_acc_m_s2)
             + p.k2_v_s_m * (p.rel_vel_set_m_s - y.rel_vel_m_s)
@@ -243,7 +266,7 @@ mod tests {
 
     #[test]
     fn law_signs() {
-        let law = ControlLaw::new(LawParams::default());
+        let mut law = ControlLaw::new(LawParams::default());
         // Seat below its set height: inflate.
         let c = law.compute(&Measurement {
             rel_disp_m: 0.10,
@@ -267,11 +290,12 @@ mod tests {
 
     #[test]
     fn passive_never_commands() {
-        let law = ControlLaw::new(LawParams::passive());
+        let mut law = ControlLaw::new(LawParams::passive());
         let c = law.compute(&Measurement {
             seat_acc_m_s2: 3.0,
             rel_vel_m_s: -0.2,
             rel_disp_m: 0.05,
+            p_as_pa: 2.0e5,
         });
         assert_eq!(c, Command::default());
     }

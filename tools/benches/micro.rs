@@ -30,7 +30,7 @@ fn plant_step(c: &mut Criterion) {
 }
 
 fn control_law(c: &mut Criterion) {
-    let law = ControlLaw::new(LawParams::default());
+    let mut law = ControlLaw::new(LawParams::default());
     let mut x = 0.0f64;
     c.bench_function("control_law", |b| {
         b.iter(|| {
@@ -39,6 +39,7 @@ fn control_law(c: &mut Criterion) {
                 seat_acc_m_s2: x.sin(),
                 rel_vel_m_s: 0.01,
                 rel_disp_m: 0.13,
+                p_as_pa: 2.0e5,
             }))
         })
     });

@@ -21,6 +21,7 @@ pub fn measurement(y: &Sensors) -> Measurement {
         seat_acc_m_s2: y.seat_acc_m_s2,
         rel_vel_m_s: y.rel_vel_m_s,
         rel_disp_m: y.rel_disp_m,
+        p_as_pa: y.p_as_pa,
     }
 }
 
@@ -66,7 +67,7 @@ pub fn run_loop(
     mut sink: impl FnMut(&TickView<'_>),
 ) -> Result<(), NumericFault> {
     let mut seat = Seat::new(*plant);
-    let law = ControlLaw::new(*law);
+    let mut law = ControlLaw::new(*law);
     let mut policy = TickPolicy::new(rules);
     for (k, &floor_k) in floor.iter().enumerate() {
         let k = k as u64;

@@ -89,13 +89,14 @@ fn load_law(args: &Args) -> anyhow::Result<(ControlLaw, MemberConfig)> {
 }
 
 /// u_k = g(y_k) (Eqs 10–11), published with its time stamps, and the plant notified.
-fn answer(law: &ControlLaw, ports: &Ports, y: &SensorSample, wake_ns: u64) -> anyhow::Result<()> {
+fn answer(
+    law: &mut ControlLaw,
+    ports: &Ports,
+    y: &SensorSample,
+    wake_ns: u64,
+) -> anyhow::Result<()> {
     let receive_ns = now_ns();
-    let c = law.compute(&Measurement {
-        seat_acc_m_s2: y.seat_acc_m_s2,
-        rel_vel_m_s: y.rel_vel_m_s,
-        rel_disp_m: y.rel_disp_m,
-    });
+    let c = law.compute(&Measurement::from(y));
     let compute_ns = now_ns() - receive_ns;
     let publish_ns = now_ns();
     publish(
@@ -149,7 +150,7 @@ fn identity(args: &Args, cfg: &MemberConfig) -> Identity {
 
 fn run(args: &Args) -> anyhow::Result<()> {
     check_run_name(&args.run)?;
-    let (law, cfg) = load_law(args)?;
+    let (mut law, cfg) = load_law(args)?;
     let wake = cfg.run.controller_wake;
     let timeout = cfg.timeout(&args.process).map_err(anyhow::Error::msg)?;
     let rt_bits = cfg.apply_rt("controller", cfg.run.controller_cpu, &args.process);
@@ -218,7 +219,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             continue;
         };
         // 3. The law (Eqs 10–11).
-        answer(&law, &ports, &y, wake_ns)?;
+        answer(&mut law, &ports, &y, wake_ns)?;
         next_k = y.seq + 1;
         if y.flags & STATUS_LAST != 0 || y.seq >= n {
             break;

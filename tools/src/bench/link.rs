@@ -45,13 +45,9 @@ pub trait Link<Tx, Rx> {
 }
 
 /// The law's answer to `y`, stamped as the rig's controller stamps it.
-pub fn answer(law: &ControlLaw, y: &SensorSample, wake_ns: u64) -> CommandSample {
+pub fn answer(law: &mut ControlLaw, y: &SensorSample, wake_ns: u64) -> CommandSample {
     let receive_ns = now_ns();
-    let c = law.compute(&Measurement {
-        seat_acc_m_s2: y.seat_acc_m_s2,
-        rel_vel_m_s: y.rel_vel_m_s,
-        rel_disp_m: y.rel_disp_m,
-    });
+    let c = law.compute(&Measurement::from(y));
     let done = now_ns();
     CommandSample {
         seq: y.seq,
@@ -229,7 +225,7 @@ impl Direct {
 
 impl Link<SensorSample, CommandSample> for Direct {
     fn send(&mut self, y: &SensorSample) -> Result<()> {
-        self.pending = Some(answer(&self.law, y, now_ns()));
+        self.pending = Some(answer(&mut self.law, y, now_ns()));
         Ok(())
     }
     fn recv_until(&mut self, _deadline_ns: u64) -> Result<Option<CommandSample>> {
@@ -358,7 +354,7 @@ pub fn controller_loop<L: Link<CommandSample, SensorSample>>(
     link: &mut L,
     who: Who,
 ) -> Result<f64> {
-    let law = paper_law();
+    let mut law = paper_law();
     let mut last = now_ns();
     let mut start: Option<(f64, u64)> = None;
     loop {
@@ -370,7 +366,7 @@ pub fn controller_loop<L: Link<CommandSample, SensorSample>>(
         };
         last = now_ns();
         let start = *start.get_or_insert((rusage(who).cpu_s, last));
-        link.send(&answer(&law, &y, last))?;
+        link.send(&answer(&mut law, &y, last))?;
         if y.flags & STATUS_LAST != 0 {
             let wall_s = (now_ns() - start.1) as f64 / 1e9;
             return Ok(100.0 * (rusage(who).cpu_s - start.0) / wall_s.max(1e-9));
@@ -429,6 +425,6 @@ mod tests {
         let mut d = Direct::new();
         d.send(&y).unwrap();
         let u = d.recv_until(0).unwrap().expect("direct answer");
-        assert_eq!((u.seq, u.u_v), (7, answer(&paper_law(), &y, 0).u_v));
+        assert_eq!((u.seq, u.u_v), (7, answer(&mut paper_law(), &y, 0).u_v));
     }
 }
