@@ -7,6 +7,7 @@
 
 use anyhow::Context;
 use seat_controller::LawParams;
+use seat_controller::tuning::Schedule;
 use seat_plant::daq::DaqConfig;
 use seat_plant::excitation::{Excitation, SignalSpec};
 use seat_plant::excitation_section::{ExcitationSection, RawExcitationSection};
@@ -48,6 +49,10 @@ pub struct CommonArgs {
     /// than 20 s].
     #[arg(long, allow_negative_numbers = true)]
     pub settle: Option<f64>,
+    /// Changes of the law at stamped ticks, TOML (`[[change]] t_s = 20.0 k1_v_s2_m = 0.6`,
+    /// `control = "passive"`); overrides the `[schedule]` of --config (see README).
+    #[arg(long)]
+    pub schedule: Option<PathBuf>,
 }
 
 /// Every section of a run's configuration, resolved and validated: what `run.toml` holds.
@@ -63,6 +68,9 @@ pub struct RunConfig {
     pub controller: LawParams,
     /// `[daq]`: channel map and calibration of a DAQ-backed plant.
     pub daq: DaqConfig,
+    /// `[schedule]`: changes of the law at stamped ticks (`--schedule`, `crate::tune`).
+    #[serde(skip_serializing_if = "Schedule::is_empty")]
+    pub schedule: Schedule,
 }
 
 /// Reads a config file (or the defaults) into plant and law parameters.
@@ -116,12 +124,14 @@ impl RunConfig {
         // [daq] is read by a DAQ-backed plant; checked here too, so a bad channel map
         // fails before anything starts.
         let daq = DaqConfig::from_toml_str(&text).with_context(ctx)?;
+        let schedule = Schedule::from_run_toml(&text, run.n_ticks()).with_context(ctx)?;
         let cfg = RunConfig {
             run,
             excitation,
             plant,
             controller,
             daq,
+            schedule,
         };
         Ok((cfg, spec))
     }
@@ -132,6 +142,11 @@ impl RunConfig {
             Control::Active => self.controller,
             Control::Passive => self.controller.without_gains(),
         }
+    }
+
+    /// The law's tunable state at the start: `[controller]` and `[run] control`.
+    pub fn tuned_law(&self) -> seat_controller::tuning::TunedLaw {
+        seat_controller::tuning::TunedLaw::new(self.controller, self.run.control)
     }
 
     /// The whole configuration as TOML, every field explicit.
@@ -183,12 +198,15 @@ impl CommonArgs {
             seed: self.seed,
             stall_after_tick,
         };
-        let (cfg, spec) = RunConfig::resolve(
+        let (mut cfg, spec) = RunConfig::resolve(
             self.config.as_deref(),
             run.or(self.raw_run()),
             excitation,
             self.mass,
         )?;
+        if let Some(p) = &self.schedule {
+            cfg.schedule = crate::tune::read_schedule(p, cfg.run.n_ticks())?;
+        }
         Ok(RunInputs {
             cfg,
             spec,

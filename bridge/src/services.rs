@@ -56,6 +56,8 @@ struct Held {
     hello: PubSub<Hello>,
     sensors_evt: ports::Event,
     command_evt: ports::Event,
+    tune: seat_protocol::tuning::TuneService,
+    law_events: PubSub<seat_protocol::tuning::LawEvent>,
 }
 
 /// The run's services and the bridge's ports. Fields drop in declaration order: ports,
@@ -64,6 +66,7 @@ pub struct RunServices {
     tele_sub: Subscriber<ipc::Service, Telemetry, ()>,
     cmd_sub: Subscriber<ipc::Service, CommandSample, ()>,
     hello_sub: Subscriber<ipc::Service, Hello, ()>,
+    law_sub: Subscriber<ipc::Service, seat_protocol::tuning::LawEvent, ()>,
     ctl_pub: Publisher<ipc::Service, RunControl, ()>,
     _held: Held,
     _node: Node<ipc::Service>,
@@ -86,6 +89,8 @@ impl RunServices {
             hello: create_pubsub::<Hello>(&node, run, Stream::Hello)?,
             sensors_evt: create_event(&node, run, Stream::Sensors)?,
             command_evt: create_event(&node, run, Stream::Command)?,
+            tune: seat_protocol::tuning::create_tune(&node, run)?,
+            law_events: create_pubsub(&node, run, Stream::LawEvents)?,
         };
         let port = |what: &str, e: &dyn std::fmt::Debug| anyhow::anyhow!("{what}: {e:?}");
         Ok(RunServices {
@@ -106,6 +111,11 @@ impl RunServices {
                 .subscriber_builder()
                 .create()
                 .map_err(|e| port("hello subscriber", &e))?,
+            law_sub: held
+                .law_events
+                .subscriber_builder()
+                .create()
+                .map_err(|e| port("law-event subscriber", &e))?,
             ctl_pub: held
                 .control
                 .publisher_builder()
@@ -137,6 +147,14 @@ impl RunServices {
     /// Hands every waiting command to `f`.
     pub fn drain_commands(&self, f: impl FnMut(CommandSample)) -> anyhow::Result<usize> {
         Ok(drain(&self.cmd_sub, f)?)
+    }
+
+    /// Hands every change the controller announced to `f` (`crate::tune`).
+    pub fn drain_law_events(
+        &self,
+        f: impl FnMut(seat_protocol::tuning::LawEvent),
+    ) -> anyhow::Result<usize> {
+        Ok(drain(&self.law_sub, f)?)
     }
 
     /// Closes ports, services and node, then removes the namespace's files.

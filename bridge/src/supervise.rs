@@ -145,6 +145,7 @@ struct Sink {
     stats: RunStats,
     watch: FaultWatch,
     timing: Timing,
+    tune: crate::tune::RunTuning,
 }
 
 impl Sink {
@@ -153,6 +154,7 @@ impl Sink {
         self.stats.push(&r);
         self.watch.row(&r);
         self.timing.row(&r);
+        self.tune.row(&r);
         let _ = self.tx.send(r);
     }
 }
@@ -200,6 +202,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         stats: RunStats::new(cfg.mode),
         watch: FaultWatch::new(cfg, control.t0_ns),
         timing,
+        tune: crate::tune::RunTuning::new(&a.out, inputs.cfg.tuned_law(), cfg.settle_s)?,
     };
     let mut asm = Assembler::new(cfg.n_ticks());
     supervise(
@@ -229,6 +232,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         t0_ns: control.t0_ns,
         csv_rows,
         timing,
+        tune: sink.tune,
     };
     report(a, &inputs, &run, ended)
 }
@@ -279,6 +283,7 @@ struct Ended {
     t0_ns: u64,
     csv_rows: u64,
     timing: TimingOut,
+    tune: crate::tune::RunTuning,
 }
 
 /// Writes the run's folder (report, plots, latency files, the final processes.json);
@@ -286,7 +291,7 @@ struct Ended {
 fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Result<i32> {
     let bridge_peak_rss_mb = crate::sys::own_peak_rss_mb();
     let cut_short = e.watch.cut_short.clone();
-    let out = build_report(ReportInputs {
+    let mut out = build_report(ReportInputs {
         inputs,
         run,
         roster: &e.roster,
@@ -300,6 +305,7 @@ fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Resul
         t0_ns: e.t0_ns,
         timing: e.timing,
     })?;
+    e.tune.into_report(&mut out.report, &a.out)?;
     write_run_folder(&a.out, &out.report, e.analysis.spectra.finish().as_ref())?;
     write_latency_files(&a.out, &out.hists)?;
     let procs = e.roster.summary_json(e.t0_ns, bridge_peak_rss_mb);
@@ -333,6 +339,7 @@ fn supervise(
     let (mut last_ctl, mut last_progress) = (Instant::now(), Instant::now());
     loop {
         let (got_t, _) = asm.poll(svc)?;
+        sink.tune.poll(svc)?;
         while let Some(r) = asm.next_row() {
             sink.take(r);
         }
@@ -386,6 +393,7 @@ fn supervise(
     // Rows still in the buffers after a cut.
     if sink.watch.cut_short.is_some() {
         asm.poll(svc)?;
+        sink.tune.poll(svc)?;
         while let Some(r) = asm.flush_row() {
             sink.take(r);
         }

@@ -9,6 +9,8 @@
 
 use serde::{Deserialize, Serialize};
 
+pub mod tuning;
+
 /// A config value that failed validation.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("config field `{field}` = {value}: {allowed}")]

@@ -13,7 +13,14 @@ use serde::{Deserialize, Serialize};
 /// The top-level tables of a run's config file: `[run]` (`seat_protocol::config`),
 /// `[plant]` (here), `[controller]` (seat-controller), `[daq]` (`daq::DaqConfig`) and
 /// `[excitation]` (`excitation_section`).
-pub const CONFIG_TABLES: [&str; 5] = ["run", "plant", "controller", "daq", "excitation"];
+pub const CONFIG_TABLES: [&str; 6] = [
+    "run",
+    "plant",
+    "controller",
+    "daq",
+    "excitation",
+    "schedule",
+];
 
 /// A parameter that failed validation.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -50,7 +57,7 @@ pub enum PlantConfigError {
     },
     /// A top-level key that is none of [`CONFIG_TABLES`].
     #[error(
-        "config: unknown top-level key `{0}`: allowed tables are [run], [plant], [controller], [daq], [excitation]"
+        "config: unknown top-level key `{0}`: allowed tables are [run], [plant], [controller], [daq], [excitation], [schedule]"
     )]
     UnknownTable(String),
     /// A value out of range.

@@ -6,6 +6,7 @@ use seat_bridge::analysis::RunAnalysis;
 use seat_bridge::inputs::CommonArgs;
 use seat_bridge::record::write_samples_csv;
 use seat_bridge::report::{FS_HZ, Report, write_run_folder};
+use seat_bridge::tune::RunTuning;
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -27,7 +28,8 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
     let t0 = std::time::Instant::now();
     let cfg = &inputs.cfg;
     let rules = seat_plant::tick::TickRules::of_run(&cfg.run);
-    let (rows, fault) = sim::simulate(&cfg.plant, &cfg.law(), &floor, rules);
+    let (rows, changes, fault) =
+        sim::simulate_tuned(&cfg.plant, cfg.tuned_law(), &cfg.schedule, &floor, rules);
     let elapsed = t0.elapsed().as_secs_f64();
     let analysis =
         RunAnalysis::of_rows(&rows, cfg.run.settle_s, cfg.plant.valve.norm_density_kg_m3);
@@ -46,7 +48,14 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
             .map(|f| json!(f.to_string()))
             .unwrap_or(serde_json::Value::Null),
     );
-    let report = Report {
+    std::fs::create_dir_all(&a.out)
+        .map_err(|e| anyhow::anyhow!("--out {}: cannot create: {e}", a.out.display()))?;
+    let mut tune = RunTuning::new(&a.out, cfg.tuned_law(), cfg.run.settle_s)?;
+    for (k, done) in &changes {
+        tune.record(*k, done, "schedule")?;
+    }
+    rows.iter().for_each(|r| tune.row(r));
+    let mut report = Report {
         title: inputs.title("seat simulate"),
         inputs: inputs.to_json(),
         metrics,
@@ -55,8 +64,7 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
         cut_short: fault.is_some(),
         warnings: Vec::new(),
     };
-    std::fs::create_dir_all(&a.out)
-        .map_err(|e| anyhow::anyhow!("--out {}: cannot create: {e}", a.out.display()))?;
+    tune.into_report(&mut report, &a.out)?;
     cfg.write(&a.out.join("run.toml"))?;
     write_samples_csv(&a.out.join("samples.csv"), &rows)?;
     write_run_folder(&a.out, &report, analysis.spectra.finish().as_ref())?;

@@ -9,10 +9,12 @@
 //! ```
 
 use seat_bridge::record::Row;
+use seat_controller::tuning::{Applied, Schedule, TunedLaw};
 use seat_controller::{Command, ControlLaw, LawParams, Measurement};
 use seat_plant::params::PlantParams;
 use seat_plant::seat::{NumericFault, Seat, Sensors};
 use seat_plant::tick::{Choice, Step, TickPolicy, TickRules};
+use seat_protocol::config::Control;
 use seat_protocol::{CommandSample, PROTOCOL_VERSION};
 
 /// What the law reads from the sensors.
@@ -50,6 +52,8 @@ pub struct TickView<'a> {
     pub applied: Choice,
     /// u_k answering y_k.
     pub command: Command,
+    /// The changes of the law that took effect at this tick (the schedule's).
+    pub changes: &'a [Applied],
 }
 
 /// Runs ticks 0..=N over `floor` (N + 1 samples) with an extra transport delay of
@@ -64,17 +68,43 @@ pub fn run_loop(
     law: &LawParams,
     floor: &[f64],
     rules: TickRules,
+    sink: impl FnMut(&TickView<'_>),
+) -> Result<(), NumericFault> {
+    let tuned = TunedLaw::new(*law, Control::Active);
+    run_loop_tuned(plant, tuned, &Schedule::default(), floor, rules, sink)
+}
+
+/// [`run_loop`] with the law's tunable state and a schedule of changes: the changes due at
+/// tick k are applied before u_k is computed (`Schedule::due`, `TunedLaw::apply`,
+/// `ControlLaw::set_params` — what the `controller` binary does), so a lockstep run with
+/// the same schedule is bit-identical.
+pub fn run_loop_tuned(
+    plant: &PlantParams,
+    mut tuned: TunedLaw,
+    schedule: &Schedule,
+    floor: &[f64],
+    rules: TickRules,
     mut sink: impl FnMut(&TickView<'_>),
 ) -> Result<(), NumericFault> {
     let mut seat = Seat::new(*plant);
-    let mut law = ControlLaw::new(*law);
+    let mut law = ControlLaw::new(tuned.effective());
     let mut policy = TickPolicy::new(rules);
+    let mut cursor = 0;
     for (k, &floor_k) in floor.iter().enumerate() {
         let k = k as u64;
         let applied = policy.choose(Step::into_tick(k));
         if k > 0 {
             seat.step(applied.input, floor[k as usize - 1], floor_k)?;
         }
+        let due = schedule.due(&mut cursor, k);
+        let changes = if due.is_empty() {
+            Vec::new()
+        } else {
+            // Validated when the schedule was read.
+            let done = tuned.apply(&due).unwrap_or_default();
+            law.set_params(tuned.effective());
+            done
+        };
         let c = law.compute(&measurement(&seat.sensors()));
         policy.put(command_sample(k, &c), 0);
         sink(&TickView {
@@ -83,6 +113,7 @@ pub fn run_loop(
             floor_m_s2: floor_k,
             applied,
             command: c,
+            changes: &changes,
         });
     }
     Ok(())
@@ -109,6 +140,26 @@ pub fn simulate(
     let mut rows = Vec::with_capacity(floor.len());
     let r = run_loop(plant, law, floor, rules, |v| rows.push(row_of(v)));
     (rows, r.err())
+}
+
+/// [`simulate`] with the law's tunable state and a schedule; also returns the changes made
+/// (tick, changes).
+pub fn simulate_tuned(
+    plant: &PlantParams,
+    law: TunedLaw,
+    schedule: &Schedule,
+    floor: &[f64],
+    rules: TickRules,
+) -> (Vec<Row>, Vec<(u64, Vec<Applied>)>, Option<NumericFault>) {
+    let mut rows = Vec::with_capacity(floor.len());
+    let mut changes = Vec::new();
+    let r = run_loop_tuned(plant, law, schedule, floor, rules, |v| {
+        rows.push(row_of(v));
+        if !v.changes.is_empty() {
+            changes.push((v.k, v.changes.to_vec()));
+        }
+    });
+    (rows, changes, r.err())
 }
 
 /// Only the three columns the metrics need (fast path for sweeps and calibration).

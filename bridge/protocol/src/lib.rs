@@ -20,6 +20,7 @@ pub mod ports;
 pub mod process;
 pub mod signals;
 pub mod sys;
+pub mod tuning;
 pub mod wire;
 
 pub use clock::*;

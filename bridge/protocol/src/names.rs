@@ -26,6 +26,10 @@ pub enum Stream {
     Control,
     /// all → bridge
     Hello,
+    /// clients → controller: live tuning, request–response (`tuning.rs`)
+    Tune,
+    /// controller → bridge: every change the law made (`tuning.rs`)
+    LawEvents,
 }
 
 impl Stream {
@@ -38,6 +42,8 @@ impl Stream {
             Stream::Telemetry => "telemetry",
             Stream::Control => "control",
             Stream::Hello => "hello",
+            Stream::Tune => "tune",
+            Stream::LawEvents => "law-events",
         }
     }
 }

@@ -17,6 +17,10 @@ struct Cli {
 enum Cmd {
     /// Start (or attach to) the three processes, run, record, report.
     Run(seat_bridge::supervise::RunArgs),
+    /// Change the law of a running run: `bridge set RUN K1=0.6 control=passive`.
+    Set(seat_bridge::tune::SetArgs),
+    /// Print a run's events.csv as a schedule file (`--schedule` replays it).
+    Schedule(seat_bridge::tune::ScheduleArgs),
 }
 
 fn main() {
@@ -24,6 +28,14 @@ fn main() {
     let code = match cli.cmd {
         Cmd::Run(a) => match seat_bridge::supervise::run(&a) {
             Ok(code) => code,
+            Err(e) => {
+                eprintln!("bridge: error: {e:#}");
+                2
+            }
+        },
+        Cmd::Set(a) => seat_bridge::tune::set(&a),
+        Cmd::Schedule(a) => match seat_bridge::tune::schedule(&a) {
+            Ok(()) => 0,
             Err(e) => {
                 eprintln!("bridge: error: {e:#}");
                 2

@@ -8,6 +8,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use seat_controller::tuning::{Schedule, TunedLaw};
 use seat_controller::{ControlLaw, LawParams, Measurement};
 use seat_protocol::config::{Control, MemberConfig, Wake};
 use seat_protocol::ports::{Role, open_event, open_pubsub, publish, wait_event_until};
@@ -15,6 +16,9 @@ use seat_protocol::process::{Identity, Member, ProcessArgs};
 use seat_protocol::signals::{install_stop_handler, stop_requested};
 use seat_protocol::*;
 use std::time::Duration;
+
+#[path = "controller/tune.rs"]
+mod tune;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -75,17 +79,17 @@ fn open_ports(member: &Member, timeout: Duration) -> anyhow::Result<Ports> {
     })
 }
 
-/// The law of `--config` ([controller], passive per [run] control) and the file.
-fn load_law(args: &Args) -> anyhow::Result<(ControlLaw, MemberConfig)> {
+/// The law of `--config` ([controller], [run] control), its [schedule], and the file.
+fn load_law(args: &Args) -> anyhow::Result<(TunedLaw, Schedule, MemberConfig)> {
     let cfg = MemberConfig::read(args.config.as_deref()).map_err(anyhow::Error::msg)?;
-    let mut params = LawParams::from_toml_str(&cfg.text).map_err(|e| match &args.config {
+    let in_file = |e: &dyn std::fmt::Display| match &args.config {
         Some(p) => anyhow::anyhow!("--config {}: {e}", p.display()),
         None => anyhow::anyhow!("{e}"),
-    })?;
-    if cfg.run.control == Control::Passive {
-        params = params.without_gains();
-    }
-    Ok((ControlLaw::new(params), cfg))
+    };
+    let params = LawParams::from_toml_str(&cfg.text).map_err(|e| in_file(&e))?;
+    let schedule =
+        Schedule::from_run_toml(&cfg.text, cfg.run.n_ticks()).map_err(|e| in_file(&e))?;
+    Ok((TunedLaw::new(params, cfg.run.control), schedule, cfg))
 }
 
 /// u_k = g(y_k) (Eqs 10–11), published with its time stamps, and the plant notified.
@@ -150,12 +154,15 @@ fn identity(args: &Args, cfg: &MemberConfig) -> Identity {
 
 fn run(args: &Args) -> anyhow::Result<()> {
     check_run_name(&args.run)?;
-    let (mut law, cfg) = load_law(args)?;
+    let (tuned, schedule, cfg) = load_law(args)?;
+    let mut law = ControlLaw::new(tuned.effective());
     let wake = cfg.run.controller_wake;
     let timeout = cfg.timeout(&args.process).map_err(anyhow::Error::msg)?;
     let rt_bits = cfg.apply_rt("controller", cfg.run.controller_cpu, &args.process);
     let mut member = Member::join(&args.run, Role::Controller, timeout)?;
     let ports = open_ports(&member, timeout)?;
+    let stop = || stop_requested();
+    let mut tuning = tune::Tuning::open(&member, tuned, schedule, timeout, &stop)?;
     let (sensors, sensors_evt) = (&ports.sensors, &ports.sensors_evt);
 
     let Some(go) = member.wait_for_go(&identity(args, &cfg), rt_bits, timeout)? else {
@@ -218,8 +225,11 @@ fn run(args: &Args) -> anyhow::Result<()> {
             }
             continue;
         };
-        // 3. The law (Eqs 10–11).
+        // 3. The law (Eqs 10–11), with the changes due at this tick boundary; then the
+        //    tuning requests that came in (answered, or held for the next tick).
+        tuning.before(y.seq, &mut law)?;
         answer(&mut law, &ports, &y, wake_ns)?;
+        tuning.after(y.seq);
         next_k = y.seq + 1;
         if y.flags & STATUS_LAST != 0 || y.seq >= n {
             break;

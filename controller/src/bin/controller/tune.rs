@@ -1,0 +1,141 @@
+//! The controller's side of live tuning and schedules (issue 11): the run's schedule and
+//! the tuning service, served between ticks. The law's rules live in
+//! `seat_controller::tuning`; this is only the iceoryx2 plumbing and the tick order:
+//!
+//! 1. before u_k is computed: the schedule's due steps, then the live requests received
+//!    after the previous command, are applied (`ControlLaw::set_params`), each change
+//!    announced as a `LawEvent` stamped k *before* command k is published (so the bridge,
+//!    which has command k, has the event too);
+//! 2. after command k is published: the answers for the requests applied at k are sent,
+//!    and new requests are taken (non-blocking), checked, and either refused at once or
+//!    held for the next tick. Nothing of this sits between sensors k and command k but
+//!    the application of changes that are due.
+
+use iceoryx2::active_request::ActiveRequest;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::server::Server;
+use iceoryx2::prelude::*;
+use seat_controller::ControlLaw;
+use seat_controller::tuning::wire::{decode_request, encode_response, law_events, request_source};
+use seat_controller::tuning::{ParamChange, Schedule, TunedLaw};
+use seat_protocol::Stream;
+use seat_protocol::ports::{open_pubsub, publish};
+use seat_protocol::process::Member;
+use seat_protocol::tuning::{LawEvent, TuneRequest, TuneResponse, open_tune};
+use std::time::Duration;
+
+type Request = ActiveRequest<ipc::Service, TuneRequest, (), TuneResponse, ()>;
+
+/// A request waiting for the next tick, or applied and waiting for its answer.
+struct Held {
+    request: Request,
+    changes: Vec<ParamChange>,
+    answer: Option<TuneResponse>,
+}
+
+/// The tuned law's state, the schedule and the ports.
+pub struct Tuning {
+    /// Gains and mode now.
+    pub law: TunedLaw,
+    schedule: Schedule,
+    cursor: usize,
+    server: Server<ipc::Service, TuneRequest, (), TuneResponse, ()>,
+    events: Publisher<ipc::Service, LawEvent, ()>,
+    held: Vec<Held>,
+}
+
+impl Tuning {
+    /// Opens the run's tuning service and law-event stream (the bridge made both).
+    pub fn open(
+        member: &Member,
+        law: TunedLaw,
+        schedule: Schedule,
+        timeout: Duration,
+        stop: &dyn Fn() -> bool,
+    ) -> anyhow::Result<Tuning> {
+        let (node, run) = (&member.node, member.run.as_str());
+        let server = open_tune(node, run, timeout, stop)?
+            .server_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("tuning server: {e:?}"))?;
+        let events = open_pubsub::<LawEvent>(node, run, Stream::LawEvents, timeout, stop)?
+            .publisher_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("law-event publisher: {e:?}"))?;
+        Ok(Tuning {
+            law,
+            schedule,
+            cursor: 0,
+            server,
+            events,
+            held: Vec::new(),
+        })
+    }
+
+    /// Step 1: applies what is due at tick `k` to `law`, announcing each change.
+    pub fn before(&mut self, k: u64, law: &mut ControlLaw) -> anyhow::Result<()> {
+        let due = self.schedule.due(&mut self.cursor, k);
+        if !due.is_empty() {
+            // Validated when the schedule was read: a refusal here is a bug.
+            let done = self
+                .law
+                .apply(&due)
+                .map_err(|e| anyhow::anyhow!("schedule: {e}"))?;
+            self.announce(k, &done, "schedule")?;
+        }
+        for i in 0..self.held.len() {
+            if self.held[i].answer.is_some() {
+                continue;
+            }
+            let req = *self.held[i].request.payload();
+            let answer = match self.law.apply(&self.held[i].changes) {
+                Ok(done) => {
+                    self.announce(k, &done, &request_source(&req))?;
+                    encode_response(k, &self.law, &req, Ok(&done))
+                }
+                Err(e) => encode_response(k, &self.law, &req, Err(&(0, e))),
+            };
+            self.held[i].answer = Some(answer);
+        }
+        if law.params != self.law.effective() {
+            law.set_params(self.law.effective());
+        }
+        Ok(())
+    }
+
+    fn announce(
+        &self,
+        k: u64,
+        done: &[seat_controller::tuning::Applied],
+        source: &str,
+    ) -> anyhow::Result<()> {
+        for e in law_events(k, done, source) {
+            publish(&self.events, e)?;
+        }
+        Ok(())
+    }
+
+    /// Step 2, after command `k`: answers what was applied, takes new requests.
+    pub fn after(&mut self, k: u64) {
+        // Every held request was answered in `before` (a request that came after it
+        // waits for the next tick).
+        for h in std::mem::take(&mut self.held) {
+            if let Some(a) = h.answer {
+                let _ = h.request.send_copy(a);
+            }
+        }
+        while let Ok(Some(request)) = self.server.receive() {
+            let req = *request.payload();
+            match decode_request(&req) {
+                Ok(changes) => self.held.push(Held {
+                    request,
+                    changes,
+                    answer: None,
+                }),
+                Err(e) => {
+                    let _ = request.send_copy(encode_response(k, &self.law, &req, Err(&e)));
+                }
+            }
+        }
+    }
+}
