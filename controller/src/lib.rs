@@ -6,6 +6,11 @@
 //! voltage u_E (negative part), each saturated at u_max / −u_min (Eq 11). No dead band
 //! (the paper names dead bands without a width; none is the literal reading). Passive
 //! is all gains zero. Pure: the `controller` binary is a thin loop around [`ControlLaw`].
+//!
+//! Beyond the paper, each off by default ([`ext`]): gains scheduled on the measured static
+//! spring pressure, an integral term on the ride height, a dead band.
+
+pub mod ext;
 
 use serde::{Deserialize, Serialize};
 
@@ -67,6 +72,13 @@ pub struct LawParams {
     pub u_max_v: f64,
     /// u_min, V.
     pub u_min_v: f64,
+    /// Beyond the paper: dead band on u, V (0 = none, the paper's law; [`ext::dead_band`]).
+    pub dead_band_v: f64,
+    /// Beyond the paper: `[controller.schedule]`, K1–K3 scaled on the load (off by default).
+    pub schedule: ext::Schedule,
+    /// Beyond the paper: `[controller.integral]`, integral action on the ride height (off
+    /// by default).
+    pub integral: ext::Integral,
 }
 
 impl Default for LawParams {
@@ -80,6 +92,9 @@ impl Default for LawParams {
             rel_disp_set_m: 0.135,
             u_max_v: 1.0,
             u_min_v: -1.0,
+            dead_band_v: 0.0,
+            schedule: ext::Schedule::default(),
+            integral: ext::Integral::default(),
         }
     }
 }
@@ -90,19 +105,31 @@ impl LawParams {
         LawParams::default().without_gains()
     }
 
-    /// These parameters with every gain zero (the passive seat).
+    /// These parameters with every gain zero, the integral's included (the passive seat).
     pub fn without_gains(self) -> LawParams {
         LawParams {
             k1_v_s2_m: 0.0,
             k2_v_s_m: 0.0,
             k3_v_m: 0.0,
+            integral: ext::Integral {
+                ki_v_m_s: 0.0,
+                ..self.integral
+            },
             ..self
         }
     }
 
-    /// True when every gain is zero.
+    /// True when every gain is zero (the integral's included).
     pub fn is_passive(&self) -> bool {
-        self.k1_v_s2_m == 0.0 && self.k2_v_s_m == 0.0 && self.k3_v_m == 0.0
+        self.k1_v_s2_m == 0.0
+            && self.k2_v_s_m == 0.0
+            && self.k3_v_m == 0.0
+            && !self.integral.enabled()
+    }
+
+    /// True when an extension beyond the paper is on ([`ext`]).
+    pub fn is_extended(&self) -> bool {
+        self.dead_band_v != 0.0 || self.schedule.enabled || self.integral.enabled()
     }
 
     /// Checks every field.
@@ -120,6 +147,9 @@ impl LawParams {
         check("rel_disp_set_m", self.rel_disp_set_m, 0.0, 1.0, "m")?;
         check("u_max_v", self.u_max_v, 0.0, 100.0, "V")?;
         check("u_min_v", self.u_min_v, -100.0, 0.0, "V")?;
+        check("dead_band_v", self.dead_band_v, 0.0, 100.0, "V")?;
+        self.schedule.validate()?;
+        self.integral.validate()?;
         Ok(())
     }
 
@@ -192,25 +222,37 @@ pub struct Command {
 pub struct ControlLaw {
     /// Its parameters.
     pub params: LawParams,
+    /// The extensions' state (untouched by the paper's law).
+    pub state: ext::ExtState,
 }
 
 impl ControlLaw {
     /// A law with validated parameters.
     pub fn new(params: LawParams) -> ControlLaw {
-        ControlLaw { params }
+        ControlLaw {
+            params,
+            state: ext::ExtState::default(),
+        }
     }
 
     /// Replaces the parameters (already validated by the caller); takes effect at the
     /// next [`ControlLaw::compute`], i.e. at a tick boundary. The one way a running law
-    /// changes (live tuning, schedules).
+    /// changes (live tuning, schedules). The extensions' state (filtered load, integral)
+    /// carries over, so a change is bumpless.
     pub fn set_params(&mut self, params: LawParams) {
         self.params = params;
     }
 
-    /// u_k = g(y_k): Eq 10, then the split and saturation of Eq 11.
+    /// u_k = g(y_k): Eq 10, then the split and saturation of Eq 11. With an extension on
+    /// ([`LawParams::is_extended`]), Eq 10 with scheduled gains and the integral term,
+    /// then the dead band, then Eq 11 ([`ext`]); the literal law otherwise.
     #[inline]
     pub fn compute(&mut self, y: &Measurement) -> Command {
         let p = &self.params;
+        if p.is_extended() {
+            let u = ext::extended_u(p, &mut self.state, y);
+            return split(ext::dead_band(u, p.dead_band_v), p.u_min_v, p.u_max_v);
+        }
         let u = p.k1_v_s2_m * (p.acc_set_m_s2 - y.seat_acc_m_s2)
             + p.k2_v_s_m * (p.rel_vel_set_m_s - y.rel_vel_m_s)
             + p.k3_v_m * (p.rel_disp_set_m - y.rel_disp_m);

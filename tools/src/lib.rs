@@ -4,6 +4,7 @@
 pub mod bench;
 pub mod budget;
 pub mod calibrate;
+pub mod optimize;
 pub mod paper;
 pub mod run;
 pub mod sim;

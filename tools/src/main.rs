@@ -21,6 +21,8 @@ enum Cmd {
     Calibrate(seat_tools::calibrate::CalibrateArgs),
     /// Reproduce the paper's Tables 3-4 and Figs 3, 6-10.
     Paper(seat_tools::paper::PaperArgs),
+    /// Multi-objective gain design robust to the operator's mass (issue 12).
+    Optimize(seat_tools::optimize::OptimizeArgs),
 }
 
 fn main() {
@@ -31,6 +33,7 @@ fn main() {
         Cmd::Budget(a) => seat_tools::budget::run(&a),
         Cmd::Calibrate(a) => seat_tools::calibrate::run(&a),
         Cmd::Paper(a) => seat_tools::paper::run(&a),
+        Cmd::Optimize(a) => seat_tools::optimize::run(&a),
     };
     if let Err(e) = result {
         eprintln!("seat: error: {e:#}");

@@ -135,12 +135,7 @@ impl Plan {
             window_s: s.travel_window_s,
         };
         let law_of = |m: Mode| match m {
-            Mode::Passive => LawParams {
-                k1_v_s2_m: 0.0,
-                k2_v_s_m: 0.0,
-                k3_v_m: 0.0,
-                ..s.controller
-            },
+            Mode::Passive => s.controller.without_gains(),
             Mode::Active => s.controller,
         };
         // Cells: signal × mode × mass × seed.

@@ -1,0 +1,257 @@
+//! Validation of the chosen designs beyond the training set: held-out seeds (disjoint
+//! from the training seeds, longer runs), classes not trained on, valve time constants 5
+//! and 10 ms (Eq 9), the extra loop delay of the 5 ms budget (1 + d = 5 ticks: d = 4, the
+//! largest that is not a budget violation; `seat budget` has the whole curve), and the
+//! three-process lockstep `bridge run --config` against the in-process figures.
+
+use super::eval::{Evaluation, Grid, Scenarios};
+use super::{LawRun, Settings};
+use anyhow::Context;
+use seat_controller::LawParams;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// Extra loop delay of the 5 ms budget, ticks (1 + d = 5).
+pub const BUDGET_DELAY_TICKS: usize = 4;
+
+/// Valve time constants of the validation, s.
+pub const VALVE_TIME_CONSTANTS_S: [f64; 2] = [0.005, 0.010];
+
+/// One design's lockstep check: the bridge's figures beside the in-process ones.
+#[derive(Debug, Clone, Serialize)]
+pub struct LockstepCheck {
+    /// Signal.
+    pub signal: String,
+    /// Mass, kg.
+    pub mass_kg: f64,
+    /// Seed.
+    pub seed: u64,
+    /// In-process (SEAT, travel mm, air Nl/min).
+    pub in_process: (f64, f64, f64),
+    /// `bridge run --mode lockstep` (SEAT, travel mm, air Nl/min), or why not run.
+    pub bridge: Result<(f64, f64, f64), String>,
+}
+
+/// One validated design.
+#[derive(Debug, Clone, Serialize)]
+pub struct ValidatedDesign {
+    /// Name (`paper`, `paper-law`, `extended`).
+    pub name: String,
+    /// Its law.
+    pub law: LawParams,
+    /// The config file written for it (relative to --out).
+    pub config: PathBuf,
+    /// Held-out seeds, training signals.
+    pub heldout: Evaluation,
+    /// Classes not trained on.
+    pub classes: Evaluation,
+    /// Held-out seeds at each valve time constant: (t_0 s, results).
+    pub valve: Vec<(f64, Evaluation)>,
+    /// Held-out seeds with the extra delay of the 5 ms budget.
+    pub delay: Evaluation,
+    /// The lockstep checks.
+    pub lockstep: Vec<LockstepCheck>,
+}
+
+/// Everything validated: the paper's gains first, then each law's chosen design.
+#[derive(Debug, Clone, Serialize)]
+pub struct Validation {
+    /// The designs.
+    pub designs: Vec<ValidatedDesign>,
+}
+
+fn grid<'a>(s: &'a Settings, signals: &'a [String], masses: &'a [f64]) -> Grid<'a> {
+    Grid {
+        signals,
+        masses_kg: masses,
+        seeds: &s.args.validation_seeds,
+        settle_s: s.args.settle,
+        duration_s: s.args.validation_duration,
+        plant: s.plant,
+        delay_ticks: 0,
+    }
+}
+
+/// Validates the reference and every law's chosen design; writes their configs to
+/// `OUT/chosen/NAME.toml`.
+pub fn validate(s: &Settings, runs: &[LawRun]) -> anyhow::Result<Validation> {
+    let a = &s.args;
+    let mut named: Vec<(String, LawParams)> = vec![("paper".into(), s.reference)];
+    for r in runs {
+        if let Some(i) = r.chosen {
+            named.push((r.kind.key().into(), r.archive[i].law));
+        }
+    }
+    let classes: Vec<String> = a
+        .validation_classes
+        .iter()
+        .filter(|c| !a.signals.iter().any(|t| t.eq_ignore_ascii_case(c)))
+        .cloned()
+        .collect();
+    let ends = [
+        a.masses[0],
+        crate::paper::NOMINAL_MASS_KG,
+        a.masses[a.masses.len() - 1],
+    ];
+    let heldout = Scenarios::new(&grid(s, &a.signals, &a.masses))?;
+    let class_sc = Scenarios::new(&Grid {
+        seeds: &a.validation_seeds[..1],
+        ..grid(s, &classes, &ends)
+    })?;
+    let valve_sc: Vec<(f64, Scenarios)> = VALVE_TIME_CONSTANTS_S
+        .iter()
+        .map(|&t0| {
+            let mut plant = s.plant;
+            plant.valve.time_constant_s = t0;
+            Ok((
+                t0,
+                Scenarios::new(&Grid {
+                    plant,
+                    ..grid(s, &a.signals, &ends)
+                })?,
+            ))
+        })
+        .collect::<anyhow::Result<_>>()?;
+    let delay_sc = Scenarios::new(&Grid {
+        delay_ticks: BUDGET_DELAY_TICKS,
+        ..grid(s, &a.signals, &ends)
+    })?;
+    let dir = a.out.join("chosen");
+    std::fs::create_dir_all(&dir).with_context(|| format!("{}", dir.display()))?;
+    let pb = crate::calibrate::progress(named.len() as u64, "validate");
+    let mut designs = Vec::new();
+    for (name, law) in named {
+        let rel = PathBuf::from("chosen").join(format!("{name}.toml"));
+        super::output::write_config(&a.out.join(&rel), &s.plant, &law, &name)?;
+        let heldout_e = heldout.evaluate(&law);
+        let lockstep = if a.no_bridge {
+            Vec::new()
+        } else {
+            lockstep_checks(s, &a.out.join(&rel), &name, &heldout)
+        };
+        designs.push(ValidatedDesign {
+            name,
+            law,
+            config: rel,
+            heldout: heldout_e,
+            classes: class_sc.evaluate(&law),
+            valve: valve_sc
+                .iter()
+                .map(|(t0, sc)| (*t0, sc.evaluate(&law)))
+                .collect(),
+            delay: delay_sc.evaluate(&law),
+            lockstep,
+        });
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    Ok(Validation { designs })
+}
+
+/// The bridge binary beside the running `seat`.
+fn bridge_binary() -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe().context("locating the seat binary")?;
+    let b = exe.with_file_name("bridge");
+    if !b.is_file() {
+        anyhow::bail!(
+            "{}: not found (build it: cargo build --release --bin bridge; or pass --no-bridge)",
+            b.display()
+        );
+    }
+    Ok(b)
+}
+
+/// EM3 (or the first signal) at the lightest and the heaviest mass, first held-out seed,
+/// through `bridge run --mode lockstep --config`.
+fn lockstep_checks(s: &Settings, config: &Path, name: &str, sc: &Scenarios) -> Vec<LockstepCheck> {
+    let a = &s.args;
+    let si = a
+        .signals
+        .iter()
+        .position(|x| x.eq_ignore_ascii_case("EM3"))
+        .unwrap_or(0);
+    let seed = sc.seeds[0];
+    [0, a.masses.len() - 1]
+        .into_iter()
+        .map(|mi| {
+            let mass = a.masses[mi];
+            // In-process figure of this exact scenario (first seed, not the seed mean).
+            let idx = (si * a.masses.len() + mi) * sc.seeds.len();
+            // The law as the bridge reads it from the written config.
+            let law = seat_bridge::inputs::load_config(Some(config)).map(|c| c.1);
+            let o = law.map(|l| sc.run(idx, &l));
+            let in_process = o
+                .as_ref()
+                .map(|o| (o.seat, o.travel_mm, o.air_nl_min))
+                .unwrap_or((f64::NAN, f64::NAN, f64::NAN));
+            let out = a.out.join("lockstep").join(format!("{name}-{mass}kg"));
+            LockstepCheck {
+                signal: a.signals[si].clone(),
+                mass_kg: mass,
+                seed,
+                in_process,
+                bridge: bridge_lockstep(s, config, &a.signals[si], mass, seed, &out)
+                    .map_err(|e| format!("{e:#}")),
+            }
+        })
+        .collect()
+}
+
+/// Runs `bridge run --mode lockstep` and reads (SEAT, travel, air) from its report.json.
+fn bridge_lockstep(
+    s: &Settings,
+    config: &Path,
+    signal: &str,
+    mass: f64,
+    seed: u64,
+    out: &Path,
+) -> anyhow::Result<(f64, f64, f64)> {
+    let bridge = bridge_binary()?;
+    let a = &s.args;
+    let run = format!(
+        "opt{}-{}",
+        std::process::id(),
+        out.file_name().and_then(|n| n.to_str()).unwrap_or("x")
+    );
+    let st = std::process::Command::new(&bridge)
+        .arg("run")
+        .args(["--mode", "lockstep", "--control", "active", "--quiet"])
+        .arg("--config")
+        .arg(config)
+        .args(["--excitation", signal])
+        .args(["--mass", &mass.to_string(), "--seed", &seed.to_string()])
+        .args([
+            "--duration",
+            &(a.settle + a.validation_duration).to_string(),
+        ])
+        .args(["--settle", &a.settle.to_string()])
+        .arg("--out")
+        .arg(out)
+        .args(["--run", &run.replace('.', "_")])
+        .stdout(std::process::Stdio::null())
+        .output()
+        .with_context(|| format!("starting {}", bridge.display()))?;
+    if !st.status.success() {
+        anyhow::bail!(
+            "bridge run exited {}: {}",
+            st.status,
+            String::from_utf8_lossy(&st.stderr).trim()
+        );
+    }
+    let path = out.join("report.json");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("{}", path.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}", path.display()))?;
+    // Only the small files stay in the run folder.
+    let _ = std::fs::remove_file(out.join("samples.csv"));
+    let m = &v["metrics"];
+    let f = |k: &str| {
+        m[k].as_f64()
+            .ok_or_else(|| anyhow::anyhow!("{}: no metrics.{k}", path.display()))
+    };
+    Ok((
+        f("seat")?,
+        f("max_rel_disp_mm")?,
+        f("air_consumption_nl_min")?,
+    ))
+}

@@ -1,0 +1,280 @@
+//! `seat optimize`: reproducible for a seed, a tiny-budget run end to end, the written
+//! configs load and reproduce the reported figures (in-process and through `seat
+//! simulate`), and the three-process lockstep check of the chosen designs.
+
+use seat_tools::optimize::{Grid, Scenarios};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn seat() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_seat"))
+}
+
+/// A temporary folder removed on drop (also when the test fails).
+struct TempDir(PathBuf);
+
+impl TempDir {
+    fn new(name: &str) -> TempDir {
+        let p = std::env::temp_dir().join(format!("seat-opt-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&p);
+        std::fs::create_dir_all(&p).unwrap();
+        TempDir(p)
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+const TINY: [&str; 22] = [
+    "--budget",
+    "12",
+    "--population",
+    "4",
+    "--signals",
+    "EM3,WNP",
+    "--masses",
+    "50,100,150",
+    "--train-seeds",
+    "2001",
+    "--validation-seeds",
+    "3001",
+    "--duration",
+    "8",
+    "--validation-duration",
+    "8",
+    "--settle",
+    "2",
+    "--validation-classes",
+    "ISO7096-EM1",
+    "--laws",
+    "paper,extended",
+];
+
+fn tiny(out: &Path, seed: &str, bridge: bool) {
+    let mut c = seat();
+    c.arg("optimize")
+        .args(TINY)
+        .args(["--seed", seed, "--out"])
+        .arg(out);
+    if !bridge {
+        c.arg("--no-bridge");
+    }
+    let o = c.output().unwrap();
+    assert!(
+        o.status.success(),
+        "seat optimize failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+fn read(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+#[test]
+fn same_seed_same_front_other_seed_other_front() {
+    let d = TempDir::new("repro");
+    let (a, b, c) = (d.0.join("a"), d.0.join("b"), d.0.join("c"));
+    tiny(&a, "7", false);
+    tiny(&b, "7", false);
+    tiny(&c, "8", false);
+    for f in [
+        "front.csv",
+        "front.md",
+        "chosen/extended.toml",
+        "chosen/paper-law.toml",
+    ] {
+        assert_eq!(
+            read(&a.join(f)),
+            read(&b.join(f)),
+            "{f} differs for one seed"
+        );
+    }
+    assert_ne!(read(&a.join("front.csv")), read(&c.join("front.csv")));
+    // Everything the issue asks for is there.
+    for f in ["front.svg", "report.md", "optimize.json"] {
+        assert!(a.join(f).is_file(), "{f} missing");
+    }
+    let md = read(&a.join("report.md"));
+    for s in [
+        "Table 3 layout",
+        "Δ SEAT % (Table 4)",
+        "Valve time constant 5 ms",
+        "budget",
+    ] {
+        assert!(md.contains(s), "report.md lacks {s:?}");
+    }
+}
+
+/// One row of front.csv as (law, id, column → value).
+fn front_rows(dir: &Path) -> Vec<(String, String, std::collections::HashMap<String, f64>)> {
+    let text = read(&dir.join("front.csv"));
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    lines
+        .map(|l| {
+            let v: Vec<&str> = l.split(',').collect();
+            let map = head[2..]
+                .iter()
+                .zip(&v[2..])
+                .map(|(h, x)| (h.to_string(), x.parse::<f64>().unwrap()))
+                .collect();
+            (v[0].to_string(), v[1].to_string(), map)
+        })
+        .collect()
+}
+
+#[test]
+fn written_configs_reproduce_the_reported_figures() {
+    let d = TempDir::new("configs");
+    let out = d.0.join("run");
+    let bridge = Path::new(env!("CARGO_BIN_EXE_seat")).with_file_name("bridge");
+    assert!(
+        bridge.is_file(),
+        "{}: build it first (cargo build --release --bin bridge)",
+        bridge.display()
+    );
+    tiny(&out, "3", true);
+    let signals = ["EM3".to_string(), "WNP".to_string()];
+    let train = Scenarios::new(&Grid {
+        signals: &signals,
+        masses_kg: &[50.0, 100.0, 150.0],
+        seeds: &[2001],
+        settle_s: 2.0,
+        duration_s: 8.0,
+        plant: seat_plant::params::PlantParams::default(),
+        delay_ticks: 0,
+    })
+    .unwrap();
+    let rows = front_rows(&out);
+    assert!(rows.len() >= 2, "a front beside the reference");
+    let mut extended = 0;
+    for (law, id, want) in &rows {
+        let cfg = if law == "paper" {
+            None
+        } else {
+            Some(out.join("designs").join(format!("{law}-{id}.toml")))
+        };
+        let (plant, params) = seat_bridge::inputs::load_config(cfg.as_deref()).unwrap();
+        assert_eq!(plant.mass_kg, 100.0);
+        extended += usize::from(params.is_extended());
+        let e = train.evaluate(&params);
+        for (si, s) in signals.iter().enumerate() {
+            let got = e.worst_seat(si);
+            let w = want[&format!("{s}_worst_seat")];
+            assert!(
+                (got - w).abs() < 1e-6,
+                "{law}-{id} {s}: worst SEAT {got} vs front.csv {w}"
+            );
+            let got = e.mean_seat(si);
+            let w = want[&format!("{s}_mean_seat")];
+            assert!(
+                (got - w).abs() < 1e-6,
+                "{law}-{id} {s}: mean SEAT {got} vs {w}"
+            );
+        }
+        assert!((e.max_travel_mm() - want["travel_mm"]).abs() < 1e-6);
+    }
+    assert!(
+        extended > 0,
+        "the extended front has designs with extensions on"
+    );
+    // `seat simulate --config` gives the same SEAT as the evaluation of that scenario.
+    let (law, id, _) = rows.iter().find(|r| r.0 == "extended").unwrap();
+    let cfg = out.join("designs").join(format!("{law}-{id}.toml"));
+    let sim = d.0.join("sim");
+    let o = seat()
+        .args([
+            "simulate",
+            "--excitation",
+            "EM3",
+            "--mass",
+            "50",
+            "--seed",
+            "2001",
+        ])
+        .args([
+            "--duration",
+            "10",
+            "--settle",
+            "2",
+            "--control",
+            "active",
+            "--config",
+        ])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&sim)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rep: serde_json::Value = serde_json::from_str(&read(&sim.join("report.json"))).unwrap();
+    let (_, params) = seat_bridge::inputs::load_config(Some(&cfg)).unwrap();
+    let e = train.run(0, &params); // EM3, 50 kg, seed 2001
+    let s = rep["metrics"]["seat"].as_f64().unwrap();
+    assert!(
+        (s - e.seat).abs() < 1e-9,
+        "seat simulate {s} vs in-process {}",
+        e.seat
+    );
+    // The lockstep bridge runs of the chosen designs agree with in-process.
+    let json: serde_json::Value = serde_json::from_str(&read(&out.join("optimize.json"))).unwrap();
+    let designs = json["validation"]["designs"].as_array().unwrap();
+    assert_eq!(designs.len(), 3);
+    for d in designs {
+        for c in d["lockstep"].as_array().unwrap() {
+            let ip = c["in_process"][0].as_f64().unwrap();
+            let br = c["bridge"]["Ok"][0]
+                .as_f64()
+                .unwrap_or_else(|| panic!("lockstep not run: {}", c["bridge"]));
+            assert!(
+                (ip - br).abs() < 1e-9,
+                "{}: in-process {ip} vs lockstep {br}",
+                d["name"]
+            );
+        }
+    }
+}
+
+#[test]
+fn paper_accepts_a_written_config() {
+    let d = TempDir::new("paper");
+    let out = d.0.join("run");
+    tiny(&out, "5", false);
+    let o = seat()
+        .args(["paper", "--quick", "--config"])
+        .arg(out.join("chosen/extended.toml"))
+        .arg("--out")
+        .arg(d.0.join("paper"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(d.0.join("paper/paper.md").is_file());
+}
+
+#[test]
+fn bad_flags_are_one_line_errors() {
+    let d = TempDir::new("bad");
+    for (args, needle) in [
+        (vec!["--validation-seeds", "2001"], "--validation-seeds"),
+        (vec!["--budget", "0"], "--budget"),
+        (vec!["--masses", "50,150"], "--masses"),
+        (vec!["--duration", "nan"], "--duration"),
+        (vec!["--signals", "EM99"], "EM99"),
+    ] {
+        let o = seat()
+            .arg("optimize")
+            .args(&args)
+            .arg("--out")
+            .arg(&d.0)
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(needle), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
+    }
+}
