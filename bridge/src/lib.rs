@@ -3,6 +3,7 @@
 pub mod analysis;
 pub mod assemble;
 pub mod attribution;
+pub mod folder;
 pub mod host;
 pub mod inputs;
 pub mod latency;

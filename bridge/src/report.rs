@@ -2,6 +2,7 @@
 //! same way by `seat simulate` and `bridge run` (DESIGN.md, "A run's folder").
 
 use crate::analysis::{RunAnalysis, Spectra};
+use crate::folder::write_file;
 use crate::plot::{Series, line_plot_svg};
 use crate::record::Row;
 use seat_protocol::TICK_NS;
@@ -90,9 +91,13 @@ impl Report {
             let _ = writeln!(s, "**Warning:** {w}\n");
         }
         if self.cut_short {
+            let why = match self.extra.get("cut_short_reason").and_then(Value::as_str) {
+                Some(r) => format!(" ({r})"),
+                None => String::new(),
+            };
             let _ = writeln!(
                 s,
-                "**This run was cut short**; the figures cover what was recorded.\n"
+                "**This run was cut short**{why}; the figures cover what was recorded.\n"
             );
         }
         let _ = writeln!(
@@ -144,7 +149,9 @@ impl Report {
 }
 
 /// Writes report.json, report.md, psd.svg and transmissibility.svg into `dir` (created if
-/// needed); no plots when `spectra` is None (too short a record).
+/// needed); no plots when `spectra` is None (too short a record). report.md links only
+/// the files that exist in `dir` when it is written ([`only_existing_links`]): write it
+/// last. Every error names its path.
 pub fn write_run_folder(
     dir: &Path,
     report: &Report,
@@ -155,12 +162,52 @@ pub fn write_run_folder(
     if let Some(sp) = spectra {
         write_spectrum_plots(dir, sp)?;
     }
-    std::fs::write(
-        dir.join("report.json"),
+    write_file(
+        &dir.join("report.json"),
         serde_json::to_string_pretty(&report.to_json())? + "\n",
     )?;
-    std::fs::write(dir.join("report.md"), report.to_markdown())?;
+    write_file(
+        &dir.join("report.md"),
+        only_existing_links(dir, &report.to_markdown()),
+    )?;
     Ok(())
+}
+
+/// `md` with every Markdown image `![alt](FILE)` whose FILE is not in `dir` replaced by
+/// `*(alt: not written)*`: a run stopped early has no spectra, a short one no latency plot.
+pub fn only_existing_links(dir: &Path, md: &str) -> String {
+    let mut out = String::with_capacity(md.len());
+    let mut rest = md;
+    while let Some(i) = rest.find("![") {
+        out.push_str(&rest[..i]);
+        let tail = &rest[i..];
+        let link = tail.find("](").and_then(|m| {
+            let close = tail[m + 2..].find(')')?;
+            let alt = &tail[2..m];
+            let target = &tail[m + 2..m + 2 + close];
+            (!alt.contains('\n') && !target.contains(char::is_whitespace)).then_some((
+                alt,
+                target,
+                m + 3 + close,
+            ))
+        });
+        match link {
+            Some((alt, target, len)) => {
+                if dir.join(target).is_file() {
+                    out.push_str(&tail[..len]);
+                } else {
+                    let _ = write!(out, "*({alt}: not written)*");
+                }
+                rest = &tail[len..];
+            }
+            None => {
+                out.push_str("![");
+                rest = &tail[2..];
+            }
+        }
+    }
+    out.push_str(rest);
+    out
 }
 
 /// psd.svg (floor and seat acceleration PSD) and transmissibility.svg (H1, 0.5–20 Hz).
@@ -218,4 +265,22 @@ pub fn write_spectrum_plots(dir: &Path, sp: &Spectra) -> anyhow::Result<()> {
         true,
     )?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn links_only_files_that_exist() {
+        let d = std::env::temp_dir().join(format!("seat-links-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::write(d.join("psd.svg"), "<svg/>").unwrap();
+        let md = "a ![PSD](psd.svg) b ![tr](transmissibility.svg)\n![x] (y) ![";
+        assert_eq!(
+            only_existing_links(&d, md),
+            "a ![PSD](psd.svg) b *(tr: not written)*\n![x] (y) !["
+        );
+        std::fs::remove_dir_all(&d).unwrap();
+    }
 }

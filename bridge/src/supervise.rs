@@ -5,6 +5,7 @@
 
 use crate::analysis::RunAnalysis;
 use crate::assemble::Assembler;
+use crate::folder::{RunFolder, spawn_recorder, write_file};
 use crate::inputs::{CommonArgs, RunInputs};
 use crate::latency::{LatencyHist, percentile_svg, write_interval_log};
 use crate::record::{COLUMNS, Row};
@@ -14,14 +15,14 @@ use crate::services::RunServices;
 use crate::summary::{Hists, ReportInputs, RunStats, build_report};
 use crate::timing::{Timing, TimingOut};
 use crate::watch::{FaultWatch, OnExit};
-use anyhow::{Context, bail};
-use crossbeam::channel::{Receiver, Sender, bounded};
+use anyhow::bail;
+use crossbeam::channel::{Sender, bounded};
 use seat_protocol::config::{Backend, Mode, RawRunSection, Wake};
 use seat_protocol::ports::Role;
 use seat_protocol::signals::{install_stop_handler, stop_requested, stop_signal};
 use seat_protocol::*;
-use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
 /// `bridge run`. A `[run]` flag given overrides the same key of `--config`.
@@ -87,6 +88,9 @@ pub struct RunArgs {
     /// Fault injection (tests): the excitation stops publishing after this tick.
     #[arg(long, hide = true)]
     pub inject_excitation_stall_after: Option<u64>,
+    /// Replace a non-empty --out (moved aside, removed once the new run is in place).
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// A setting that is on or off (`--host-probe on|off`, `--pin on|off`).
@@ -145,6 +149,8 @@ struct Sink {
     stats: RunStats,
     watch: FaultWatch,
     timing: Timing,
+    /// Why the recorder stopped (a write error, with its path).
+    rec_failed: Arc<OnceLock<String>>,
 }
 
 impl Sink {
@@ -153,11 +159,20 @@ impl Sink {
         self.stats.push(&r);
         self.watch.row(&r);
         self.timing.row(&r);
-        let _ = self.tx.send(r);
+        let seq = r.telemetry.seq;
+        if self.tx.send(r).is_err() && self.watch.cut_short.is_none() {
+            let why = self.rec_failed.get().cloned().unwrap_or_default();
+            self.watch
+                .faults
+                .push(format!("tick {seq}: recording stopped: {why}"));
+            self.watch.cut_short = Some(format!("recording stopped: {why}"));
+        }
     }
 }
 
-/// Runs `bridge run`; returns the process exit code.
+/// Runs `bridge run`; returns the process exit code. Every input is checked and the
+/// services exist before the run folder is claimed ([`RunFolder`]); the run writes into
+/// the staging folder, moved into place at the end.
 pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     install_stop_handler();
     let inputs = a
@@ -169,13 +184,32 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         .clone()
         .unwrap_or_else(|| format!("r{}", std::process::id()));
     check_run_name(&run)?;
-    std::fs::create_dir_all(&a.out)
-        .with_context(|| format!("--out {}: cannot create", a.out.display()))?;
+    let svc = RunServices::create(&run)?;
+    let folder = RunFolder::claim(&a.out, a.force)?;
+    let staged = RunArgs {
+        out: folder.staging().to_path_buf(),
+        ..a.clone()
+    };
+    let code = run_staged(&staged, &inputs, &run, svc, &attach)?;
+    let out = folder.commit()?;
+    if !a.quiet {
+        eprintln!("bridge: run folder {}", out.display());
+    }
+    Ok(code)
+}
+
+/// The run, writing into `a.out` (the staging folder).
+fn run_staged(
+    a: &RunArgs,
+    inputs: &RunInputs,
+    run: &str,
+    svc: RunServices,
+    attach: &[Role],
+) -> anyhow::Result<i32> {
     let run_toml = a.out.join("run.toml");
     inputs.cfg.write(&run_toml)?;
     let cfg = &inputs.cfg.run;
-    let svc = RunServices::create(&run)?;
-    let mut roster = Roster::start(&run, &run_toml, &attach)?;
+    let mut roster = Roster::start(run, &run_toml, attach)?;
     let mut control = RunControl {
         phase: RunPhase::Connect as u32,
         protocol_version: PROTOCOL_VERSION,
@@ -185,7 +219,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         mode: cfg.mode.to_wire() as u32,
         reserved: 0,
     };
-    let (wall_start, cpu_start) = go(a, &inputs, &run, &svc, &mut roster, &mut control)?;
+    let (wall_start, cpu_start) = go(a, inputs, run, &svc, &mut roster, &mut control)?;
     let pids: Vec<(String, u32)> = roster
         .procs
         .iter()
@@ -193,18 +227,25 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         .collect();
     let timing = Timing::start(cfg, control.t0_ns, &pids, &a.out)?;
     let (tx, rx) = bounded(1 << 14);
-    let rec = recorder(a.out.join("samples.csv"), rx);
+    let rec_failed = Arc::new(OnceLock::new());
+    let rec = spawn_recorder(
+        a.out.join("samples.csv"),
+        COLUMNS.join(","),
+        rx,
+        rec_failed.clone(),
+    );
     let mut sink = Sink {
         tx,
         analysis: RunAnalysis::new(cfg.settle_s, inputs.cfg.plant.valve.norm_density_kg_m3),
         stats: RunStats::new(cfg.mode),
         watch: FaultWatch::new(cfg, control.t0_ns),
         timing,
+        rec_failed,
     };
     let mut asm = Assembler::new(cfg.n_ticks());
     supervise(
         a,
-        &inputs,
+        inputs,
         &svc,
         &mut roster,
         &mut asm,
@@ -218,7 +259,14 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     drop(sink.tx);
     let csv_rows = rec
         .join()
-        .map_err(|_| anyhow::anyhow!("recorder thread panicked"))??;
+        .map_err(|_| anyhow::anyhow!("recorder thread panicked"))?;
+    if let Some(why) = sink.rec_failed.get()
+        && sink.watch.cut_short.is_none()
+    {
+        // The last rows' write failed after the run had ended.
+        sink.watch.faults.push(format!("recording stopped: {why}"));
+        sink.watch.cut_short = Some(format!("recording stopped: {why}"));
+    }
     let ended = Ended {
         roster,
         analysis: sink.analysis,
@@ -230,7 +278,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         csv_rows,
         timing,
     };
-    report(a, &inputs, &run, ended)
+    report(a, inputs, run, ended)
 }
 
 /// Waits for every process, gives the go (t_0), writes processes.json; returns the wall
@@ -300,19 +348,20 @@ fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Resul
         t0_ns: e.t0_ns,
         timing: e.timing,
     })?;
-    write_run_folder(&a.out, &out.report, e.analysis.spectra.finish().as_ref())?;
+    RunFolder::release_reserve(&a.out);
     write_latency_files(&a.out, &out.hists)?;
     let procs = e.roster.summary_json(e.t0_ns, bridge_peak_rss_mb);
-    std::fs::write(
-        a.out.join("processes.json"),
+    write_file(
+        &a.out.join("processes.json"),
         serde_json::to_string_pretty(&procs)? + "\n",
     )?;
+    write_run_folder(&a.out, &out.report, e.analysis.spectra.finish().as_ref())?;
     if let Some(reason) = &cut_short {
         eprintln!("bridge: run cut short: {reason}");
     }
     if !a.quiet {
         eprintln!("{}", out.summary);
-        eprintln!("bridge: {} rows → {}", e.csv_rows, a.out.display());
+        eprintln!("bridge: {} rows recorded", e.csv_rows);
     }
     Ok(if cut_short.is_some() { 1 } else { 0 })
 }
@@ -391,34 +440,6 @@ fn supervise(
         }
     }
     Ok(())
-}
-
-/// Streams rows to samples.csv on its own thread (crossbeam channel), flushing often so
-/// a crash of the bridge loses at most the last few hundred ms.
-fn recorder(path: PathBuf, rx: Receiver<Row>) -> std::thread::JoinHandle<std::io::Result<u64>> {
-    std::thread::spawn(move || {
-        let f = std::fs::File::create(&path)?;
-        let mut w = std::io::BufWriter::with_capacity(1 << 20, f);
-        writeln!(w, "{}", COLUMNS.join(","))?;
-        let mut n = 0u64;
-        let mut last_flush = Instant::now();
-        loop {
-            match rx.recv_timeout(Duration::from_millis(100)) {
-                Ok(row) => {
-                    row.write_csv(&mut w)?;
-                    n += 1;
-                }
-                Err(crossbeam::channel::RecvTimeoutError::Timeout) => {}
-                Err(crossbeam::channel::RecvTimeoutError::Disconnected) => break,
-            }
-            if last_flush.elapsed() > Duration::from_millis(200) {
-                w.flush()?;
-                last_flush = Instant::now();
-            }
-        }
-        w.flush()?;
-        Ok(n)
-    })
 }
 
 fn write_latency_files(dir: &Path, hists: &Hists) -> anyhow::Result<()> {

@@ -1,8 +1,9 @@
 //! `seat simulate`: flags → validated inputs → in-process run → a run's folder.
 
 use crate::sim;
-use anyhow::bail;
+use anyhow::{Context, bail};
 use seat_bridge::analysis::RunAnalysis;
+use seat_bridge::folder::RunFolder;
 use seat_bridge::inputs::CommonArgs;
 use seat_bridge::record::write_samples_csv;
 use seat_bridge::report::{FS_HZ, Report, write_run_folder};
@@ -18,6 +19,9 @@ pub struct SimulateArgs {
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
+    /// Replace a non-empty --out (moved aside, removed once the new run is in place).
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// Runs `seat simulate`.
@@ -55,11 +59,15 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
         cut_short: fault.is_some(),
         warnings: Vec::new(),
     };
-    std::fs::create_dir_all(&a.out)
-        .map_err(|e| anyhow::anyhow!("--out {}: cannot create: {e}", a.out.display()))?;
-    cfg.write(&a.out.join("run.toml"))?;
-    write_samples_csv(&a.out.join("samples.csv"), &rows)?;
-    write_run_folder(&a.out, &report, analysis.spectra.finish().as_ref())?;
+    // The run folder of `bridge run`: locked, staged, moved into place.
+    let folder = RunFolder::claim(&a.out, a.force)?;
+    let dir = folder.staging();
+    cfg.write(&dir.join("run.toml"))?;
+    let csv = dir.join("samples.csv");
+    write_samples_csv(&csv, &rows).with_context(|| format!("{}: cannot write", csv.display()))?;
+    RunFolder::release_reserve(dir);
+    write_run_folder(dir, &report, analysis.spectra.finish().as_ref())?;
+    folder.commit()?;
     println!(
         "{} {:?} m={} kg: SEAT {:.3}, max rel. displacement {:.1} mm, air {:.1} Nl/min ({} ticks in {:.2} s, {:.0}× real time) → {}",
         cfg.excitation.signal,
