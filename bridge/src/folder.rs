@@ -11,6 +11,9 @@
 //!   `--force` the old OUT is first moved aside to `.NAME.old-<pid>` and removed after
 //!   the rename).
 //!
+//! While the run goes, `PARENT/.NAME.live` is a symbolic link to the staging folder: a
+//! member started by hand takes `--config PARENT/.NAME.live/run.toml` ([`live_dir`]).
+//!
 //! So OUT is either a complete run, a run whose report says it was cut short and why, or
 //! absent. A bridge killed with SIGKILL leaves its staging folder and no OUT; a run that
 //! fails before it recorded anything removes its staging folder. A staging folder holds
@@ -114,6 +117,10 @@ impl RunFolder {
             .mode(0o700)
             .create(&staging)
             .map_err(io_err(&staging, "cannot create"))?;
+        let live = live_dir(out);
+        let _ = std::fs::remove_file(&live);
+        std::os::unix::fs::symlink(staging.file_name().unwrap_or_default(), &live)
+            .map_err(io_err(&live, "cannot create the link"))?;
         let folder = RunFolder {
             out: out.to_path_buf(),
             staging,
@@ -189,11 +196,19 @@ impl Drop for RunFolder {
                 let _ = std::fs::remove_dir_all(&self.staging);
             }
         }
+        let _ = std::fs::remove_file(live_dir(&self.out));
         if let Some(lock) = self.lock.take() {
             let _ = std::fs::remove_file(&self.lock_path);
             drop(lock);
         }
     }
+}
+
+/// `PARENT/.NAME.live`: the link to the staging folder of the run writing OUT, while it
+/// runs (a member started by hand reads `run.toml` there).
+pub fn live_dir(out: &Path) -> PathBuf {
+    let name = out.file_name().unwrap_or_default().to_string_lossy();
+    out.with_file_name(format!(".{name}.live"))
 }
 
 /// Takes the lock without waiting; writes our pid into it. The lock file must still be
@@ -383,6 +398,7 @@ mod tests {
         let out = d.join("run");
         let f = RunFolder::claim(&out, false).unwrap();
         assert!(!out.exists(), "OUT appears only at the commit");
+        assert!(live_dir(&out).join(RESERVE_FILE).exists());
         // A second claim fails at once, naming the holder.
         let e = RunFolder::claim(&out, true).unwrap_err().to_string();
         assert!(e.contains(&format!("pid {}", std::process::id())), "{e}");

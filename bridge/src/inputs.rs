@@ -88,6 +88,59 @@ fn read_config(path: Option<&Path>) -> anyhow::Result<String> {
     }
 }
 
+/// The files a run reads, checked before anything starts: a `csv:` floor record and, for
+/// the replay backend, the replay file (its path resolved against the config file's
+/// folder), each read bounded and long enough for the run.
+fn check_files(
+    run: &RunSection,
+    excitation: &ExcitationSection,
+    spec: &SignalSpec,
+    daq: &mut DaqConfig,
+    config: Option<&Path>,
+) -> anyhow::Result<()> {
+    excitation.check_covers(spec, run.n_ticks())?;
+    seat_plant::daq::resolve_replay_path(daq, config);
+    if run.plant_backend == seat_protocol::config::Backend::Replay {
+        seat_plant::daq::ReplayDaq::open_for_run(daq, run.n_ticks())?;
+    }
+    if run.plant_backend == seat_protocol::config::Backend::Comedi {
+        use std::os::unix::fs::FileTypeExt;
+        let dev = &daq.comedi.device;
+        let is_card = std::fs::metadata(dev).is_ok_and(|m| m.file_type().is_char_device());
+        if !is_card {
+            anyhow::bail!(
+                "[daq.comedi] device {}: not a character device here; plant_backend = comedi needs the card",
+                seat_protocol::cli::echo(dev)
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The plant binary beside this one can run `backend` (a comedi plant is a build with
+/// the `comedi` feature: `plant --version` lists its backends). Asked before a run
+/// starts a plant of that backend itself.
+pub fn check_plant_build(backend: seat_protocol::config::Backend) -> anyhow::Result<()> {
+    if backend != seat_protocol::config::Backend::Comedi {
+        return Ok(());
+    }
+    let exe = std::env::current_exe()
+        .context("current_exe")?
+        .with_file_name("plant");
+    let out = std::process::Command::new(&exe)
+        .arg("--version")
+        .output()
+        .with_context(|| format!("{}: cannot run", exe.display()))?;
+    let text = String::from_utf8_lossy(&out.stdout);
+    if !text.contains("comedi") {
+        anyhow::bail!(
+            "--plant-backend comedi: {} was built without the `comedi` feature (cargo build --release -p seat-plant --features comedi), or attach a plant started by hand",
+            exe.display()
+        );
+    }
+    Ok(())
+}
+
 impl RunConfig {
     /// Resolves flags (`run` for `[run]`, `excitation` for `[excitation]`, `mass`) over the
     /// file `path`: each section parsed once and checked by its own validator.
@@ -114,8 +167,9 @@ impl RunConfig {
         }
         let controller = LawParams::from_toml_str(&text).with_context(ctx)?;
         // [daq] is read by a DAQ-backed plant; checked here too, so a bad channel map
-        // fails before anything starts.
-        let daq = DaqConfig::from_toml_str(&text).with_context(ctx)?;
+        // fails before anything starts; a replay file is opened and checked here too.
+        let mut daq = DaqConfig::from_toml_str(&text).with_context(ctx)?;
+        check_files(&run, &excitation, &spec, &mut daq, path)?;
         let cfg = RunConfig {
             run,
             excitation,

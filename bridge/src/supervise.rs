@@ -184,12 +184,22 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         .clone()
         .unwrap_or_else(|| format!("r{}", std::process::id()));
     check_run_name(&run)?;
+    if !attach.contains(&Role::Plant) {
+        crate::inputs::check_plant_build(inputs.cfg.run.plant_backend)?;
+    }
     let svc = RunServices::create(&run)?;
     let folder = RunFolder::claim(&a.out, a.force)?;
     let staged = RunArgs {
         out: folder.staging().to_path_buf(),
         ..a.clone()
     };
+    if !attach.is_empty() && !a.quiet {
+        let toml = crate::folder::live_dir(&a.out).join("run.toml");
+        eprintln!(
+            "bridge: start the attached members with --config {}",
+            toml.display()
+        );
+    }
     let code = run_staged(&staged, &inputs, &run, svc, &attach)?;
     let out = folder.commit()?;
     if !a.quiet {
@@ -334,7 +344,7 @@ struct Ended {
 fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Result<i32> {
     let bridge_peak_rss_mb = crate::sys::own_peak_rss_mb();
     let cut_short = e.watch.cut_short.clone();
-    let out = build_report(ReportInputs {
+    let mut out = build_report(ReportInputs {
         inputs,
         run,
         roster: &e.roster,
@@ -348,6 +358,10 @@ fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Resul
         t0_ns: e.t0_ns,
         timing: e.timing,
     })?;
+    // The rows in samples.csv (fewer than recorded when a write failed).
+    out.report
+        .extra
+        .insert("samples_csv_rows".into(), serde_json::json!(e.csv_rows));
     RunFolder::release_reserve(&a.out);
     write_latency_files(&a.out, &out.hists)?;
     let procs = e.roster.summary_json(e.t0_ns, bridge_peak_rss_mb);

@@ -1,8 +1,11 @@
 //! `[excitation]` of a run's configuration file: which floor signal, with which noise
 //! seed (read by the `excitation` process, by `seat simulate` and by the bridge).
 
-use crate::excitation::SignalSpec;
+use crate::excitation::{SignalSpec, load_floor_csv};
 use serde::{Deserialize, Serialize};
+
+/// The rate of every run's floor samples, Hz.
+const FS_HZ: f64 = 1e9 / seat_protocol::TICK_NS as f64;
 
 /// `[excitation]`, resolved: every field explicit.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -81,12 +84,47 @@ impl RawExcitationSection {
 }
 
 impl ExcitationSection {
-    /// The signal, checked.
+    /// The signal, checked with every parameter at the run's rate (a sine's frequency
+    /// and amplitude too: refused here, not first in the excitation process).
     pub fn spec(&self) -> Result<SignalSpec, ExcitationConfigError> {
-        SignalSpec::by_name(&self.signal).map_err(|e| ExcitationConfigError::Signal {
-            name: self.signal.clone(),
+        let err = |e: crate::excitation::ExcitationError| ExcitationConfigError::Signal {
+            name: seat_protocol::cli::echo(&self.signal),
             reason: e.to_string(),
-        })
+        };
+        let spec = SignalSpec::by_name(&self.signal).map_err(err)?;
+        spec.validate(FS_HZ).map_err(err)?;
+        Ok(spec)
+    }
+
+    /// A recorded floor (`csv:PATH`) read and checked now (bounded: a regular file, size
+    /// and row limits) and long enough for a run of `n_ticks` ticks after tick 0: a
+    /// shorter record is refused, saying how long it is — never a floor silently held at
+    /// zero. Other signals are generated for any length.
+    pub fn check_covers(
+        &self,
+        spec: &SignalSpec,
+        n_ticks: u64,
+    ) -> Result<(), ExcitationConfigError> {
+        let SignalSpec::Csv { path } = spec else {
+            return Ok(());
+        };
+        let err = |reason: String| ExcitationConfigError::Signal {
+            name: seat_protocol::cli::echo(&self.signal),
+            reason,
+        };
+        let rows = load_floor_csv(path, FS_HZ)
+            .map_err(|e| err(e.to_string()))?
+            .len() as u64;
+        let need = n_ticks + 1;
+        if rows < need {
+            return Err(err(format!(
+                "{rows} rows ({} s at {FS_HZ} Hz); the run needs {need} (--duration {} s): shorten --duration to at most {} s or give a longer record",
+                rows as f64 / FS_HZ,
+                n_ticks as f64 / FS_HZ,
+                (rows as f64 - 1.0) / FS_HZ
+            )));
+        }
+        Ok(())
     }
 
     /// Reads and checks `[excitation]` of a whole configuration file.

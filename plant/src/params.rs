@@ -412,7 +412,8 @@ impl PlantParams {
             "kg",
         )?;
         r("plant.gravity_m_s2", self.gravity_m_s2, 0.0, 30.0, "m/s²")?;
-        r("plant.set_height_m", self.set_height_m, 0.0, 1.0, "m")?;
+        // At least 5 mm: the stroke (at least 0.01 m) is bounded by twice the set height.
+        r("plant.set_height_m", self.set_height_m, 0.005, 1.0, "m")?;
         self.spring.validate()?;
         self.valve.validate()?;
         self.passive.validate(self.set_height_m)?;
@@ -480,7 +481,8 @@ impl PlantParams {
     }
 }
 
-/// Folds a multi-line parser message into one line.
+/// Folds a multi-line parser message into one line, bounded in length
+/// ([`seat_protocol::cli::line`]: a parser echoes the input).
 pub fn one_line(s: &str) -> String {
-    s.split_whitespace().collect::<Vec<_>>().join(" ")
+    seat_protocol::cli::line(&s.split_whitespace().collect::<Vec<_>>().join(" "))
 }

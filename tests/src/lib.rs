@@ -84,6 +84,14 @@ pub fn spawn_bridge(s: &Scratch, out: &str, extra: &[&str]) -> std::process::Chi
         .expect("start bridge")
 }
 
+/// While a bridge writes `out`, the link to its staging folder (`PARENT/.NAME.live`, see
+/// `seat_bridge::folder::live_dir`): run.toml and processes.json are there until the run
+/// ends and the folder is renamed into place.
+pub fn live(out: &Path) -> PathBuf {
+    let name = out.file_name().unwrap_or_default().to_string_lossy();
+    out.with_file_name(format!(".{name}.live"))
+}
+
 /// Runs a command to completion.
 pub fn run(cmd: &mut Command) -> Output {
     cmd.output().expect("spawn")

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 fn wait_for_go(dir: &Path) -> (u64, Vec<(String, i32)>) {
     let start = Instant::now();
     loop {
-        if let Ok(text) = std::fs::read_to_string(dir.join("processes.json"))
+        if let Ok(text) = std::fs::read_to_string(live(dir).join("processes.json"))
             && let Ok(v) = serde_json::from_str::<serde_json::Value>(&text)
         {
             let t0 = v["t0_ns"].as_u64().unwrap();

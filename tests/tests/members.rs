@@ -118,7 +118,7 @@ fn last_tick(dir: &Path) -> i64 {
 
 /// Kills `pid` at tick `k` of the run in `out`; returns (t0, kill time) in ns.
 fn kill_at_tick(out: &Path, pid: i32, k: u64) -> (u64, u64) {
-    let go = json_of(&wait_for(&out.join("processes.json")));
+    let go = json_of(&wait_for(&live(&out).join("processes.json")));
     let t0 = go["t0_ns"].as_u64().unwrap();
     seat_protocol::sleep_until_ns(t0 + k * seat_protocol::TICK_NS);
     let kill_ns = seat_protocol::now_ns();
@@ -139,7 +139,7 @@ fn attached_sim_daq_plant_is_what_the_report_says() {
         "plant",
         &["--plant-backend", "sim-daq", "--duration", "2"],
     );
-    let run_toml = wait_for(&out.join("run.toml"));
+    let run_toml = wait_for(&live(&out).join("run.toml"));
     let plant = member(&s, "plant", &run_toml);
     let (code, err) = b.finish();
     assert_eq!(code, Some(0), "{err}");
@@ -196,7 +196,7 @@ fn mismatched_members_are_warned_or_refused() {
         "plant",
         &["--plant-backend", "sim-daq", "--duration", "1"],
     );
-    wait_for(&out.join("run.toml"));
+    wait_for(&live(&out).join("run.toml"));
     let plant = member(&s, "plant", &rig);
     let (code, err) = b.finish();
     assert_eq!(code, Some(0), "{err}");
@@ -213,7 +213,7 @@ fn mismatched_members_are_warned_or_refused() {
 
     let s2 = Scratch::new("mref");
     let b = bridge(&s2, "plant", &["--duration", "1"]);
-    wait_for(&s2.path("out").join("run.toml"));
+    wait_for(&live(&s2.path("out")).join("run.toml"));
     let plant = member(&s2, "plant", &rig);
     let (code, err) = b.finish();
     let _ = plant.finish();
@@ -252,7 +252,7 @@ fn kill_attached_plant(tag: &str) -> Death {
     let s = Scratch::new(tag);
     let out = s.path("out");
     let b = bridge(&s, "plant", &["--duration", "5"]);
-    let plant = member(&s, "plant", &wait_for(&out.join("run.toml")));
+    let plant = member(&s, "plant", &wait_for(&live(&out).join("run.toml")));
     let pid = plant.pid();
     let (_, kill_ns) = kill_at_tick(&out, pid, 1500);
     let (code, err) = b.finish();
@@ -295,7 +295,7 @@ fn attached_controller_killed_goes_safe_and_is_reported() {
         "controller",
         &["--duration", "3", "--restart-controller"],
     );
-    let ctl = member(&s, "controller", &wait_for(&out.join("run.toml")));
+    let ctl = member(&s, "controller", &wait_for(&live(&out).join("run.toml")));
     let pid = ctl.pid();
     let (t0, kill_ns) = kill_at_tick(&out, pid, 1500);
     let kill_tick = ((kill_ns - t0) / seat_protocol::TICK_NS) as i64;

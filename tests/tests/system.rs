@@ -205,7 +205,7 @@ fn negative_numbers_get_the_range() {
         (
             "seat",
             &["simulate", "--duration", "-2"][..],
-            "--duration (run.duration_s) -2: must be in (0, 86400] s",
+            "--duration (run.duration_s) -2: must be in [0.1, 86400] s",
         ),
         (
             "bridge",

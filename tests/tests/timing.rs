@@ -64,7 +64,7 @@ fn signal(pid: i32, sig: i32) {
 fn wait_for_go(dir: &Path, role: &str) -> (u64, i32) {
     let start = Instant::now();
     loop {
-        if let Ok(text) = std::fs::read_to_string(dir.join("processes.json"))
+        if let Ok(text) = std::fs::read_to_string(live(dir).join("processes.json"))
             && let Ok(v) = serde_json::from_str::<serde_json::Value>(&text)
         {
             let pid = v["processes"]

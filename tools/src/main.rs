@@ -33,7 +33,10 @@ fn main() {
         Cmd::Paper(a) => seat_tools::paper::run(&a),
     };
     if let Err(e) = result {
-        eprintln!("seat: error: {e:#}");
+        eprintln!(
+            "seat: error: {}",
+            seat_protocol::cli::line(&format!("{e:#}"))
+        );
         std::process::exit(2);
     }
 }

@@ -35,6 +35,14 @@ pub fn check_connect_timeout(field: &str, seconds: f64) -> Result<std::time::Dur
     .map(std::time::Duration::from_secs_f64)
 }
 
+/// A CPU to pin to: one of the CPUs of this host (`_SC_NPROCESSORS_ONLN`), which the
+/// message lists. For `--cpu` of a member and `[run] plant_cpu` / `controller_cpu`.
+pub fn check_cpu(field: &str, cpu: usize) -> Result<usize, RangeError> {
+    // SAFETY: sysconf reads a system value, no memory is passed.
+    let n = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) }.max(1) as usize;
+    check_range(field, cpu, 0..=n - 1, "(the CPUs of this host)")
+}
+
 /// Checks `value` against `range` (NaN is never inside a bounded range: every
 /// comparison with NaN is false). `unit` follows the range in the message (may be "").
 pub fn check_range<T, R>(field: &str, value: T, range: R, unit: &str) -> Result<T, RangeError>
@@ -67,9 +75,17 @@ where
     } else {
         format!(" {unit}")
     };
+    let mut shown = value.to_string();
+    if shown.len() > 24 {
+        // 1e300 displays with 301 digits.
+        shown = match shown.parse::<f64>() {
+            Ok(x) => format!("{x:e}"),
+            Err(_) => crate::cli::echo(&shown),
+        };
+    }
     Err(RangeError {
-        field: field.to_string(),
-        value: value.to_string(),
+        field: crate::cli::echo(field),
+        value: shown,
         allowed: format!("{lo}, {hi}{unit}"),
     })
 }
@@ -174,10 +190,23 @@ pub enum ConfigError {
     /// Two settings that do not go together.
     #[error("{0}")]
     Conflict(String),
-    /// The TOML does not parse or has unknown keys.
-    #[error("[run]: {0}")]
+    /// The TOML does not parse or has unknown keys (one bounded line: the parser echoes
+    /// the input).
+    #[error("[run]: {}", toml_line(.0))]
     Toml(#[from] toml::de::Error),
 }
+
+fn toml_line(e: &toml::de::Error) -> String {
+    crate::cli::line(
+        &e.to_string()
+            .split_whitespace()
+            .collect::<Vec<_>>()
+            .join(" "),
+    )
+}
+
+/// The shortest run, s: 100 ticks (a run of one tick is "complete" and measures nothing).
+pub const MIN_DURATION_S: f64 = 0.1;
 
 /// `[run]` as given (file or flags): every field optional; [`RawRunSection::resolve`]
 /// fills the defaults and validates.
@@ -234,7 +263,7 @@ pub struct RunSection {
     pub mode: Mode,
     /// Active or passive seat.
     pub control: Control,
-    /// Duration of the run, s: (0, 86400].
+    /// Duration of the run, s: [[`MIN_DURATION_S`], 86400].
     pub duration_s: f64,
     /// Time dropped before the metrics, s: [0, duration) (default 5 s, or a quarter of
     /// runs of 20 s and shorter).
@@ -362,7 +391,7 @@ impl RunSection {
         check_range(
             "--duration (run.duration_s)",
             self.duration_s,
-            (Bound::Excluded(0.0), Bound::Included(86_400.0)),
+            MIN_DURATION_S..=86_400.0,
             "s",
         )?;
         check_range(
@@ -396,6 +425,10 @@ impl RunSection {
             1..=u64::MAX,
             "",
         )?;
+        if self.rt && self.pin {
+            check_cpu("run.plant_cpu", self.plant_cpu)?;
+            check_cpu("run.controller_cpu", self.controller_cpu)?;
+        }
         check_range(
             "--max-controller-restarts (run.max_controller_restarts)",
             self.max_controller_restarts,
@@ -454,8 +487,11 @@ impl MemberConfig {
     }
 
     /// The connect timeout: `[run] connect_timeout_s` of the file, else the
-    /// `--connect-timeout-s` flag of a process started by hand without a file.
+    /// `--connect-timeout-s` flag of a process started by hand without a file. Every
+    /// member calls it before it joins: it checks all of the member's shared flags first
+    /// ([`crate::process::ProcessArgs::check`]), file or not.
     pub fn timeout(&self, p: &crate::process::ProcessArgs) -> Result<std::time::Duration, String> {
+        p.check().map_err(|e| e.to_string())?;
         if self.from_file {
             Ok(std::time::Duration::from_secs_f64(
                 self.run.connect_timeout_s,

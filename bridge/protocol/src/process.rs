@@ -257,6 +257,17 @@ impl ProcessArgs {
         crate::config::check_connect_timeout("--connect-timeout-s", self.connect_timeout_s)
     }
 
+    /// Checks every shared flag, whether or not a `--config` file overrides it: the
+    /// connect timeout ([`crate::config::check_connect_timeout`]) and `--cpu`
+    /// ([`crate::config::check_cpu`]).
+    pub fn check(&self) -> Result<(), crate::config::RangeError> {
+        self.timeout()?;
+        if let Some(cpu) = self.cpu {
+            crate::config::check_cpu("--cpu", cpu)?;
+        }
+        Ok(())
+    }
+
     /// Applies the real-time settings asked for; prints each refusal under `name`.
     pub fn apply_rt(&self, name: &str) -> u32 {
         let (bits, refused) = apply_rt(&rt_request(self.rt, self.cpu));

@@ -25,7 +25,10 @@ fn main() {
         Cmd::Run(a) => match seat_bridge::supervise::run(&a) {
             Ok(code) => code,
             Err(e) => {
-                eprintln!("bridge: error: {e:#}");
+                eprintln!(
+                    "bridge: error: {}",
+                    seat_protocol::cli::line(&format!("{e:#}"))
+                );
                 2
             }
         },

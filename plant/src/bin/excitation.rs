@@ -37,7 +37,10 @@ fn main() {
     install_stop_handler();
     let args = seat_protocol::cli::parse::<Args>();
     if let Err(e) = run(&args) {
-        eprintln!("excitation: error: {e:#}");
+        eprintln!(
+            "excitation: error: {}",
+            seat_protocol::cli::line(&format!("{e:#}"))
+        );
         std::process::exit(2);
     }
 }
@@ -57,6 +60,9 @@ fn run(args: &Args) -> anyhow::Result<()> {
             Some(p) => anyhow::anyhow!("--config {}: {e}", p.display()),
             None => anyhow::anyhow!("{e}"),
         })?;
+    ex_cfg
+        .check_covers(&spec, cfg.run.n_ticks())
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut ex = Excitation::new(&spec, ex_cfg.seed, fs)
         .map_err(|e| anyhow::anyhow!("excitation.signal {}: {e}", ex_cfg.signal))?;
     let mut integ = FloorIntegrator::new(fs);

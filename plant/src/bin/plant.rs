@@ -19,7 +19,7 @@ use seat_protocol::*;
 use std::time::Duration;
 
 #[derive(Parser, Debug)]
-#[command(name = "plant", version, about = "The seat process of a seat-hil run")]
+#[command(name = "plant", version = VERSION, about = "The seat process of a seat-hil run")]
 struct Cli {
     /// Run name (namespace) to join.
     #[arg(long)]
@@ -34,6 +34,20 @@ struct Cli {
     process: ProcessArgs,
 }
 
+/// `plant --version`: the version and the backends of this build (the bridge asks before
+/// it starts a comedi run).
+const VERSION: &str = if cfg!(feature = "comedi") {
+    concat!(
+        env!("CARGO_PKG_VERSION"),
+        " (backends: sim, sim-daq, replay, comedi)"
+    )
+} else {
+    concat!(
+        env!("CARGO_PKG_VERSION"),
+        " (backends: sim, sim-daq, replay)"
+    )
+};
+
 /// The plant's settings, resolved from `--config` (each section by its own validator).
 struct Args {
     run: String,
@@ -45,6 +59,8 @@ struct Args {
     budget_ticks: u32,
     spin_us: u64,
     wait_spin_us: u64,
+    /// Ticks after tick 0 of the run ([run] duration_s), for a replay file's length.
+    n_ticks: u64,
     timeout: Duration,
     rt_bits: u32,
     /// What the plant announces in its hello.
@@ -60,7 +76,8 @@ impl Args {
             None => anyhow::anyhow!("{e}"),
         };
         let params = PlantParams::from_toml_str(&cfg.text).map_err(|e| ctx(&e))?;
-        let daq = DaqConfig::from_toml_str(&cfg.text).map_err(|e| ctx(&e))?;
+        let mut daq = DaqConfig::from_toml_str(&cfg.text).map_err(|e| ctx(&e))?;
+        seat_plant::daq::resolve_replay_path(&mut daq, cli.config.as_deref());
         let r = &cfg.run;
         let backend = r.plant_backend.as_str();
         let identity = Identity::new(
@@ -80,6 +97,7 @@ impl Args {
             budget_ticks: r.budget_ticks,
             spin_us: r.spin_us,
             wait_spin_us: r.wait_spin_us,
+            n_ticks: r.n_ticks(),
             timeout: cfg.timeout(&cli.process).map_err(anyhow::Error::msg)?,
             rt_bits: cfg.apply_rt("plant", r.plant_cpu, &cli.process),
             identity,
@@ -93,7 +111,10 @@ fn main() {
     match Args::from_cli(&cli).and_then(|args| run(&args)) {
         Ok(code) => std::process::exit(code),
         Err(e) => {
-            eprintln!("plant: error: {e:#}");
+            eprintln!(
+                "plant: error: {}",
+                seat_protocol::cli::line(&format!("{e:#}"))
+            );
             std::process::exit(2);
         }
     }
@@ -107,7 +128,7 @@ fn run(args: &Args) -> anyhow::Result<i32> {
         );
     }
     // Open the backend before joining: a missing card or file fails here, clearly.
-    let mut io = open_backend(&args.backend, args.params, &args.daq)?;
+    let mut io = open_backend(&args.backend, args.params, &args.daq, args.n_ticks)?;
     let (timeout, rt_bits) = (args.timeout, args.rt_bits);
     let mut member = Member::join(&args.run, Role::Plant, timeout)?;
     let ports = Ports::open(&member, timeout, &|| stop_requested())?;
@@ -154,21 +175,15 @@ fn open_backend(
     backend: &str,
     params: PlantParams,
     daq_cfg: &DaqConfig,
+    n_ticks: u64,
 ) -> anyhow::Result<Box<dyn PlantIo>> {
     Ok(match backend {
         "sim" => Box::new(SimSeat::new(params)),
         "sim-daq" => Box::new(DaqPlant::new(SimDaq::new(params, daq_cfg)?, daq_cfg)?),
-        "replay" => {
-            let path = daq_cfg.replay.path.clone().ok_or_else(|| {
-                anyhow::anyhow!(
-                    "--backend replay: set [daq.replay] path = \"FILE.csv\" in --config"
-                )
-            })?;
-            Box::new(DaqPlant::new(
-                ReplayDaq::open(std::path::Path::new(&path), daq_cfg)?,
-                daq_cfg,
-            )?)
-        }
+        "replay" => Box::new(DaqPlant::new(
+            ReplayDaq::open_for_run(daq_cfg, n_ticks)?,
+            daq_cfg,
+        )?),
         #[cfg(feature = "comedi")]
         "comedi" => Box::new(DaqPlant::new(
             seat_plant::daq::ComediDaq::open(daq_cfg)?,

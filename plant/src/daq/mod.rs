@@ -80,7 +80,7 @@ pub use lifecycle::{DaqPlant, DaqSensors, Mode};
 pub use quantize::Quantizer;
 pub use replay::{
     REPLAY_FS_HZ, REPLAY_MAX_BYTES, REPLAY_MAX_ROWS, REPLAY_STEP_TOL_S, REPLAY_TIME_COLUMN,
-    ReplayDaq, ReplayData, read_replay_csv,
+    ReplayDaq, ReplayData, read_replay_csv, resolve_replay_path,
 };
 pub use sim::{MAX_GAP_TICKS, SimDaq};
 

@@ -74,25 +74,6 @@ impl ReplayData {
     }
 }
 
-/// A reader that fails once more than `left` bytes were asked for.
-struct Limited<R> {
-    inner: R,
-    left: u64,
-    hit: bool,
-}
-
-impl<R: Read> Read for Limited<R> {
-    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
-        let n = self.inner.read(buf)?;
-        if n as u64 > self.left {
-            self.hit = true;
-            return Err(std::io::Error::other("file too large"));
-        }
-        self.left -= n as u64;
-        Ok(n)
-    }
-}
-
 use crate::csvcell::{self, show};
 
 /// Parses and checks replay CSV data (see the module docs) against `cal`'s channel map;
@@ -114,11 +95,7 @@ pub fn read_replay_csv<R: Read>(
         path: path.clone(),
         problem,
     };
-    let mut rdr = csvcell::reader(Limited {
-        inner: reader,
-        left: REPLAY_MAX_BYTES,
-        hit: false,
-    });
+    let mut rdr = csvcell::reader(csvcell::Limited::new(reader, REPLAY_MAX_BYTES));
     let csv_err = |e: csv::Error, too_large: bool| {
         if too_large {
             return format!("larger than {REPLAY_MAX_BYTES} bytes; split the recording");
@@ -128,7 +105,7 @@ pub fn read_replay_csv<R: Read>(
     let header = match rdr.byte_headers() {
         Ok(h) => h.clone(),
         Err(e) => {
-            let hit = rdr.get_ref().hit;
+            let hit = rdr.get_ref().hit();
             return Err(file_err(csv_err(e, hit)));
         }
     };
@@ -141,7 +118,7 @@ pub fn read_replay_csv<R: Read>(
             Ok(false) => break,
             Ok(true) => {}
             Err(e) => {
-                let hit = rdr.get_ref().hit;
+                let hit = rdr.get_ref().hit();
                 return Err(file_err(csv_err(e, hit)));
             }
         }
@@ -306,6 +283,20 @@ impl Columns {
     }
 }
 
+/// Resolves a relative `[daq.replay] path` against the folder of the config file it was
+/// read from (`config`; None: the working directory), so a rig file and its recording
+/// move together and the bridge's run.toml holds the absolute path.
+pub fn resolve_replay_path(cfg: &mut DaqConfig, config: Option<&Path>) {
+    let dir = config
+        .and_then(Path::parent)
+        .filter(|d| !d.as_os_str().is_empty());
+    if let (Some(p), Some(dir)) = (cfg.replay.path.as_mut(), dir)
+        && Path::new(p.as_str()).is_relative()
+    {
+        *p = dir.join(p.as_str()).display().to_string();
+    }
+}
+
 /// Recorded rig data as a DAQ card (open loop).
 #[derive(Debug, Clone)]
 pub struct ReplayDaq {
@@ -319,16 +310,48 @@ impl ReplayDaq {
     /// Opens and checks `path` against `cfg`'s channel map.
     pub fn open(path: &Path, cfg: &DaqConfig) -> Result<ReplayDaq, DaqError> {
         let cal = Calibration::new(cfg)?;
-        let file = std::fs::File::open(path).map_err(|e| ReplayError::Io {
-            path: path.display().to_string(),
-            message: e.to_string().replace('\n', " "),
-        })?;
+        let file =
+            csvcell::open_bounded(path, REPLAY_MAX_BYTES).map_err(|message| ReplayError::Io {
+                path: path.display().to_string(),
+                message,
+            })?;
         let data = read_replay_csv(
             std::io::BufReader::new(file),
             &path.display().to_string(),
             &cal,
         )?;
         Ok(ReplayDaq::with_data(data, cal))
+    }
+
+    /// The replay file of a run: `[daq.replay] path` (already resolved with
+    /// [`resolve_replay_path`]) opened and checked, holding a row for each of the run's
+    /// `n_ticks + 1` ticks — a shorter file is refused, saying how long it is (the run
+    /// would end at its last row).
+    pub fn open_for_run(cfg: &DaqConfig, n_ticks: u64) -> Result<ReplayDaq, DaqError> {
+        let path = cfg
+            .replay
+            .path
+            .as_deref()
+            .ok_or_else(|| ReplayError::File {
+                path: "[daq.replay] path".into(),
+                problem: "not set; the replay backend needs path = \"FILE.csv\" in --config".into(),
+            })?;
+        let daq = ReplayDaq::open(Path::new(path), cfg)?;
+        let need = n_ticks + 1;
+        if (daq.len() as u64) < need {
+            return Err(ReplayError::File {
+                path: path.to_string(),
+                problem: format!(
+                    "{} rows ({} s at {REPLAY_FS_HZ} Hz); the run needs {need} (--duration {} s): shorten --duration to at most {} s or give a longer recording",
+                    daq.len(),
+                    daq.len() as f64 / REPLAY_FS_HZ,
+                    n_ticks as f64 / REPLAY_FS_HZ,
+                    (daq.len() as f64 - 1.0) / REPLAY_FS_HZ
+                ),
+            }
+            .into());
+        }
+        Ok(daq)
     }
 
     /// Parses `reader` (named `source_name` in errors) against `cfg`'s channel map.

@@ -1,16 +1,20 @@
 //! Recorded floor acceleration from a CSV file: columns `t_s,floor_acc_m_s2`.
 
-use super::{CSV_ACC_COLUMN, CSV_MAX_ROWS, CSV_STEP_TOL_S, CSV_TIME_COLUMN, ExcitationError};
+use super::{
+    CSV_ACC_COLUMN, CSV_MAX_BYTES, CSV_MAX_ROWS, CSV_STEP_TOL_S, CSV_TIME_COLUMN, ExcitationError,
+};
 use crate::csvcell::{self, show};
 use std::io::Read;
 use std::path::Path;
 
-/// Read and check an excitation CSV file (see [`read_floor_csv`]).
+/// Read and check an excitation CSV file (see [`read_floor_csv`]): a regular file of at
+/// most [`CSV_MAX_BYTES`] ([`csvcell::open_bounded`]).
 pub fn load_floor_csv(path: &Path, fs_hz: f64) -> Result<Vec<f64>, ExcitationError> {
-    let file = std::fs::File::open(path).map_err(|e| ExcitationError::Io {
-        path: path.display().to_string(),
-        message: e.to_string().replace('\n', " "),
-    })?;
+    let file =
+        csvcell::open_bounded(path, CSV_MAX_BYTES).map_err(|message| ExcitationError::Io {
+            path: path.display().to_string(),
+            message,
+        })?;
     read_floor_csv(
         std::io::BufReader::new(file),
         &path.display().to_string(),
@@ -21,7 +25,8 @@ pub fn load_floor_csv(path: &Path, fs_hz: f64) -> Result<Vec<f64>, ExcitationErr
 /// Parse and check excitation CSV data from `reader`; `source_name` names it in errors.
 ///
 /// Requirements: a header line with the columns `t_s` (s) and `floor_acc_m_s2` (m/s²) in
-/// any position (extra columns allowed, names trimmed); 2 to [`CSV_MAX_ROWS`] data rows;
+/// any position (extra columns allowed, names trimmed, no name twice); 2 to
+/// [`CSV_MAX_ROWS`] data rows, at most [`CSV_MAX_BYTES`];
 /// every `t_s` and `floor_acc_m_s2` value a finite decimal number; `t_s` strictly
 /// increasing with every step equal to `1/fs_hz` within [`CSV_STEP_TOL_S`] (the time of
 /// the first row is free). Returns the accelerations. Errors are one line naming the
@@ -41,11 +46,18 @@ pub fn read_floor_csv<R: Read>(
             "sampling rate {fs_hz} Hz must be positive and finite"
         )));
     }
-    let mut rdr = csvcell::reader(reader);
-    let header = rdr
-        .byte_headers()
-        .map_err(|e| file_err(csvcell::error_line(&e)))?
-        .clone();
+    let mut rdr = csvcell::reader(csvcell::Limited::new(reader, CSV_MAX_BYTES));
+    let too_large = |e: &csv::Error, hit: bool| {
+        if hit {
+            format!("larger than {CSV_MAX_BYTES} bytes; split the record")
+        } else {
+            csvcell::error_line(e)
+        }
+    };
+    let header = match rdr.byte_headers() {
+        Ok(h) => h.clone(),
+        Err(e) => return Err(file_err(too_large(&e, rdr.get_ref().hit()))),
+    };
     let (it, ia) = header_columns(&header, &path)?;
     let rows = Rows {
         path: &path,
@@ -60,7 +72,7 @@ pub fn read_floor_csv<R: Read>(
         match rdr.read_byte_record(&mut rec) {
             Ok(false) => break,
             Ok(true) => {}
-            Err(e) => return Err(file_err(csvcell::error_line(&e))),
+            Err(e) => return Err(file_err(too_large(&e, rdr.get_ref().hit()))),
         }
         let line = csvcell::row_line(&rec, acc.len());
         if acc.len() >= CSV_MAX_ROWS {
@@ -92,6 +104,15 @@ fn header_columns(header: &csv::ByteRecord, path: &str) -> Result<(usize, usize)
         });
     }
     let names: Vec<String> = csvcell::header_names(header);
+    if let Some(twice) = csvcell::duplicate(&names) {
+        return Err(ExcitationError::CsvValue {
+            path: path.to_string(),
+            line: 1,
+            column: twice.to_string(),
+            value: show(twice.as_bytes()),
+            allowed: "each column name once (this one appears twice)".to_string(),
+        });
+    }
     let find = |col: &str| -> Result<usize, ExcitationError> {
         names.iter().position(|n| n == col).ok_or_else(|| ExcitationError::CsvValue {
             path: path.to_string(),

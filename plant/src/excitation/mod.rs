@@ -40,6 +40,13 @@ pub const PEAK_SEARCH_HZ: (f64, f64) = (0.1, 50.0);
 /// Largest number of data rows accepted in an excitation CSV file.
 pub const CSV_MAX_ROWS: usize = 10_000_000;
 
+/// Largest excitation CSV file, bytes (1 GiB).
+pub const CSV_MAX_BYTES: u64 = 1 << 30;
+
+/// Largest sine amplitude, m/s² (about 100 g: beyond any shaker, so a typo like
+/// `sine:1:1e300` is refused while a deliberately violent input still runs).
+pub const SINE_MAX_AMP_M_S2: f64 = 1000.0;
+
 /// Tolerance on each time step of an excitation CSV file against `1/fs` (s).
 pub const CSV_STEP_TOL_S: f64 = 1e-6;
 
@@ -295,7 +302,7 @@ impl SignalSpec {
         }
         if upper.starts_with("SINE:") {
             let invalid = |reason: String| ExcitationError::InvalidSpec {
-                spec: format!("'{trimmed}'"),
+                spec: format!("'{}'", seat_protocol::cli::echo(trimmed)),
                 reason,
             };
             let parts: Vec<&str> = trimmed[5..].split(':').collect();
@@ -309,7 +316,10 @@ impl SignalSpec {
                     .parse::<f64>()
                     .ok()
                     .filter(|v| v.is_finite())
-                    .ok_or_else(|| invalid(format!("{what} '{s}' is not a finite number")))
+                    .ok_or_else(|| {
+                        let s = seat_protocol::cli::echo(s);
+                        invalid(format!("{what} '{s}' is not a finite number"))
+                    })
             };
             let freq_hz = num(parts[0], "frequency")?;
             let amp_m_s2 = num(parts[1], "amplitude")?;
@@ -324,7 +334,7 @@ impl SignalSpec {
             });
         }
         Err(ExcitationError::UnknownName {
-            name: name.to_string(),
+            name: seat_protocol::cli::echo(name),
             allowed: allowed_names(),
         })
     }
@@ -420,9 +430,12 @@ impl SignalSpec {
         Some((f, g0 * m))
     }
 
-    fn validate(&self, fs_hz: f64) -> Result<(), ExcitationError> {
+    /// Checks the parameters for sampling rate `fs_hz` (the generator does it again):
+    /// orders, cut-offs and level of a shaped spectrum; a sine's frequency in (0, fs/2)
+    /// and amplitude within ±[`SINE_MAX_AMP_M_S2`]. A CSV file is checked when read.
+    pub fn validate(&self, fs_hz: f64) -> Result<(), ExcitationError> {
         let invalid = |reason: String| ExcitationError::InvalidSpec {
-            spec: self.label(),
+            spec: seat_protocol::cli::echo(&self.label()),
             reason,
         };
         if !(fs_hz.is_finite() && fs_hz > 0.0) {
@@ -469,8 +482,13 @@ impl SignalSpec {
                         fs_hz / 2.0
                     )));
                 }
-                if !amp_m_s2.is_finite() {
-                    return Err(invalid(format!("amplitude {amp_m_s2} m/s² must be finite")));
+                if let Err(e) = seat_protocol::config::check_range(
+                    "amplitude",
+                    *amp_m_s2,
+                    -SINE_MAX_AMP_M_S2..=SINE_MAX_AMP_M_S2,
+                    "m/s²",
+                ) {
+                    return Err(invalid(e.to_string()));
                 }
             }
             SignalSpec::Csv { .. } => {}
