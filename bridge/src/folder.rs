@@ -108,6 +108,7 @@ impl RunFolder {
         let lock_path = parent.join(format!(".{name}.lock"));
         let lock = take_lock(&lock_path, out)?;
         check_target(out, force)?;
+        note_killed_runs(&parent, &name);
         let pid = std::process::id();
         let staging = parent.join(format!(".{name}.staging-{pid}"));
         if staging.exists() {
@@ -259,6 +260,31 @@ fn take_lock(path: &Path, out: &Path) -> Result<File, FolderError> {
         holder: "?".into(),
         lock: path.display().to_string(),
     })
+}
+
+/// Names the staging folders of OUT that a killed run left (their pid is gone): the
+/// partial data of a run that could not finish, kept, never taken for OUT.
+fn note_killed_runs(parent: &Path, name: &str) {
+    let prefix = format!(".{name}.staging-");
+    let Ok(entries) = std::fs::read_dir(parent) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let file = e.file_name().to_string_lossy().into_owned();
+        let Some(pid) = file
+            .strip_prefix(&prefix)
+            .and_then(|p| p.parse::<i32>().ok())
+        else {
+            continue;
+        };
+        // SAFETY: kill with signal 0 only checks whether the process exists.
+        if unsafe { libc::kill(pid, 0) } != 0 {
+            eprintln!(
+                "run folder: note: {} holds the partial data of a killed run (pid {pid}); remove it when done",
+                parent.join(&file).display()
+            );
+        }
+    }
 }
 
 /// OUT absent, an empty folder, or (with `force`) any folder.

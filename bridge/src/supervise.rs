@@ -462,7 +462,9 @@ fn write_latency_files(dir: &Path, hists: &Hists) -> anyhow::Result<()> {
         .filter(|(_, h)| h.count() > 0)
         .map(|(n, h)| (*n, h))
         .collect();
-    write_interval_log(dir.join("latency.hlog"), &present, 0.0)?;
+    let hlog = dir.join("latency.hlog");
+    write_interval_log(&hlog, &present, 0.0)
+        .map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", hlog.display()))?;
     let plotted: Vec<(&str, &LatencyHist)> = present
         .iter()
         .copied()

@@ -118,7 +118,7 @@ fn last_tick(dir: &Path) -> i64 {
 
 /// Kills `pid` at tick `k` of the run in `out`; returns (t0, kill time) in ns.
 fn kill_at_tick(out: &Path, pid: i32, k: u64) -> (u64, u64) {
-    let go = json_of(&wait_for(&live(&out).join("processes.json")));
+    let go = json_of(&wait_for(&live(out).join("processes.json")));
     let t0 = go["t0_ns"].as_u64().unwrap();
     seat_protocol::sleep_until_ns(t0 + k * seat_protocol::TICK_NS);
     let kill_ns = seat_protocol::now_ns();

@@ -42,8 +42,7 @@ pub const LINE_MAX_CHARS: usize = 1000;
 /// escaped (one line stays one line).
 pub fn bounded(s: &str, max_chars: usize) -> String {
     let mut out = String::new();
-    let mut taken = 0;
-    for c in s.chars() {
+    for (taken, c) in s.chars().enumerate() {
         if taken >= max_chars {
             return format!("{out}… ({} bytes in all)", s.len());
         }
@@ -52,7 +51,6 @@ pub fn bounded(s: &str, max_chars: usize) -> String {
         } else {
             out.push(c);
         }
-        taken += 1;
     }
     out
 }
