@@ -5,6 +5,8 @@ pub mod assemble;
 pub mod attribution;
 pub mod host;
 pub mod inputs;
+pub mod lab;
+pub mod lab_rig;
 pub mod latency;
 pub mod plot;
 pub mod record;

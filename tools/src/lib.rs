@@ -4,6 +4,7 @@
 pub mod bench;
 pub mod budget;
 pub mod calibrate;
+pub mod lab;
 pub mod paper;
 pub mod run;
 pub mod sim;

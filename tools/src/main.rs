@@ -21,6 +21,8 @@ enum Cmd {
     Calibrate(seat_tools::calibrate::CalibrateArgs),
     /// Reproduce the paper's Tables 3-4 and Figs 3, 6-10.
     Paper(seat_tools::paper::PaperArgs),
+    /// The ISO 7096 / ISO 10326-1 lab procedure on the simulated seat, as one command.
+    Test(seat_tools::lab::TestArgs),
 }
 
 fn main() {
@@ -31,6 +33,11 @@ fn main() {
         Cmd::Budget(a) => seat_tools::budget::run(&a),
         Cmd::Calibrate(a) => seat_tools::calibrate::run(&a),
         Cmd::Paper(a) => seat_tools::paper::run(&a),
+        Cmd::Test(a) => seat_tools::lab::run(&a).map(|c| {
+            if c != 0 {
+                std::process::exit(c)
+            }
+        }),
     };
     if let Err(e) = result {
         eprintln!("seat: error: {e:#}");

@@ -17,6 +17,8 @@ struct Cli {
 enum Cmd {
     /// Start (or attach to) the three processes, run, record, report.
     Run(seat_bridge::supervise::RunArgs),
+    /// The ISO 7096 / ISO 10326-1 lab procedure through the rig: one `bridge run` per run.
+    Test(seat_bridge::lab_rig::TestArgs),
 }
 
 fn main() {
@@ -29,6 +31,10 @@ fn main() {
                 2
             }
         },
+        Cmd::Test(a) => seat_bridge::lab_rig::run(&a).unwrap_or_else(|e| {
+            eprintln!("bridge: error: {e:#}");
+            2
+        }),
     };
     std::process::exit(code);
 }

@@ -1,0 +1,178 @@
+//! `bridge test`: the lab procedure ([`crate::lab`]) through the rig. Every run is a real
+//! `bridge run` ([`crate::supervise::run`]: the plant, controller and excitation processes,
+//! any plant backend, lockstep or real time) into `OUT/runs/NN/`, read back from its
+//! `samples.csv`. In lockstep the figures equal `seat test`'s for the same seeds.
+
+use crate::lab::args::{LabArgs, run_and_write};
+use crate::lab::{RunSeat, RunSpec, RunTraces};
+use crate::supervise::RunArgs;
+use anyhow::{Context, bail};
+use clap::Parser;
+use std::path::{Path, PathBuf};
+
+/// `bridge test`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct TestArgs {
+    #[command(flatten)]
+    /// The procedure's flags (shared with `seat test`).
+    pub lab: LabArgs,
+    /// Each run's mode, as `bridge run --mode` [default: the config's, else realtime].
+    #[arg(long)]
+    pub mode: Option<String>,
+    /// Each run's plant backend, as `bridge run --plant-backend`.
+    #[arg(long)]
+    pub plant_backend: Option<String>,
+    /// Each run with `--rt`.
+    #[arg(long)]
+    pub rt: bool,
+    /// Prefix of the runs' names (run NN is `PREFIX-NN`) [default: lab<pid>].
+    #[arg(long)]
+    pub run: Option<String>,
+}
+
+/// `bridge run` parsed from words, so every flag of `bridge run` keeps its one parser.
+#[derive(Parser)]
+struct RunCli {
+    #[command(flatten)]
+    a: RunArgs,
+}
+
+/// The rig as a [`RunSeat`]: one `bridge run` per run.
+pub struct RigSeat {
+    out: PathBuf,
+    prefix: String,
+    extra: Vec<String>,
+    config: Option<PathBuf>,
+}
+
+impl RigSeat {
+    /// A rig seat writing its runs under `out/runs/`.
+    pub fn new(a: &TestArgs) -> anyhow::Result<RigSeat> {
+        let prefix = a
+            .run
+            .clone()
+            .unwrap_or_else(|| format!("lab{}", std::process::id()));
+        seat_protocol::check_run_name(&format!("{prefix}-00"))
+            .map_err(|e| anyhow::anyhow!("--run {prefix}: {e} (the runs are named PREFIX-NN)"))?;
+        let mut extra = Vec::new();
+        for (flag, v) in [("--mode", &a.mode), ("--plant-backend", &a.plant_backend)] {
+            if let Some(v) = v {
+                extra.extend([flag.to_string(), v.clone()]);
+            }
+        }
+        if a.rt {
+            extra.push("--rt".into());
+        }
+        Ok(RigSeat {
+            out: a.lab.out.clone(),
+            prefix,
+            extra,
+            config: a.lab.config.clone(),
+        })
+    }
+
+    /// The `bridge run` words of one run.
+    fn words(&self, index: usize, spec: &RunSpec, dir: &Path) -> Vec<String> {
+        let c = spec.common_args(self.config.clone());
+        let mut w: Vec<String> = vec!["bridge-run".into(), "--quiet".into()];
+        let mut put = |f: &str, v: String| w.extend([f.to_string(), v]);
+        put("--out", dir.display().to_string());
+        put("--run", format!("{}-{index:02}", self.prefix));
+        put("--excitation", spec.excitation.clone());
+        put(
+            "--control",
+            crate::lab::seat_test::control_name(spec.control).into(),
+        );
+        put("--mass", format!("{}", spec.mass_kg));
+        put("--duration", format!("{}", spec.duration_s));
+        put("--seed", format!("{}", spec.seed));
+        put("--settle", format!("{}", spec.settle_s));
+        if let Some(p) = c.config {
+            put("--config", p.display().to_string());
+        }
+        w.extend(self.extra.iter().cloned());
+        w
+    }
+}
+
+impl RunSeat for RigSeat {
+    fn run(&mut self, index: usize, spec: &RunSpec) -> anyhow::Result<RunTraces> {
+        let dir = self.out.join("runs").join(format!("{index:02}"));
+        let words = self.words(index, spec, &dir);
+        let a = RunCli::try_parse_from(&words)
+            .map_err(|e| {
+                anyhow::anyhow!(
+                    "bridge run {}: {}",
+                    words[1..].join(" "),
+                    e.to_string().trim()
+                )
+            })?
+            .a;
+        let code = crate::supervise::run(&a)?;
+        if code != 0 {
+            bail!(
+                "bridge run into {} ended with exit code {code} (see its report.md)",
+                dir.display()
+            );
+        }
+        read_traces(&dir.join("samples.csv"))
+    }
+
+    fn describe(&self) -> String {
+        format!(
+            "the rig: one `bridge run` per run ({}), {}/runs/NN",
+            if self.extra.is_empty() {
+                "defaults".to_string()
+            } else {
+                self.extra.join(" ")
+            },
+            self.out.display()
+        )
+    }
+}
+
+/// The three columns the procedure reads, from a run's `samples.csv`.
+pub fn read_traces(path: &Path) -> anyhow::Result<RunTraces> {
+    let mut r =
+        csv::Reader::from_path(path).with_context(|| format!("{}: cannot open", path.display()))?;
+    let h = r
+        .headers()
+        .with_context(|| format!("{}: no header", path.display()))?
+        .clone();
+    let col = |name: &str| {
+        h.iter()
+            .position(|c| c == name)
+            .with_context(|| format!("{}: no column {name}", path.display()))
+    };
+    let (fi, si, di) = (
+        col("floor_acc_m_s2")?,
+        col("seat_acc_m_s2")?,
+        col("rel_disp_m")?,
+    );
+    let mut t = RunTraces::default();
+    for (line, rec) in r.records().enumerate() {
+        let rec = rec.with_context(|| format!("{}: line {}", path.display(), line + 2))?;
+        let num = |i: usize| -> anyhow::Result<f64> {
+            let s = rec.get(i).unwrap_or("");
+            s.parse::<f64>().with_context(|| {
+                format!(
+                    "{}: line {}, column {}: '{s}' is not a number",
+                    path.display(),
+                    line + 2,
+                    &h[i]
+                )
+            })
+        };
+        t.floor_acc_m_s2.push(num(fi)?);
+        t.seat_acc_m_s2.push(num(si)?);
+        t.rel_disp_m.push(num(di)?);
+    }
+    Ok(t)
+}
+
+/// Runs `bridge test`; returns the exit code (0 pass, 1 a criterion failed).
+pub fn run(a: &TestArgs) -> anyhow::Result<i32> {
+    let setup = a.lab.setup()?;
+    let mut seat = RigSeat::new(a)?;
+    run_and_write(&setup, &a.lab.out, &mut seat)
+}
