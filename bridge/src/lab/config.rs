@@ -182,6 +182,27 @@ impl LabConfig {
 
     /// Every range, once.
     fn validate(&self) -> Result<(), RangeError> {
+        self.validate_procedure()?;
+        self.validate_damping()?;
+        for (class, a) in &self.acceptance {
+            check_range(
+                &format!("acceptance.{class}.seat_max"),
+                a.seat_max,
+                0.01..=10.0,
+                "",
+            )?;
+            check_range(
+                &format!("acceptance.{class}.damping_max"),
+                a.damping_max,
+                0.01..=100.0,
+                "",
+            )?;
+        }
+        Ok(())
+    }
+
+    /// `[procedure]` and `[seat_test]`.
+    fn validate_procedure(&self) -> Result<(), RangeError> {
         let p = &self.procedure;
         check_range("procedure.runs_per_value", p.runs_per_value, 2..=20, "")?;
         check_range("procedure.agreement_pct", p.agreement_pct, 0.1..=50.0, "%")?;
@@ -220,6 +241,11 @@ impl LabConfig {
             "%",
         )?;
         check_range("seat_test.min_coherence", s.min_coherence, 0.0..=1.0, "")?;
+        Ok(())
+    }
+
+    /// `[damping]` and `[quick]`.
+    fn validate_damping(&self) -> Result<(), RangeError> {
         let d = &self.damping;
         check_range("damping.mass_kg", d.mass_kg, 1.0..=500.0, "kg")?;
         check_range(
@@ -257,20 +283,6 @@ impl LabConfig {
             q.step_duration_s,
             q.damping_settle_s,
         )?;
-        for (class, a) in &self.acceptance {
-            check_range(
-                &format!("acceptance.{class}.seat_max"),
-                a.seat_max,
-                0.01..=10.0,
-                "",
-            )?;
-            check_range(
-                &format!("acceptance.{class}.damping_max"),
-                a.damping_max,
-                0.01..=100.0,
-                "",
-            )?;
-        }
         Ok(())
     }
 

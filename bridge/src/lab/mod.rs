@@ -27,6 +27,8 @@
 pub mod args;
 pub mod config;
 pub mod damping;
+mod markdown;
+mod plots;
 pub mod report;
 pub mod seat_test;
 pub mod spectra;
