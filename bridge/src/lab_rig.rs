@@ -115,7 +115,9 @@ impl RunSeat for RigSeat {
                 dir.display()
             );
         }
-        read_traces(&dir.join("samples.csv"))
+        let mut t = read_traces(&dir.join("samples.csv"))?;
+        t.notes = run_notes(&dir.join("report.json"))?;
+        Ok(t)
     }
 
     fn describe(&self) -> String {
@@ -170,9 +172,54 @@ pub fn read_traces(path: &Path) -> anyhow::Result<RunTraces> {
     Ok(t)
 }
 
+/// The timing of a rig run worth a line in the lab report, from its report.json:
+/// deadline misses, budget violations and safe-state ticks when not zero.
+pub fn run_notes(path: &Path) -> anyhow::Result<Vec<String>> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("{}: cannot read", path.display()))?;
+    let j: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    let n = |v: &serde_json::Value| v.as_u64().unwrap_or(0);
+    let mut notes = Vec::new();
+    for (what, v) in [
+        ("deadline misses", &j["deadline_misses"]),
+        ("budget violations", &j["budget_violations"]),
+        ("safe-state ticks", &j["safe_state"]["ticks"]),
+    ] {
+        if n(v) > 0 {
+            notes.push(format!("{what} {}", n(v)));
+        }
+    }
+    Ok(notes)
+}
+
 /// Runs `bridge test`; returns the exit code (0 pass, 1 a criterion failed).
 pub fn run(a: &TestArgs) -> anyhow::Result<i32> {
     let setup = a.lab.setup()?;
     let mut seat = RigSeat::new(a)?;
     run_and_write(&setup, &a.lab.out, &mut seat)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn run_notes_name_what_is_not_zero() {
+        let dir = std::env::temp_dir().join(format!("seat-labnotes-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("report.json");
+        std::fs::write(
+            &p,
+            r#"{"deadline_misses": 453, "budget_violations": 0, "safe_state": {"ticks": 206}}"#,
+        )
+        .unwrap();
+        assert_eq!(
+            run_notes(&p).unwrap(),
+            vec!["deadline misses 453", "safe-state ticks 206"]
+        );
+        std::fs::write(&p, r#"{"deadline_misses": 0, "safe_state": {"ticks": 0}}"#).unwrap();
+        assert!(run_notes(&p).unwrap().is_empty());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -20,7 +20,7 @@ use serde::Serialize;
 use std::f64::consts::PI;
 
 /// One frequency of the damping test.
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Serialize)]
 pub struct DampingStep {
     /// The run's number.
     pub index: usize,
@@ -32,6 +32,8 @@ pub struct DampingStep {
     pub transmissibility: f64,
     /// Peak-to-peak relative travel after the settle, mm.
     pub travel_mm: f64,
+    /// The seat's notes on the run (the rig: deadline misses, safe-state ticks).
+    pub notes: Vec<String>,
 }
 
 /// The damping test of one seat.
@@ -111,6 +113,7 @@ fn step(
         amp_m_s2,
         transmissibility: tr,
         travel_mm: peak_to_peak(&t.rel_disp_m[s..]) * 1e3,
+        notes: t.notes,
     })
 }
 
@@ -145,7 +148,7 @@ pub fn run_one(
     }
     steps.sort_by(|a, b| a.freq_hz.total_cmp(&b.freq_hz));
     let i = argmax(&steps);
-    let r = steps[i];
+    let r = steps[i].clone();
     Ok(DampingResult {
         resonance_inside_grid: i > 0 && i + 1 < steps.len(),
         control,

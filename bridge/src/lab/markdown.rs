@@ -112,7 +112,7 @@ impl LabReport {
     fn md_seat(&self, m: &mut String) {
         let _ = writeln!(
             m,
-            "## SEAT test\n\n| seat | person | mass kg | run | seed | SEAT | Δ from mean % | travel mm | status |\n| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | --- |"
+            "## SEAT test\n\n| seat | person | mass kg | run | seed | SEAT | Δ from mean % | travel mm | status | notes |\n| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- |"
         );
         for v in &self.seat_test {
             for r in &v.runs {
@@ -124,7 +124,7 @@ impl LabReport {
                 };
                 let _ = writeln!(
                     m,
-                    "| {} | {} | {} | {:02} | {} | {:.4} | {:+.2} | {:.1} | {status} |",
+                    "| {} | {} | {} | {:02} | {} | {:.4} | {:+.2} | {:.1} | {status} | {} |",
                     control_name(v.control),
                     v.person,
                     v.mass_kg,
@@ -132,7 +132,8 @@ impl LabReport {
                     r.seed,
                     r.seat,
                     r.deviation_pct,
-                    r.travel_mm
+                    r.travel_mm,
+                    r.notes.join("; ")
                 );
             }
         }
@@ -225,19 +226,20 @@ impl LabReport {
         }
         let _ = writeln!(
             m,
-            "\n| seat | run | Hz | floor amplitude m/s² | transmissibility | travel mm |\n| --- | ---: | ---: | ---: | ---: | ---: |"
+            "\n| seat | run | Hz | floor amplitude m/s² | transmissibility | travel mm | notes |\n| --- | ---: | ---: | ---: | ---: | ---: | --- |"
         );
         for d in &self.damping {
             for s in &d.steps {
                 let _ = writeln!(
                     m,
-                    "| {} | {:02} | {} | {:.3} | {:.3} | {:.1} |",
+                    "| {} | {:02} | {} | {:.3} | {:.3} | {:.1} | {} |",
                     control_name(d.control),
                     s.index,
                     s.freq_hz,
                     s.amp_m_s2,
                     s.transmissibility,
-                    s.travel_mm
+                    s.travel_mm,
+                    s.notes.join("; ")
                 );
             }
         }

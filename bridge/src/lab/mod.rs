@@ -93,6 +93,9 @@ pub struct RunTraces {
     pub seat_acc_m_s2: Vec<f64>,
     /// Relative displacement x − x_s, m.
     pub rel_disp_m: Vec<f64>,
+    /// What the seat reports about the run beyond the traces (the rig: deadline misses,
+    /// safe-state ticks), one short item each; empty when there is nothing to say.
+    pub notes: Vec<String>,
 }
 
 /// A seat that can make a run: the in-process simulation or the rig.

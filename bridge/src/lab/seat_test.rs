@@ -34,6 +34,8 @@ pub struct SeatRun {
     pub deviation_pct: f64,
     /// True for a run made because an earlier set did not agree.
     pub repeat: bool,
+    /// The seat's notes on the run (the rig: deadline misses, safe-state ticks).
+    pub notes: Vec<String>,
     /// The Welch cross-spectra of floor (x) and seat (y) after the settle.
     #[serde(skip)]
     pub spectra: CrossSpectra,
@@ -102,6 +104,7 @@ fn measure(
         status: RunStatus::Kept,
         deviation_pct: f64::NAN,
         repeat,
+        notes: t.notes.clone(),
         spectra,
     }
 }

@@ -32,6 +32,7 @@ impl RunSeat for InProcessSeat {
             floor_acc_m_s2: Vec::with_capacity(n),
             seat_acc_m_s2: Vec::with_capacity(n),
             rel_disp_m: Vec::with_capacity(n),
+            notes: Vec::new(),
         };
         sim::run_loop(&cfg.plant, &cfg.law(), &floor, rules, |v| {
             let row = sim::row_of(v);
