@@ -6,6 +6,8 @@ pub mod attribution;
 pub mod folder;
 pub mod host;
 pub mod inputs;
+pub mod lab;
+pub mod lab_rig;
 pub mod latency;
 pub mod plot;
 pub mod record;

@@ -23,6 +23,8 @@ enum Cmd {
     Paper(seat_tools::paper::PaperArgs),
     /// Multi-objective gain design robust to the operator's mass (issue 12).
     Optimize(seat_tools::optimize::OptimizeArgs),
+    /// The ISO 7096 / ISO 10326-1 lab procedure on the simulated seat, as one command.
+    Test(seat_tools::lab::TestArgs),
 }
 
 fn main() {
@@ -34,6 +36,11 @@ fn main() {
         Cmd::Calibrate(a) => seat_tools::calibrate::run(&a),
         Cmd::Paper(a) => seat_tools::paper::run(&a),
         Cmd::Optimize(a) => seat_tools::optimize::run(&a),
+        Cmd::Test(a) => seat_tools::lab::run(&a).map(|c| {
+            if c != 0 {
+                std::process::exit(c)
+            }
+        }),
     };
     if let Err(e) = result {
         eprintln!(

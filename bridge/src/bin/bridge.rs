@@ -21,6 +21,8 @@ enum Cmd {
     Set(seat_bridge::tune::SetArgs),
     /// Print a run's events.csv as a schedule file (`--schedule` replays it).
     Schedule(seat_bridge::tune::ScheduleArgs),
+    /// The ISO 7096 / ISO 10326-1 lab procedure through the rig: one `bridge run` per run.
+    Test(seat_bridge::lab_rig::TestArgs),
 }
 
 fn main() {
@@ -44,6 +46,10 @@ fn main() {
                 2
             }
         },
+        Cmd::Test(a) => seat_bridge::lab_rig::run(&a).unwrap_or_else(|e| {
+            eprintln!("bridge: error: {e:#}");
+            2
+        }),
     };
     std::process::exit(code);
 }
