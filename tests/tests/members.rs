@@ -147,7 +147,8 @@ fn attached_sim_daq_plant_is_what_the_report_says() {
     let r = report(&out);
     assert_eq!(r["header"]["backend"], "sim-daq", "{}", r["header"]);
     assert_eq!(r["warnings"], serde_json::json!([]));
-    let want_hash = hash_of(&run_toml);
+    // The plant read run.toml through the live link; the run's folder holds the same file.
+    let want_hash = hash_of(&out.join("run.toml"));
     for procs in [
         &r["header"]["processes"],
         &json_of(&out.join("processes.json"))["processes"],
