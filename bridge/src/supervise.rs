@@ -151,6 +151,7 @@ struct Sink {
     timing: Timing,
     /// Why the recorder stopped (a write error, with its path).
     rec_failed: Arc<OnceLock<String>>,
+    tune: crate::tune::RunTuning,
 }
 
 impl Sink {
@@ -159,6 +160,7 @@ impl Sink {
         self.stats.push(&r);
         self.watch.row(&r);
         self.timing.row(&r);
+        self.tune.row(&r);
         let seq = r.telemetry.seq;
         if self.tx.send(r).is_err() && self.watch.cut_short.is_none() {
             let why = self.rec_failed.get().cloned().unwrap_or_default();
@@ -251,6 +253,7 @@ fn run_staged(
         watch: FaultWatch::new(cfg, control.t0_ns),
         timing,
         rec_failed,
+        tune: crate::tune::RunTuning::new(&a.out, inputs.cfg.tuned_law(), cfg.settle_s)?,
     };
     let mut asm = Assembler::new(cfg.n_ticks());
     supervise(
@@ -287,6 +290,7 @@ fn run_staged(
         t0_ns: control.t0_ns,
         csv_rows,
         timing,
+        tune: sink.tune,
     };
     report(a, inputs, run, ended)
 }
@@ -337,6 +341,7 @@ struct Ended {
     t0_ns: u64,
     csv_rows: u64,
     timing: TimingOut,
+    tune: crate::tune::RunTuning,
 }
 
 /// Writes the run's folder (report, plots, latency files, the final processes.json);
@@ -363,6 +368,7 @@ fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Resul
         .extra
         .insert("samples_csv_rows".into(), serde_json::json!(e.csv_rows));
     RunFolder::release_reserve(&a.out);
+    e.tune.into_report(&mut out.report, &a.out)?;
     write_latency_files(&a.out, &out.hists)?;
     let procs = e.roster.summary_json(e.t0_ns, bridge_peak_rss_mb);
     write_file(
@@ -396,6 +402,7 @@ fn supervise(
     let (mut last_ctl, mut last_progress) = (Instant::now(), Instant::now());
     loop {
         let (got_t, _) = asm.poll(svc)?;
+        sink.tune.poll(svc)?;
         while let Some(r) = asm.next_row() {
             sink.take(r);
         }
@@ -449,6 +456,7 @@ fn supervise(
     // Rows still in the buffers after a cut.
     if sink.watch.cut_short.is_some() {
         asm.poll(svc)?;
+        sink.tune.poll(svc)?;
         while let Some(r) = asm.flush_row() {
             sink.take(r);
         }

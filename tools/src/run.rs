@@ -7,6 +7,7 @@ use seat_bridge::folder::RunFolder;
 use seat_bridge::inputs::CommonArgs;
 use seat_bridge::record::write_samples_csv;
 use seat_bridge::report::{FS_HZ, Report, write_run_folder};
+use seat_bridge::tune::RunTuning;
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -31,7 +32,8 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
     let t0 = std::time::Instant::now();
     let cfg = &inputs.cfg;
     let rules = seat_plant::tick::TickRules::of_run(&cfg.run);
-    let (rows, fault) = sim::simulate(&cfg.plant, &cfg.law(), &floor, rules);
+    let (rows, changes, fault) =
+        sim::simulate_tuned(&cfg.plant, cfg.tuned_law(), &cfg.schedule, &floor, rules);
     let elapsed = t0.elapsed().as_secs_f64();
     let analysis =
         RunAnalysis::of_rows(&rows, cfg.run.settle_s, cfg.plant.valve.norm_density_kg_m3);
@@ -50,7 +52,15 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
             .map(|f| json!(f.to_string()))
             .unwrap_or(serde_json::Value::Null),
     );
-    let report = Report {
+    // The run folder of `bridge run`: locked, staged, moved into place.
+    let folder = RunFolder::claim(&a.out, a.force)?;
+    let dir = folder.staging();
+    let mut tune = RunTuning::new(dir, cfg.tuned_law(), cfg.run.settle_s)?;
+    for (k, done) in &changes {
+        tune.record(*k, done, "schedule")?;
+    }
+    rows.iter().for_each(|r| tune.row(r));
+    let mut report = Report {
         title: inputs.title("seat simulate"),
         inputs: inputs.to_json(),
         metrics,
@@ -59,13 +69,11 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
         cut_short: fault.is_some(),
         warnings: Vec::new(),
     };
-    // The run folder of `bridge run`: locked, staged, moved into place.
-    let folder = RunFolder::claim(&a.out, a.force)?;
-    let dir = folder.staging();
     cfg.write(&dir.join("run.toml"))?;
     let csv = dir.join("samples.csv");
     write_samples_csv(&csv, &rows).with_context(|| format!("{}: cannot write", csv.display()))?;
     RunFolder::release_reserve(dir);
+    tune.into_report(&mut report, dir)?;
     write_run_folder(dir, &report, analysis.spectra.finish().as_ref())?;
     folder.commit()?;
     println!(
