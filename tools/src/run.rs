@@ -29,6 +29,9 @@ pub struct SimulateArgs {
 pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
     let inputs = a.common.resolve()?;
     let floor = inputs.floor()?;
+    // The run folder of `bridge run`: locked, staged, moved into place.
+    let folder = RunFolder::claim(&a.out, a.force)?;
+    let dir = folder.staging();
     let t0 = std::time::Instant::now();
     let cfg = &inputs.cfg;
     let rules = seat_plant::tick::TickRules::of_run(&cfg.run);
@@ -52,9 +55,6 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
             .map(|f| json!(f.to_string()))
             .unwrap_or(serde_json::Value::Null),
     );
-    // The run folder of `bridge run`: locked, staged, moved into place.
-    let folder = RunFolder::claim(&a.out, a.force)?;
-    let dir = folder.staging();
     let mut tune = RunTuning::new(dir, cfg.tuned_law(), cfg.run.settle_s)?;
     for (k, done) in &changes {
         tune.record(*k, done, "schedule")?;
@@ -69,11 +69,11 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
         cut_short: fault.is_some(),
         warnings: Vec::new(),
     };
+    tune.into_report(&mut report, dir)?;
     cfg.write(&dir.join("run.toml"))?;
     let csv = dir.join("samples.csv");
     write_samples_csv(&csv, &rows).with_context(|| format!("{}: cannot write", csv.display()))?;
     RunFolder::release_reserve(dir);
-    tune.into_report(&mut report, dir)?;
     write_run_folder(dir, &report, analysis.spectra.finish().as_ref())?;
     folder.commit()?;
     println!(
