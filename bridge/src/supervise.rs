@@ -149,9 +149,9 @@ struct Sink {
     stats: RunStats,
     watch: FaultWatch,
     timing: Timing,
+    tune: crate::tune::RunTuning,
     /// Why the recorder stopped (a write error, with its path).
     rec_failed: Arc<OnceLock<String>>,
-    tune: crate::tune::RunTuning,
 }
 
 impl Sink {
@@ -252,8 +252,8 @@ fn run_staged(
         stats: RunStats::new(cfg.mode),
         watch: FaultWatch::new(cfg, control.t0_ns),
         timing,
-        rec_failed,
         tune: crate::tune::RunTuning::new(&a.out, inputs.cfg.tuned_law(), cfg.settle_s)?,
+        rec_failed,
     };
     let mut asm = Assembler::new(cfg.n_ticks());
     supervise(
@@ -363,12 +363,12 @@ fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Resul
         t0_ns: e.t0_ns,
         timing: e.timing,
     })?;
+    e.tune.into_report(&mut out.report, &a.out)?;
     // The rows in samples.csv (fewer than recorded when a write failed).
     out.report
         .extra
         .insert("samples_csv_rows".into(), serde_json::json!(e.csv_rows));
     RunFolder::release_reserve(&a.out);
-    e.tune.into_report(&mut out.report, &a.out)?;
     write_latency_files(&a.out, &out.hists)?;
     let procs = e.roster.summary_json(e.t0_ns, bridge_peak_rss_mb);
     write_file(
