@@ -8,6 +8,8 @@ pub mod inputs;
 pub mod latency;
 pub mod plot;
 pub mod record;
+pub mod record_parquet;
+pub mod replay;
 pub mod report;
 pub mod roster;
 pub mod services;

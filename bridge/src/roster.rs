@@ -192,13 +192,26 @@ fn spawn(role: Role, run: &str, config: &Path) -> anyhow::Result<Child> {
 impl Roster {
     /// Starts every role not in `attach` with `--run run --config config`.
     pub fn start(run: &str, config: &Path, attach: &[Role]) -> anyhow::Result<Roster> {
+        let all = [Role::Excitation, Role::Controller, Role::Plant];
+        Roster::start_roles(run, config, &all, attach)
+    }
+
+    /// Starts `roles` (those not in `attach`) with `--run run --config config`; the
+    /// roster then waits for the hellos of these roles only (`bridge replay`: the
+    /// controller alone, the bridge plays the plant).
+    pub fn start_roles(
+        run: &str,
+        config: &Path,
+        roles: &[Role],
+        attach: &[Role],
+    ) -> anyhow::Result<Roster> {
         let text = std::fs::read_to_string(config)
             .with_context(|| format!("{}: cannot read", config.display()))?;
         let expect_backend = RunSection::from_toml_str(&text)
             .with_context(|| format!("{}", config.display()))?
             .plant_backend;
         let mut procs = Vec::new();
-        for role in [Role::Excitation, Role::Controller, Role::Plant] {
+        for &role in roles {
             let child = if attach.contains(&role) {
                 eprintln!(
                     "bridge: waiting for a {} started by hand with `--run {run} --config {}`",
@@ -319,7 +332,7 @@ impl Roster {
     fn await_hellos(&mut self, svc: &RunServices, timeout_s: f64) -> anyhow::Result<()> {
         let start = Instant::now();
         let ours = layout_signature();
-        while self.hellos.len() < 3 {
+        while self.hellos.len() < self.procs.len() {
             svc.drain_hellos(|h| {
                 self.hellos.insert(h.role, h);
             })?;
@@ -350,6 +363,7 @@ impl Roster {
             if start.elapsed().as_secs_f64() > timeout_s {
                 let missing: Vec<&str> = [Role::Plant, Role::Controller, Role::Excitation]
                     .iter()
+                    .filter(|r| self.procs.iter().any(|p| p.role == **r))
                     .filter(|r| !self.hellos.contains_key(&(**r as u32)))
                     .map(|r| r.as_str())
                     .collect();

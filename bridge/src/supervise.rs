@@ -87,6 +87,10 @@ pub struct RunArgs {
     /// Fault injection (tests): the excitation stops publishing after this tick.
     #[arg(long, hide = true)]
     pub inject_excitation_stall_after: Option<u64>,
+    /// Also write samples.parquet (needs a build with `--features parquet`) [default: on
+    /// when built with it].
+    #[arg(long, value_enum)]
+    pub parquet: Option<OnOff>,
 }
 
 /// A setting that is on or off (`--host-probe on|off`, `--pin on|off`).
@@ -164,6 +168,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         .common
         .resolve_with(a.raw_run(), a.inject_excitation_stall_after)?;
     let attach = a.attach()?;
+    let parquet = crate::record_parquet::wanted(a.parquet.map(OnOff::is_on))?;
     let run = a
         .run
         .clone()
@@ -193,7 +198,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         .collect();
     let timing = Timing::start(cfg, control.t0_ns, &pids, &a.out)?;
     let (tx, rx) = bounded(1 << 14);
-    let rec = recorder(a.out.join("samples.csv"), rx);
+    let rec = recorder(a.out.join("samples.csv"), rx, parquet);
     let mut sink = Sink {
         tx,
         analysis: RunAnalysis::new(cfg.settle_s, inputs.cfg.plant.valve.norm_density_kg_m3),
@@ -395,8 +400,15 @@ fn supervise(
 
 /// Streams rows to samples.csv on its own thread (crossbeam channel), flushing often so
 /// a crash of the bridge loses at most the last few hundred ms.
-fn recorder(path: PathBuf, rx: Receiver<Row>) -> std::thread::JoinHandle<std::io::Result<u64>> {
+fn recorder(
+    path: PathBuf,
+    rx: Receiver<Row>,
+    parquet: bool,
+) -> std::thread::JoinHandle<std::io::Result<u64>> {
     std::thread::spawn(move || {
+        let cpu0 = crate::record_parquet::thread_cpu_s();
+        let mut pq = crate::record_parquet::ParquetSink::beside(&path, parquet)
+            .map_err(std::io::Error::other)?;
         let f = std::fs::File::create(&path)?;
         let mut w = std::io::BufWriter::with_capacity(1 << 20, f);
         writeln!(w, "{}", COLUMNS.join(","))?;
@@ -406,6 +418,7 @@ fn recorder(path: PathBuf, rx: Receiver<Row>) -> std::thread::JoinHandle<std::io
             match rx.recv_timeout(Duration::from_millis(100)) {
                 Ok(row) => {
                     row.write_csv(&mut w)?;
+                    pq.push(&row).map_err(std::io::Error::other)?;
                     n += 1;
                 }
                 Err(crossbeam::channel::RecvTimeoutError::Timeout) => {}
@@ -417,6 +430,10 @@ fn recorder(path: PathBuf, rx: Receiver<Row>) -> std::thread::JoinHandle<std::io
             }
         }
         w.flush()?;
+        let pq = pq.finish().map_err(std::io::Error::other)?;
+        let cpu_s = crate::record_parquet::thread_cpu_s() - cpu0;
+        let dir = path.parent().unwrap_or(Path::new("."));
+        crate::record_parquet::write_recorder_json(dir, n, cpu_s, pq)?;
         Ok(n)
     })
 }

@@ -18,6 +18,7 @@ pub mod excitation;
 pub mod excitation_section;
 pub mod model;
 pub mod params;
+pub mod parquet_read;
 pub mod rig;
 pub mod seat;
 pub mod tick;

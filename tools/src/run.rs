@@ -59,6 +59,7 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("--out {}: cannot create: {e}", a.out.display()))?;
     cfg.write(&a.out.join("run.toml"))?;
     write_samples_csv(&a.out.join("samples.csv"), &rows)?;
+    seat_bridge::record_parquet::write_samples_parquet(&a.out.join("samples.csv"), &rows)?;
     write_run_folder(&a.out, &report, analysis.spectra.finish().as_ref())?;
     println!(
         "{} {:?} m={} kg: SEAT {:.3}, max rel. displacement {:.1} mm, air {:.1} Nl/min ({} ticks in {:.2} s, {:.0}× real time) → {}",

@@ -17,6 +17,9 @@ struct Cli {
 enum Cmd {
     /// Start (or attach to) the three processes, run, record, report.
     Run(seat_bridge::supervise::RunArgs),
+    /// Feed a recorded run's sensors in lockstep to this build's controller and compare
+    /// its commands with the recorded ones (exit 0 identical, 1 not, 2 bad input).
+    Replay(seat_bridge::replay::ReplayArgs),
 }
 
 fn main() {
@@ -29,6 +32,10 @@ fn main() {
                 2
             }
         },
+        Cmd::Replay(a) => seat_bridge::replay::replay(&a).unwrap_or_else(|e| {
+            eprintln!("bridge: error: {e:#}");
+            2
+        }),
     };
     std::process::exit(code);
 }

@@ -78,6 +78,7 @@ pub use error::{DaqError, Error, ErrorKind, ReplayError};
 pub use filter::{DEFAULT_REL_VEL_TAU_S, RelVelFilter};
 pub use lifecycle::{DaqPlant, DaqSensors, Mode};
 pub use quantize::Quantizer;
+pub(crate) use replay::column_names as replay_column_names;
 pub use replay::{
     REPLAY_FS_HZ, REPLAY_MAX_BYTES, REPLAY_MAX_ROWS, REPLAY_STEP_TOL_S, REPLAY_TIME_COLUMN,
     ReplayDaq, ReplayData, read_replay_csv,

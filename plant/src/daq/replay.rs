@@ -38,7 +38,7 @@ pub const REPLAY_MAX_BYTES: u64 = 1 << 30;
 pub const REPLAY_TIME_COLUMN: &str = "t_s";
 
 /// Volts and SI column names per input channel.
-const fn column_names(ch: InputChannel) -> (&'static str, &'static str) {
+pub(crate) const fn column_names(ch: InputChannel) -> (&'static str, &'static str) {
     match ch {
         InputChannel::SeatAcc => ("seat_acc_v", "seat_acc_m_s2"),
         InputChannel::PlatformAcc => ("platform_acc_v", "floor_acc_m_s2"),
@@ -319,6 +319,10 @@ impl ReplayDaq {
     /// Opens and checks `path` against `cfg`'s channel map.
     pub fn open(path: &Path, cfg: &DaqConfig) -> Result<ReplayDaq, DaqError> {
         let cal = Calibration::new(cfg)?;
+        if crate::parquet_read::is_parquet(path) {
+            let data = crate::parquet_read::load_replay_parquet(path, &cal)?;
+            return Ok(ReplayDaq::with_data(data, cal));
+        }
         let file = std::fs::File::open(path).map_err(|e| ReplayError::Io {
             path: path.display().to_string(),
             message: e.to_string().replace('\n', " "),

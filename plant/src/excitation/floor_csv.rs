@@ -7,6 +7,9 @@ use std::path::Path;
 
 /// Read and check an excitation CSV file (see [`read_floor_csv`]).
 pub fn load_floor_csv(path: &Path, fs_hz: f64) -> Result<Vec<f64>, ExcitationError> {
+    if crate::parquet_read::is_parquet(path) {
+        return crate::parquet_read::load_floor_parquet(path, fs_hz);
+    }
     let file = std::fs::File::open(path).map_err(|e| ExcitationError::Io {
         path: path.display().to_string(),
         message: e.to_string().replace('\n', " "),

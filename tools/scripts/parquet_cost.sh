@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# What samples.parquet costs (issue 14): interleaved real-time runs of one bridge (built
+# with --features parquet) with `--parquet on` and `--parquet off`, cyclictest beside each
+# as the host floor; then the file sizes of a 600 s lockstep run.
+# Usage: B=target/release D=30 N=3 OUT=/tmp/pqcost tools/scripts/parquet_cost.sh
+set -u
+here=$(cd "$(dirname "$0")" && pwd)
+B=${B:-target/release}; D=${D:-30}; N=${N:-3}; OUT=${OUT:-/tmp/pqcost}; mkdir -p "$OUT"
+for i in $(seq 1 "$N"); do
+  for v in on off; do
+    cyclictest -m -n -q -t1 -i1000 -l$((D*1000)) -h 20000 --histfile="$OUT/ct-$v-$i.hist" >/dev/null 2>&1 &
+    ct=$!
+    "$B/bridge" run --excitation EM3 --control active --duration "$D" --parquet "$v" \
+      --run "pqc$$-$v-$i" --out "$OUT/$v-$i" --quiet >"$OUT/$v-$i.log" 2>&1
+    wait $ct
+    echo "$v $i cyclictest: $(python3 "$here/cyclictest_hist.py" "$OUT/ct-$v-$i.hist")"
+    python3 - "$OUT/$v-$i" <<'PY'
+import json, sys
+d = sys.argv[1]
+r = json.load(open(d + '/report.json')); c = json.load(open(d + '/recorder.json'))
+l = r['latency_ns']
+f = lambda h: f"p50 {l[h]['p50']/1e3:.0f} p99 {l[h]['p99']/1e3:.0f} p99.9 {l[h]['p999']/1e3:.0f} max {l[h]['max']/1e3:.0f} µs"
+pq = c['parquet']
+print(f"   recorder thread {c['recorder_thread_cpu_s']*1e3:.1f} ms CPU"
+      + (f" (parquet writer {pq['writer_cpu_s']*1e3:.1f} ms)" if pq else " (no parquet)")
+      + f", bridge {r['cpu']['bridge_pct_of_core']:.2f} % of a core; misses {r['deadline_misses']}"
+      f" gaps {r['ticks']['gaps']}; s2c {f('sensor_to_command')}; host probe {f('host_probe_lateness')}")
+PY
+  done
+done
+"$B/bridge" run --mode lockstep --excitation EM3 --control active --duration 600 \
+  --run "pqc$$-600" --out "$OUT/lock600" --quiet >"$OUT/lock600.log" 2>&1
+python3 - "$OUT/lock600" <<'PY'
+import json, sys
+c = json.load(open(sys.argv[1] + '/recorder.json'))
+p = c['parquet']
+print(f"600 s lockstep: {c['rows']} rows; samples.csv {c['csv_bytes']/1e6:.1f} MB, samples.parquet "
+      f"{p['bytes']/1e6:.1f} MB ({p['bytes']/c['csv_bytes']*100:.0f} %), {p['row_groups']} row groups; "
+      f"recorder thread {c['recorder_thread_cpu_s']:.2f} s CPU, parquet writer {p['writer_cpu_s']:.2f} s")
+PY
