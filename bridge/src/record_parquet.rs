@@ -194,9 +194,10 @@ mod imp {
     use arrow_array::{ArrayRef, Float64Array, Int64Array, RecordBatch, UInt32Array, UInt64Array};
     use arrow_schema::{DataType, Field, Schema};
     use parquet::arrow::ArrowWriter;
-    use parquet::basic::Compression;
+    use parquet::basic::{Compression, Encoding};
     use parquet::file::metadata::KeyValue;
     use parquet::file::properties::WriterProperties;
+    use parquet::schema::types::ColumnPath;
     use std::collections::HashMap;
     use std::fs::File;
     use std::path::Path;
@@ -304,12 +305,22 @@ mod imp {
                 .map(|k| (k.key.clone(), k.value.clone().unwrap_or_default()))
                 .collect();
             let schema = Arc::new(schema.with_metadata(schema_meta));
-            let props = WriterProperties::builder()
+            let mut props = WriterProperties::builder()
                 .set_compression(Compression::SNAPPY)
                 .set_max_row_group_row_count(Some(ROW_GROUP_ROWS))
                 .set_key_value_metadata(Some(kv))
-                .set_created_by(format!("seat-hil {}", env!("CARGO_PKG_VERSION")))
-                .build();
+                .set_created_by(format!("seat-hil {}", env!("CARGO_PKG_VERSION")));
+            // Floats: byte-stream split (sign/exponent bytes together compress well), no
+            // dictionary (measured values rarely repeat).
+            for f in schema.fields() {
+                if f.data_type() == &DataType::Float64 {
+                    let col = ColumnPath::from(f.name().as_str());
+                    props = props
+                        .set_column_dictionary_enabled(col.clone(), false)
+                        .set_column_encoding(col, Encoding::BYTE_STREAM_SPLIT);
+                }
+            }
+            let props = props.build();
             let file = File::create(path).map_err(|e| io(e.to_string()))?;
             let writer = ArrowWriter::try_new(file, schema.clone(), Some(props))
                 .map_err(|e| io(e.to_string()))?;
