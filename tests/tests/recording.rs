@@ -212,3 +212,42 @@ fn floor_reader_takes_the_parquet_as_the_csv() {
         assert_eq!(a.data().volts(k), b.data().volts(k), "tick {k}");
     }
 }
+
+/// `seat simulate` writes samples.parquet too, with the very values of the lockstep run's;
+/// either file, turned back into text, is the run's samples.csv byte for byte.
+#[test]
+fn seat_simulate_writes_the_same_parquet_values() {
+    let _serial = serial();
+    let s = Scratch::new("pqsim");
+    lockstep_run(&s, "run");
+    let o = run(Command::new(bin("seat"))
+        .args([
+            "simulate",
+            "--excitation",
+            "EM3",
+            "--duration",
+            "3",
+            "--seed",
+            "5",
+        ])
+        .arg("--out")
+        .arg(s.path("sim")));
+    assert!(o.status.success(), "seat simulate failed: {}", stderr(&o));
+    let cols: Vec<&str> = COLUMNS.to_vec();
+    let read = |d: &str| {
+        seat_plant::parquet_read::parquet_as_csv(&s.path(d).join("samples.parquet"), &cols).unwrap()
+    };
+    let (a, b) = (read("run"), read("sim"));
+    // The Parquet file turned back into text is samples.csv, byte for byte.
+    let csv = std::fs::read(s.path("run").join("samples.csv")).unwrap();
+    assert!(
+        a == csv,
+        "the bridge's samples.parquet as text is not its samples.csv"
+    );
+    assert!(
+        a == b,
+        "seat simulate's samples.parquet differs from the bridge's"
+    );
+}
+
+use seat_bridge::record::COLUMNS;

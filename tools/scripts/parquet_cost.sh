@@ -4,6 +4,7 @@
 # as the host floor; then the file sizes of a 600 s lockstep run.
 # RT=1 (default): the rig with --rt (SCHED_FIFO 80, mlockall, pinned) and cyclictest at
 # the same priority; RT=0: both at normal priority.
+# ORDER="off on" reverses the order within each pair.
 # Usage: B=target/release D=30 N=3 RT=1 OUT=/tmp/pqcost tools/scripts/parquet_cost.sh
 set -u
 RT=${RT:-1}
@@ -11,7 +12,7 @@ if [ "$RT" = 1 ]; then rt=(--rt); ctrt=(-m -p 80); else rt=(); ctrt=(); fi
 here=$(cd "$(dirname "$0")" && pwd)
 B=${B:-target/release}; D=${D:-30}; N=${N:-3}; OUT=${OUT:-/tmp/pqcost}; mkdir -p "$OUT"
 for i in $(seq 1 "$N"); do
-  for v in on off; do
+  for v in ${ORDER:-on off}; do
     cyclictest "${ctrt[@]}" -q -t1 -i1000 -l$((D*1000)) -h 20000 --histfile="$OUT/ct-$v-$i.hist" >/dev/null 2>&1 &
     ct=$!
     "$B/bridge" run --excitation EM3 --control active --duration "$D" --parquet "$v" "${rt[@]}" \
