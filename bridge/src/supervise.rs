@@ -149,6 +149,7 @@ struct Sink {
     stats: RunStats,
     watch: FaultWatch,
     timing: Timing,
+    tune: crate::tune::RunTuning,
 }
 
 impl Sink {
@@ -157,6 +158,7 @@ impl Sink {
         self.stats.push(&r);
         self.watch.row(&r);
         self.timing.row(&r);
+        self.tune.row(&r);
         let _ = self.tx.send(r);
     }
 }
@@ -205,6 +207,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         stats: RunStats::new(cfg.mode),
         watch: FaultWatch::new(cfg, control.t0_ns),
         timing,
+        tune: crate::tune::RunTuning::new(&a.out, inputs.cfg.tuned_law(), cfg.settle_s)?,
     };
     let mut asm = Assembler::new(cfg.n_ticks());
     supervise(
@@ -234,6 +237,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         t0_ns: control.t0_ns,
         csv_rows,
         timing,
+        tune: sink.tune,
     };
     report(a, &inputs, &run, ended)
 }
@@ -284,6 +288,7 @@ struct Ended {
     t0_ns: u64,
     csv_rows: u64,
     timing: TimingOut,
+    tune: crate::tune::RunTuning,
 }
 
 /// Writes the run's folder (report, plots, latency files, the final processes.json);
@@ -291,7 +296,7 @@ struct Ended {
 fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Result<i32> {
     let bridge_peak_rss_mb = crate::sys::own_peak_rss_mb();
     let cut_short = e.watch.cut_short.clone();
-    let out = build_report(ReportInputs {
+    let mut out = build_report(ReportInputs {
         inputs,
         run,
         roster: &e.roster,
@@ -305,6 +310,7 @@ fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Resul
         t0_ns: e.t0_ns,
         timing: e.timing,
     })?;
+    e.tune.into_report(&mut out.report, &a.out)?;
     write_run_folder(&a.out, &out.report, e.analysis.spectra.finish().as_ref())?;
     write_latency_files(&a.out, &out.hists)?;
     let procs = e.roster.summary_json(e.t0_ns, bridge_peak_rss_mb);
@@ -338,6 +344,7 @@ fn supervise(
     let (mut last_ctl, mut last_progress) = (Instant::now(), Instant::now());
     loop {
         let (got_t, _) = asm.poll(svc)?;
+        sink.tune.poll(svc)?;
         while let Some(r) = asm.next_row() {
             sink.take(r);
         }
@@ -391,6 +398,7 @@ fn supervise(
     // Rows still in the buffers after a cut.
     if sink.watch.cut_short.is_some() {
         asm.poll(svc)?;
+        sink.tune.poll(svc)?;
         while let Some(r) = asm.flush_row() {
             sink.take(r);
         }

@@ -162,3 +162,69 @@ fn bad_run_dir_is_one_line_and_exit_2() {
         );
     }
 }
+
+/// A run with a `[schedule]` (issue 11) replays identical: the controller reads the
+/// schedule from the recorded run.toml and applies each change at its tick. Without the
+/// schedule the first differing tick is that of the first change (t = 0.8 s), which is
+/// also the first tick where the paper's default law, computed here, leaves the record.
+#[test]
+fn a_scheduled_run_replays_identical_and_differs_without_its_schedule() {
+    let _serial = serial();
+    let s = Scratch::new("rplsched");
+    let sched = s.path("s.toml");
+    std::fs::write(&sched, "[[change]]\nt_s = 0.8\nk1_v_s2_m = 0.9\n").unwrap();
+    let o = run(Command::new(bin("bridge"))
+        .args([
+            "run",
+            "--quiet",
+            "--mode",
+            "lockstep",
+            "--excitation",
+            "EM3",
+        ])
+        .args([
+            "--duration",
+            "2",
+            "--seed",
+            "3",
+            "--run",
+            &s.run,
+            "--schedule",
+        ])
+        .arg(&sched)
+        .arg("--out")
+        .arg(s.path("run")));
+    assert!(o.status.success(), "bridge run failed: {}", stderr(&o));
+    let dir = s.path("run");
+    let o = replay(&s, "same", &dir, &[]);
+    assert_eq!(o.status.code(), Some(0), "{}{}", stdout(&o), stderr(&o));
+
+    let text = std::fs::read_to_string(dir.join("run.toml")).unwrap();
+    let cut = text
+        .find("[schedule")
+        .expect("run.toml carries the schedule");
+    let tables_after: Vec<&str> = text[cut..]
+        .lines()
+        .filter(|l| l.starts_with('['))
+        .filter(|l| !l.starts_with("[schedule") && !l.starts_with("[[schedule"))
+        .collect();
+    assert!(tables_after.is_empty(), "[schedule] is not last: {text}");
+    let plain = s.path("plain.toml");
+    std::fs::write(&plain, &text[..cut]).unwrap();
+    let mut law = ControlLaw::new(LawParams::default());
+    let expected = recorded(&dir)
+        .iter()
+        .position(|(m, u)| {
+            let c = law.compute(m);
+            [c.u_v, c.u_i_v, c.u_e_v].map(f64::to_bits) != u.map(f64::to_bits)
+        })
+        .expect("the schedule changed the command");
+    assert_eq!(expected, 800, "the first change is stamped t = 0.8 s");
+    let o = replay(&s, "plain", &dir, &["--config", plain.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1), "{}{}", stdout(&o), stderr(&o));
+    assert!(
+        stdout(&o).contains("first differing tick 800 "),
+        "{}",
+        stdout(&o)
+    );
+}
