@@ -1,5 +1,5 @@
-//! `samples.parquet` beside `samples.csv` (issue 14, item 2): the same rows, written by
-//! the recorder thread, as Apache Parquet through the Arrow crates, readable as-is by
+//! `samples.parquet` beside `samples.csv` (issue 14, item 2): the same rows, written on
+//! a thread of its own beside the CSV recorder ([`ParquetThread`]), as Apache Parquet through the Arrow crates, readable as-is by
 //! pandas, polars, pyarrow and MATLAB's `parquetread`.
 //!
 //! The schema is derived from [`crate::record::COLUMNS`] and [`Row::cells`] (one
@@ -124,6 +124,98 @@ impl ParquetSink {
     }
 }
 
+/// Rows the Parquet thread may lag behind the supervisor (65.5 s at 1 kHz).
+pub const THREAD_QUEUE_ROWS: usize = 1 << 16;
+
+/// samples.parquet on a thread of its own, fed the rows samples.csv gets (so encoding
+/// never delays the CSV), through a bounded queue that never blocks the supervisor: a row
+/// that finds it full is dropped, and the file is then removed and the run told so.
+pub struct ParquetThread {
+    tx: Option<crossbeam::channel::Sender<Row>>,
+    dropped: u64,
+    handle: Option<std::thread::JoinHandle<Result<(u64, f64, Option<ParquetStats>), ParquetError>>>,
+    path: PathBuf,
+}
+
+impl ParquetThread {
+    /// Starts the thread writing `samples.parquet` beside `csv_path` when `on`.
+    pub fn start(csv_path: &Path, on: bool) -> ParquetThread {
+        let dir = csv_path.parent().unwrap_or(Path::new("."));
+        let path = dir.join(FILE_NAME);
+        if !on {
+            return ParquetThread {
+                tx: None,
+                dropped: 0,
+                handle: None,
+                path,
+            };
+        }
+        let (tx, rx) = crossbeam::channel::bounded::<Row>(THREAD_QUEUE_ROWS);
+        let csv = csv_path.to_path_buf();
+        let handle = std::thread::spawn(move || {
+            let cpu0 = thread_cpu_s();
+            let mut sink = ParquetSink::beside(&csv, true)?;
+            let mut n = 0u64;
+            for row in rx.iter() {
+                sink.push(&row)?;
+                n += 1;
+            }
+            let stats = sink.finish()?;
+            Ok((n, thread_cpu_s() - cpu0, stats))
+        });
+        ParquetThread {
+            tx: Some(tx),
+            dropped: 0,
+            handle: Some(handle),
+            path,
+        }
+    }
+
+    /// Hands one row to the thread (never blocks).
+    pub fn send(&mut self, row: &Row) {
+        if let Some(tx) = &self.tx
+            && let Err(crossbeam::channel::TrySendError::Full(_)) = tx.try_send(*row)
+        {
+            self.dropped += 1;
+        }
+    }
+
+    /// Ends the thread, writes `DIR/recorder.json` (`csv_rows`: rows in samples.csv);
+    /// an error when the file could not be written whole (it is then removed).
+    pub fn finish(mut self, dir: &Path, csv_rows: u64) -> Result<(), ParquetError> {
+        drop(self.tx.take());
+        let Some(h) = self.handle.take() else {
+            return write_recorder_json(dir, csv_rows, 0.0, None).map_err(|e| self.io(e));
+        };
+        let joined = h.join().unwrap_or_else(|_| {
+            Err(ParquetError::Io {
+                path: self.path.display().to_string(),
+                message: "the Parquet thread panicked".into(),
+            })
+        });
+        let result = joined.and_then(|(rows, cpu_s, stats)| {
+            if self.dropped > 0 {
+                return Err(self.io(format!(
+                    "{} rows did not fit the queue of {THREAD_QUEUE_ROWS}; the file would lack them",
+                    self.dropped
+                )));
+            }
+            write_recorder_json(dir, rows, cpu_s, stats).map_err(|e| self.io(e))
+        });
+        if result.is_err() {
+            let _ = std::fs::remove_file(&self.path);
+        }
+        result
+    }
+
+    fn io(&self, e: impl std::fmt::Display) -> ParquetError {
+        ParquetError::Io {
+            path: self.path.display().to_string(),
+            message: e.to_string(),
+        }
+    }
+}
+
 /// Writes `samples.parquet` beside `csv_path` from rows in memory (`seat simulate`) when
 /// this build has the feature; None otherwise.
 pub fn write_samples_parquet(
@@ -160,8 +252,8 @@ pub fn thread_cpu_s() -> f64 {
     ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }
 
-/// Writes `DIR/recorder.json`: the recorder thread's CPU time and what it wrote (the
-/// cost figures of issue 14).
+/// Writes `DIR/recorder.json`: the Parquet thread's CPU time and what it wrote, and the
+/// CSV's size (the cost figures of issue 14).
 pub fn write_recorder_json(
     dir: &Path,
     csv_rows: u64,
@@ -171,7 +263,7 @@ pub fn write_recorder_json(
     let size = |name: &str| std::fs::metadata(dir.join(name)).map(|m| m.len()).ok();
     let v = serde_json::json!({
         "rows": csv_rows,
-        "recorder_thread_cpu_s": thread_cpu_s,
+        "parquet_thread_cpu_s": thread_cpu_s,
         "csv_bytes": size("samples.csv"),
         "parquet": parquet.map(|p| serde_json::json!({
             "rows": p.rows,

@@ -81,7 +81,7 @@ pub use quantize::Quantizer;
 pub(crate) use replay::column_names as replay_column_names;
 pub use replay::{
     REPLAY_FS_HZ, REPLAY_MAX_BYTES, REPLAY_MAX_ROWS, REPLAY_STEP_TOL_S, REPLAY_TIME_COLUMN,
-    ReplayDaq, ReplayData, read_replay_csv,
+    ReplayDaq, ReplayData, read_replay_csv, resolve_replay_path,
 };
 pub use sim::{MAX_GAP_TICKS, SimDaq};
 
