@@ -127,13 +127,16 @@ impl ParquetSink {
 /// Rows the Parquet thread may lag behind the supervisor (65.5 s at 1 kHz).
 pub const THREAD_QUEUE_ROWS: usize = 1 << 16;
 
+/// What the Parquet thread ends with: rows written, its CPU time (s), the file's figures.
+type ThreadResult = Result<(u64, f64, Option<ParquetStats>), ParquetError>;
+
 /// samples.parquet on a thread of its own, fed the rows samples.csv gets (so encoding
 /// never delays the CSV), through a bounded queue that never blocks the supervisor: a row
 /// that finds it full is dropped, and the file is then removed and the run told so.
 pub struct ParquetThread {
     tx: Option<crossbeam::channel::Sender<Row>>,
     dropped: u64,
-    handle: Option<std::thread::JoinHandle<Result<(u64, f64, Option<ParquetStats>), ParquetError>>>,
+    handle: Option<std::thread::JoinHandle<ThreadResult>>,
     path: PathBuf,
 }
 
