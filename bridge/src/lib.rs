@@ -11,6 +11,8 @@ pub mod lab_rig;
 pub mod latency;
 pub mod plot;
 pub mod record;
+pub mod record_parquet;
+pub mod replay;
 pub mod report;
 pub mod roster;
 pub mod segments;

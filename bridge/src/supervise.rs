@@ -91,6 +91,10 @@ pub struct RunArgs {
     /// Replace a non-empty --out (moved aside, removed once the new run is in place).
     #[arg(long)]
     pub force: bool,
+    /// Also write samples.parquet (needs a build with `--features parquet`) [default: on
+    /// when built with it].
+    #[arg(long, value_enum)]
+    pub parquet: Option<OnOff>,
 }
 
 /// A setting that is on or off (`--host-probe on|off`, `--pin on|off`).
@@ -152,6 +156,8 @@ struct Sink {
     tune: crate::tune::RunTuning,
     /// Why the recorder stopped (a write error, with its path).
     rec_failed: Arc<OnceLock<String>>,
+    /// samples.parquet, on its own thread.
+    parquet: crate::record_parquet::ParquetThread,
 }
 
 impl Sink {
@@ -161,6 +167,7 @@ impl Sink {
         self.watch.row(&r);
         self.timing.row(&r);
         self.tune.row(&r);
+        self.parquet.send(&r);
         let seq = r.telemetry.seq;
         if self.tx.send(r).is_err() && self.watch.cut_short.is_none() {
             let why = self.rec_failed.get().cloned().unwrap_or_default();
@@ -181,6 +188,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         .common
         .resolve_with(a.raw_run(), a.inject_excitation_stall_after)?;
     let attach = a.attach()?;
+    crate::record_parquet::wanted(a.parquet.map(OnOff::is_on))?;
     let run = a
         .run
         .clone()
@@ -246,6 +254,8 @@ fn run_staged(
         rx,
         rec_failed.clone(),
     );
+    let parquet = crate::record_parquet::wanted(a.parquet.map(OnOff::is_on))?;
+    let parquet = crate::record_parquet::ParquetThread::start(&a.out.join("samples.csv"), parquet);
     let mut sink = Sink {
         tx,
         analysis: RunAnalysis::new(cfg.settle_s, inputs.cfg.plant.valve.norm_density_kg_m3),
@@ -254,6 +264,7 @@ fn run_staged(
         timing,
         tune: crate::tune::RunTuning::new(&a.out, inputs.cfg.tuned_law(), cfg.settle_s)?,
         rec_failed,
+        parquet,
     };
     let mut asm = Assembler::new(cfg.n_ticks());
     supervise(
@@ -273,6 +284,11 @@ fn run_staged(
     let csv_rows = rec
         .join()
         .map_err(|_| anyhow::anyhow!("recorder thread panicked"))?;
+    if let Err(e) = sink.parquet.finish(&a.out, csv_rows) {
+        sink.watch
+            .faults
+            .push(format!("samples.parquet not written: {e}"));
+    }
     if let Some(why) = sink.rec_failed.get()
         && sink.watch.cut_short.is_none()
     {

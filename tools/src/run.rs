@@ -73,6 +73,7 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
     cfg.write(&dir.join("run.toml"))?;
     let csv = dir.join("samples.csv");
     write_samples_csv(&csv, &rows).with_context(|| format!("{}: cannot write", csv.display()))?;
+    seat_bridge::record_parquet::write_samples_parquet(&csv, &rows)?;
     RunFolder::release_reserve(dir);
     write_run_folder(dir, &report, analysis.spectra.finish().as_ref())?;
     folder.commit()?;

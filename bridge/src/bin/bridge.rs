@@ -23,6 +23,9 @@ enum Cmd {
     Schedule(seat_bridge::tune::ScheduleArgs),
     /// The ISO 7096 / ISO 10326-1 lab procedure through the rig: one `bridge run` per run.
     Test(seat_bridge::lab_rig::TestArgs),
+    /// Feed a recorded run's sensors in lockstep to this build's controller and compare
+    /// its commands with the recorded ones (exit 0 identical, 1 not, 2 bad input).
+    Replay(seat_bridge::replay::ReplayArgs),
 }
 
 fn main() {
@@ -47,6 +50,10 @@ fn main() {
             }
         },
         Cmd::Test(a) => seat_bridge::lab_rig::run(&a).unwrap_or_else(|e| {
+            eprintln!("bridge: error: {e:#}");
+            2
+        }),
+        Cmd::Replay(a) => seat_bridge::replay::replay(&a).unwrap_or_else(|e| {
             eprintln!("bridge: error: {e:#}");
             2
         }),

@@ -10,6 +10,9 @@ use std::path::Path;
 /// Read and check an excitation CSV file (see [`read_floor_csv`]): a regular file of at
 /// most [`CSV_MAX_BYTES`] ([`csvcell::open_bounded`]).
 pub fn load_floor_csv(path: &Path, fs_hz: f64) -> Result<Vec<f64>, ExcitationError> {
+    if crate::parquet_read::is_parquet(path) {
+        return crate::parquet_read::load_floor_parquet(path, fs_hz);
+    }
     let file =
         csvcell::open_bounded(path, CSV_MAX_BYTES).map_err(|message| ExcitationError::Io {
             path: path.display().to_string(),
