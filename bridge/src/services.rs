@@ -65,6 +65,7 @@ pub struct RunServices {
     cmd_sub: Subscriber<ipc::Service, CommandSample, ()>,
     hello_sub: Subscriber<ipc::Service, Hello, ()>,
     ctl_pub: Publisher<ipc::Service, RunControl, ()>,
+    status: crate::live::StatusPort,
     _held: Held,
     _node: Node<ipc::Service>,
     run: String,
@@ -111,6 +112,7 @@ impl RunServices {
                 .publisher_builder()
                 .create()
                 .map_err(|e| port("control publisher", &e))?,
+            status: crate::live::StatusPort::create(&node, run)?,
             _held: held,
             _node: node,
             run: run.to_string(),
@@ -122,6 +124,11 @@ impl RunServices {
     pub fn publish_control(&self, c: RunControl) -> anyhow::Result<()> {
         publish(&self.ctl_pub, c)?;
         Ok(())
+    }
+
+    /// The live status service's port (`bridge watch`).
+    pub fn status(&self) -> &crate::live::StatusPort {
+        &self.status
     }
 
     /// Hands every waiting hello to `f`.

@@ -131,6 +131,39 @@ impl RunStats {
     }
 }
 
+/// Tick counts by flag so far (the live status reads them while the run goes on).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct FlagCounts {
+    /// Deadline misses.
+    pub misses: u64,
+    /// Budget violations.
+    pub violations: u64,
+    /// Floor underruns.
+    pub underruns: u64,
+    /// Ticks in the safe state.
+    pub safe_ticks: u64,
+}
+
+impl RunStats {
+    /// The histogram named `name` (one of the report's latency names) so far.
+    pub fn hist(&self, name: &str) -> Option<&LatencyHist> {
+        HIST_NAMES
+            .iter()
+            .position(|n| *n == name)
+            .map(|i| &self.hists[i])
+    }
+
+    /// The flag counts so far.
+    pub fn flag_counts(&self) -> FlagCounts {
+        FlagCounts {
+            misses: self.misses,
+            violations: self.violations,
+            underruns: self.underruns,
+            safe_ticks: self.safe_ticks,
+        }
+    }
+}
+
 /// What the report of a `bridge run` is built from.
 pub struct ReportInputs<'a> {
     /// The resolved inputs.

@@ -7,6 +7,7 @@ use crate::analysis::RunAnalysis;
 use crate::assemble::Assembler;
 use crate::inputs::{CommonArgs, RunInputs};
 use crate::latency::{LatencyHist, percentile_svg, write_interval_log};
+use crate::live::{LiveBuilder, LiveSources};
 use crate::record::{COLUMNS, Row};
 use crate::report::write_run_folder;
 use crate::roster::Roster;
@@ -17,6 +18,7 @@ use crate::watch::{FaultWatch, OnExit};
 use anyhow::{Context, bail};
 use crossbeam::channel::{Receiver, Sender, bounded};
 use seat_protocol::config::{Backend, Mode, RawRunSection, Wake};
+use seat_protocol::live::LivePhase;
 use seat_protocol::ports::Role;
 use seat_protocol::signals::{install_stop_handler, stop_requested, stop_signal};
 use seat_protocol::*;
@@ -87,6 +89,9 @@ pub struct RunArgs {
     /// Fault injection (tests): the excitation stops publishing after this tick.
     #[arg(long, hide = true)]
     pub inject_excitation_stall_after: Option<u64>,
+    /// The live view in this terminal (as `bridge watch`); the progress line is off.
+    #[arg(long)]
+    pub tui: bool,
 }
 
 /// A setting that is on or off (`--host-probe on|off`, `--pin on|off`).
@@ -145,15 +150,29 @@ struct Sink {
     stats: RunStats,
     watch: FaultWatch,
     timing: Timing,
+    live: LiveBuilder,
 }
 
 impl Sink {
     fn take(&mut self, r: Row) {
+        self.live.row(&r);
         self.analysis.push(&r);
         self.stats.push(&r);
         self.watch.row(&r);
         self.timing.row(&r);
         let _ = self.tx.send(r);
+    }
+
+    /// Publishes the live status (`bridge watch`) when one is due, or the last one.
+    fn live_status(&mut self, svc: &RunServices, roster: &Roster, phase: LivePhase) {
+        let src = LiveSources {
+            stats: &self.stats,
+            analysis: &self.analysis,
+            timing: &self.timing,
+            roster,
+            cut_short: self.watch.cut_short.as_deref(),
+        };
+        self.live.publish_at(svc.status(), &src, phase);
     }
 }
 
@@ -175,6 +194,10 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     inputs.cfg.write(&run_toml)?;
     let cfg = &inputs.cfg.run;
     let svc = RunServices::create(&run)?;
+    let tui = a
+        .tui
+        .then(|| crate::tui::spawn_inside_run(&run))
+        .transpose()?;
     let mut roster = Roster::start(&run, &run_toml, &attach)?;
     let mut control = RunControl {
         phase: RunPhase::Connect as u32,
@@ -200,6 +223,13 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         stats: RunStats::new(cfg.mode),
         watch: FaultWatch::new(cfg, control.t0_ns),
         timing,
+        live: LiveBuilder::new(
+            cfg.n_ticks() + 1,
+            cfg.mode,
+            cfg.control,
+            &inputs.cfg.controller,
+            cfg.settle_s,
+        ),
     };
     let mut asm = Assembler::new(cfg.n_ticks());
     supervise(
@@ -211,6 +241,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         &mut sink,
         &mut control,
     )?;
+    sink.live_status(&svc, &roster, LivePhase::Ended);
     let wall_s = wall_start.elapsed().as_secs_f64();
     let timing = sink.timing.finish()?;
     roster.stop_all(&svc, &mut control);
@@ -219,6 +250,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     let csv_rows = rec
         .join()
         .map_err(|_| anyhow::anyhow!("recorder thread panicked"))??;
+    crate::tui::join_inside_run(tui);
     let ended = Ended {
         roster,
         analysis: sink.analysis,
@@ -255,7 +287,7 @@ fn go(
     };
     svc.publish_control(*control)?;
     roster.write_processes_json(&a.out.join("processes.json"), control.t0_ns)?;
-    if !a.quiet {
+    if !a.quiet && !a.tui {
         eprintln!(
             "bridge: run '{run}' {} {} {:?} {} kg, {} ticks",
             cfg.mode.as_str(),
@@ -337,6 +369,7 @@ fn supervise(
             sink.take(r);
         }
         control.recorded_seq = asm.recorded_seq();
+        sink.live_status(svc, roster, LivePhase::Run);
         if asm.done() || sink.watch.cut_short.is_some() {
             break;
         }
@@ -365,7 +398,7 @@ fn supervise(
         if sink.watch.cut_short.is_some() {
             break;
         }
-        if !a.quiet && last_progress.elapsed() > Duration::from_secs(1) {
+        if !a.quiet && !a.tui && last_progress.elapsed() > Duration::from_secs(1) {
             last_progress = Instant::now();
             let k = asm.recorded_seq() + 1;
             eprintln!(

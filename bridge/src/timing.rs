@@ -117,6 +117,12 @@ impl Timing {
         Ok(t)
     }
 
+    /// The attribution so far (None: lockstep); it lags the recording by
+    /// [`crate::attribution::DEFER_TICKS`].
+    pub fn attribution(&self) -> Option<&AttributionReport> {
+        self.attribution.as_ref().map(Attribution::report)
+    }
+
     /// Watches one more process (a restarted controller).
     pub fn watch(&self, name: &str, pid: u32) {
         if let Some(p) = &self.probe {

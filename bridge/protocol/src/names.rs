@@ -26,6 +26,8 @@ pub enum Stream {
     Control,
     /// all → bridge
     Hello,
+    /// bridge → viewers: the live status (`bridge watch`, [`crate::live::LiveStatus`])
+    Status,
 }
 
 impl Stream {
@@ -38,6 +40,7 @@ impl Stream {
             Stream::Telemetry => "telemetry",
             Stream::Control => "control",
             Stream::Hello => "hello",
+            Stream::Status => "status",
         }
     }
 }

@@ -44,6 +44,7 @@ pub fn max_buffer(stream: Stream) -> usize {
         Stream::Command | Stream::Telemetry => RECORD_BUFFER,
         Stream::Control => 4,
         Stream::Hello => 16,
+        Stream::Status => 16,
     }
 }
 

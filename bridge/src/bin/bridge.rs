@@ -14,9 +14,12 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
+#[allow(clippy::large_enum_variant)] // parsed once per process
 enum Cmd {
     /// Start (or attach to) the three processes, run, record, report.
     Run(seat_bridge::supervise::RunArgs),
+    /// Watch a run live (read-only): strip charts, SEAT, latency, counters, processes.
+    Watch(seat_bridge::tui::WatchArgs),
 }
 
 fn main() {
@@ -29,6 +32,10 @@ fn main() {
                 2
             }
         },
+        Cmd::Watch(a) => seat_bridge::tui::watch(&a).unwrap_or_else(|e| {
+            eprintln!("bridge watch: error: {e:#}");
+            2
+        }),
     };
     std::process::exit(code);
 }

@@ -1,0 +1,176 @@
+//! The live view (issue 11, item 1): `bridge watch RUN` from any terminal, and the same
+//! view inside `bridge run --tui` on a thread of its own. Both read the run's status
+//! service ([`crate::live`]) as a subscriber only ([`source`]), keep their own 10 s strip
+//! ([`app`]) and draw with ratatui on crossterm ([`draw`]) at the status rate (10 Hz),
+//! polling keys every 50 ms. Quitting the viewer closes its subscriber and nothing else.
+
+pub mod app;
+pub mod draw;
+pub mod source;
+
+use anyhow::Context;
+use app::{Action, App, Feed};
+use crossterm::event::{self, Event};
+use crossterm::execute;
+use crossterm::terminal::{
+    EnterAlternateScreen, LeaveAlternateScreen, disable_raw_mode, enable_raw_mode,
+};
+use ratatui::Terminal;
+use ratatui::backend::CrosstermBackend;
+use source::{Polled, StatusSource};
+use std::io::{IsTerminal, Stdout};
+use std::time::{Duration, Instant};
+
+/// `bridge watch`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct WatchArgs {
+    /// The run to watch (its `--run` name); the viewer waits for it if it has not
+    /// started.
+    pub run: String,
+}
+
+/// Where the viewer runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Host {
+    /// `bridge watch`: its own process.
+    Watch,
+    /// `bridge run --tui`: a thread of the bridge; Ctrl-C stops the run.
+    InsideRun,
+}
+
+/// The terminal in raw mode on the alternate screen, restored when dropped.
+struct Screen {
+    term: Terminal<CrosstermBackend<Stdout>>,
+}
+
+impl Screen {
+    fn open() -> anyhow::Result<Screen> {
+        if !std::io::stdout().is_terminal() {
+            anyhow::bail!("the live view needs a terminal on stdout (it is not one)");
+        }
+        enable_raw_mode().context("terminal: raw mode")?;
+        let mut out = std::io::stdout();
+        if let Err(e) = execute!(out, EnterAlternateScreen) {
+            let _ = disable_raw_mode();
+            return Err(e).context("terminal: alternate screen");
+        }
+        let term = Terminal::new(CrosstermBackend::new(out)).context("terminal")?;
+        let mut s = Screen { term };
+        s.term.hide_cursor().context("terminal: cursor")?;
+        s.term.clear().context("terminal: clear")?;
+        Ok(s)
+    }
+}
+
+impl Drop for Screen {
+    fn drop(&mut self) {
+        let _ = disable_raw_mode();
+        let _ = execute!(self.term.backend_mut(), LeaveAlternateScreen);
+        let _ = self.term.show_cursor();
+    }
+}
+
+/// `bridge watch RUN`: returns the exit code (0: quit by key; 2: bad input).
+pub fn watch(a: &WatchArgs) -> anyhow::Result<i32> {
+    seat_protocol::check_run_name(&a.run).context("bridge watch RUN")?;
+    seat_protocol::signals::install_stop_handler();
+    let source = StatusSource::new(&a.run)?;
+    let mut screen = Screen::open()?;
+    let mut app = App::new(&a.run, false);
+    view_loop(&mut screen, &mut app, source, Host::Watch)?;
+    Ok(0)
+}
+
+/// `bridge run --tui`: the view on its own thread, reading the status the supervisor
+/// publishes. Join it after the run: it returns when the user quits the view.
+pub fn spawn_inside_run(run: &str) -> anyhow::Result<std::thread::JoinHandle<anyhow::Result<()>>> {
+    if !std::io::stdout().is_terminal() {
+        anyhow::bail!("--tui: stdout is not a terminal (allowed: a terminal; drop --tui)");
+    }
+    let run = run.to_string();
+    Ok(std::thread::Builder::new()
+        .name("tui".into())
+        .spawn(move || {
+            // iceoryx2's ipc ports are not Send: the view makes its own here.
+            let source = StatusSource::new(&run)?;
+            let mut screen = Screen::open()?;
+            let mut app = App::new(&run, false);
+            view_loop(&mut screen, &mut app, source, Host::InsideRun)
+        })?)
+}
+
+/// Waits for the view of `bridge run --tui` to be quit (after the run has ended); a
+/// failure of the view is said on stderr, the run's results stand.
+pub fn join_inside_run(tui: Option<std::thread::JoinHandle<anyhow::Result<()>>>) {
+    match tui.map(std::thread::JoinHandle::join) {
+        Some(Ok(Err(e))) => eprintln!("bridge: live view: {e:#}"),
+        Some(Err(_)) => eprintln!("bridge: live view: the view's thread panicked"),
+        _ => {}
+    }
+}
+
+/// Polls the feed and the keys, draws when something changed (at most every 50 ms, at
+/// least every second), until the user quits.
+fn view_loop(
+    screen: &mut Screen,
+    app: &mut App,
+    mut source: StatusSource,
+    host: Host,
+) -> anyhow::Result<()> {
+    let mut last_draw: Option<Instant> = None;
+    loop {
+        let mut dirty = false;
+        let polled = source.poll(|s| {
+            app.on_status(s);
+            dirty = true;
+        })?;
+        dirty |= note_feed(app, polled, host);
+        if dirty || last_draw.is_none_or(|t| t.elapsed() >= Duration::from_secs(1)) {
+            screen.term.draw(|f| draw::draw(f, app))?;
+            last_draw = Some(Instant::now());
+        }
+        if host == Host::Watch && seat_protocol::signals::stop_requested() {
+            return Ok(());
+        }
+        if !event::poll(Duration::from_millis(50))? {
+            continue;
+        }
+        match event::read()? {
+            Event::Key(k) => match app.on_key(k) {
+                Action::Quit => return Ok(()),
+                Action::Interrupt => {
+                    if host == Host::InsideRun {
+                        // Raw mode turns Ctrl-C into a key: hand it to the run's stop
+                        // handler, as the terminal would without the view.
+                        // SAFETY: raise has no preconditions.
+                        unsafe { libc::raise(libc::SIGINT) };
+                    }
+                    return Ok(());
+                }
+                Action::Tune(line) => app.message = Some(format!("not sent: {line}")),
+                Action::None => {}
+            },
+            Event::Resize(_, _) => screen.term.autoresize()?,
+            _ => {}
+        }
+        last_draw = None;
+    }
+}
+
+/// Moves the app's feed state along; true when it changed.
+fn note_feed(app: &mut App, polled: Polled, host: Host) -> bool {
+    let next = match polled {
+        Polled::Waiting => Feed::Waiting,
+        Polled::Attached if app.status.is_none() => Feed::Attached,
+        Polled::Attached => return false,
+        Polled::Ended(why) => Feed::Ended(match host {
+            Host::Watch => format!("{why}; q quits"),
+            Host::InsideRun => format!("{why}; q shows the summary"),
+        }),
+    };
+    if app.feed == next {
+        return false;
+    }
+    app.feed = next;
+    true
+}

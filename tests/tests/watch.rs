@@ -1,0 +1,192 @@
+//! `bridge watch` driven in tmux (issue 11, first "Done when" bullet): a viewer started
+//! before a real-time run waits for it, then shows the tick count, SEAT and the counters
+//! at 80×24; a second viewer quits mid-run and the run is undisturbed (every row
+//! recorded, exit 0); the first says the run ended and keeps its screen; no viewer node
+//! is left in the run's namespace.
+//!
+//! Skipped (with a line saying so) when tmux is not installed, except on CI (`CI` set),
+//! where `.ci/run` installs it and a missing tmux fails.
+
+use seat_systests::{Scratch, bin, samples, serial, spawn_bridge};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+/// A tmux session of its own (own server socket too), killed when dropped.
+struct Tmux {
+    socket: String,
+    name: String,
+}
+
+impl Tmux {
+    fn start(socket: &str, name: &str, cmd: &str) -> Tmux {
+        let ok = Command::new("tmux")
+            .args(["-L", socket, "new-session", "-d", "-s", name])
+            .args(["-x", "80", "-y", "24", cmd])
+            .status()
+            .expect("tmux new-session")
+            .success();
+        assert!(ok, "tmux new-session {name} failed");
+        Tmux {
+            socket: socket.into(),
+            name: name.into(),
+        }
+    }
+
+    fn capture(&self) -> String {
+        let o = Command::new("tmux")
+            .args(["-L", &self.socket, "capture-pane", "-p", "-t", &self.name])
+            .output()
+            .expect("tmux capture-pane");
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    }
+
+    fn keys(&self, keys: &[&str]) {
+        let ok = Command::new("tmux")
+            .args(["-L", &self.socket, "send-keys", "-t", &self.name])
+            .args(keys)
+            .status()
+            .expect("tmux send-keys")
+            .success();
+        assert!(ok, "send-keys to {}", self.name);
+    }
+
+    fn alive(&self) -> bool {
+        Command::new("tmux")
+            .args(["-L", &self.socket, "has-session", "-t", &self.name])
+            .stderr(std::process::Stdio::null())
+            .status()
+            .map(|s| s.success())
+            .unwrap_or(false)
+    }
+
+    /// Captures until `pred` holds (or `limit` passes); returns the last screen.
+    fn wait_for(&self, limit: Duration, pred: impl Fn(&str) -> bool) -> (bool, String) {
+        let start = Instant::now();
+        loop {
+            let s = self.capture();
+            if pred(&s) {
+                return (true, s);
+            }
+            if start.elapsed() > limit {
+                return (false, s);
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+}
+
+impl Drop for Tmux {
+    fn drop(&mut self) {
+        let _ = Command::new("tmux")
+            .args(["-L", &self.socket, "kill-session", "-t", &self.name])
+            .stderr(std::process::Stdio::null())
+            .status();
+    }
+}
+
+/// Kills the bridge if the test fails before it ended.
+struct Bridge(std::process::Child);
+impl Drop for Bridge {
+    fn drop(&mut self) {
+        if self.0.try_wait().ok().flatten().is_none() {
+            // SAFETY: kill on our own child's pid.
+            unsafe { libc::kill(self.0.id() as i32, libc::SIGINT) };
+            let _ = self.0.wait();
+        }
+    }
+}
+
+/// The number after `word ` on the screen (`tick 123/15000` → 123).
+fn number_after(screen: &str, word: &str) -> Option<f64> {
+    let at = screen.find(word)? + word.len();
+    let rest = screen[at..].trim_start();
+    let end = rest
+        .find(|c: char| !(c.is_ascii_digit() || c == '.' || c == '-'))
+        .unwrap_or(rest.len());
+    rest[..end].parse().ok()
+}
+
+fn tmux_present() -> bool {
+    Command::new("tmux").arg("-V").output().is_ok()
+}
+
+#[test]
+fn watch_in_tmux_shows_ticks_seat_and_counters_and_never_disturbs_the_run() {
+    if !tmux_present() {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "tmux is missing on CI (.ci/run installs it)"
+        );
+        eprintln!("SKIPPED: tmux is not installed (.ci/run installs it)");
+        return;
+    }
+    let _one = serial();
+    let s = Scratch::new("watch");
+    let socket = format!("seat-hil-{}", s.run);
+    let watch_cmd = format!("{} watch {}", bin("bridge").display(), s.run);
+    let early = Tmux::start(&socket, &format!("{}-a", s.run), &watch_cmd);
+    let (ok, screen) = early.wait_for(Duration::from_secs(10), |t| {
+        t.contains(&format!("waiting for run {}", s.run))
+    });
+    assert!(ok, "a viewer started first waits for the run:\n{screen}");
+
+    let started = Instant::now();
+    let mut bridge = Bridge(spawn_bridge(
+        &s,
+        "out",
+        &["--mode", "realtime", "--duration", "15", "--seed", "7"],
+    ));
+    let live = |t: &str| {
+        number_after(t, "tick ").is_some_and(|k| k > 0.0)
+            && number_after(t, "SEAT win").is_some_and(f64::is_finite)
+            && number_after(t, "misses").is_some()
+    };
+    let (ok, first) = early.wait_for(Duration::from_secs(20), live);
+    assert!(ok, "live values: tick, SEAT, misses:\n{first}");
+    eprintln!(
+        "first live screen {:.2} s after `bridge run` was started (connect included)",
+        started.elapsed().as_secs_f64()
+    );
+    assert!(
+        first.contains("budget") && first.contains("safe"),
+        "{first}"
+    );
+    let k1 = number_after(&first, "tick ").unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    let second = early.capture();
+    let k2 = number_after(&second, "tick ").expect("tick count");
+    assert!(k2 > k1, "the tick count grows: {k1} then {k2}\n{second}");
+    let seat = number_after(&second, "SEAT win").expect("SEAT");
+    assert!(seat.is_finite() && seat > 0.0 && seat < 10.0, "SEAT {seat}");
+
+    // A second viewer attaches mid-run, pauses, switches views, quits: the run goes on.
+    let late = Tmux::start(&socket, &format!("{}-b", s.run), &watch_cmd);
+    let (ok, screen) = late.wait_for(Duration::from_secs(10), live);
+    assert!(ok, "a viewer attached mid-run shows live values:\n{screen}");
+    late.keys(&["p"]);
+    let (ok, screen) = late.wait_for(Duration::from_secs(5), |t| t.contains("PAUSED"));
+    assert!(ok, "p pauses the charts:\n{screen}");
+    late.keys(&["Tab"]);
+    let (ok, screen) = late.wait_for(Duration::from_secs(5), |t| t.contains("p99.9"));
+    assert!(ok, "Tab shows the timing view:\n{screen}");
+    late.keys(&["q"]);
+    let start = Instant::now();
+    while late.alive() && start.elapsed() < Duration::from_secs(5) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(!late.alive(), "q quits the viewer");
+
+    let status = bridge.0.wait().expect("bridge wait");
+    assert!(status.success(), "the run is undisturbed: {status:?}");
+    let rows = samples(&s.path("out")).len() - 1;
+    assert_eq!(rows, 15_001, "every tick recorded");
+    let (ok, screen) = early.wait_for(Duration::from_secs(5), |t| t.contains("ENDED"));
+    assert!(ok, "the viewer says the run ended:\n{screen}");
+    assert!(
+        number_after(&screen, "tick ").is_some(),
+        "last screen kept:\n{screen}"
+    );
+    let left = seat_protocol::namespace_leftovers(&s.run);
+    assert!(left.is_empty(), "nothing left in the namespace: {left:?}");
+    early.keys(&["q"]);
+}
