@@ -196,7 +196,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     let svc = RunServices::create(&run)?;
     let tui = a
         .tui
-        .then(|| crate::tui::spawn_inside_run(&run))
+        .then(|| crate::tui::InsideView::spawn(&run))
         .transpose()?;
     let mut roster = Roster::start(&run, &run_toml, &attach)?;
     let mut control = RunControl {
@@ -250,7 +250,9 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     let csv_rows = rec
         .join()
         .map_err(|_| anyhow::anyhow!("recorder thread panicked"))??;
-    crate::tui::join_inside_run(tui);
+    if let Some(view) = tui {
+        view.wait_for_quit();
+    }
     let ended = Ended {
         roster,
         analysis: sink.analysis,

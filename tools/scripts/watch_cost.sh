@@ -28,7 +28,7 @@ for i in $(seq 1 "$N"); do
       c0=$(cpu_s "$wpid"); t0=$(date +%s.%N)
     fi
     if command -v cyclictest >/dev/null; then
-      cyclictest -t1 -m -n -q -i1000 -l$((D*1000)) -h 20000 --histfile="$OUT/ct-$v-$i.hist" >/dev/null 2>&1 &
+      cyclictest -t1 -m -q -i1000 -l$((D*1000)) -h 20000 --histfile="$OUT/ct-$v-$i.hist" >/dev/null 2>&1 &
       ct=$!
     else ct=""; fi
     "$B/bridge" run --run "$run" --excitation "$EXC" --seed "$SEED" --control active \

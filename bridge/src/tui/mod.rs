@@ -19,6 +19,8 @@ use ratatui::Terminal;
 use ratatui::backend::CrosstermBackend;
 use source::{Polled, StatusSource};
 use std::io::{IsTerminal, Stdout};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 /// `bridge watch`.
@@ -30,12 +32,23 @@ pub struct WatchArgs {
 }
 
 /// Where the viewer runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone)]
 enum Host {
     /// `bridge watch`: its own process.
     Watch,
-    /// `bridge run --tui`: a thread of the bridge; Ctrl-C stops the run.
-    InsideRun,
+    /// `bridge run --tui`: a thread of the bridge; Ctrl-C stops the run; the flag set:
+    /// close now (the run failed).
+    InsideRun(Arc<AtomicBool>),
+}
+
+impl Host {
+    /// True when the view must close now.
+    fn must_close(&self) -> bool {
+        match self {
+            Host::Watch => seat_protocol::signals::stop_requested(),
+            Host::InsideRun(abandon) => abandon.load(Ordering::Relaxed),
+        }
+    }
 }
 
 /// The terminal in raw mode on the alternate screen, restored when dropped.
@@ -81,31 +94,56 @@ pub fn watch(a: &WatchArgs) -> anyhow::Result<i32> {
     Ok(0)
 }
 
-/// `bridge run --tui`: the view on its own thread, reading the status the supervisor
-/// publishes. Join it after the run: it returns when the user quits the view.
-pub fn spawn_inside_run(run: &str) -> anyhow::Result<std::thread::JoinHandle<anyhow::Result<()>>> {
-    if !std::io::stdout().is_terminal() {
-        anyhow::bail!("--tui: stdout is not a terminal (allowed: a terminal; drop --tui)");
-    }
-    let run = run.to_string();
-    Ok(std::thread::Builder::new()
-        .name("tui".into())
-        .spawn(move || {
-            // iceoryx2's ipc ports are not Send: the view makes its own here.
-            let source = StatusSource::new(&run)?;
-            let mut screen = Screen::open()?;
-            let mut app = App::new(&run, false);
-            view_loop(&mut screen, &mut app, source, Host::InsideRun)
-        })?)
+/// The view of `bridge run --tui` on its own thread, reading the status the supervisor
+/// publishes. [`InsideView::wait_for_quit`] after the run (the user quits the view);
+/// dropped without it (the run failed), the view closes at once and restores the
+/// terminal before the error is printed.
+pub struct InsideView {
+    handle: Option<std::thread::JoinHandle<anyhow::Result<()>>>,
+    abandon: Arc<AtomicBool>,
 }
 
-/// Waits for the view of `bridge run --tui` to be quit (after the run has ended); a
-/// failure of the view is said on stderr, the run's results stand.
-pub fn join_inside_run(tui: Option<std::thread::JoinHandle<anyhow::Result<()>>>) {
-    match tui.map(std::thread::JoinHandle::join) {
-        Some(Ok(Err(e))) => eprintln!("bridge: live view: {e:#}"),
-        Some(Err(_)) => eprintln!("bridge: live view: the view's thread panicked"),
-        _ => {}
+impl InsideView {
+    /// Starts the view of run `run` (stdout must be a terminal).
+    pub fn spawn(run: &str) -> anyhow::Result<InsideView> {
+        if !std::io::stdout().is_terminal() {
+            anyhow::bail!("--tui: stdout is not a terminal (allowed: a terminal; drop --tui)");
+        }
+        let run = run.to_string();
+        let abandon = Arc::new(AtomicBool::new(false));
+        let flag = abandon.clone();
+        let handle = std::thread::Builder::new()
+            .name("tui".into())
+            .spawn(move || {
+                // iceoryx2's ipc ports are not Send: the view makes its own here.
+                let source = StatusSource::new(&run)?;
+                let mut screen = Screen::open()?;
+                let mut app = App::new(&run, false);
+                view_loop(&mut screen, &mut app, source, Host::InsideRun(flag))
+            })?;
+        Ok(InsideView {
+            handle: Some(handle),
+            abandon,
+        })
+    }
+
+    /// Waits for the user to quit the view (after the run has ended); a failure of the
+    /// view is said on stderr, the run's results stand.
+    pub fn wait_for_quit(mut self) {
+        match self.handle.take().map(std::thread::JoinHandle::join) {
+            Some(Ok(Err(e))) => eprintln!("bridge: live view: {e:#}"),
+            Some(Err(_)) => eprintln!("bridge: live view: the view's thread panicked"),
+            _ => {}
+        }
+    }
+}
+
+impl Drop for InsideView {
+    fn drop(&mut self) {
+        if let Some(h) = self.handle.take() {
+            self.abandon.store(true, Ordering::Relaxed);
+            let _ = h.join();
+        }
     }
 }
 
@@ -124,12 +162,12 @@ fn view_loop(
             app.on_status(s);
             dirty = true;
         })?;
-        dirty |= note_feed(app, polled, host);
+        dirty |= note_feed(app, polled, &host);
         if dirty || last_draw.is_none_or(|t| t.elapsed() >= Duration::from_secs(1)) {
             screen.term.draw(|f| draw::draw(f, app))?;
             last_draw = Some(Instant::now());
         }
-        if host == Host::Watch && seat_protocol::signals::stop_requested() {
+        if host.must_close() {
             return Ok(());
         }
         if !event::poll(Duration::from_millis(50))? {
@@ -139,7 +177,7 @@ fn view_loop(
             Event::Key(k) => match app.on_key(k) {
                 Action::Quit => return Ok(()),
                 Action::Interrupt => {
-                    if host == Host::InsideRun {
+                    if matches!(host, Host::InsideRun(_)) {
                         // Raw mode turns Ctrl-C into a key: hand it to the run's stop
                         // handler, as the terminal would without the view.
                         // SAFETY: raise has no preconditions.
@@ -158,14 +196,14 @@ fn view_loop(
 }
 
 /// Moves the app's feed state along; true when it changed.
-fn note_feed(app: &mut App, polled: Polled, host: Host) -> bool {
+fn note_feed(app: &mut App, polled: Polled, host: &Host) -> bool {
     let next = match polled {
         Polled::Waiting => Feed::Waiting,
         Polled::Attached if app.status.is_none() => Feed::Attached,
         Polled::Attached => return false,
         Polled::Ended(why) => Feed::Ended(match host {
             Host::Watch => format!("{why}; q quits"),
-            Host::InsideRun => format!("{why}; q shows the summary"),
+            Host::InsideRun(_) => format!("{why}; q shows the summary"),
         }),
     };
     if app.feed == next {
