@@ -83,11 +83,26 @@ impl Drop for Screen {
     }
 }
 
+/// How much the viewer defers to the rig: nice +10 for the viewer's thread. A viewer
+/// that wakes 20 times a second at normal priority preempts the plant or the controller
+/// on a busy 2-core host (measured: tools/scripts/watch_cost.sh); at +10 the scheduler
+/// lets them finish first, and the viewer still gets enough of a loaded host to follow
+/// the run and leave its node at the end (SCHED_IDLE could starve it for seconds).
+pub const VIEWER_NICE: i32 = 10;
+
+/// Lowers the calling thread's priority to [`VIEWER_NICE`] (Linux: the nice value is per
+/// thread); false: refused (the view runs at the priority it has).
+fn defer_to_the_rig() -> bool {
+    // SAFETY: setpriority has no memory preconditions; `who` 0 is the calling thread.
+    unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, VIEWER_NICE) == 0 }
+}
+
 /// `bridge watch RUN`: returns the exit code (0: quit by key; 2: bad input).
 pub fn watch(a: &WatchArgs) -> anyhow::Result<i32> {
     seat_protocol::check_run_name(&a.run).context("bridge watch RUN")?;
     seat_protocol::signals::install_stop_handler();
     let source = StatusSource::new(&a.run)?;
+    defer_to_the_rig();
     let mut screen = Screen::open()?;
     let mut app = App::new(&a.run, false);
     view_loop(&mut screen, &mut app, source, Host::Watch)?;
@@ -117,6 +132,7 @@ impl InsideView {
             .spawn(move || {
                 // iceoryx2's ipc ports are not Send: the view makes its own here.
                 let source = StatusSource::new(&run)?;
+                defer_to_the_rig();
                 let mut screen = Screen::open()?;
                 let mut app = App::new(&run, false);
                 view_loop(&mut screen, &mut app, source, Host::InsideRun(flag))
