@@ -523,7 +523,7 @@ pub struct SetArgs {
     pub run: String,
     /// Changes, all or nothing: K1=…, K2=…, K3=… (case-insensitive), acc_set=…,
     /// rel_vel_set=…, rel_disp_set=…, control=active|passive.
-    #[arg(required = true, allow_hyphen_values = true)]
+    #[arg(required = true)]
     pub changes: Vec<String>,
     /// Who asks, as events.csv records it.
     #[arg(long, default_value = "bridge set")]
