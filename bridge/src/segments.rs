@@ -136,7 +136,7 @@ impl Segments {
                 seat: analysed.then(|| {
                     (a.wk_seat_sq / a.n as f64).sqrt() / (a.wk_floor_sq / a.n as f64).sqrt()
                 }),
-                travel_mm: analysed.then(|| if a.nan { f64::NAN } else { (a.hi - a.lo) * 1e3 }),
+                travel_mm: analysed.then_some(if a.nan { f64::NAN } else { (a.hi - a.lo) * 1e3 }),
             });
         }
     }

@@ -142,6 +142,9 @@ pub fn simulate(
     (rows, r.err())
 }
 
+/// The changes of the law made at one tick: (tick, changes).
+pub type Changes = (u64, Vec<Applied>);
+
 /// [`simulate`] with the law's tunable state and a schedule; also returns the changes made
 /// (tick, changes).
 pub fn simulate_tuned(
@@ -150,7 +153,7 @@ pub fn simulate_tuned(
     schedule: &Schedule,
     floor: &[f64],
     rules: TickRules,
-) -> (Vec<Row>, Vec<(u64, Vec<Applied>)>, Option<NumericFault>) {
+) -> (Vec<Row>, Vec<Changes>, Option<NumericFault>) {
     let mut rows = Vec::with_capacity(floor.len());
     let mut changes = Vec::new();
     let r = run_loop_tuned(plant, law, schedule, floor, rules, |v| {

@@ -14,6 +14,7 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
+#[allow(clippy::large_enum_variant)] // parsed once; boxing would only add noise
 enum Cmd {
     /// Start (or attach to) the three processes, run, record, report.
     Run(seat_bridge::supervise::RunArgs),
