@@ -94,6 +94,8 @@ pub struct LiveSources<'a> {
     pub roster: &'a Roster,
     /// Why the run was cut short, if it was.
     pub cut_short: Option<&'a str>,
+    /// The law in effect and its changes (live tuning, schedules).
+    pub tuning: &'a crate::tune::LawEvents,
 }
 
 /// The percentiles of the last complete second of one histogram: the difference of the
@@ -298,17 +300,6 @@ impl LiveBuilder {
             .push(t.seat_acc_m_s2, t.floor_acc_m_s2, t.rel_disp_m);
     }
 
-    /// The law's parameters changed at `tick` (live tuning).
-    pub fn gains_changed(&mut self, law: &LawParams, active: bool, tick: i64) {
-        let changes = self.status.gains.changes + 1;
-        self.status.gains = LiveGains {
-            active: active as u32,
-            changes,
-            changed_at_tick: tick,
-            ..gains_of(law)
-        };
-    }
-
     /// Publishes a status: in phase [`LivePhase::Run`] when [`LIVE_PERIOD_MS`] have
     /// passed since the last one, in any other phase at once. A failure is said once on
     /// stderr and never stops the run (the view is not worth a run).
@@ -372,10 +363,22 @@ impl LiveBuilder {
             put_causes(s, a);
         }
         put_procs(s, src.roster, &self.cpu);
+        put_gains(s, src.tuning);
         if let Some(why) = src.cut_short {
             s.cut_short = put_text(why);
         }
     }
+}
+
+fn put_gains(s: &mut LiveStatus, t: &crate::tune::LawEvents) {
+    let law = t.state();
+    let events = t.events();
+    s.gains = LiveGains {
+        active: (law.control == Control::Active) as u32,
+        changes: events.len() as u32,
+        changed_at_tick: events.last().map_or(-1, |e| e.tick as i64),
+        ..gains_of(&law.params)
+    };
 }
 
 fn gains_of(law: &LawParams) -> LiveGains {

@@ -1,7 +1,8 @@
 //! `bridge watch` driven in tmux (issue 11, first "Done when" bullet): a viewer started
 //! before a real-time run waits for it, then shows the tick count, SEAT and the counters
 //! at 80×24; a second viewer quits mid-run and the run is undisturbed (every row
-//! recorded, exit 0); the first says the run ended and keeps its screen; no viewer node
+//! recorded, exit 0); a gain typed into the TUI is applied at a stamped tick, shown,
+//! and in events.csv; the first says the run ended and keeps its screen; no viewer node
 //! is left in the run's namespace.
 //!
 //! Skipped (with a line saying so) when tmux is not installed, except on CI (`CI` set),
@@ -159,6 +160,22 @@ fn watch_in_tmux_shows_ticks_seat_and_counters_and_never_disturbs_the_run() {
     let seat = number_after(&second, "SEAT win").expect("SEAT");
     assert!(seat.is_finite() && seat > 0.0 && seat < 10.0, "SEAT {seat}");
 
+    // A gain changed from the TUI: in effect at a stamped tick, shown, in events.csv.
+    early.keys(&["t"]);
+    let (ok, screen) = early.wait_for(Duration::from_secs(5), |t| t.contains("tune>"));
+    assert!(ok, "t opens the tuning line:\n{screen}");
+    early.keys(&["K1=0.6", "Enter"]);
+    let (ok, screen) = early.wait_for(Duration::from_secs(10), |t| t.contains("at tick"));
+    assert!(ok, "the reply names the tick:\n{screen}");
+    let stamped = number_after(&screen, "at tick").expect("stamped tick") as u64;
+    let (ok, screen) = early.wait_for(Duration::from_secs(5), |t| {
+        t.contains("K1 0.600") && t.contains(&format!("last at tick {stamped}"))
+    });
+    assert!(
+        ok,
+        "the status shows K1 = 0.6 from tick {stamped}:\n{screen}"
+    );
+
     // A second viewer attaches mid-run, pauses, switches views, quits: the run goes on.
     let late = Tmux::start(&socket, &format!("{}-b", s.run), &watch_cmd);
     let (ok, screen) = late.wait_for(Duration::from_secs(10), live);
@@ -186,6 +203,12 @@ fn watch_in_tmux_shows_ticks_seat_and_counters_and_never_disturbs_the_run() {
         number_after(&screen, "tick ").is_some(),
         "last screen kept:\n{screen}"
     );
+    let events = std::fs::read_to_string(s.path("out").join("events.csv")).expect("events.csv");
+    let line = events
+        .lines()
+        .find(|l| l.starts_with(&format!("{stamped},")))
+        .unwrap_or_else(|| panic!("no change at tick {stamped} in events.csv:\n{events}"));
+    assert!(line.contains("0.6") && line.ends_with(",tui"), "{line}");
     let left = seat_protocol::namespace_leftovers(&s.run);
     assert!(left.is_empty(), "nothing left in the namespace: {left:?}");
     early.keys(&["q"]);

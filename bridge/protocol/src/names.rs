@@ -28,6 +28,10 @@ pub enum Stream {
     Hello,
     /// bridge → viewers: the live status (`bridge watch`, [`crate::live::LiveStatus`])
     Status,
+    /// clients → controller: live tuning, request–response (`tuning.rs`)
+    Tune,
+    /// controller → bridge: every change the law made (`tuning.rs`)
+    LawEvents,
 }
 
 impl Stream {
@@ -41,6 +45,8 @@ impl Stream {
             Stream::Control => "control",
             Stream::Hello => "hello",
             Stream::Status => "status",
+            Stream::Tune => "tune",
+            Stream::LawEvents => "law-events",
         }
     }
 }

@@ -45,6 +45,7 @@ pub fn max_buffer(stream: Stream) -> usize {
         Stream::Control => 4,
         Stream::Hello => 16,
         Stream::Status => 16,
+        Stream::Tune | Stream::LawEvents => 64,
     }
 }
 

@@ -20,6 +20,10 @@ enum Cmd {
     Run(seat_bridge::supervise::RunArgs),
     /// Watch a run live (read-only): strip charts, SEAT, latency, counters, processes.
     Watch(seat_bridge::tui::WatchArgs),
+    /// Change the law of a running run: `bridge set RUN K1=0.6 control=passive`.
+    Set(seat_bridge::tune::SetArgs),
+    /// Print a run's events.csv as a schedule file (`--schedule` replays it).
+    Schedule(seat_bridge::tune::ScheduleArgs),
 }
 
 fn main() {
@@ -36,6 +40,14 @@ fn main() {
             eprintln!("bridge watch: error: {e:#}");
             2
         }),
+        Cmd::Set(a) => seat_bridge::tune::set(&a),
+        Cmd::Schedule(a) => match seat_bridge::tune::schedule(&a) {
+            Ok(()) => 0,
+            Err(e) => {
+                eprintln!("bridge: error: {e:#}");
+                2
+            }
+        },
     };
     std::process::exit(code);
 }

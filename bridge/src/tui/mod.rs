@@ -104,7 +104,7 @@ pub fn watch(a: &WatchArgs) -> anyhow::Result<i32> {
     let source = StatusSource::new(&a.run)?;
     defer_to_the_rig();
     let mut screen = Screen::open()?;
-    let mut app = App::new(&a.run, false);
+    let mut app = App::new(&a.run, true);
     view_loop(&mut screen, &mut app, source, Host::Watch)?;
     Ok(0)
 }
@@ -134,7 +134,7 @@ impl InsideView {
                 let source = StatusSource::new(&run)?;
                 defer_to_the_rig();
                 let mut screen = Screen::open()?;
-                let mut app = App::new(&run, false);
+                let mut app = App::new(&run, true);
                 view_loop(&mut screen, &mut app, source, Host::InsideRun(flag))
             })?;
         Ok(InsideView {
@@ -201,7 +201,10 @@ fn view_loop(
                     }
                     return Ok(());
                 }
-                Action::Tune(line) => app.message = Some(format!("not sent: {line}")),
+                Action::Tune(line) => {
+                    screen.term.draw(|f| draw::draw(f, app))?;
+                    app.message = Some(tune_line(&app.run, &line));
+                }
                 Action::None => {}
             },
             Event::Resize(_, _) => screen.term.autoresize()?,
@@ -210,6 +213,29 @@ fn view_loop(
         last_draw = None;
     }
 }
+
+/// Sends one tuning line (`K1=0.6 K3=5`, all or nothing) to the run's controller
+/// through `crate::tune::request` (source "tui") and says what became of it, in one
+/// line: each change applied at its stamped tick, or refused with the reason.
+pub fn tune_line(run: &str, line: &str) -> String {
+    let args: Vec<String> = line.split_whitespace().map(str::to_string).collect();
+    let changes = match crate::tune::parse_changes(&args) {
+        Ok(c) => c,
+        Err(e) => return format!("not sent: {e}"),
+    };
+    match crate::tune::request(run, &changes, "tui", TUNE_TIMEOUT) {
+        Ok(outcomes) => outcomes
+            .iter()
+            .map(ToString::to_string)
+            .collect::<Vec<_>>()
+            .join("; "),
+        Err(e) => format!("not applied: {e}"),
+    }
+}
+
+/// How long the view waits for the controller's answer to a tuning line (the view is
+/// frozen meanwhile; the answer normally takes a few ticks).
+const TUNE_TIMEOUT: Duration = Duration::from_secs(2);
 
 /// Moves the app's feed state along; true when it changed.
 fn note_feed(app: &mut App, polled: Polled, host: &Host) -> bool {
