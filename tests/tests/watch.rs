@@ -169,7 +169,7 @@ fn watch_in_tmux_shows_ticks_seat_and_counters_and_never_disturbs_the_run() {
     assert!(ok, "the reply names the tick:\n{screen}");
     let stamped = number_after(&screen, "at tick").expect("stamped tick") as u64;
     let (ok, screen) = early.wait_for(Duration::from_secs(5), |t| {
-        t.contains("K1 0.600") && t.contains(&format!("last at tick {stamped}"))
+        t.contains("K1 0.600") && t.contains(&format!("chg @ tick {stamped}"))
     });
     assert!(
         ok,

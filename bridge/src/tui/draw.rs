@@ -286,10 +286,7 @@ fn gain_lines(s: &LiveStatus) -> Vec<Line<'static>> {
     let g = &s.gains;
     let mode = if g.active == 1 { "active" } else { "passive" };
     let changed = if g.changed_at_tick >= 0 {
-        format!(
-            ", {} changes, last at tick {}",
-            g.changes, g.changed_at_tick
-        )
+        format!(", {} chg @ tick {}", g.changes, g.changed_at_tick)
     } else {
         String::new()
     };
