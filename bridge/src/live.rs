@@ -292,6 +292,18 @@ impl LiveBuilder {
         }
     }
 
+    /// The builder of a run resolved as `cfg` (the go is now).
+    pub fn of_run(cfg: &crate::inputs::RunConfig) -> Self {
+        let r = &cfg.run;
+        LiveBuilder::new(
+            r.n_ticks() + 1,
+            r.mode,
+            r.control,
+            &cfg.controller,
+            r.settle_s,
+        )
+    }
+
     /// Takes the next recorded row (the supervisor's `Sink::take`).
     pub fn row(&mut self, r: &Row) {
         let t = &r.telemetry;

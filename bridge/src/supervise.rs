@@ -197,10 +197,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     inputs.cfg.write(&run_toml)?;
     let cfg = &inputs.cfg.run;
     let svc = RunServices::create(&run)?;
-    let tui = a
-        .tui
-        .then(|| crate::tui::InsideView::spawn(&run))
-        .transpose()?;
+    let tui = crate::tui::InsideView::spawn_if(a.tui, &run)?;
     let mut roster = Roster::start(&run, &run_toml, &attach)?;
     let mut control = RunControl {
         phase: RunPhase::Connect as u32,
@@ -226,13 +223,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         stats: RunStats::new(cfg.mode),
         watch: FaultWatch::new(cfg, control.t0_ns),
         timing,
-        live: LiveBuilder::new(
-            cfg.n_ticks() + 1,
-            cfg.mode,
-            cfg.control,
-            &inputs.cfg.controller,
-            cfg.settle_s,
-        ),
+        live: LiveBuilder::of_run(&inputs.cfg),
         tune: crate::tune::RunTuning::new(&a.out, inputs.cfg.tuned_law(), cfg.settle_s)?,
     };
     let mut asm = Assembler::new(cfg.n_ticks());
@@ -254,9 +245,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     let csv_rows = rec
         .join()
         .map_err(|_| anyhow::anyhow!("recorder thread panicked"))??;
-    if let Some(view) = tui {
-        view.wait_for_quit();
-    }
+    crate::tui::InsideView::wait_for_quit(tui);
     let ended = Ended {
         roster,
         analysis: sink.analysis,

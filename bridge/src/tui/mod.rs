@@ -143,10 +143,18 @@ impl InsideView {
         })
     }
 
+    /// [`InsideView::spawn`] when `tui` (`bridge run --tui`), else nothing.
+    pub fn spawn_if(tui: bool, run: &str) -> anyhow::Result<Option<InsideView>> {
+        tui.then(|| InsideView::spawn(run)).transpose()
+    }
+
     /// Waits for the user to quit the view (after the run has ended); a failure of the
-    /// view is said on stderr, the run's results stand.
-    pub fn wait_for_quit(mut self) {
-        match self.handle.take().map(std::thread::JoinHandle::join) {
+    /// view is said on stderr, the run's results stand. None: no view.
+    pub fn wait_for_quit(view: Option<InsideView>) {
+        let Some(mut view) = view else {
+            return;
+        };
+        match view.handle.take().map(std::thread::JoinHandle::join) {
             Some(Ok(Err(e))) => eprintln!("bridge: live view: {e:#}"),
             Some(Err(_)) => eprintln!("bridge: live view: the view's thread panicked"),
             _ => {}
