@@ -68,6 +68,7 @@ pub struct RunServices {
     hello_sub: Subscriber<ipc::Service, Hello, ()>,
     law_sub: Subscriber<ipc::Service, seat_protocol::tuning::LawEvent, ()>,
     ctl_pub: Publisher<ipc::Service, RunControl, ()>,
+    status: crate::live::StatusPort,
     _held: Held,
     _node: Node<ipc::Service>,
     run: String,
@@ -121,6 +122,7 @@ impl RunServices {
                 .publisher_builder()
                 .create()
                 .map_err(|e| port("control publisher", &e))?,
+            status: crate::live::StatusPort::create(&node, run)?,
             _held: held,
             _node: node,
             run: run.to_string(),
@@ -132,6 +134,11 @@ impl RunServices {
     pub fn publish_control(&self, c: RunControl) -> anyhow::Result<()> {
         publish(&self.ctl_pub, c)?;
         Ok(())
+    }
+
+    /// The live status service's port (`bridge watch`).
+    pub fn status(&self) -> &crate::live::StatusPort {
+        &self.status
     }
 
     /// Hands every waiting hello to `f`.

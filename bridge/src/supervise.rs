@@ -8,6 +8,7 @@ use crate::assemble::Assembler;
 use crate::folder::{RunFolder, spawn_recorder, write_file};
 use crate::inputs::{CommonArgs, RunInputs};
 use crate::latency::{LatencyHist, percentile_svg, write_interval_log};
+use crate::live::{LiveBuilder, LiveSources};
 use crate::record::{COLUMNS, Row};
 use crate::report::write_run_folder;
 use crate::roster::Roster;
@@ -18,6 +19,7 @@ use crate::watch::{FaultWatch, OnExit};
 use anyhow::bail;
 use crossbeam::channel::{Sender, bounded};
 use seat_protocol::config::{Backend, Mode, RawRunSection, Wake};
+use seat_protocol::live::LivePhase;
 use seat_protocol::ports::Role;
 use seat_protocol::signals::{install_stop_handler, stop_requested, stop_signal};
 use seat_protocol::*;
@@ -88,6 +90,9 @@ pub struct RunArgs {
     /// Fault injection (tests): the excitation stops publishing after this tick.
     #[arg(long, hide = true)]
     pub inject_excitation_stall_after: Option<u64>,
+    /// The live view in this terminal (as `bridge watch`); the progress line is off.
+    #[arg(long)]
+    pub tui: bool,
     /// Replace a non-empty --out (moved aside, removed once the new run is in place).
     #[arg(long)]
     pub force: bool,
@@ -153,6 +158,7 @@ struct Sink {
     stats: RunStats,
     watch: FaultWatch,
     timing: Timing,
+    live: LiveBuilder,
     tune: crate::tune::RunTuning,
     /// Why the recorder stopped (a write error, with its path).
     rec_failed: Arc<OnceLock<String>>,
@@ -162,6 +168,7 @@ struct Sink {
 
 impl Sink {
     fn take(&mut self, r: Row) {
+        self.live.row(&r);
         self.analysis.push(&r);
         self.stats.push(&r);
         self.watch.row(&r);
@@ -176,6 +183,19 @@ impl Sink {
                 .push(format!("tick {seq}: recording stopped: {why}"));
             self.watch.cut_short = Some(format!("recording stopped: {why}"));
         }
+    }
+
+    /// Publishes the live status (`bridge watch`) when one is due, or the last one.
+    fn live_status(&mut self, svc: &RunServices, roster: &Roster, phase: LivePhase) {
+        let src = LiveSources {
+            stats: &self.stats,
+            analysis: &self.analysis,
+            timing: &self.timing,
+            roster,
+            cut_short: self.watch.cut_short.as_deref(),
+            tuning: &self.tune.events,
+        };
+        self.live.publish_at(svc.status(), &src, phase);
     }
 }
 
@@ -229,6 +249,7 @@ fn run_staged(
     let run_toml = a.out.join("run.toml");
     inputs.cfg.write(&run_toml)?;
     let cfg = &inputs.cfg.run;
+    let tui = crate::tui::InsideView::spawn_if(a.tui, run)?;
     let mut roster = Roster::start(run, &run_toml, attach)?;
     let mut control = RunControl {
         phase: RunPhase::Connect as u32,
@@ -262,6 +283,7 @@ fn run_staged(
         stats: RunStats::new(cfg.mode),
         watch: FaultWatch::new(cfg, control.t0_ns),
         timing,
+        live: LiveBuilder::of_run(&inputs.cfg),
         tune: crate::tune::RunTuning::new(&a.out, inputs.cfg.tuned_law(), cfg.settle_s)?,
         rec_failed,
         parquet,
@@ -276,6 +298,7 @@ fn run_staged(
         &mut sink,
         &mut control,
     )?;
+    sink.live_status(&svc, &roster, LivePhase::Ended);
     let wall_s = wall_start.elapsed().as_secs_f64();
     let timing = sink.timing.finish()?;
     roster.stop_all(&svc, &mut control);
@@ -296,6 +319,7 @@ fn run_staged(
         sink.watch.faults.push(format!("recording stopped: {why}"));
         sink.watch.cut_short = Some(format!("recording stopped: {why}"));
     }
+    crate::tui::InsideView::wait_for_quit(tui);
     let ended = Ended {
         roster,
         analysis: sink.analysis,
@@ -333,7 +357,7 @@ fn go(
     };
     svc.publish_control(*control)?;
     roster.write_processes_json(&a.out.join("processes.json"), control.t0_ns)?;
-    if !a.quiet {
+    if !a.quiet && !a.tui {
         eprintln!(
             "bridge: run '{run}' {} {} {:?} {} kg, {} ticks",
             cfg.mode.as_str(),
@@ -423,6 +447,7 @@ fn supervise(
             sink.take(r);
         }
         control.recorded_seq = asm.recorded_seq();
+        sink.live_status(svc, roster, LivePhase::Run);
         if asm.done() || sink.watch.cut_short.is_some() {
             break;
         }
@@ -451,7 +476,7 @@ fn supervise(
         if sink.watch.cut_short.is_some() {
             break;
         }
-        if !a.quiet && last_progress.elapsed() > Duration::from_secs(1) {
+        if !a.quiet && !a.tui && last_progress.elapsed() > Duration::from_secs(1) {
             last_progress = Instant::now();
             let k = asm.recorded_seq() + 1;
             eprintln!(

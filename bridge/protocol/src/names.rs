@@ -26,6 +26,8 @@ pub enum Stream {
     Control,
     /// all → bridge
     Hello,
+    /// bridge → viewers: the live status (`bridge watch`, [`crate::live::LiveStatus`])
+    Status,
     /// clients → controller: live tuning, request–response (`tuning.rs`)
     Tune,
     /// controller → bridge: every change the law made (`tuning.rs`)
@@ -42,6 +44,7 @@ impl Stream {
             Stream::Telemetry => "telemetry",
             Stream::Control => "control",
             Stream::Hello => "hello",
+            Stream::Status => "status",
             Stream::Tune => "tune",
             Stream::LawEvents => "law-events",
         }

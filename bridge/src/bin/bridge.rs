@@ -14,9 +14,12 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
+#[allow(clippy::large_enum_variant)] // parsed once per process
 enum Cmd {
     /// Start (or attach to) the three processes, run, record, report.
     Run(seat_bridge::supervise::RunArgs),
+    /// Watch a run live (read-only): strip charts, SEAT, latency, counters, processes.
+    Watch(seat_bridge::tui::WatchArgs),
     /// Change the law of a running run: `bridge set RUN K1=0.6 control=passive`.
     Set(seat_bridge::tune::SetArgs),
     /// Print a run's events.csv as a schedule file (`--schedule` replays it).
@@ -41,6 +44,10 @@ fn main() {
                 2
             }
         },
+        Cmd::Watch(a) => seat_bridge::tui::watch(&a).unwrap_or_else(|e| {
+            eprintln!("bridge watch: error: {e:#}");
+            2
+        }),
         Cmd::Set(a) => seat_bridge::tune::set(&a),
         Cmd::Schedule(a) => match seat_bridge::tune::schedule(&a) {
             Ok(()) => 0,

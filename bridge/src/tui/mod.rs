@@ -1,0 +1,264 @@
+//! The live view (issue 11, item 1): `bridge watch RUN` from any terminal, and the same
+//! view inside `bridge run --tui` on a thread of its own. Both read the run's status
+//! service ([`crate::live`]) as a subscriber only ([`source`]), keep their own 10 s strip
+//! ([`app`]) and draw with ratatui on crossterm ([`draw`]) at the status rate (10 Hz),
+//! polling keys every 50 ms. Quitting the viewer closes its subscriber and nothing else.
+
+pub mod app;
+pub mod draw;
+pub mod source;
+
+use anyhow::Context;
+use app::{Action, App, Feed};
+use crossterm::event::{self, Event};
+use crossterm::execute;
+use crossterm::terminal::{
+    EnterAlternateScreen, LeaveAlternateScreen, disable_raw_mode, enable_raw_mode,
+};
+use ratatui::Terminal;
+use ratatui::backend::CrosstermBackend;
+use source::{Polled, StatusSource};
+use std::io::{IsTerminal, Stdout};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// `bridge watch`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct WatchArgs {
+    /// The run to watch (its `--run` name); the viewer waits for it if it has not
+    /// started.
+    pub run: String,
+}
+
+/// Where the viewer runs.
+#[derive(Debug, Clone)]
+enum Host {
+    /// `bridge watch`: its own process.
+    Watch,
+    /// `bridge run --tui`: a thread of the bridge; Ctrl-C stops the run; the flag set:
+    /// close now (the run failed).
+    InsideRun(Arc<AtomicBool>),
+}
+
+impl Host {
+    /// True when the view must close now.
+    fn must_close(&self) -> bool {
+        match self {
+            Host::Watch => seat_protocol::signals::stop_requested(),
+            Host::InsideRun(abandon) => abandon.load(Ordering::Relaxed),
+        }
+    }
+}
+
+/// The terminal in raw mode on the alternate screen, restored when dropped.
+struct Screen {
+    term: Terminal<CrosstermBackend<Stdout>>,
+}
+
+impl Screen {
+    fn open() -> anyhow::Result<Screen> {
+        if !std::io::stdout().is_terminal() {
+            anyhow::bail!("the live view needs a terminal on stdout (it is not one)");
+        }
+        enable_raw_mode().context("terminal: raw mode")?;
+        let mut out = std::io::stdout();
+        if let Err(e) = execute!(out, EnterAlternateScreen) {
+            let _ = disable_raw_mode();
+            return Err(e).context("terminal: alternate screen");
+        }
+        let term = Terminal::new(CrosstermBackend::new(out)).context("terminal")?;
+        let mut s = Screen { term };
+        s.term.hide_cursor().context("terminal: cursor")?;
+        s.term.clear().context("terminal: clear")?;
+        Ok(s)
+    }
+}
+
+impl Drop for Screen {
+    fn drop(&mut self) {
+        let _ = disable_raw_mode();
+        let _ = execute!(self.term.backend_mut(), LeaveAlternateScreen);
+        let _ = self.term.show_cursor();
+    }
+}
+
+/// How much the viewer defers to the rig: nice +10 for the viewer's thread. A viewer
+/// that wakes 20 times a second at normal priority preempts the plant or the controller
+/// on a busy 2-core host (measured: tools/scripts/watch_cost.sh); at +10 the scheduler
+/// lets them finish first, and the viewer still gets enough of a loaded host to follow
+/// the run and leave its node at the end (SCHED_IDLE could starve it for seconds).
+pub const VIEWER_NICE: i32 = 10;
+
+/// Lowers the calling thread's priority to [`VIEWER_NICE`] (Linux: the nice value is per
+/// thread); false: refused (the view runs at the priority it has).
+fn defer_to_the_rig() -> bool {
+    // SAFETY: setpriority has no memory preconditions; `who` 0 is the calling thread.
+    unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, VIEWER_NICE) == 0 }
+}
+
+/// `bridge watch RUN`: returns the exit code (0: quit by key; 2: bad input).
+pub fn watch(a: &WatchArgs) -> anyhow::Result<i32> {
+    seat_protocol::check_run_name(&a.run).context("bridge watch RUN")?;
+    seat_protocol::signals::install_stop_handler();
+    let source = StatusSource::new(&a.run)?;
+    defer_to_the_rig();
+    let mut screen = Screen::open()?;
+    let mut app = App::new(&a.run, true);
+    view_loop(&mut screen, &mut app, source, Host::Watch)?;
+    Ok(0)
+}
+
+/// The view of `bridge run --tui` on its own thread, reading the status the supervisor
+/// publishes. [`InsideView::wait_for_quit`] after the run (the user quits the view);
+/// dropped without it (the run failed), the view closes at once and restores the
+/// terminal before the error is printed.
+pub struct InsideView {
+    handle: Option<std::thread::JoinHandle<anyhow::Result<()>>>,
+    abandon: Arc<AtomicBool>,
+}
+
+impl InsideView {
+    /// Starts the view of run `run` (stdout must be a terminal).
+    pub fn spawn(run: &str) -> anyhow::Result<InsideView> {
+        if !std::io::stdout().is_terminal() {
+            anyhow::bail!("--tui: stdout is not a terminal (allowed: a terminal; drop --tui)");
+        }
+        let run = run.to_string();
+        let abandon = Arc::new(AtomicBool::new(false));
+        let flag = abandon.clone();
+        let handle = std::thread::Builder::new()
+            .name("tui".into())
+            .spawn(move || {
+                // iceoryx2's ipc ports are not Send: the view makes its own here.
+                let source = StatusSource::new(&run)?;
+                defer_to_the_rig();
+                let mut screen = Screen::open()?;
+                let mut app = App::new(&run, true);
+                view_loop(&mut screen, &mut app, source, Host::InsideRun(flag))
+            })?;
+        Ok(InsideView {
+            handle: Some(handle),
+            abandon,
+        })
+    }
+
+    /// [`InsideView::spawn`] when `tui` (`bridge run --tui`), else nothing.
+    pub fn spawn_if(tui: bool, run: &str) -> anyhow::Result<Option<InsideView>> {
+        tui.then(|| InsideView::spawn(run)).transpose()
+    }
+
+    /// Waits for the user to quit the view (after the run has ended); a failure of the
+    /// view is said on stderr, the run's results stand. None: no view.
+    pub fn wait_for_quit(view: Option<InsideView>) {
+        let Some(mut view) = view else {
+            return;
+        };
+        match view.handle.take().map(std::thread::JoinHandle::join) {
+            Some(Ok(Err(e))) => eprintln!("bridge: live view: {e:#}"),
+            Some(Err(_)) => eprintln!("bridge: live view: the view's thread panicked"),
+            _ => {}
+        }
+    }
+}
+
+impl Drop for InsideView {
+    fn drop(&mut self) {
+        if let Some(h) = self.handle.take() {
+            self.abandon.store(true, Ordering::Relaxed);
+            let _ = h.join();
+        }
+    }
+}
+
+/// Polls the feed and the keys, draws when something changed (at most every 50 ms, at
+/// least every second), until the user quits.
+fn view_loop(
+    screen: &mut Screen,
+    app: &mut App,
+    mut source: StatusSource,
+    host: Host,
+) -> anyhow::Result<()> {
+    let mut last_draw: Option<Instant> = None;
+    loop {
+        let mut dirty = false;
+        let polled = source.poll(|s| {
+            app.on_status(s);
+            dirty = true;
+        })?;
+        dirty |= note_feed(app, polled, &host);
+        if dirty || last_draw.is_none_or(|t| t.elapsed() >= Duration::from_secs(1)) {
+            screen.term.draw(|f| draw::draw(f, app))?;
+            last_draw = Some(Instant::now());
+        }
+        if host.must_close() {
+            return Ok(());
+        }
+        if !event::poll(Duration::from_millis(50))? {
+            continue;
+        }
+        match event::read()? {
+            Event::Key(k) => match app.on_key(k) {
+                Action::Quit => return Ok(()),
+                Action::Interrupt => {
+                    if matches!(host, Host::InsideRun(_)) {
+                        // Raw mode turns Ctrl-C into a key: hand it to the run's stop
+                        // handler, as the terminal would without the view.
+                        // SAFETY: raise has no preconditions.
+                        unsafe { libc::raise(libc::SIGINT) };
+                    }
+                    return Ok(());
+                }
+                Action::Tune(line) => {
+                    screen.term.draw(|f| draw::draw(f, app))?;
+                    app.message = Some(tune_line(&app.run, &line));
+                }
+                Action::None => {}
+            },
+            Event::Resize(_, _) => screen.term.autoresize()?,
+            _ => {}
+        }
+        last_draw = None;
+    }
+}
+
+/// Sends one tuning line (`K1=0.6 K3=5`, all or nothing) to the run's controller
+/// through `crate::tune::request` (source "tui") and says what became of it, in one
+/// line: each change applied at its stamped tick, or refused with the reason.
+pub fn tune_line(run: &str, line: &str) -> String {
+    let args: Vec<String> = line.split_whitespace().map(str::to_string).collect();
+    let changes = match crate::tune::parse_changes(&args) {
+        Ok(c) => c,
+        Err(e) => return format!("not sent: {e}"),
+    };
+    match crate::tune::request(run, &changes, "tui", TUNE_TIMEOUT) {
+        Ok(outcomes) => outcomes
+            .iter()
+            .map(ToString::to_string)
+            .collect::<Vec<_>>()
+            .join("; "),
+        Err(e) => format!("not applied: {e}"),
+    }
+}
+
+/// How long the view waits for the controller's answer to a tuning line (the view is
+/// frozen meanwhile; the answer normally takes a few ticks).
+const TUNE_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// Moves the app's feed state along; true when it changed.
+fn note_feed(app: &mut App, polled: Polled, host: &Host) -> bool {
+    let next = match polled {
+        Polled::Waiting => Feed::Waiting,
+        Polled::Attached if app.status.is_none() => Feed::Attached,
+        Polled::Attached => return false,
+        Polled::Ended(why) => Feed::Ended(match host {
+            Host::Watch => format!("{why}; q quits"),
+            Host::InsideRun(_) => format!("{why}; q shows the summary"),
+        }),
+    };
+    if app.feed == next {
+        return false;
+    }
+    app.feed = next;
+    true
+}
