@@ -36,6 +36,13 @@
 //!    the plant published: cause **controller**.
 //! 4. Otherwise both ends were on time and the command was still late: cause **loop**.
 //!
+//! With the controller on another host (`bridge run --remote controller`,
+//! [`crate::remote`]) its stamps are of another clock, so step 3 uses only what one
+//! clock measures: a command never recorded (it did not cross the link, or the remote
+//! controller died: the bridge cannot tell them apart without a pidfd) is **link**;
+//! one whose own time `publish_ns(u_w) − receive_ns(u_w)` exceeds (W − P)/2 is
+//! **controller**; otherwise the time went to the link: **link** (step 4 does not arise).
+//!
 //! The order matters only where two parties were late: the earlier one in the chain is
 //! blamed (a plant 20 ms late makes the controller skip samples; that is the plant's).
 //!
@@ -92,20 +99,27 @@ pub enum Cause {
     Loop,
     /// The data needed to tell was not recorded.
     Unattributed,
+    /// A remote controller's command late or missing while it was on time itself: the
+    /// link between the hosts (cut, slow, or the remote side gone).
+    Link,
 }
 
-const CAUSES: [Cause; 5] = [
+const CAUSES: [Cause; 6] = [
     Cause::Host,
     Cause::Plant,
     Cause::Controller,
     Cause::Loop,
     Cause::Unattributed,
+    Cause::Link,
 ];
 
 impl Cause {
     /// True for the causes that are the rig's own (plant, controller, loop).
     pub fn is_rig(self) -> bool {
-        matches!(self, Cause::Plant | Cause::Controller | Cause::Loop)
+        matches!(
+            self,
+            Cause::Plant | Cause::Controller | Cause::Loop | Cause::Link
+        )
     }
 }
 
@@ -179,6 +193,13 @@ pub struct ByCause {
     pub loop_: u64,
     /// Not attributable.
     pub unattributed: u64,
+    /// The link's (remote controller only; absent from the JSON when 0).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub link: u64,
+}
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
 }
 
 impl ByCause {
@@ -189,6 +210,7 @@ impl ByCause {
             Cause::Controller => &mut self.controller,
             Cause::Loop => &mut self.loop_,
             Cause::Unattributed => &mut self.unattributed,
+            Cause::Link => &mut self.link,
         }
     }
 
@@ -205,6 +227,7 @@ impl ByCause {
             Cause::Controller => self.controller,
             Cause::Loop => self.loop_,
             Cause::Unattributed => self.unattributed,
+            Cause::Link => self.link,
         }
     }
 
@@ -215,7 +238,7 @@ impl ByCause {
 
     /// The rig's own share: plant + controller + loop.
     pub fn rig(&self) -> u64 {
-        self.plant + self.controller + self.loop_
+        self.plant + self.controller + self.loop_ + self.link
     }
 }
 
@@ -260,6 +283,8 @@ pub struct Attribution {
     last_streak: Option<Cause>,
     out: AttributionReport,
     events: Vec<Event>,
+    /// The controller is on another host (module docs).
+    remote_controller: bool,
 }
 
 /// What kind of attributed event an [`Event`] is.
@@ -294,6 +319,7 @@ impl Cause {
             Cause::Controller => "controller",
             Cause::Loop => "loop",
             Cause::Unattributed => "unattributed",
+            Cause::Link => "link",
         }
     }
 }
@@ -357,6 +383,7 @@ impl Attribution {
             last_streak: None,
             out: AttributionReport::default(),
             events: Vec::new(),
+            remote_controller: false,
         }
     }
 
@@ -371,6 +398,11 @@ impl Attribution {
         let len = self.ring.len();
         self.ring[t.seq as usize % len] = Some(t);
         self.newest = Some(t.seq);
+    }
+
+    /// Says whether the controller is on another host (module docs).
+    pub fn set_remote_controller(&mut self, remote: bool) {
+        self.remote_controller = remote;
     }
 
     /// Classifies every tick still pending and returns the attribution.
@@ -493,6 +525,16 @@ impl Attribution {
                     self.out.misses_without_probe += 1;
                     Cause::Plant
                 }
+            };
+        }
+        if self.remote_controller {
+            return match tw.command {
+                Some(c)
+                    if c.publish_ns.saturating_sub(c.receive_ns).saturating_mul(2) > window - p =>
+                {
+                    Cause::Controller
+                }
+                _ => Cause::Link,
             };
         }
         match tw.command {

@@ -8,6 +8,7 @@ pub mod inputs;
 pub mod latency;
 pub mod plot;
 pub mod record;
+pub mod remote;
 pub mod report;
 pub mod roster;
 pub mod services;

@@ -154,6 +154,8 @@ pub struct Roster {
     config_hash: u64,
     /// Mismatches worth a warning at the top of the report, one line each.
     pub warnings: Vec<String>,
+    /// Members on another host (no pidfd: see [`crate::remote`]).
+    remote: Vec<crate::remote::RemoteMember>,
 }
 
 fn sibling_exe(name: &str) -> anyhow::Result<PathBuf> {
@@ -230,6 +232,7 @@ impl Roster {
             expect_backend,
             config_hash: fnv1a64(text.as_bytes()),
             warnings: Vec::new(),
+            remote: Vec::new(),
         })
     }
 
@@ -294,6 +297,9 @@ impl Roster {
                 continue;
             };
             p.pid = h.pid;
+            if self.remote.iter().any(|m| m.role == p.role) {
+                continue; // its pid is another host's: no pidfd (crate::remote)
+            }
             p.pidfd = Some(pidfd_open(h.pid).with_context(|| {
                 format!(
                     "the {} (pid {}) said hello but cannot be watched (pidfd_open)",
@@ -447,8 +453,23 @@ impl Roster {
     fn procs_json(&self, t0_ns: u64) -> Vec<Value> {
         self.procs
             .iter()
-            .map(|p| p.json(self.hellos.get(&(p.role as u32)), t0_ns))
+            .map(|p| {
+                let mut v = p.json(self.hellos.get(&(p.role as u32)), t0_ns);
+                let via = self.remote.iter().find(|m| m.role == p.role);
+                v["remote"] = json!(via.map(|m| m.via.clone()));
+                v
+            })
             .collect()
+    }
+
+    /// Marks members as being on another host (attached without a pidfd).
+    pub fn set_remote(&mut self, remote: &[crate::remote::RemoteMember]) {
+        self.remote = remote.to_vec();
+    }
+
+    /// The run header's line of remote members (None: all on this host).
+    pub fn remote_line(&self) -> Option<String> {
+        (!self.remote.is_empty()).then(|| crate::remote::header_line(&self.remote))
     }
 
     /// Who is in the run and what each said it is, for people and tools that attach (and

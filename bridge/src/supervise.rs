@@ -87,6 +87,11 @@ pub struct RunArgs {
     /// Fault injection (tests): the excitation stops publishing after this tick.
     #[arg(long, hide = true)]
     pub inject_excitation_stall_after: Option<u64>,
+    /// Members on another host, reached through `seat-tunnel` (attached, no pidfd; their
+    /// death is seen by the watchdog): `controller` or `controller=VIA` (VIA: what the
+    /// run header says carries it) [default: none].
+    #[arg(long, value_delimiter = ',')]
+    pub remote: Vec<String>,
 }
 
 /// A setting that is on or off (`--host-probe on|off`, `--pin on|off`).
@@ -145,6 +150,7 @@ struct Sink {
     stats: RunStats,
     watch: FaultWatch,
     timing: Timing,
+    link: crate::remote::LinkClock,
 }
 
 impl Sink {
@@ -153,6 +159,7 @@ impl Sink {
         self.stats.push(&r);
         self.watch.row(&r);
         self.timing.row(&r);
+        self.link.push(&r);
         let _ = self.tx.send(r);
     }
 }
@@ -163,7 +170,9 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     let inputs = a
         .common
         .resolve_with(a.raw_run(), a.inject_excitation_stall_after)?;
-    let attach = a.attach()?;
+    let remote = crate::remote::parse(&a.remote)?;
+    let mut attach = a.attach()?;
+    attach.extend(remote.iter().map(|m| m.role));
     let run = a
         .run
         .clone()
@@ -176,6 +185,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     let cfg = &inputs.cfg.run;
     let svc = RunServices::create(&run)?;
     let mut roster = Roster::start(&run, &run_toml, &attach)?;
+    roster.set_remote(&remote);
     let mut control = RunControl {
         phase: RunPhase::Connect as u32,
         protocol_version: PROTOCOL_VERSION,
@@ -190,8 +200,10 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         .procs
         .iter()
         .map(|p| (p.role.as_str().to_string(), p.pid))
+        .filter(|(r, _)| !remote.iter().any(|m| m.role.as_str() == r))
         .collect();
-    let timing = Timing::start(cfg, control.t0_ns, &pids, &a.out)?;
+    let mut timing = Timing::start(cfg, control.t0_ns, &pids, &a.out)?;
+    timing.remote_controller(remote.iter().any(|m| m.role == Role::Controller));
     let (tx, rx) = bounded(1 << 14);
     let rec = recorder(a.out.join("samples.csv"), rx);
     let mut sink = Sink {
@@ -200,6 +212,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         stats: RunStats::new(cfg.mode),
         watch: FaultWatch::new(cfg, control.t0_ns),
         timing,
+        link: crate::remote::LinkClock::default(),
     };
     let mut asm = Assembler::new(cfg.n_ticks());
     supervise(
@@ -229,6 +242,8 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         t0_ns: control.t0_ns,
         csv_rows,
         timing,
+        link: sink.link,
+        remote,
     };
     report(a, &inputs, &run, ended)
 }
@@ -264,6 +279,9 @@ fn go(
             inputs.cfg.plant.mass_kg,
             cfg.n_ticks() + 1
         );
+        if let Some(line) = roster.remote_line() {
+            eprintln!("bridge: remote members: {line}");
+        }
     }
     Ok((wall_start, cpu_start))
 }
@@ -279,6 +297,8 @@ struct Ended {
     t0_ns: u64,
     csv_rows: u64,
     timing: TimingOut,
+    link: crate::remote::LinkClock,
+    remote: Vec<crate::remote::RemoteMember>,
 }
 
 /// Writes the run's folder (report, plots, latency files, the final processes.json);
@@ -286,7 +306,7 @@ struct Ended {
 fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Result<i32> {
     let bridge_peak_rss_mb = crate::sys::own_peak_rss_mb();
     let cut_short = e.watch.cut_short.clone();
-    let out = build_report(ReportInputs {
+    let mut out = build_report(ReportInputs {
         inputs,
         run,
         roster: &e.roster,
@@ -300,6 +320,7 @@ fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Resul
         t0_ns: e.t0_ns,
         timing: e.timing,
     })?;
+    crate::remote::annotate(&mut out, &e.remote, &e.link);
     write_run_folder(&a.out, &out.report, e.analysis.spectra.finish().as_ref())?;
     write_latency_files(&a.out, &out.hists)?;
     let procs = e.roster.summary_json(e.t0_ns, bridge_peak_rss_mb);

@@ -124,6 +124,14 @@ impl Timing {
         }
     }
 
+    /// The controller is on another host: its lateness past its own time is the link's
+    /// (cause `link`, [`crate::attribution`]).
+    pub fn remote_controller(&mut self, remote: bool) {
+        if let Some(a) = &mut self.attribution {
+            a.set_remote_controller(remote);
+        }
+    }
+
     /// Attributes the next recorded row (tick order) and writes the events it settled.
     pub fn row(&mut self, r: &Row) {
         let Some(a) = &mut self.attribution else {

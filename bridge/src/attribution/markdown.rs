@@ -27,6 +27,10 @@ fn rig_parts(b: &ByCause) -> String {
             b.loop_,
             "the loop itself (both ends on time, the command still late)",
         ),
+        (
+            b.link,
+            "the link to the remote controller (cut, slow, or the far side gone)",
+        ),
     ]
     .iter()
     .filter(|(n, _)| *n > 0)

@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# One real-time run with the controller on a second "host" of this machine (issue 13):
+# two network namespaces joined by a veth pair (169.254.77.1/30 ↔ .2), the remote side
+# also in its own mount namespace (fresh /dev/shm and /tmp), the plant host in this
+# mount namespace. As root; everything is removed on exit (trap).
+#
+#   bridge/tunnel/scripts/two-hosts.sh OUT_DIR [extra `bridge run` flags…]
+#
+# With --local instead of OUT_DIR's first extra flag it runs the same run with every
+# member on this host, for the figures beside it:
+#   bridge/tunnel/scripts/two-hosts.sh OUT_DIR --local [flags…]
+set -euo pipefail
+out=$1; shift
+bin=${SEAT_HIL_BIN_DIR:-$(cd "$(dirname "$0")/../../.." && pwd)/target/release}
+run=th$$
+if [ "${1:-}" = "--local" ]; then
+  shift
+  exec "$bin/bridge" run --quiet --run "$run" --out "$out" "$@"
+fi
+a=seat2h$$a; b=seat2h$$b; va=s2h$$a; vb=s2h$$b
+ep=tcp/169.254.77.1:7447
+pids=()
+cleanup() {
+  for p in "${pids[@]}"; do kill -KILL -- "-$p" 2>/dev/null || true; done
+  ip netns del "$a" 2>/dev/null || true
+  ip netns del "$b" 2>/dev/null || true
+}
+trap cleanup EXIT
+ip netns add "$a"; ip netns add "$b"
+ip link add "$va" type veth peer name "$vb"
+ip link set "$va" netns "$a"; ip link set "$vb" netns "$b"
+ip -n "$a" addr add 169.254.77.1/30 dev "$va"; ip -n "$b" addr add 169.254.77.2/30 dev "$vb"
+for n in "$a:$va" "$b:$vb"; do ip -n "${n%%:*}" link set "${n#*:}" up; ip -n "${n%%:*}" link set lo up; done
+
+mkdir -p "$out"
+setsid "$bin/bridge" run --quiet --run "$run" --out "$out" --remote "controller=seat-tunnel zenoh $ep" "$@" &
+bridge=$!; pids+=("$bridge")
+setsid nsenter --net="/run/netns/$a" "$bin/seat-tunnel" --quiet --run "$run" --listen "$ep" &
+pids+=($!)
+while [ ! -f "$out/run.toml" ]; do sleep 0.05; done
+setsid nsenter --net="/run/netns/$b" unshare -m --propagation private sh -c "
+exec 3< '$out/run.toml'
+mount -t tmpfs tmpfs /dev/shm && mount -t tmpfs tmpfs /tmp
+cat <&3 > /tmp/run.toml
+'$bin/seat-tunnel' --quiet --run $run --connect $ep & T=\$!
+'$bin/controller' --run $run --config /tmp/run.toml; wait \$T" &
+pids+=($!)
+wait "$bridge"

@@ -1,0 +1,301 @@
+//! The tunnel's loop: discover what both sides offer, move every pending sample and
+//! notification, sleep until either side has something new.
+
+use crate::{Remote, check_endpoint, crossing, tunnel_config, zenoh_config};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2_integrations_zenoh_link_carrier::ZenohCarrier;
+use iceoryx2_link::Link;
+use iceoryx2_link_tunnel::Tunnel;
+use seat_protocol::names::{BadRunName, Stream, service_name};
+use seat_protocol::signals::stop_requested;
+use seat_protocol::{RunControl, RunPhase};
+use std::os::fd::RawFd;
+use std::time::{Duration, Instant};
+
+/// `seat-tunnel`'s flags.
+#[derive(Debug, Clone, clap::Parser)]
+#[command(
+    name = "seat-tunnel",
+    version,
+    about = "Carries one remote member's services of a seat-hil run across hosts (iceoryx2 link tunnel over zenoh)"
+)]
+pub struct TunnelArgs {
+    /// Run name (namespace), the same on both hosts.
+    #[arg(long)]
+    pub run: String,
+    /// The member that runs on the other host of the pair (its services cross).
+    #[arg(long, value_enum, default_value_t = Remote::Controller)]
+    pub remote: Remote,
+    /// Zenoh endpoint to listen on, e.g. tcp/10.77.0.1:7447 (repeatable).
+    #[arg(long)]
+    pub listen: Vec<String>,
+    /// Zenoh endpoint of the other host's tunnel, e.g. tcp/10.77.0.1:7447 (repeatable).
+    #[arg(long)]
+    pub connect: Vec<String>,
+    /// How long to keep relaying after the bridge said stop, ms (the stop must reach the
+    /// other host) [0, 60000].
+    #[arg(long, default_value_t = 500)]
+    pub linger_ms: u64,
+    /// No status lines.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// The tunnel could not start or run.
+#[derive(Debug, thiserror::Error)]
+pub enum TunnelError {
+    /// A flag's value is not allowed.
+    #[error("{0}")]
+    Flag(String),
+    /// The run name cannot name a namespace.
+    #[error(transparent)]
+    RunName(#[from] BadRunName),
+    /// The tunnel's node could not be created in the run's namespace.
+    #[error("run '{run}': cannot create the tunnel's node: {source}")]
+    Node {
+        /// Run name.
+        run: String,
+        /// iceoryx2's error.
+        #[source]
+        source: iceoryx2::node::NodeCreationFailure,
+    },
+    /// The zenoh session could not be opened (endpoint taken or unreachable).
+    #[error("zenoh session (listen {listen:?}, connect {connect:?}): {reason}")]
+    Zenoh {
+        /// `--listen`.
+        listen: Vec<String>,
+        /// `--connect`.
+        connect: Vec<String>,
+        /// The carrier's error.
+        reason: String,
+    },
+    /// The link's wake service could not be created.
+    #[error("run '{run}': the link's wake service: {reason}")]
+    Wake {
+        /// Run name.
+        run: String,
+        /// The link's error.
+        reason: String,
+    },
+}
+
+/// What a tunnel did, for its last status line and the tests.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Outcome {
+    /// Propagation cycles run.
+    pub cycles: u64,
+    /// Cycles in which a bridge failed to move its data (the link reports each failure
+    /// once and stays usable).
+    pub failed_cycles: u64,
+    /// Discovery cycles that failed.
+    pub failed_discoveries: u64,
+    /// True when it ended because the bridge said stop (false: a signal).
+    pub run_stopped: bool,
+}
+
+/// Checks the flags: a run name, at least one endpoint, each `PROTO/ADDRESS`.
+pub fn check(a: &TunnelArgs) -> Result<(), TunnelError> {
+    seat_protocol::check_run_name(&a.run)?;
+    if a.listen.is_empty() && a.connect.is_empty() {
+        return Err(TunnelError::Flag(
+            "--listen / --connect: none given: allowed: at least one endpoint, e.g. --listen tcp/10.77.0.1:7447 on one host and --connect tcp/10.77.0.1:7447 on the other".into(),
+        ));
+    }
+    for e in &a.listen {
+        check_endpoint("--listen", e).map_err(TunnelError::Flag)?;
+    }
+    for e in &a.connect {
+        check_endpoint("--connect", e).map_err(TunnelError::Flag)?;
+    }
+    if a.linger_ms > 60_000 {
+        return Err(TunnelError::Flag(format!(
+            "--linger-ms {}: allowed: 0 to 60000",
+            a.linger_ms
+        )));
+    }
+    Ok(())
+}
+
+/// This side's own ports beside the link's: listeners on the run's events (a local
+/// publication wakes the loop at once) and the run control (to end with the run). Opened
+/// once the services exist (on the remote host: once the link mirrored them).
+struct Local {
+    run: String,
+    events: Vec<(Stream, Listener<ipc::Service>)>,
+    control: Option<Subscriber<ipc::Service, RunControl, ()>>,
+}
+
+impl Local {
+    fn open_missing(&mut self, node: &Node<ipc::Service>, remote: Remote) {
+        for s in [Stream::Sensors, Stream::Command] {
+            if !remote.streams().contains(&s) || self.events.iter().any(|(e, _)| *e == s) {
+                continue;
+            }
+            let Ok(name) = ServiceName::new(&service_name(&self.run, s)) else {
+                continue;
+            };
+            if let Ok(evt) = node.service_builder(&name).event().open()
+                && let Ok(l) = evt.listener_builder().create()
+            {
+                self.events.push((s, l));
+            }
+        }
+        if self.control.is_none()
+            && let Ok(name) = ServiceName::new(&service_name(&self.run, Stream::Control))
+            && let Ok(svc) = node
+                .service_builder(&name)
+                .publish_subscribe::<RunControl>()
+                .open()
+        {
+            self.control = svc.subscriber_builder().create().ok();
+        }
+    }
+
+    /// True once the bridge's run control said stop.
+    fn stop_seen(&self) -> bool {
+        let Some(c) = &self.control else {
+            return false;
+        };
+        let mut stop = false;
+        while let Ok(Some(s)) = c.receive() {
+            stop |= s.phase == RunPhase::Stop as u32;
+        }
+        stop
+    }
+
+    fn fds(&self) -> Vec<RawFd> {
+        self.events
+            .iter()
+            // SAFETY: the descriptor belongs to the listener, which outlives its use
+            // in the ppoll of this cycle.
+            .map(|(_, l)| unsafe { l.file_descriptor().native_handle() })
+            .collect()
+    }
+
+    fn drain(&self) {
+        for (_, l) in &self.events {
+            let _ = l.try_wait(|_| {});
+        }
+    }
+}
+
+/// Sleeps until one of `fds` is readable or `timeout` passes (ppoll: a high-resolution
+/// timer, unlike the listeners' SO_RCVTIMEO).
+fn wait_any(fds: &[RawFd], timeout: Duration) {
+    let mut pfds: Vec<libc::pollfd> = fds
+        .iter()
+        .map(|&fd| libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        })
+        .collect();
+    let ts = libc::timespec {
+        tv_sec: timeout.as_secs() as libc::time_t,
+        tv_nsec: timeout.subsec_nanos() as libc::c_long,
+    };
+    // SAFETY: pfds is a valid array of its length, ts a valid timespec, no signal mask.
+    unsafe {
+        libc::ppoll(
+            pfds.as_mut_ptr(),
+            pfds.len() as libc::nfds_t,
+            &ts,
+            std::ptr::null(),
+        )
+    };
+}
+
+/// How often the tunnel looks for services appearing or going on either side.
+const DISCOVERY_PERIOD: Duration = Duration::from_millis(50);
+/// The longest sleep without a wake-up (the run control and the hellos have no event).
+const IDLE_WAIT: Duration = Duration::from_millis(1);
+
+/// Runs the tunnel until the bridge says stop (plus `--linger-ms`) or a signal.
+pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
+    check(a)?;
+    let config = tunnel_config(&a.run)?;
+    let node = NodeBuilder::new()
+        .name(&NodeName::new("tunnel").expect("a valid node name"))
+        .config(&config)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|source| TunnelError::Node {
+            run: a.run.clone(),
+            source,
+        })?;
+    let zenoh = zenoh_config(&a.listen, &a.connect).map_err(TunnelError::Flag)?;
+    let carrier = ZenohCarrier::create(zenoh).map_err(|e| TunnelError::Zenoh {
+        listen: a.listen.clone(),
+        connect: a.connect.clone(),
+        reason: e.to_string(),
+    })?;
+    let names = crossing(&a.run, a.remote);
+    let mut link = Link::new(node, Tunnel::new(carrier, &config))
+        .with_filter(move |n| names.iter().any(|x| x == n.as_str()));
+    let wake = link.listener().map_err(|e| TunnelError::Wake {
+        run: a.run.clone(),
+        reason: e.to_string(),
+    })?;
+    let mut local = Local {
+        run: a.run.clone(),
+        events: Vec::new(),
+        control: None,
+    };
+    let mut out = Outcome::default();
+    let (mut next_discovery, mut stop_at, mut bridged) = (Instant::now(), None, false);
+    let say = |m: String| {
+        if !a.quiet {
+            eprintln!("seat-tunnel: run '{}': {m}", a.run);
+        }
+    };
+    say(format!(
+        "{} remote; listen {:?}, connect {:?}",
+        a.remote.as_str(),
+        a.listen,
+        a.connect
+    ));
+    while !stop_requested() {
+        if Instant::now() >= next_discovery {
+            out.failed_discoveries += link.discover().is_err() as u64;
+            local.open_missing(link.node(), a.remote);
+            next_discovery = Instant::now() + DISCOVERY_PERIOD;
+            if bridged == link.bridges().empty() {
+                bridged = !bridged;
+                say(if bridged {
+                    "link up".into()
+                } else {
+                    "nothing bridged".into()
+                });
+            }
+        }
+        out.cycles += 1;
+        out.failed_cycles += link.propagate().is_err() as u64;
+        if stop_at.is_none() && local.stop_seen() {
+            stop_at = Some(Instant::now() + Duration::from_millis(a.linger_ms));
+        }
+        if stop_at.is_some_and(|t| Instant::now() >= t) {
+            out.run_stopped = true;
+            break;
+        }
+        let mut fds = local.fds();
+        // SAFETY: the wake listener outlives this cycle's ppoll.
+        fds.push(unsafe { wake.file_descriptor().native_handle() });
+        wait_any(&fds, IDLE_WAIT);
+        let _ = wake.try_wait(|_| {});
+        local.drain();
+    }
+    say(format!(
+        "ended ({}): {} cycles, {} with a failed bridge, {} failed discoveries",
+        if out.run_stopped {
+            "the run stopped"
+        } else {
+            "signal"
+        },
+        out.cycles,
+        out.failed_cycles,
+        out.failed_discoveries
+    ));
+    Ok(out)
+}

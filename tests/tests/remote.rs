@@ -1,0 +1,411 @@
+//! The controller on another "host" (issue 13): two network namespaces joined by a veth
+//! pair (169.254.X.Y/30, link-local: 127/8 is not routed over a veth without
+//! route_localnet, and link-local never leaves the machine either), the remote side also
+//! in its own mount namespace with its own /dev/shm and /tmp, so iceoryx2's shared
+//! memory cannot carry the samples: only `seat-tunnel` (iceoryx2's link tunnel over
+//! zenoh) can. The plant host is the test's own mount namespace (the bridge, the plant
+//! and the excitation), its tunnel in namespace A; the controller and its tunnel in B.
+//!
+//! Runs as root (network namespaces); where `ip netns add` is refused it says so and
+//! returns. Each test removes its namespaces and processes in Drop guards.
+
+use seat_systests::*;
+use std::io::Read;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// The watchdog of these runs, ticks (the default).
+const WATCHDOG_TICKS: u64 = 5;
+/// Real time of each run, s.
+const DURATION_S: &str = "20";
+
+fn ip(args: &[&str]) -> bool {
+    Command::new("ip")
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+/// Two network namespaces and the veth pair between them; deleted on drop (deleting a
+/// namespace deletes its end of the pair, and with it the other end).
+struct Hosts {
+    a: String,
+    b: String,
+    veth_a: String,
+    addr_a: String,
+    addr_b: String,
+}
+
+impl Hosts {
+    /// None when this machine refuses network namespaces (not root).
+    fn new(n: u32) -> Option<Hosts> {
+        let id = std::process::id() % 100_000;
+        let h = Hosts {
+            a: format!("seat{id}-{n}a"),
+            b: format!("seat{id}-{n}b"),
+            veth_a: format!("sv{id}x{n}a"),
+            addr_a: format!("169.254.{}.{}", 1 + id % 200, 1 + 4 * n),
+            addr_b: format!("169.254.{}.{}", 1 + id % 200, 2 + 4 * n),
+        };
+        if !ip(&["netns", "add", &h.a]) {
+            return None;
+        }
+        let veth_b = format!("sv{id}x{n}b");
+        let ok = ip(&["netns", "add", &h.b])
+            && ip(&[
+                "link", "add", &h.veth_a, "type", "veth", "peer", "name", &veth_b,
+            ])
+            && ip(&["link", "set", &h.veth_a, "netns", &h.a])
+            && ip(&["link", "set", &veth_b, "netns", &h.b])
+            && ip(&[
+                "-n",
+                &h.a,
+                "addr",
+                "add",
+                &format!("{}/30", h.addr_a),
+                "dev",
+                &h.veth_a,
+            ])
+            && ip(&[
+                "-n",
+                &h.b,
+                "addr",
+                "add",
+                &format!("{}/30", h.addr_b),
+                "dev",
+                &veth_b,
+            ])
+            && ip(&["-n", &h.a, "link", "set", &h.veth_a, "up"])
+            && ip(&["-n", &h.b, "link", "set", &veth_b, "up"])
+            && ip(&["-n", &h.a, "link", "set", "lo", "up"])
+            && ip(&["-n", &h.b, "link", "set", "lo", "up"]);
+        assert!(
+            ok,
+            "setting up the veth pair {} / {veth_b} failed",
+            h.veth_a
+        );
+        Some(h)
+    }
+
+    fn endpoint(&self) -> String {
+        format!("tcp/{}:7447", self.addr_a)
+    }
+
+    /// Takes the plant host's end of the cable down, then up again.
+    fn cable(&self, up: bool) {
+        let state = if up { "up" } else { "down" };
+        assert!(ip(&["-n", &self.a, "link", "set", &self.veth_a, state]));
+    }
+}
+
+impl Drop for Hosts {
+    fn drop(&mut self) {
+        ip(&["netns", "del", &self.a]);
+        ip(&["netns", "del", &self.b]);
+        // Only there when moving it into A failed.
+        ip(&["link", "del", &self.veth_a]);
+    }
+}
+
+/// A process group this test started (nsenter / unshare / sh and what they run):
+/// SIGKILLed as a group and reaped when dropped.
+struct Group(Option<Child>);
+
+impl Group {
+    fn spawn(cmd: &mut Command) -> Group {
+        use std::os::unix::process::CommandExt;
+        Group(Some(cmd.process_group(0).spawn().expect("spawn")))
+    }
+
+    /// Waits up to `max` for it to end; returns (exit code, stdout, stderr).
+    fn finish(mut self, max: Duration) -> (Option<i32>, String, String) {
+        let mut c = self.0.take().expect("child");
+        let start = Instant::now();
+        while c.try_wait().expect("try_wait").is_none() && start.elapsed() < max {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        kill_group(&c);
+        let status = c.wait().expect("wait");
+        let mut out = String::new();
+        let mut err = String::new();
+        if let Some(mut o) = c.stdout.take() {
+            let _ = o.read_to_string(&mut out);
+        }
+        if let Some(mut e) = c.stderr.take() {
+            let _ = e.read_to_string(&mut err);
+        }
+        (status.code(), out, err)
+    }
+}
+
+fn kill_group(c: &Child) {
+    // SAFETY: kill(2) on the process group this test created (pgid = the child's pid),
+    // and on the child itself (the bridge is not a group leader; its children die with it).
+    unsafe {
+        libc::kill(-(c.id() as i32), libc::SIGKILL);
+        libc::kill(c.id() as i32, libc::SIGKILL);
+    }
+}
+
+impl Drop for Group {
+    fn drop(&mut self) {
+        if let Some(c) = self.0.as_mut() {
+            kill_group(c);
+            let _ = c.wait();
+        }
+    }
+}
+
+/// The plant host's tunnel, in namespace A.
+fn plant_tunnel(h: &Hosts, run: &str) -> Group {
+    Group::spawn(
+        Command::new("nsenter")
+            .arg(format!("--net=/run/netns/{}", h.a))
+            .arg(bin("seat-tunnel"))
+            .args(["--quiet", "--run", run, "--listen", &h.endpoint()])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped()),
+    )
+}
+
+/// The other host: namespace B, its own mount namespace with fresh /dev/shm and /tmp,
+/// its tunnel and the controller (with a copy of the run's run.toml). Prints what its
+/// /dev/shm held before and during the run.
+fn remote_host(h: &Hosts, run: &str, run_toml: &Path) -> Group {
+    let script = format!(
+        "exec 3< '{toml}' || exit 96
+mount -t tmpfs tmpfs /dev/shm && mount -t tmpfs tmpfs /tmp || exit 97
+cat <&3 > /tmp/run.toml
+echo \"shm-before $(ls -A /dev/shm | wc -l)\"
+echo \"shm-dev $(stat -c %d /dev/shm)\"
+'{tunnel}' --quiet --run {run} --connect {ep} & T=$!
+'{controller}' --run {run} --config /tmp/run.toml --connect-timeout-s 30 & C=$!
+sleep 8
+echo \"shm-during $(ls -A /dev/shm | grep -c '^sh_{run}_')\"
+wait $C; echo \"controller-exit $?\"
+wait $T; echo \"tunnel-exit $?\"
+",
+        toml = run_toml.display(),
+        tunnel = bin("seat-tunnel").display(),
+        controller = bin("controller").display(),
+        ep = h.endpoint(),
+    );
+    Group::spawn(
+        Command::new("nsenter")
+            .arg(format!("--net=/run/netns/{}", h.b))
+            .args([
+                "unshare",
+                "-m",
+                "--propagation",
+                "private",
+                "sh",
+                "-c",
+                &script,
+            ])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped()),
+    )
+}
+
+fn wait_for(path: &Path) {
+    let start = Instant::now();
+    while !path.exists() {
+        assert!(
+            start.elapsed() < Duration::from_secs(40),
+            "{} never appeared",
+            path.display()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// The names of the live nodes in the run's namespace on this (the plant's) host.
+fn local_node_names(run: &str) -> Vec<String> {
+    use iceoryx2::node::NodeView;
+    use iceoryx2::prelude::*;
+    let config = seat_protocol::run_config(run).expect("run name");
+    let mut names = Vec::new();
+    let _ = Node::<ipc::Service>::list(&config, |state| {
+        if let NodeState::Alive(v) = state
+            && let Some(d) = v.details()
+        {
+            names.push(d.name().as_str().to_string());
+        }
+        CallbackProgression::Continue
+    });
+    names
+}
+
+fn field<'a>(out: &'a str, key: &str) -> &'a str {
+    out.lines()
+        .find_map(|l| l.strip_prefix(key).map(str::trim))
+        .unwrap_or_else(|| panic!("no '{key}' in the remote host's output:\n{out}"))
+}
+
+/// t_0 of the run from processes.json (written at the go).
+fn t0_ns(out: &Path) -> u64 {
+    wait_for(&out.join("processes.json"));
+    std::thread::sleep(Duration::from_millis(50));
+    let text = std::fs::read_to_string(out.join("processes.json")).expect("processes.json");
+    let v: serde_json::Value = serde_json::from_str(&text).expect("processes.json parses");
+    v["t0_ns"].as_u64().expect("t0_ns")
+}
+
+struct Remote {
+    report: serde_json::Value,
+    t0: u64,
+    /// When `ip link set … down` was started and when it returned, ns.
+    down_ns: Option<(u64, u64)>,
+}
+
+/// One 20 s real-time run with the controller across the link; with `cut`, the cable is
+/// pulled for 200 ms at 8 s.
+fn remote_run(n: u32, tag: &str, cut: bool) -> Option<Remote> {
+    let _serial = serial();
+    let Some(h) = Hosts::new(n) else {
+        eprintln!("skipped: `ip netns add` refused here (needs root)");
+        return None;
+    };
+    let s = Scratch::new(tag);
+    let out = s.path("out");
+    let via = format!("controller=seat-tunnel zenoh {}", h.endpoint());
+    let bridge = Group(Some(spawn_bridge(
+        &s,
+        "out",
+        &[
+            "--remote",
+            &via,
+            "--duration",
+            DURATION_S,
+            "--connect-timeout-s",
+            "40",
+        ],
+    )));
+    let tunnel_a = plant_tunnel(&h, &s.run);
+    wait_for(&out.join("run.toml"));
+    let remote = remote_host(&h, &s.run, &out.join("run.toml"));
+    let t0 = t0_ns(&out);
+    // While the run goes: no controller node on this host (it lives in B's namespace).
+    seat_protocol::sleep_until_ns(t0 + 2_000_000_000);
+    let names = local_node_names(&s.run);
+    assert!(names.iter().any(|n| n == "tunnel"), "{names:?}");
+    assert!(!names.iter().any(|n| n == "controller"), "{names:?}");
+    let down_ns = cut.then(|| {
+        seat_protocol::sleep_until_ns(t0 + 8_000_000_000);
+        let before = seat_protocol::now_ns();
+        h.cable(false);
+        let after = seat_protocol::now_ns();
+        std::thread::sleep(Duration::from_millis(200));
+        h.cable(true);
+        (before, after)
+    });
+    let (code, _, err) = bridge.finish(Duration::from_secs(60));
+    assert_eq!(code, Some(0), "bridge: {err}");
+    let (_, remote_out, remote_err) = remote.finish(Duration::from_secs(10));
+    let (tcode, _, terr) = tunnel_a.finish(Duration::from_secs(5));
+    assert_eq!(tcode, Some(0), "plant-side tunnel: {terr}");
+    assert_eq!(field(&remote_out, "controller-exit"), "0", "{remote_err}");
+    assert_eq!(field(&remote_out, "tunnel-exit"), "0", "{remote_err}");
+    // The remote /dev/shm was a fresh one, not this host's, and held the run's mirrors.
+    let here = Command::new("stat")
+        .args(["-c", "%d", "/dev/shm"])
+        .output()
+        .expect("stat");
+    let here = String::from_utf8_lossy(&here.stdout).trim().to_string();
+    assert_eq!(field(&remote_out, "shm-before"), "0", "{remote_out}");
+    assert_ne!(field(&remote_out, "shm-dev"), here, "{remote_out}");
+    let during: u32 = field(&remote_out, "shm-during").parse().expect("count");
+    assert!(during > 0, "{remote_out}");
+    let report = report(&out);
+    Some(Remote {
+        report,
+        t0,
+        down_ns,
+    })
+}
+
+fn check_link_figures(r: &serde_json::Value) {
+    assert_eq!(r["ticks"]["gaps"], 0, "{}", r["ticks"]);
+    assert_eq!(r["cut_short"], false);
+    let link = &r["link"];
+    let rt = &link["round_trip_ns"];
+    for k in ["p50", "p99", "p999"] {
+        assert!(rt[k].as_i64().is_some_and(|v| v > 0), "{link}");
+    }
+    assert!(rt["p50"].as_i64() <= rt["p99"].as_i64() && rt["p99"].as_i64() <= rt["p999"].as_i64());
+    assert_eq!(link["remote_members"][0]["role"], "controller", "{link}");
+    // One kernel, one CLOCK_MONOTONIC: the estimated offset must lie within its bound.
+    let theta = link["clock_offset_ns"].as_i64().expect("offset");
+    let err = link["clock_offset_error_ns"].as_i64().expect("bound");
+    assert!(theta.abs() <= err, "offset {theta} ns, bound {err} ns");
+    let latency = r["latency_ns"].as_object().expect("latency");
+    assert!(
+        !latency.contains_key("controller_wakeup"),
+        "cross-host figure reported"
+    );
+    let procs = r["header"]["processes"].as_array().expect("processes");
+    let ctl = procs
+        .iter()
+        .find(|p| p["role"] == "controller")
+        .expect("controller");
+    assert!(
+        ctl["remote"].as_str().is_some_and(|v| v.contains("zenoh")),
+        "{ctl}"
+    );
+    assert!(r.get("deadline_misses").is_some() && r.get("budget_violations").is_some());
+    eprintln!(
+        "link: round trip p50 {} / p99 {} / p99.9 {} ns, misses {}, violations {}, offset {theta} ± {err} ns",
+        rt["p50"], rt["p99"], rt["p999"], r["deadline_misses"], r["budget_violations"]
+    );
+}
+
+/// 20 s in real time with the controller across the link: no gap, the round trip's
+/// percentiles and the misses in the report, shared memory not the carrier.
+#[test]
+fn controller_across_the_link_runs_without_gaps() {
+    let Some(r) = remote_run(0, "remote", false) else {
+        return;
+    };
+    check_link_figures(&r.report);
+}
+
+/// The cable pulled for 200 ms: the plant's watchdog makes the valves safe within its
+/// ticks, the episode's cause is the link, the loop resumes, the recording has no gap.
+#[test]
+fn cable_pulled_for_200_ms_goes_safe_and_resumes() {
+    let Some(r) = remote_run(1, "cable", true) else {
+        return;
+    };
+    check_link_figures(&r.report);
+    let (before, after) = r.down_ns.expect("cut");
+    let down_tick = (before - r.t0) / seat_protocol::TICK_NS;
+    // The cable is down from some time inside `ip link set down`; the command in hand
+    // then drove its step, W more steps are misses, the next is safe.
+    let down_done_tick = (after - r.t0) / seat_protocol::TICK_NS;
+    let eps = r.report["safe_state_episodes"]
+        .as_array()
+        .expect("episodes");
+    let ep = eps
+        .iter()
+        .find(|e| e["start_tick"].as_u64().is_some_and(|s| s >= down_tick))
+        .unwrap_or_else(|| panic!("never safe after the cut at tick {down_tick}: {eps:?}"));
+    let start = ep["start_tick"].as_u64().unwrap();
+    assert!(
+        start <= down_done_tick + WATCHDOG_TICKS + 2,
+        "safe from tick {start}, cable pulled at tick {down_tick}..{down_done_tick} (watchdog {WATCHDOG_TICKS})"
+    );
+    assert_eq!(ep["cause"], "link", "{ep}");
+    let end = start + ep["ticks"].as_u64().unwrap();
+    let last = r.report["ticks"]["recorded"].as_u64().unwrap();
+    assert!(
+        end < last,
+        "never resumed: safe from {start} to {end} of {last}"
+    );
+    eprintln!(
+        "cable: pulled at tick {down_tick}..{down_done_tick}, safe {start}..{end} ({} ticks), cause link",
+        end - start
+    );
+}
