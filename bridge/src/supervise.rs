@@ -129,6 +129,14 @@ impl RunArgs {
         }
     }
 
+    /// The roles to attach to (started by hand or remote) and the remote members.
+    fn members(&self) -> anyhow::Result<(Vec<Role>, Vec<crate::remote::RemoteMember>)> {
+        let remote = crate::remote::parse(&self.remote)?;
+        let mut attach = self.attach()?;
+        attach.extend(remote.iter().map(|m| m.role));
+        Ok((attach, remote))
+    }
+
     fn attach(&self) -> anyhow::Result<Vec<Role>> {
         self.attach
             .iter()
@@ -170,9 +178,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     let inputs = a
         .common
         .resolve_with(a.raw_run(), a.inject_excitation_stall_after)?;
-    let remote = crate::remote::parse(&a.remote)?;
-    let mut attach = a.attach()?;
-    attach.extend(remote.iter().map(|m| m.role));
+    let (attach, remote) = a.members()?;
     let run = a
         .run
         .clone()

@@ -175,6 +175,18 @@ fn plant_tunnel(h: &Hosts, run: &str) -> Group {
 /// its tunnel and the controller (with a copy of the run's run.toml). Prints what its
 /// /dev/shm held before and during the run.
 fn remote_host(h: &Hosts, run: &str, run_toml: &Path) -> Group {
+    let controller = format!(
+        "'{}' --run {run} --config /tmp/run.toml --connect-timeout-s 30 & C=$!
+sleep 8
+echo \"shm-during $(ls -A /dev/shm | grep -c '^sh_{run}_')\"
+wait $C; echo \"controller-exit $?\"",
+        bin("controller").display()
+    );
+    remote_host_running(h, run, run_toml, &controller)
+}
+
+/// The other host running `member` (shell lines) beside its tunnel.
+fn remote_host_running(h: &Hosts, run: &str, run_toml: &Path, member: &str) -> Group {
     let script = format!(
         "exec 3< '{toml}' || exit 96
 mount -t tmpfs tmpfs /dev/shm && mount -t tmpfs tmpfs /tmp || exit 97
@@ -182,15 +194,11 @@ cat <&3 > /tmp/run.toml
 echo \"shm-before $(ls -A /dev/shm | wc -l)\"
 echo \"shm-dev $(stat -c %d /dev/shm)\"
 '{tunnel}' --quiet --run {run} --connect {ep} & T=$!
-'{controller}' --run {run} --config /tmp/run.toml --connect-timeout-s 30 & C=$!
-sleep 8
-echo \"shm-during $(ls -A /dev/shm | grep -c '^sh_{run}_')\"
-wait $C; echo \"controller-exit $?\"
+{member}
 wait $T; echo \"tunnel-exit $?\"
 ",
         toml = run_toml.display(),
         tunnel = bin("seat-tunnel").display(),
-        controller = bin("controller").display(),
         ep = h.endpoint(),
     );
     Group::spawn(
@@ -408,4 +416,54 @@ fn cable_pulled_for_200_ms_goes_safe_and_resumes() {
         "cable: pulled at tick {down_tick}..{down_done_tick}, safe {start}..{end} ({} ticks), cause link",
         end - start
     );
+}
+
+/// The protocol refusal holds across the link: on the remote host a peer with another
+/// payload layout cannot open the mirrored sensors (iceoryx2's `IncompatibleTypes`, as
+/// locally), and a hello of protocol v99 that crosses the link is refused by the bridge.
+#[test]
+fn foreign_protocol_is_refused_across_the_link() {
+    let _serial = serial();
+    let Some(h) = Hosts::new(2) else {
+        eprintln!("skipped: `ip netns add` refused here (needs root)");
+        return;
+    };
+    let s = Scratch::new("rproto");
+    let out = s.path("out");
+    let bridge = Group(Some(spawn_bridge(
+        &s,
+        "out",
+        &[
+            "--remote",
+            "controller",
+            "--attach",
+            "plant",
+            "--duration",
+            "1",
+            "--connect-timeout-s",
+            "20",
+        ],
+    )));
+    let tunnel_a = plant_tunnel(&h, &s.run);
+    wait_for(&out.join("run.toml"));
+    let peer = bin("fake_peer");
+    let member = format!(
+        "'{p}' {run} payload-layout; echo \"layout-exit $?\"
+'{p}' {run} hello-version; echo \"hello-exit $?\"",
+        p = peer.display(),
+        run = s.run
+    );
+    let remote = remote_host_running(&h, &s.run, &out.join("run.toml"), &member);
+    let (code, _, err) = bridge.finish(Duration::from_secs(40));
+    let (_, remote_out, remote_err) = remote.finish(Duration::from_secs(15));
+    let _ = tunnel_a.finish(Duration::from_secs(5));
+    assert_eq!(field(&remote_out, "layout-exit"), "2", "{remote_err}");
+    assert!(
+        remote_err.contains("another payload")
+            && remote_err.contains(&format!("protocol v{}", seat_protocol::PROTOCOL_VERSION)),
+        "{remote_err}"
+    );
+    assert_eq!(code, Some(2), "{err}");
+    let ours = format!("v{}", seat_protocol::PROTOCOL_VERSION);
+    assert!(err.contains("protocol v99") && err.contains(&ours), "{err}");
 }

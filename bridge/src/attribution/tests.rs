@@ -410,3 +410,46 @@ fn events_carry_the_evidence_of_the_sensor_tick() {
         only(Cause::Plant, 1)
     );
 }
+
+/// A remote controller (issue 13): a command that never came, or came late while the
+/// controller's own time (its clock alone) was short, is the link's; a controller that
+/// used more than half its slack by its own clock is still the controller's.
+#[test]
+fn link_for_a_remote_controller() {
+    let remote = |ctl: Option<u64>| {
+        let ring = LatenessRing::new(4096);
+        let mut a = Attribution::new(0);
+        a.set_remote_controller(true);
+        for k in 0..100 {
+            let t = match k {
+                10 => tick(10, 2 * US, ctl, 0),
+                11 => tick(11, 2 * US, Some(60 * US), STATUS_DEADLINE_MISS),
+                _ => on_time(k),
+            };
+            a.push(t, &ring);
+        }
+        a.finish(&ring)
+    };
+    assert_eq!(remote(None).deadline_misses_by_cause, only(Cause::Link, 1));
+    assert_eq!(
+        remote(Some(60 * US)).deadline_misses_by_cause,
+        only(Cause::Link, 1)
+    );
+    // Own time c/2 = 500 µs > (1000 − 12) / 2 µs.
+    assert_eq!(
+        remote(Some(1000 * US)).deadline_misses_by_cause,
+        only(Cause::Controller, 1)
+    );
+    // Locally the same never-answered tick is the controller's.
+    let r = run(
+        100,
+        0,
+        |k| {
+            (k == 10).then(|| tick(10, 2 * US, None, 0)).or_else(|| {
+                (k == 11).then(|| tick(11, 2 * US, Some(60 * US), STATUS_DEADLINE_MISS))
+            })
+        },
+        |_| Some(0),
+    );
+    assert_eq!(r.deadline_misses_by_cause, only(Cause::Controller, 1));
+}

@@ -212,9 +212,9 @@ const DISCOVERY_PERIOD: Duration = Duration::from_millis(50);
 /// The longest sleep without a wake-up (the run control and the hellos have no event).
 const IDLE_WAIT: Duration = Duration::from_millis(1);
 
-/// Runs the tunnel until the bridge says stop (plus `--linger-ms`) or a signal.
-pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
-    check(a)?;
+/// The link of run `a.run`: a node in the run's namespace, the zenoh carrier, the
+/// filter admitting only the remote member's services.
+fn open_link(a: &TunnelArgs) -> Result<Link<ipc::Service, Tunnel<ZenohCarrier>>, TunnelError> {
     let config = tunnel_config(&a.run)?;
     let node = NodeBuilder::new()
         .name(&NodeName::new("tunnel").expect("a valid node name"))
@@ -232,8 +232,14 @@ pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
         reason: e.to_string(),
     })?;
     let names = crossing(&a.run, a.remote);
-    let mut link = Link::new(node, Tunnel::new(carrier, &config))
-        .with_filter(move |n| names.iter().any(|x| x == n.as_str()));
+    Ok(Link::new(node, Tunnel::new(carrier, &config))
+        .with_filter(move |n| names.iter().any(|x| x == n.as_str())))
+}
+
+/// Runs the tunnel until the bridge says stop (plus `--linger-ms`) or a signal.
+pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
+    check(a)?;
+    let mut link = open_link(a)?;
     let wake = link.listener().map_err(|e| TunnelError::Wake {
         run: a.run.clone(),
         reason: e.to_string(),
