@@ -86,6 +86,27 @@ pub fn header_line(remote: &[RemoteMember]) -> String {
         .join("; ")
 }
 
+/// Starts the run's timing (host probe, attribution) watching the members on this host
+/// only (a remote member's pid is another host's); a remote controller's lateness is
+/// attributed with cause `link`.
+pub fn start_timing(
+    cfg: &seat_protocol::config::RunSection,
+    t0_ns: u64,
+    roster: &crate::roster::Roster,
+    remote: &[RemoteMember],
+    out: &std::path::Path,
+) -> anyhow::Result<crate::timing::Timing> {
+    let pids: Vec<(String, u32)> = roster
+        .procs
+        .iter()
+        .filter(|p| !remote.iter().any(|m| m.role == p.role))
+        .map(|p| (p.role.as_str().to_string(), p.pid))
+        .collect();
+    let mut t = crate::timing::Timing::start(cfg, t0_ns, &pids, out)?;
+    t.remote_controller(remote.iter().any(|m| m.role == Role::Controller));
+    Ok(t)
+}
+
 /// The link's share of a remote controller's loop and the clock offset, row by row.
 #[derive(Debug, Default)]
 pub struct LinkClock {

@@ -159,6 +159,7 @@ struct Sink {
     watch: FaultWatch,
     timing: Timing,
     link: crate::remote::LinkClock,
+    tune: crate::tune::RunTuning,
 }
 
 impl Sink {
@@ -168,6 +169,7 @@ impl Sink {
         self.watch.row(&r);
         self.timing.row(&r);
         self.link.push(&r);
+        self.tune.row(&r);
         let _ = self.tx.send(r);
     }
 }
@@ -202,14 +204,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         reserved: 0,
     };
     let (wall_start, cpu_start) = go(a, &inputs, &run, &svc, &mut roster, &mut control)?;
-    let pids: Vec<(String, u32)> = roster
-        .procs
-        .iter()
-        .map(|p| (p.role.as_str().to_string(), p.pid))
-        .filter(|(r, _)| !remote.iter().any(|m| m.role.as_str() == r))
-        .collect();
-    let mut timing = Timing::start(cfg, control.t0_ns, &pids, &a.out)?;
-    timing.remote_controller(remote.iter().any(|m| m.role == Role::Controller));
+    let timing = crate::remote::start_timing(cfg, control.t0_ns, &roster, &remote, &a.out)?;
     let (tx, rx) = bounded(1 << 14);
     let rec = recorder(a.out.join("samples.csv"), rx);
     let mut sink = Sink {
@@ -219,6 +214,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         watch: FaultWatch::new(cfg, control.t0_ns),
         timing,
         link: crate::remote::LinkClock::default(),
+        tune: crate::tune::RunTuning::new(&a.out, inputs.cfg.tuned_law(), cfg.settle_s)?,
     };
     let mut asm = Assembler::new(cfg.n_ticks());
     supervise(
@@ -250,6 +246,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         timing,
         link: sink.link,
         remote,
+        tune: sink.tune,
     };
     report(a, &inputs, &run, ended)
 }
@@ -305,6 +302,7 @@ struct Ended {
     timing: TimingOut,
     link: crate::remote::LinkClock,
     remote: Vec<crate::remote::RemoteMember>,
+    tune: crate::tune::RunTuning,
 }
 
 /// Writes the run's folder (report, plots, latency files, the final processes.json);
@@ -327,6 +325,7 @@ fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Resul
         timing: e.timing,
     })?;
     crate::remote::annotate(&mut out, &e.remote, &e.link);
+    e.tune.into_report(&mut out.report, &a.out)?;
     write_run_folder(&a.out, &out.report, e.analysis.spectra.finish().as_ref())?;
     write_latency_files(&a.out, &out.hists)?;
     let procs = e.roster.summary_json(e.t0_ns, bridge_peak_rss_mb);
@@ -360,6 +359,7 @@ fn supervise(
     let (mut last_ctl, mut last_progress) = (Instant::now(), Instant::now());
     loop {
         let (got_t, _) = asm.poll(svc)?;
+        sink.tune.poll(svc)?;
         while let Some(r) = asm.next_row() {
             sink.take(r);
         }
@@ -413,6 +413,7 @@ fn supervise(
     // Rows still in the buffers after a cut.
     if sink.watch.cut_short.is_some() {
         asm.poll(svc)?;
+        sink.tune.poll(svc)?;
         while let Some(r) = asm.flush_row() {
             sink.take(r);
         }

@@ -193,7 +193,7 @@ mount -t tmpfs tmpfs /dev/shm && mount -t tmpfs tmpfs /tmp || exit 97
 cat <&3 > /tmp/run.toml
 echo \"shm-before $(ls -A /dev/shm | wc -l)\"
 echo \"shm-dev $(stat -c %d /dev/shm)\"
-'{tunnel}' --quiet --run {run} --connect {ep} & T=$!
+'{tunnel}' --quiet --member-host --run {run} --connect {ep} & T=$!
 {member}
 wait $T; echo \"tunnel-exit $?\"
 ",

@@ -42,7 +42,7 @@ setsid nsenter --net="/run/netns/$b" unshare -m --propagation private sh -c "
 exec 3< '$out/run.toml'
 mount -t tmpfs tmpfs /dev/shm && mount -t tmpfs tmpfs /tmp
 cat <&3 > /tmp/run.toml
-'$bin/seat-tunnel' --quiet --run $run --connect $ep & T=\$!
+'$bin/seat-tunnel' --quiet --member-host --run $run --connect $ep & T=\$!
 '$bin/controller' --run $run --config /tmp/run.toml; wait \$T" &
 pids+=($!)
 wait "$bridge"

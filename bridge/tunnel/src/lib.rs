@@ -15,7 +15,12 @@
 //! ```
 //!
 //! Only the services the remote member needs cross ([`crossing`]; for the controller:
-//! sensors, command, control, hello and the sensors / command events). On the remote
+//! sensors, command, control, hello, law events and the sensors / command events).
+//! iceoryx2's link carries publish-subscribe and event services only: the
+//! request-response tuning service (`bridge set`, issue 11) does not cross. On the
+//! member's host (`--member-host`) the tunnel holds a tuning service of its own so the
+//! controller opens one as it does locally; a remote controller follows the run's
+//! schedule, live tuning reaches it only from its own host. On the remote
 //! host the tunnel mirrors them with the payload types the plant host offers, so a
 //! member built from another protocol version is refused there exactly as locally
 //! (iceoryx2's `IncompatibleTypes`, or the bridge's hello check for a foreign version).
@@ -59,6 +64,7 @@ impl Remote {
                 Stream::Command,
                 Stream::Control,
                 Stream::Hello,
+                Stream::LawEvents,
             ],
             Remote::Excitation => &[Stream::Floor, Stream::Control, Stream::Hello],
             Remote::Plant => &[
@@ -68,6 +74,7 @@ impl Remote {
                 Stream::Telemetry,
                 Stream::Control,
                 Stream::Hello,
+                Stream::LawEvents,
             ],
         }
     }
@@ -153,7 +160,8 @@ mod tests {
                 "seat-hil/r1/sensors",
                 "seat-hil/r1/command",
                 "seat-hil/r1/control",
-                "seat-hil/r1/hello"
+                "seat-hil/r1/hello",
+                "seat-hil/r1/law-events"
             ]
         );
         assert!(

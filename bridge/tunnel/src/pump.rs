@@ -41,6 +41,10 @@ pub struct TunnelArgs {
     /// No status lines.
     #[arg(long)]
     pub quiet: bool,
+    /// This is the remote member's host (no bridge here): hold the run's tuning service
+    /// here, which the link cannot carry (request-response), so the member opens it.
+    #[arg(long)]
+    pub member_host: bool,
 }
 
 /// The tunnel could not start or run.
@@ -69,6 +73,14 @@ pub enum TunnelError {
         /// `--connect`.
         connect: Vec<String>,
         /// The carrier's error.
+        reason: String,
+    },
+    /// The run's tuning service could not be created on the member's host.
+    #[error("run '{run}': --member-host: {reason}")]
+    Tune {
+        /// Run name.
+        run: String,
+        /// Why.
         reason: String,
     },
     /// The link's wake service could not be created.
@@ -244,6 +256,17 @@ pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
         run: a.run.clone(),
         reason: e.to_string(),
     })?;
+    let _tune = match a.member_host {
+        true => Some(
+            seat_protocol::tuning::create_tune(link.node(), &a.run).map_err(|e| {
+                TunnelError::Tune {
+                    run: a.run.clone(),
+                    reason: e.to_string(),
+                }
+            })?,
+        ),
+        false => None,
+    };
     let mut local = Local {
         run: a.run.clone(),
         events: Vec::new(),
