@@ -13,6 +13,7 @@ pub mod live;
 pub mod plot;
 pub mod record;
 pub mod record_parquet;
+pub mod remote;
 pub mod replay;
 pub mod report;
 pub mod roster;

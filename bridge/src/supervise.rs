@@ -100,6 +100,11 @@ pub struct RunArgs {
     /// when built with it].
     #[arg(long, value_enum)]
     pub parquet: Option<OnOff>,
+    /// Members on another host, reached through `seat-tunnel` (attached, no pidfd; their
+    /// death is seen by the watchdog): `controller` or `controller=VIA` (VIA: what the
+    /// run header says carries it) [default: none].
+    #[arg(long, value_delimiter = ',')]
+    pub remote: Vec<String>,
 }
 
 /// A setting that is on or off (`--host-probe on|off`, `--pin on|off`).
@@ -137,6 +142,14 @@ impl RunArgs {
         }
     }
 
+    /// The roles to attach to (started by hand or remote) and the remote members.
+    fn members(&self) -> anyhow::Result<(Vec<Role>, Vec<crate::remote::RemoteMember>)> {
+        let remote = crate::remote::parse(&self.remote)?;
+        let mut attach = self.attach()?;
+        attach.extend(remote.iter().map(|m| m.role));
+        Ok((attach, remote))
+    }
+
     fn attach(&self) -> anyhow::Result<Vec<Role>> {
         self.attach
             .iter()
@@ -159,6 +172,7 @@ struct Sink {
     watch: FaultWatch,
     timing: Timing,
     live: LiveBuilder,
+    link: crate::remote::LinkClock,
     tune: crate::tune::RunTuning,
     /// Why the recorder stopped (a write error, with its path).
     rec_failed: Arc<OnceLock<String>>,
@@ -173,6 +187,7 @@ impl Sink {
         self.stats.push(&r);
         self.watch.row(&r);
         self.timing.row(&r);
+        self.link.push(&r);
         self.tune.row(&r);
         self.parquet.send(&r);
         let seq = r.telemetry.seq;
@@ -207,8 +222,8 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     let inputs = a
         .common
         .resolve_with(a.raw_run(), a.inject_excitation_stall_after)?;
-    let attach = a.attach()?;
     crate::record_parquet::wanted(a.parquet.map(OnOff::is_on))?;
+    let (attach, remote) = a.members()?;
     let run = a
         .run
         .clone()
@@ -230,7 +245,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
             toml.display()
         );
     }
-    let code = run_staged(&staged, &inputs, &run, svc, &attach)?;
+    let code = run_staged(&staged, &inputs, &run, svc, (&attach, remote))?;
     let out = folder.commit()?;
     if !a.quiet {
         eprintln!("bridge: run folder {}", out.display());
@@ -244,13 +259,14 @@ fn run_staged(
     inputs: &RunInputs,
     run: &str,
     svc: RunServices,
-    attach: &[Role],
+    (attach, remote): (&[Role], Vec<crate::remote::RemoteMember>),
 ) -> anyhow::Result<i32> {
     let run_toml = a.out.join("run.toml");
     inputs.cfg.write(&run_toml)?;
     let cfg = &inputs.cfg.run;
     let tui = crate::tui::InsideView::spawn_if(a.tui, run)?;
     let mut roster = Roster::start(run, &run_toml, attach)?;
+    roster.set_remote(&remote);
     let mut control = RunControl {
         phase: RunPhase::Connect as u32,
         protocol_version: PROTOCOL_VERSION,
@@ -261,12 +277,7 @@ fn run_staged(
         reserved: 0,
     };
     let (wall_start, cpu_start) = go(a, inputs, run, &svc, &mut roster, &mut control)?;
-    let pids: Vec<(String, u32)> = roster
-        .procs
-        .iter()
-        .map(|p| (p.role.as_str().to_string(), p.pid))
-        .collect();
-    let timing = Timing::start(cfg, control.t0_ns, &pids, &a.out)?;
+    let timing = crate::remote::start_timing(cfg, control.t0_ns, &roster, &remote, &a.out)?;
     let (tx, rx) = bounded(1 << 14);
     let rec_failed = Arc::new(OnceLock::new());
     let rec = spawn_recorder(
@@ -284,6 +295,7 @@ fn run_staged(
         watch: FaultWatch::new(cfg, control.t0_ns),
         timing,
         live: LiveBuilder::of_run(&inputs.cfg),
+        link: crate::remote::LinkClock::default(),
         tune: crate::tune::RunTuning::new(&a.out, inputs.cfg.tuned_law(), cfg.settle_s)?,
         rec_failed,
         parquet,
@@ -330,6 +342,8 @@ fn run_staged(
         t0_ns: control.t0_ns,
         csv_rows,
         timing,
+        link: sink.link,
+        remote,
         tune: sink.tune,
     };
     report(a, inputs, run, ended)
@@ -366,6 +380,9 @@ fn go(
             inputs.cfg.plant.mass_kg,
             cfg.n_ticks() + 1
         );
+        if let Some(line) = roster.remote_line() {
+            eprintln!("bridge: remote members: {line}");
+        }
     }
     Ok((wall_start, cpu_start))
 }
@@ -381,6 +398,8 @@ struct Ended {
     t0_ns: u64,
     csv_rows: u64,
     timing: TimingOut,
+    link: crate::remote::LinkClock,
+    remote: Vec<crate::remote::RemoteMember>,
     tune: crate::tune::RunTuning,
 }
 
@@ -403,6 +422,7 @@ fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Resul
         t0_ns: e.t0_ns,
         timing: e.timing,
     })?;
+    crate::remote::annotate(&mut out, &e.remote, &e.link);
     e.tune.into_report(&mut out.report, &a.out)?;
     // The rows in samples.csv (fewer than recorded when a write failed).
     out.report
