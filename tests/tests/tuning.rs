@@ -266,3 +266,36 @@ fn bridge_set_in_a_running_rig() {
         assert_same_samples(&dir, &s.path("replay"), "live session vs replay");
     }
 }
+
+/// A live session in lockstep, written out (`OUT/schedule.toml`) and replayed by `seat
+/// simulate --schedule`, gives the same samples.csv, every column (the live change is in
+/// effect at the tick it was stamped, in both).
+#[test]
+fn a_live_lockstep_session_replays_bit_for_bit() {
+    let _serial = serial();
+    let s = Scratch::new("tlive");
+    let args = ["--excitation", "EM6", "--duration", "120", "--seed", "8"];
+    let bridge = Bridge(Some(spawn_bridge(
+        &s,
+        "ls",
+        &[&["--mode", "lockstep"][..], &args].concat(),
+    )));
+    wait_for_go(&s.path("ls"));
+    let o = bridge_set(&s, &["K2=3", "control=passive", "--source", "live"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = bridge_set(&s, &["control=active"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (code, err) = bridge.finish();
+    assert_eq!(code, Some(0), "{err}");
+    let dir = s.path("ls");
+    assert_eq!(events(&dir).len(), 3);
+    let o = run(Command::new(bin("seat"))
+        .args(["simulate", "--out"])
+        .arg(s.path("replay"))
+        .args(args)
+        .arg("--schedule")
+        .arg(dir.join("schedule.toml")));
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(events(&s.path("replay")).len(), 3);
+    assert_same_samples(&dir, &s.path("replay"), "live lockstep vs replay");
+}
