@@ -123,6 +123,21 @@ fn answer(
     Ok(())
 }
 
+/// Tick y.seq: the changes due are applied first (`tune::Tuning::before`), then u_k is
+/// answered, then the tuning requests that came in are taken (answered, or held for the
+/// next tick boundary).
+fn tick(
+    tuning: &mut tune::Tuning,
+    ports: &Ports,
+    y: &SensorSample,
+    wake_ns: u64,
+) -> anyhow::Result<()> {
+    tuning.before(y.seq)?;
+    answer(&mut tuning.control, ports, y, wake_ns)?;
+    tuning.after(y.seq);
+    Ok(())
+}
+
 /// Wakes for the tick scheduled at `t_k_ns` as `wake` says (lockstep: at once); returns
 /// the wake-up time, ns.
 fn wake_for_tick(
@@ -155,22 +170,19 @@ fn identity(args: &Args, cfg: &MemberConfig) -> Identity {
 fn run(args: &Args) -> anyhow::Result<()> {
     check_run_name(&args.run)?;
     let (tuned, schedule, cfg) = load_law(args)?;
-    let mut law = ControlLaw::new(tuned.effective());
     let wake = cfg.run.controller_wake;
     let timeout = cfg.timeout(&args.process).map_err(anyhow::Error::msg)?;
     let rt_bits = cfg.apply_rt("controller", cfg.run.controller_cpu, &args.process);
     let mut member = Member::join(&args.run, Role::Controller, timeout)?;
     let ports = open_ports(&member, timeout)?;
-    let stop = || stop_requested();
-    let mut tuning = tune::Tuning::open(&member, tuned, schedule, timeout, &stop)?;
+    let mut tuning = tune::Tuning::open(&member, tuned, schedule, timeout)?;
     let (sensors, sensors_evt) = (&ports.sensors, &ports.sensors_evt);
 
     let Some(go) = member.wait_for_go(&identity(args, &cfg), rt_bits, timeout)? else {
         return Ok(());
     };
     let mode = RunMode::from_u32(go.mode).unwrap_or(RunMode::Lockstep);
-    let n = go.n_ticks;
-    let t0 = go.t0_ns;
+    let (n, t0) = (go.n_ticks, go.t0_ns);
     let spin_ns = cfg.run.spin_us * 1000;
     let mut next_k: u64 = 0;
     let mut polls: u64 = 0;
@@ -225,11 +237,8 @@ fn run(args: &Args) -> anyhow::Result<()> {
             }
             continue;
         };
-        // 3. The law (Eqs 10–11), with the changes due at this tick boundary; then the
-        //    tuning requests that came in (answered, or held for the next tick).
-        tuning.before(y.seq, &mut law)?;
-        answer(&mut law, &ports, &y, wake_ns)?;
-        tuning.after(y.seq);
+        // 3. The law (Eqs 10–11), tuned at the tick boundary.
+        tick(&mut tuning, &ports, &y, wake_ns)?;
         next_k = y.seq + 1;
         if y.flags & STATUS_LAST != 0 || y.seq >= n {
             break;

@@ -21,6 +21,7 @@ use seat_controller::tuning::{ParamChange, Schedule, TunedLaw};
 use seat_protocol::Stream;
 use seat_protocol::ports::{open_pubsub, publish};
 use seat_protocol::process::Member;
+use seat_protocol::signals::stop_requested;
 use seat_protocol::tuning::{LawEvent, TuneRequest, TuneResponse, open_tune};
 use std::time::Duration;
 
@@ -37,6 +38,8 @@ struct Held {
 pub struct Tuning {
     /// Gains and mode now.
     pub law: TunedLaw,
+    /// The law that computes with them (`TunedLaw::effective`).
+    pub control: ControlLaw,
     schedule: Schedule,
     cursor: usize,
     server: Server<ipc::Service, TuneRequest, (), TuneResponse, ()>,
@@ -51,8 +54,8 @@ impl Tuning {
         law: TunedLaw,
         schedule: Schedule,
         timeout: Duration,
-        stop: &dyn Fn() -> bool,
     ) -> anyhow::Result<Tuning> {
+        let stop = &|| stop_requested();
         let (node, run) = (&member.node, member.run.as_str());
         let server = open_tune(node, run, timeout, stop)?
             .server_builder()
@@ -63,6 +66,7 @@ impl Tuning {
             .create()
             .map_err(|e| anyhow::anyhow!("law-event publisher: {e:?}"))?;
         Ok(Tuning {
+            control: ControlLaw::new(law.effective()),
             law,
             schedule,
             cursor: 0,
@@ -72,8 +76,9 @@ impl Tuning {
         })
     }
 
-    /// Step 1: applies what is due at tick `k` to `law`, announcing each change.
-    pub fn before(&mut self, k: u64, law: &mut ControlLaw) -> anyhow::Result<()> {
+    /// Step 1: applies what is due at tick `k` to [`Tuning::control`], announcing each
+    /// change.
+    pub fn before(&mut self, k: u64) -> anyhow::Result<()> {
         let due = self.schedule.due(&mut self.cursor, k);
         if !due.is_empty() {
             // Validated when the schedule was read: a refusal here is a bug.
@@ -97,8 +102,8 @@ impl Tuning {
             };
             self.held[i].answer = Some(answer);
         }
-        if law.params != self.law.effective() {
-            law.set_params(self.law.effective());
+        if self.control.params != self.law.effective() {
+            self.control.set_params(self.law.effective());
         }
         Ok(())
     }
