@@ -36,7 +36,10 @@ fn main() {
         Cmd::Optimize(a) => seat_tools::optimize::run(&a),
     };
     if let Err(e) = result {
-        eprintln!("seat: error: {e:#}");
+        eprintln!(
+            "seat: error: {}",
+            seat_protocol::cli::line(&format!("{e:#}"))
+        );
         std::process::exit(2);
     }
 }
