@@ -59,7 +59,7 @@ fn assert_same_samples(a: &Path, b: &Path, what: &str) {
 /// Waits until the run has started (processes.json is written at the go).
 fn wait_for_go(dir: &Path) {
     let start = Instant::now();
-    while !dir.join("processes.json").exists() {
+    while !live(dir).join("processes.json").exists() {
         assert!(
             start.elapsed() < Duration::from_secs(30),
             "run did not start"
