@@ -214,7 +214,7 @@ fn written_configs_reproduce_the_reported_figures() {
     let rep: serde_json::Value = serde_json::from_str(&read(&sim.join("report.json"))).unwrap();
     let (_, params) = seat_bridge::inputs::load_config(Some(&cfg)).unwrap();
     let e = train.run(0, &params); // EM3, 50 kg, seed 2001
-    let s = rep["metrics"]["seat"].as_f64().unwrap();
+    let s = rep["seat"].as_f64().unwrap();
     assert!(
         (s - e.seat).abs() < 1e-9,
         "seat simulate {s} vs in-process {}",

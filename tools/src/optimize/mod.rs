@@ -38,7 +38,7 @@ pub struct OptimizeArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Evaluations in all (shared equally by the laws of --laws).
-    #[arg(long, default_value_t = 1200)]
+    #[arg(long, default_value_t = 2000)]
     pub budget: usize,
     /// Which laws to design: paper (K1–K3 only), extended (with the extensions).
     #[arg(

@@ -283,25 +283,8 @@ fn summary(
     md.push('\n');
 }
 
-fn report_md(
-    s: &Settings,
-    train: &Scenarios,
-    runs: &[LawRun],
-    val: &Validation,
-    search_s: f64,
-    wall_s: f64,
-) -> String {
+fn settings_md(md: &mut String, s: &Settings, train: &Scenarios, runs: &[LawRun]) {
     let a = &s.args;
-    let mut md = String::from("# seat optimize: gains robust to the operator's mass\n\n");
-    let command: Vec<String> = std::iter::once("seat".to_string())
-        .chain(std::env::args().skip(1))
-        .collect();
-    let _ = writeln!(md, "Command: `{}`  ", command.join(" "));
-    let _ = writeln!(
-        md,
-        "Wall time: search {search_s:.1} s, total {wall_s:.1} s on {} threads (the machine may have been shared: see the issue note).\n",
-        rayon::current_num_threads()
-    );
     let _ = writeln!(md, "## Settings\n");
     let _ = writeln!(
         md,
@@ -336,6 +319,27 @@ fn report_md(
             r.archive.iter().filter(|d| d.feasible()).count()
         );
     }
+}
+
+fn report_md(
+    s: &Settings,
+    train: &Scenarios,
+    runs: &[LawRun],
+    val: &Validation,
+    search_s: f64,
+    wall_s: f64,
+) -> String {
+    let mut md = String::from("# seat optimize: gains robust to the operator's mass\n\n");
+    let command: Vec<String> = std::iter::once("seat".to_string())
+        .chain(std::env::args().skip(1))
+        .collect();
+    let _ = writeln!(md, "Command: `{}`  ", command.join(" "));
+    let _ = writeln!(
+        md,
+        "Wall time: search {search_s:.1} s, total {wall_s:.1} s on {} threads (the machine may have been shared: see the issue note).\n",
+        rayon::current_num_threads()
+    );
+    settings_md(&mut md, s, train, runs);
     let _ = writeln!(md, "\n## Chosen designs\n");
     for d in &val.designs {
         let _ = writeln!(md, "{}", law_line(d));
@@ -382,9 +386,9 @@ fn lockstep_md(md: &mut String, val: &Validation) {
     );
     let _ = writeln!(
         md,
-        "| design | signal | mass, kg | seed | SEAT in-process | SEAT bridge | travel in-process, mm | travel bridge, mm | air in-process | air bridge |"
+        "| design | signal | mass, kg | seed | SEAT in-process | SEAT bridge | travel in-process, mm | travel bridge, mm | air in-process | air bridge | largest relative difference |"
     );
-    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|");
     let mut any = false;
     for d in &val.designs {
         for c in &d.lockstep {
@@ -392,16 +396,20 @@ fn lockstep_md(md: &mut String, val: &Validation) {
             let (s, t, a) = c.in_process;
             match &c.bridge {
                 Ok((bs, bt, ba)) => {
+                    let diff = [(s, *bs), (t, *bt), (a, *ba)]
+                        .iter()
+                        .map(|(x, y)| ((x - y) / x).abs())
+                        .fold(0.0, f64::max);
                     let _ = writeln!(
                         md,
-                        "| {} | {} | {} | {} | {s:.6} | {bs:.6} | {t:.3} | {bt:.3} | {a:.3} | {ba:.3} |",
+                        "| {} | {} | {} | {} | {s:.6} | {bs:.6} | {t:.3} | {bt:.3} | {a:.3} | {ba:.3} | {diff:.1e} |",
                         d.name, c.signal, c.mass_kg, c.seed
                     );
                 }
                 Err(e) => {
                     let _ = writeln!(
                         md,
-                        "| {} | {} | {} | {} | {s:.6} | not run: {} | {t:.3} | | {a:.3} | |",
+                        "| {} | {} | {} | {} | {s:.6} | not run: {} | {t:.3} | | {a:.3} | | |",
                         d.name,
                         c.signal,
                         c.mass_kg,
@@ -413,7 +421,7 @@ fn lockstep_md(md: &mut String, val: &Validation) {
         }
     }
     if !any {
-        let _ = writeln!(md, "| (skipped: --no-bridge) | | | | | | | | | |");
+        let _ = writeln!(md, "| (skipped: --no-bridge) | | | | | | | | | | |");
     }
     md.push('\n');
 }

@@ -131,6 +131,55 @@ impl ConstraintsFn for EndStop<'_> {
     }
 }
 
+/// The objectives of each row of `genes`; designs not yet in `archive` are evaluated
+/// (in parallel, in row order) and added to it.
+fn fitness_of(
+    genes: &Array2<f64>,
+    archive: &Mutex<Archive>,
+    space: &Space,
+    train: &Scenarios,
+    reference: &Evaluation,
+    pb: &ProgressBar,
+) -> Array2<f64> {
+    let mut fresh: Vec<Vec<f64>> = Vec::new();
+    {
+        let a = archive.lock().expect("archive lock");
+        for r in genes.rows() {
+            let g = r.to_vec();
+            if !a.index.contains_key(&key(&g)) && !fresh.contains(&g) {
+                fresh.push(g);
+            }
+        }
+    }
+    let designs: Vec<Design> = fresh
+        .into_par_iter()
+        .map(|g| {
+            let law = space.law(&g);
+            let eval = train.evaluate_serial(&law);
+            let obj = Objectives::of(&eval, reference);
+            pb.inc(1);
+            Design {
+                genes: g,
+                law,
+                eval,
+                obj,
+            }
+        })
+        .collect();
+    let mut a = archive.lock().expect("archive lock");
+    for d in designs {
+        let i = a.designs.len();
+        a.index.insert(key(&d.genes), i);
+        a.designs.push(d);
+    }
+    let rows = a.objectives(genes, |d| d.obj.as_array().to_vec());
+    let mut f = Array2::zeros((rows.len(), N_OBJECTIVES));
+    for (i, r) in rows.into_iter().enumerate() {
+        f.row_mut(i).assign(&Array1::from(r));
+    }
+    f
+}
+
 /// Runs NSGA-II over `space` on `train` against `reference`; returns every evaluated
 /// design in evaluation order.
 pub fn search(
@@ -144,45 +193,7 @@ pub fn search(
         designs: Vec::new(),
         index: HashMap::new(),
     });
-    let fitness = |genes: &Array2<f64>| -> Array2<f64> {
-        let mut fresh: Vec<Vec<f64>> = Vec::new();
-        {
-            let a = archive.lock().expect("archive lock");
-            for r in genes.rows() {
-                let g = r.to_vec();
-                if !a.index.contains_key(&key(&g)) && !fresh.contains(&g) {
-                    fresh.push(g);
-                }
-            }
-        }
-        let designs: Vec<Design> = fresh
-            .into_par_iter()
-            .map(|g| {
-                let law = space.law(&g);
-                let eval = train.evaluate_serial(&law);
-                let obj = Objectives::of(&eval, reference);
-                pb.inc(1);
-                Design {
-                    genes: g,
-                    law,
-                    eval,
-                    obj,
-                }
-            })
-            .collect();
-        let mut a = archive.lock().expect("archive lock");
-        for d in designs {
-            let i = a.designs.len();
-            a.index.insert(key(&d.genes), i);
-            a.designs.push(d);
-        }
-        let rows = a.objectives(genes, |d| d.obj.as_array().to_vec());
-        let mut f = Array2::zeros((rows.len(), N_OBJECTIVES));
-        for (i, r) in rows.into_iter().enumerate() {
-            f.row_mut(i).assign(&Array1::from(r));
-        }
-        f
-    };
+    let fitness = |genes: &Array2<f64>| fitness_of(genes, &archive, space, train, reference, pb);
     let generations = s.generations();
     if generations > 0 {
         let mut algo = Nsga2Builder::default()

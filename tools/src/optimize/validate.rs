@@ -208,11 +208,10 @@ fn bridge_lockstep(
 ) -> anyhow::Result<(f64, f64, f64)> {
     let bridge = bridge_binary()?;
     let a = &s.args;
-    let run = format!(
-        "opt{}-{}",
-        std::process::id(),
-        out.file_name().and_then(|n| n.to_str()).unwrap_or("x")
-    );
+    // A short run name (iceoryx2's resource names bound its length): o<pid>-<n>.
+    static RUNS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let n = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let run = format!("o{}-{n}", std::process::id());
     let st = std::process::Command::new(&bridge)
         .arg("run")
         .args(["--mode", "lockstep", "--control", "active", "--quiet"])
@@ -227,7 +226,7 @@ fn bridge_lockstep(
         .args(["--settle", &a.settle.to_string()])
         .arg("--out")
         .arg(out)
-        .args(["--run", &run.replace('.', "_")])
+        .args(["--run", &run])
         .stdout(std::process::Stdio::null())
         .output()
         .with_context(|| format!("starting {}", bridge.display()))?;
@@ -243,11 +242,12 @@ fn bridge_lockstep(
     let v: serde_json::Value =
         serde_json::from_str(&text).with_context(|| format!("{}", path.display()))?;
     // Only the small files stay in the run folder.
-    let _ = std::fs::remove_file(out.join("samples.csv"));
-    let m = &v["metrics"];
+    for f in ["samples.csv", "latency.hlog"] {
+        let _ = std::fs::remove_file(out.join(f));
+    }
     let f = |k: &str| {
-        m[k].as_f64()
-            .ok_or_else(|| anyhow::anyhow!("{}: no metrics.{k}", path.display()))
+        v[k].as_f64()
+            .ok_or_else(|| anyhow::anyhow!("{}: no {k}", path.display()))
     };
     Ok((
         f("seat")?,
