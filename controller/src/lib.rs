@@ -14,6 +14,8 @@ pub mod ext;
 
 use serde::{Deserialize, Serialize};
 
+pub mod tuning;
+
 /// A config value that failed validation.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("config field `{field}` = {value}: {allowed}")]
