@@ -140,7 +140,7 @@ fn check_args(a: &OptimizeArgs) -> anyhow::Result<()> {
     if !a.masses.windows(2).all(|w| w[0] < w[1]) {
         bail!("--masses {:?}: must rise strictly", a.masses);
     }
-    if !a.masses.iter().any(|&m| m == crate::paper::NOMINAL_MASS_KG) {
+    if !a.masses.contains(&crate::paper::NOMINAL_MASS_KG) {
         bail!(
             "--masses {:?}: must include the nominal 100 kg (Δ of Table 4)",
             a.masses
