@@ -38,7 +38,7 @@ pub struct OptimizeArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Evaluations in all (shared equally by the laws of --laws).
-    #[arg(long, default_value_t = 1200)]
+    #[arg(long, default_value_t = 2000)]
     pub budget: usize,
     /// Which laws to design: paper (K1–K3 only), extended (with the extensions).
     #[arg(
@@ -140,7 +140,7 @@ fn check_args(a: &OptimizeArgs) -> anyhow::Result<()> {
     if !a.masses.windows(2).all(|w| w[0] < w[1]) {
         bail!("--masses {:?}: must rise strictly", a.masses);
     }
-    if !a.masses.iter().any(|&m| m == crate::paper::NOMINAL_MASS_KG) {
+    if !a.masses.contains(&crate::paper::NOMINAL_MASS_KG) {
         bail!(
             "--masses {:?}: must include the nominal 100 kg (Δ of Table 4)",
             a.masses
