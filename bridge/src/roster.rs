@@ -320,9 +320,21 @@ impl Roster {
         let start = Instant::now();
         let ours = layout_signature();
         while self.hellos.len() < 3 {
+            let mut foreign = Vec::new();
             svc.drain_hellos(|h| {
-                self.hellos.insert(h.role, h);
+                // A role the bridge started speaks only through that process: a hello
+                // from another pid (a second `controller --run NAME`) is not the member.
+                let started = self.procs.iter().find(|p| p.role as u32 == h.role);
+                match started.and_then(|p| p.child.as_ref()).map(|c| c.id()) {
+                    Some(pid) if pid != h.pid => foreign.push((h, pid)),
+                    _ => {
+                        self.hellos.insert(h.role, h);
+                    }
+                }
             })?;
+            for (h, pid) in foreign {
+                self.note_foreign_hello(&h, pid);
+            }
             for h in self.hellos.values() {
                 let role = Role::from_u32(h.role)
                     .map(|r| r.as_str())
@@ -364,13 +376,38 @@ impl Roster {
         Ok(())
     }
 
+    /// Notes (once per pid) a hello for a role the bridge started, from another process.
+    fn note_foreign_hello(&mut self, h: &Hello, started_pid: u32) {
+        let role = Role::from_u32(h.role).map_or("unknown", |r| r.as_str());
+        let line = format!(
+            "a {role} hello from pid {} was ignored: the run's {role} is pid {started_pid}, started by the bridge",
+            h.pid
+        );
+        if !self.warnings.contains(&line) {
+            eprintln!("bridge: {line}");
+            self.warnings.push(line);
+        }
+    }
+
+    /// The run's controller: the process whose commands the plant applies (0: none —
+    /// it ended and was not replaced).
+    pub fn controller_pid(&self) -> u32 {
+        self.procs
+            .iter()
+            .find(|p| p.role == Role::Controller && p.exit.is_none())
+            .map_or(0, |p| p.pid)
+    }
+
     /// Reaps whichever member has ended, spawned or attached (one per call).
     pub fn reap_any(&mut self) -> Option<Exit> {
         self.procs.iter_mut().find_map(|p| p.ended())
     }
 
-    /// Starts a new controller in place of the one that ended; returns its pid.
-    pub fn restart_controller(&mut self) -> anyhow::Result<u32> {
+    /// Starts a new controller in place of the one that ended; returns its pid. The dead
+    /// one's resources go first: the command service admits one publisher, and a killed
+    /// controller's holds the slot until iceoryx2's dead-node cleanup removes it.
+    pub fn restart_controller(&mut self, svc: &RunServices) -> anyhow::Result<u32> {
+        svc.reclaim_dead_nodes();
         let child = spawn(Role::Controller, &self.run, &self.config)?;
         let pid = child.id();
         self.controller_restarts += 1;

@@ -8,8 +8,11 @@ use anyhow::bail;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use seat_protocol::ports::{PubSub, create_event, create_pubsub, drain, publish};
+use seat_protocol::ports::{
+    Origins, PubSub, create_event, create_pubsub, drain, drain_with_origin, publish,
+};
 use seat_protocol::*;
+use std::cell::{Cell, RefCell};
 use std::time::Duration;
 
 /// Shared memory one run maps, bytes: measured as the apparent size of the run's files
@@ -68,7 +71,18 @@ pub struct RunServices {
     _held: Held,
     _node: Node<ipc::Service>,
     run: String,
+    /// Who may command (see [`RunServices::set_controller_pid`]) and who else tried.
+    origin: OriginWatch,
     _namespace: NamespaceGuard,
+}
+
+/// The bridge records only the run's controller's commands; the others are counted.
+#[derive(Default)]
+struct OriginWatch {
+    origins: RefCell<Origins>,
+    controller_pid: Cell<u32>,
+    foreign: Cell<u64>,
+    foreign_pids: RefCell<Vec<Option<u32>>>,
 }
 
 impl RunServices {
@@ -87,6 +101,8 @@ impl RunServices {
             sensors_evt: create_event(&node, run, Stream::Sensors)?,
             command_evt: create_event(&node, run, Stream::Command)?,
         };
+        // The folders iceoryx2 made for the services: owner-only (issue 15, item 2).
+        seat_protocol::owner::seal_shm(run);
         let port = |what: &str, e: &dyn std::fmt::Debug| anyhow::anyhow!("{what}: {e:?}");
         Ok(RunServices {
             tele_sub: held
@@ -114,6 +130,7 @@ impl RunServices {
             _held: held,
             _node: node,
             run: run.to_string(),
+            origin: OriginWatch::default(),
             _namespace: namespace,
         })
     }
@@ -134,9 +151,57 @@ impl RunServices {
         Ok(drain(&self.tele_sub, f)?)
     }
 
-    /// Hands every waiting command to `f`.
-    pub fn drain_commands(&self, f: impl FnMut(CommandSample)) -> anyhow::Result<usize> {
-        Ok(drain(&self.cmd_sub, f)?)
+    /// Hands every waiting command of the run's controller to `f`; a command from any
+    /// other publisher is not recorded, only counted ([`RunServices::foreign`]).
+    pub fn drain_commands(&self, mut f: impl FnMut(CommandSample)) -> anyhow::Result<usize> {
+        let o = &self.origin;
+        let rightful = o.controller_pid.get();
+        let mut origins = o.origins.borrow_mut();
+        let svc = &self._held.command;
+        Ok(drain_with_origin(
+            svc,
+            &self.cmd_sub,
+            &mut origins,
+            |c, pid| {
+                if rightful != 0 && pid == Some(rightful) {
+                    f(c);
+                } else {
+                    o.foreign.set(o.foreign.get() + 1);
+                    let mut pids = o.foreign_pids.borrow_mut();
+                    if !pids.contains(&pid) && pids.len() < 16 {
+                        pids.push(pid);
+                    }
+                }
+            },
+        )?)
+    }
+
+    /// The process whose commands are the run's (0: none — every command is foreign).
+    pub fn set_controller_pid(&self, pid: u32) {
+        self.origin.controller_pid.set(pid);
+    }
+
+    /// Commands seen from publishers that are not the run's controller, and their pids
+    /// (`None`: a publisher already gone when its sample was read).
+    pub fn foreign(&self) -> (u64, Vec<Option<u32>>) {
+        (
+            self.origin.foreign.get(),
+            self.origin.foreign_pids.borrow().clone(),
+        )
+    }
+
+    /// Removes the resources of the run's dead nodes (a SIGKILLed controller's publisher
+    /// holds the command service's one publisher slot until this runs).
+    pub fn reclaim_dead_nodes(&self) {
+        let r = self
+            ._node
+            .blocking_cleanup_dead_nodes(Duration::from_millis(200));
+        if r.failed_cleanups > 0 {
+            eprintln!(
+                "bridge: run '{}': {} dead node(s) could not be cleaned up",
+                self.run, r.failed_cleanups
+            );
+        }
     }
 
     /// Closes ports, services and node, then removes the namespace's files.

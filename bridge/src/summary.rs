@@ -153,6 +153,10 @@ pub struct ReportInputs<'a> {
     pub cut_short: Option<String>,
     /// The fault watch's list.
     pub faults: Vec<String>,
+    /// Why the run is degraded (empty: it is not; `FaultWatch::degraded_reasons`).
+    pub degraded_reasons: Vec<String>,
+    /// The exit code of the run (`watch::EXIT_CODES`).
+    pub exit_code: i32,
     /// t_0 of the run, ns.
     pub t0_ns: u64,
     /// The host probe and the attribution.
@@ -300,6 +304,18 @@ fn timing_md(x: &ReportInputs, extra: &Map<String, Value>, table: &str) -> Strin
     )
 }
 
+/// The report.md section of the outcome: degraded or not, the exit code.
+fn degraded_md(reasons: &[String], code: i32) -> String {
+    if reasons.is_empty() {
+        return format!("## Outcome\n\nNot degraded; exit code {code}.\n");
+    }
+    let list: Vec<String> = reasons.iter().map(|r| format!("- {r}")).collect();
+    format!(
+        "## Outcome\n\n**Degraded** (exit code {code}):\n\n{}\n",
+        list.join("\n")
+    )
+}
+
 /// Builds the report of a `bridge run` (keys of report.json as before this split).
 pub fn build_report(mut x: ReportInputs) -> anyhow::Result<RunReport> {
     let n_expected = x.inputs.n_ticks() as u64 + 1;
@@ -342,6 +358,9 @@ pub fn build_report(mut x: ReportInputs) -> anyhow::Result<RunReport> {
     );
     extra.insert("faults".into(), json!(x.faults));
     extra.insert("cut_short_reason".into(), json!(x.cut_short));
+    extra.insert("degraded".into(), json!(!x.degraded_reasons.is_empty()));
+    extra.insert("degraded_reasons".into(), json!(x.degraded_reasons));
+    extra.insert("exit_code".into(), json!(x.exit_code));
     extra.insert("latency_ns".into(), Value::Object(lat));
     extra.insert("cpu".into(), cpu_json(&x));
     extra.insert("wall_time_s".into(), json!(x.wall_s));
@@ -371,7 +390,7 @@ pub fn build_report(mut x: ReportInputs) -> anyhow::Result<RunReport> {
         inputs: inputs_json(x.inputs),
         metrics,
         extra,
-        md_sections: vec![md],
+        md_sections: vec![md, degraded_md(&x.degraded_reasons, x.exit_code)],
         cut_short: x.cut_short.is_some(),
         warnings: x.roster.warnings.clone(),
     };

@@ -43,7 +43,8 @@ pub struct RunArgs {
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
-    /// Run name (namespace); default `r<pid>`. Processes started by hand join with `--run`.
+    /// Run name (namespace); default `r` + 16 random hex digits (not guessable).
+    /// Processes started by hand join with `--run`.
     #[arg(long)]
     pub run: Option<String>,
     /// Roles started by hand that the bridge attaches to instead of starting
@@ -167,8 +168,9 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     let run = a
         .run
         .clone()
-        .unwrap_or_else(|| format!("r{}", std::process::id()));
+        .unwrap_or_else(seat_protocol::owner::random_run_name);
     check_run_name(&run)?;
+    seat_protocol::owner::check_namespace(&run).map_err(|e| anyhow::anyhow!("run '{run}': {e}"))?;
     std::fs::create_dir_all(&a.out)
         .with_context(|| format!("--out {}: cannot create", a.out.display()))?;
     let run_toml = a.out.join("run.toml");
@@ -183,7 +185,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         n_ticks: cfg.n_ticks(),
         recorded_seq: -1,
         mode: cfg.mode.to_wire() as u32,
-        reserved: 0,
+        controller_pid: 0,
     };
     let (wall_start, cpu_start) = go(a, &inputs, &run, &svc, &mut roster, &mut control)?;
     let pids: Vec<(String, u32)> = roster
@@ -198,7 +200,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         tx,
         analysis: RunAnalysis::new(cfg.settle_s, inputs.cfg.plant.valve.norm_density_kg_m3),
         stats: RunStats::new(cfg.mode),
-        watch: FaultWatch::new(cfg, control.t0_ns),
+        watch: FaultWatch::new(cfg, control.t0_ns).with_limits(command_limits(&inputs)),
         timing,
     };
     let mut asm = Assembler::new(cfg.n_ticks());
@@ -214,6 +216,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     let wall_s = wall_start.elapsed().as_secs_f64();
     let timing = sink.timing.finish()?;
     roster.stop_all(&svc, &mut control);
+    sink.watch.finish(svc.foreign());
     svc.close();
     drop(sink.tx);
     let csv_rows = rec
@@ -245,6 +248,8 @@ fn go(
 ) -> anyhow::Result<(Instant, f64)> {
     let cfg = &inputs.cfg.run;
     roster.connect(svc, control, cfg.connect_timeout_s)?;
+    control.controller_pid = roster.controller_pid();
+    svc.set_controller_pid(control.controller_pid);
     // Give lazily formed connections a moment, then go.
     std::thread::sleep(Duration::from_millis(50));
     let (wall_start, cpu_start) = (Instant::now(), crate::sys::own_cpu_s());
@@ -282,10 +287,11 @@ struct Ended {
 }
 
 /// Writes the run's folder (report, plots, latency files, the final processes.json);
-/// returns the exit code (1: cut short).
+/// returns the exit code ([`crate::watch::EXIT_CODES`]).
 fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Result<i32> {
     let bridge_peak_rss_mb = crate::sys::own_peak_rss_mb();
     let cut_short = e.watch.cut_short.clone();
+    let (degraded_reasons, code) = (e.watch.degraded_reasons(), e.watch.exit_code());
     let out = build_report(ReportInputs {
         inputs,
         run,
@@ -297,6 +303,8 @@ fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Resul
         bridge_peak_rss_mb,
         cut_short: cut_short.clone(),
         faults: e.watch.faults,
+        degraded_reasons: degraded_reasons.clone(),
+        exit_code: code,
         t0_ns: e.t0_ns,
         timing: e.timing,
     })?;
@@ -310,11 +318,23 @@ fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Resul
     if let Some(reason) = &cut_short {
         eprintln!("bridge: run cut short: {reason}");
     }
+    if !degraded_reasons.is_empty() {
+        eprintln!("bridge: run degraded: {}", degraded_reasons.join("; "));
+    }
     if !a.quiet {
         eprintln!("{}", out.summary);
         eprintln!("bridge: {} rows → {}", e.csv_rows, a.out.display());
     }
-    Ok(if cut_short.is_some() { 1 } else { 0 })
+    Ok(code)
+}
+
+/// The commands the valves accept: the run's `[controller]` u_min / u_max (Eq 11).
+fn command_limits(inputs: &RunInputs) -> seat_plant::tick::CommandLimits {
+    let law = inputs.cfg.law();
+    seat_plant::tick::CommandLimits {
+        u_min_v: law.u_min_v,
+        u_max_v: law.u_max_v,
+    }
 }
 
 /// The recording loop: assemble rows, steer the lockstep window, watch the processes,
@@ -349,13 +369,17 @@ fn supervise(
             let left = roster.controller_restarts < cfg.max_controller_restarts;
             match sink.watch.process_ended(cfg, &x, tick, left) {
                 OnExit::Restart => {
-                    let pid = roster.restart_controller()?;
+                    let pid = roster.restart_controller(svc)?;
                     sink.watch.restarted(tick, pid);
                     sink.timing.watch("controller", pid);
                 }
                 OnExit::Continue => {}
                 OnExit::Stop => break,
             }
+            // The plant applies only the run's controller's commands (0: none now).
+            control.controller_pid = roster.controller_pid();
+            svc.set_controller_pid(control.controller_pid);
+            svc.publish_control(*control)?;
         }
         if stop_requested() {
             sink.watch.signal(stop_signal());

@@ -1,13 +1,38 @@
 //! The fault watch: reads every recorded row and every process exit, keeps the run's
 //! fault list and decides when the run is cut short (a numerical fault, a stalled
-//! excitation, a process that ended, a signal, a silence).
+//! excitation, a process that ended, a signal, a silence), whether it is degraded, and
+//! the exit code ([`EXIT_CODES`], the table README and `bridge --help` show).
 
 use crate::record::Row;
 use crate::roster::Exit;
+use seat_plant::tick::CommandLimits;
 use seat_protocol::config::{Mode, RunSection};
 use seat_protocol::ports::Role;
 use seat_protocol::*;
 use std::time::Duration;
+
+/// Exit code: the run went to its end and nothing is degraded.
+pub const EXIT_CLEAN: i32 = 0;
+/// Exit code: cut short (a signal, a member that ended, a stalled excitation, silence).
+pub const EXIT_CUT_SHORT: i32 = 1;
+/// Exit code: bad input, or the run could not start (nothing was run).
+pub const EXIT_BAD_INPUT: i32 = 2;
+/// Exit code: a numerical fault in the plant (integration stopped, valves safe).
+pub const EXIT_NUMERIC_FAULT: i32 = 3;
+/// Exit code: degraded (see [`FaultWatch::degraded_reasons`]).
+pub const EXIT_DEGRADED: i32 = 4;
+
+/// The exit-code table (`bridge --help`, README "Safety: who may command the valves").
+pub const EXIT_CODES: &str = "Exit codes of `bridge run` (report.json says the same in cut_short_reason, degraded_reasons and faults):
+  0  clean: the run went to its end; nothing degraded
+  1  cut short: a signal, a member that ended (plant; any member in lockstep), a stalled excitation, no samples
+  2  bad input or could not start (one line names the flag/field/path); nothing was run
+  3  numerical fault in the plant: integration stopped, valves safe
+  4  degraded: the run went to its end (or to the end of the replay data) but the valves were
+     not always under the run's controller: safe-state ticks, commands refused as not finite or
+     outside [u_min, u_max] (Eq 11), commands from a publisher that is not the run's controller,
+     the controller lost and not replaced, or the replay data ended before the run
+  When several apply: 2, then 3, then 1, then 4.";
 
 /// What the supervisor does about a process that ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -38,6 +63,21 @@ pub struct FaultWatch {
     pub safe_ticks: u64,
     /// t_0 of the run, CLOCK_MONOTONIC ns (0 in lockstep), for the tick a death was seen.
     t0_ns: u64,
+    /// The run's command range, to name why a recorded command was refused.
+    limits: Option<CommandLimits>,
+    /// Recorded commands outside the range (the plant refused them).
+    pub commands_refused: u64,
+    /// Ticks the plant flagged as driven by a refused command (valves safe).
+    pub refused_ticks: u64,
+    /// Ticks the plant flagged with commands refused from a foreign publisher.
+    pub foreign_ticks: u64,
+    /// Commands from publishers that are not the run's controller (the bridge's count)
+    /// and their pids.
+    pub foreign: (u64, Vec<Option<u32>>),
+    /// The controller ended and was not replaced (real time goes on passively).
+    pub controller_lost: Option<String>,
+    /// The plant's recorded data ended after this tick.
+    pub end_of_data: Option<i64>,
 }
 
 impl FaultWatch {
@@ -48,6 +88,12 @@ impl FaultWatch {
             t0_ns,
             ..FaultWatch::default()
         }
+    }
+
+    /// Names a refused command with the run's range (Eq 11).
+    pub fn with_limits(mut self, limits: CommandLimits) -> Self {
+        self.limits = Some(limits);
+        self
     }
 
     fn cut(&mut self, reason: String) {
@@ -73,6 +119,7 @@ impl FaultWatch {
         if t.flags & STATUS_SAFE_STATE != 0 {
             self.safe_ticks += 1;
         }
+        self.commands(r);
         if t.flags & STATUS_FLOOR_UNDERRUN != 0 {
             self.underrun_run += 1;
             if self.underrun_run == 1 {
@@ -89,6 +136,96 @@ impl FaultWatch {
             self.cut(format!(
                 "the excitation stalled: {n} ticks without floor samples from tick {k}"
             ));
+        }
+    }
+
+    /// The command side of a row: refused commands and foreign publishers.
+    fn commands(&mut self, r: &Row) {
+        let t = &r.telemetry;
+        if t.flags & STATUS_COMMAND_REFUSED != 0 {
+            self.refused_ticks += 1;
+        }
+        if t.flags & STATUS_FOREIGN_COMMAND != 0 {
+            self.foreign_ticks += 1;
+        }
+        let Some(limits) = self.limits else { return };
+        if let Err(why) = limits.check(&r.command) {
+            self.commands_refused += 1;
+            if self.commands_refused <= 5 {
+                self.faults.push(format!(
+                    "tick {}: command u_{} refused by the plant, valves safe for its step: {why}",
+                    t.seq, r.command.seq
+                ));
+            }
+        }
+    }
+
+    /// The run has ended: `foreign` is the bridge's count of commands from publishers
+    /// that are not the run's controller; adds the summary fault lines.
+    pub fn finish(&mut self, foreign: (u64, Vec<Option<u32>>)) {
+        self.foreign = foreign;
+        if self.commands_refused > 5 {
+            self.faults.push(format!(
+                "{} commands refused in all (out of range or not finite; first 5 above)",
+                self.commands_refused
+            ));
+        }
+        let (n, pids) = &self.foreign;
+        if *n > 0 || self.foreign_ticks > 0 {
+            let pids: Vec<String> = pids
+                .iter()
+                .map(|p| p.map_or("gone".into(), |p| p.to_string()))
+                .collect();
+            self.faults.push(format!(
+                "foreign_publisher: {n} commands from publishers that are not the run's controller (pids [{}]) refused; the plant flagged {} ticks",
+                pids.join(", "),
+                self.foreign_ticks
+            ));
+        }
+    }
+
+    /// Why the run is degraded (empty: it is not), one `kind: detail` line each.
+    pub fn degraded_reasons(&self) -> Vec<String> {
+        let mut r = Vec::new();
+        if self.safe_ticks > 0 {
+            r.push(format!(
+                "safe_state: {} ticks with the valves held closed",
+                self.safe_ticks
+            ));
+        }
+        if self.commands_refused > 0 || self.refused_ticks > 0 {
+            r.push(format!(
+                "command_refused: {} commands not finite or outside [u_min, u_max] (Eq 11), {} steps safe",
+                self.commands_refused, self.refused_ticks
+            ));
+        }
+        if self.foreign.0 > 0 || self.foreign_ticks > 0 {
+            r.push(format!(
+                "foreign_publisher: {} commands from another publisher than the run's controller",
+                self.foreign.0
+            ));
+        }
+        if let Some(what) = &self.controller_lost {
+            r.push(format!("controller_lost: {what}; not replaced"));
+        }
+        if let Some(k) = self.end_of_data {
+            r.push(format!(
+                "end_of_replay_data: the recorded data ended after tick {k}"
+            ));
+        }
+        r
+    }
+
+    /// The exit code of the run (the table of [`EXIT_CODES`]).
+    pub fn exit_code(&self) -> i32 {
+        if self.numeric_seen {
+            EXIT_NUMERIC_FAULT
+        } else if self.cut_short.is_some() && self.end_of_data.is_none() {
+            EXIT_CUT_SHORT
+        } else if !self.degraded_reasons().is_empty() {
+            EXIT_DEGRADED
+        } else {
+            EXIT_CLEAN
         }
     }
 
@@ -115,12 +252,27 @@ impl FaultWatch {
             format!("the {role} process ended ({})", x.status)
         };
         self.faults.push(format!("tick {tick}: {what}"));
+        let code = x
+            .status
+            .strip_prefix("exit ")
+            .and_then(|c| c.parse::<i32>().ok());
+        if x.role == Role::Plant && code == Some(seat_plant::rig::EXIT_END_OF_DATA) {
+            self.end_of_data = Some(tick);
+            self.faults.push(format!(
+                "tick {tick}: end of the replay data: the plant's recording is shorter than the run"
+            ));
+            self.cut(format!("end of the replay data after tick {tick}"));
+            return OnExit::Stop;
+        }
         if x.role == Role::Controller && run.restart_controller && restarts_left && !x.attached {
             OnExit::Restart
         } else if x.role == Role::Plant || run.mode == Mode::Lockstep {
             self.cut(what);
             OnExit::Stop
         } else {
+            if x.role == Role::Controller {
+                self.controller_lost = Some(what);
+            }
             OnExit::Continue
         }
     }

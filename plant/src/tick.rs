@@ -32,12 +32,97 @@
 //!   fresh command, counting from the first due step k = 1 + d: the (W + 1)-th miss in a
 //!   row is the first safe step; the first fresh command ends it. In the safe state the
 //!   valves are closed (u = 0) whatever is held; the reported seq stays the held one.
+//! - **Refused** ([`STATUS_COMMAND_REFUSED`] with [`STATUS_SAFE_STATE`]): every command is
+//!   checked when it is put ([`CommandLimits::check`]: finite, u_I ∈ [0, u_max],
+//!   u_E ∈ [0, −u_min], at most one valve open — Eq 11). A refused command is never
+//!   stored, applied nor clamped: the step it was due for is in the safe state (valves
+//!   closed), it is not fresh (the watchdog keeps counting), and what is held stays the
+//!   last admitted command.
 
 use crate::model::ValveInput;
 use seat_protocol::{
-    CommandSample, FloorSample, STATUS_BUDGET_VIOLATION, STATUS_DEADLINE_MISS, STATUS_SAFE_STATE,
-    ports,
+    CommandSample, FloorSample, STATUS_BUDGET_VIOLATION, STATUS_COMMAND_REFUSED,
+    STATUS_DEADLINE_MISS, STATUS_SAFE_STATE, ports,
 };
+
+/// The commands a valve may be given (Eq 11): u_I ∈ [0, u_max], u_E ∈ [0, −u_min], at
+/// most one of them non-zero, every voltage finite. The plant takes u_min / u_max from
+/// the run's `[controller]` section (the law's own saturation): an honest controller's
+/// commands are always inside, so checking them changes nothing bit for bit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CommandLimits {
+    /// u_min, V (≤ 0).
+    pub u_min_v: f64,
+    /// u_max, V (≥ 0).
+    pub u_max_v: f64,
+}
+
+/// Why a command was refused.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum Refusal {
+    /// A voltage is NaN or infinite.
+    #[error("{field} = {value} V is not finite")]
+    NotFinite {
+        /// `u`, `u_I` or `u_E`.
+        field: &'static str,
+        /// The value.
+        value: f64,
+    },
+    /// A valve voltage is outside its range.
+    #[error("{field} = {value} V is outside [0, {max_v}] V (Eq 11)")]
+    OutOfRange {
+        /// `u_I` or `u_E`.
+        field: &'static str,
+        /// The value.
+        value: f64,
+        /// The valve's largest command, V.
+        max_v: f64,
+    },
+    /// Both valves were commanded open at once.
+    #[error("u_I = {u_i_v} V and u_E = {u_e_v} V: both valves open (Eq 11 opens one)")]
+    BothOpen {
+        /// u_I, V.
+        u_i_v: f64,
+        /// u_E, V.
+        u_e_v: f64,
+    },
+}
+
+impl CommandLimits {
+    /// Only finiteness is checked (no range): for callers without a law.
+    pub const FINITE: CommandLimits = CommandLimits {
+        u_min_v: f64::NEG_INFINITY,
+        u_max_v: f64::INFINITY,
+    };
+
+    /// Checks one command (NaN-safe: a comparison with NaN refuses).
+    pub fn check(&self, c: &CommandSample) -> Result<(), Refusal> {
+        for (field, value) in [("u", c.u_v), ("u_I", c.u_i_v), ("u_E", c.u_e_v)] {
+            if !value.is_finite() {
+                return Err(Refusal::NotFinite { field, value });
+            }
+        }
+        for (field, value, max_v) in [
+            ("u_I", c.u_i_v, self.u_max_v),
+            ("u_E", c.u_e_v, -self.u_min_v),
+        ] {
+            if !(value >= 0.0 && value <= max_v) {
+                return Err(Refusal::OutOfRange {
+                    field,
+                    value,
+                    max_v,
+                });
+            }
+        }
+        if c.u_i_v > 0.0 && c.u_e_v > 0.0 {
+            return Err(Refusal::BothOpen {
+                u_i_v: c.u_i_v,
+                u_e_v: c.u_e_v,
+            });
+        }
+        Ok(())
+    }
+}
 
 /// A command with the time the plant had it in hand.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -235,17 +320,42 @@ pub struct TickPolicy {
     cmds: CommandRing,
     last_fresh_step: u64,
     held: Option<Held>,
+    limits: CommandLimits,
+    /// Seqs of refused commands, by seq modulo the length (`u64::MAX`: none).
+    refused: Vec<u64>,
+    refusals: Vec<(u64, Refusal)>,
 }
 
 impl TickPolicy {
     /// Nothing in hand; the watchdog counts from the first due step.
+    /// Commands are checked for finiteness only until [`TickPolicy::limited`].
     pub fn new(rules: TickRules) -> Self {
+        let cmds = CommandRing::new(rules.delay_ticks);
+        let len = cmds.slots.len();
         TickPolicy {
             rules,
-            cmds: CommandRing::new(rules.delay_ticks),
+            cmds,
             last_fresh_step: rules.delay_ticks as u64,
             held: None,
+            limits: CommandLimits::FINITE,
+            refused: vec![u64::MAX; len],
+            refusals: Vec::new(),
         }
+    }
+
+    /// The policy with every command checked against `limits` (Eq 11).
+    pub fn limited(mut self, limits: CommandLimits) -> Self {
+        self.limits = limits;
+        self
+    }
+
+    /// The refusals since the last call: (seq, why), in the order put.
+    pub fn take_refusals(&mut self) -> Vec<(u64, Refusal)> {
+        std::mem::take(&mut self.refusals)
+    }
+
+    fn is_refused(&self, seq: u64) -> bool {
+        self.refused[seq as usize % self.refused.len()] == seq
     }
 
     /// The rules.
@@ -253,9 +363,19 @@ impl TickPolicy {
         self.rules
     }
 
-    /// A command taken from the port at `arrival_ns`.
+    /// A command taken from the port at `arrival_ns`: checked, then stored, or refused
+    /// (its step will be safe; see the module doc).
     pub fn put(&mut self, cmd: CommandSample, arrival_ns: u64) {
-        self.cmds.put(cmd, arrival_ns);
+        match self.limits.check(&cmd) {
+            Ok(()) => self.cmds.put(cmd, arrival_ns),
+            Err(why) => {
+                let n = self.refused.len();
+                self.refused[cmd.seq as usize % n] = cmd.seq;
+                if self.refusals.len() < 1024 {
+                    self.refusals.push((cmd.seq, why));
+                }
+            }
+        }
     }
 
     /// The commands in hand.
@@ -271,7 +391,7 @@ impl TickPolicy {
     /// True when `step` can be chosen without a miss (nothing due, or the due one in hand).
     pub fn due_in_hand(&self, step: Step) -> bool {
         self.due_seq(step)
-            .is_none_or(|s| self.cmds.get(s).is_some())
+            .is_none_or(|s| self.cmds.get(s).is_some() || self.is_refused(s))
     }
 
     /// Chooses the command for `step` (steps asked in increasing order) and updates the
@@ -281,6 +401,13 @@ impl TickPolicy {
             return Choice::NONE;
         };
         let k = step.0;
+        if self.cmds.get(due).is_none() && self.is_refused(due) {
+            return Choice {
+                seq: self.held.map_or(-1, |h| h.cmd.seq as i64),
+                flags: STATUS_COMMAND_REFUSED | STATUS_SAFE_STATE,
+                ..Choice::NONE
+            };
+        }
         let mut flags = 0;
         let chosen = match self.cmds.get(due) {
             Some(h) => {

@@ -115,3 +115,28 @@ pub fn pid_alive(pid: i32) -> bool {
 pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
+
+/// A real-time run that went to its end: exit 0, or exit 4 (degraded) when the only
+/// reason is safe-state ticks — on a contended host the watchdog may close the valves for
+/// a few ticks, which the exit-code table calls degraded (issue 15, item 5). Any other
+/// code or degraded reason fails, with the bridge's stderr.
+pub fn assert_ran_to_its_end(code: Option<i32>, err: &str, dir: &Path) {
+    match code {
+        Some(0) => {}
+        Some(4) => {
+            let r = report(dir);
+            let reasons = r["degraded_reasons"]
+                .as_array()
+                .cloned()
+                .unwrap_or_default();
+            assert!(
+                !reasons.is_empty()
+                    && reasons
+                        .iter()
+                        .all(|x| x.as_str().is_some_and(|s| s.starts_with("safe_state:"))),
+                "exit 4 for another reason than safe-state ticks: {reasons:?}\n{err}"
+            );
+        }
+        other => panic!("exit {other:?}: {err}"),
+    }
+}

@@ -116,8 +116,15 @@ fn controller_killed_goes_safe_then_resumes() {
     kill(pid_of(&procs, "controller"), libc::SIGKILL);
     let kill_tick = (kill_ns - t0) / seat_protocol::TICK_NS;
     let (code, err) = finish(child);
-    assert_eq!(code, Some(0), "{err}");
+    // Degraded (issue 15): the valves were safe while no controller ran.
+    assert_eq!(code, Some(4), "{err}");
     let r = report(&s.path("out"));
+    assert_eq!(r["degraded"], true);
+    assert!(
+        r["degraded_reasons"].to_string().contains("safe_state"),
+        "{}",
+        r["degraded_reasons"]
+    );
     assert_eq!(r["ticks"]["gaps"], 0);
     assert_eq!(r["ticks"]["recorded"], 5001);
     assert_contiguous(&s.path("out"), &r);
@@ -317,7 +324,8 @@ fn numerical_fault_stops_safely_without_nan() {
         &["--duration", "2", "--excitation", "sine:5:300"],
     );
     let (code, err) = finish(child);
-    assert_eq!(code, Some(1), "{err}");
+    // The table (issue 15, item 5): 3 is a numerical fault.
+    assert_eq!(code, Some(3), "{err}");
     let r = report(&s.path("out"));
     assert!(
         r["cut_short_reason"]

@@ -142,7 +142,7 @@ fn attached_sim_daq_plant_is_what_the_report_says() {
     let run_toml = wait_for(&out.join("run.toml"));
     let plant = member(&s, "plant", &run_toml);
     let (code, err) = b.finish();
-    assert_eq!(code, Some(0), "{err}");
+    assert_ran_to_its_end(code, &err, &out);
     let _ = plant.finish();
     let r = report(&out);
     assert_eq!(r["header"]["backend"], "sim-daq", "{}", r["header"]);
@@ -199,7 +199,7 @@ fn mismatched_members_are_warned_or_refused() {
     wait_for(&out.join("run.toml"));
     let plant = member(&s, "plant", &rig);
     let (code, err) = b.finish();
-    assert_eq!(code, Some(0), "{err}");
+    assert_ran_to_its_end(code, &err, &out);
     let _ = plant.finish();
     let r = report(&out);
     let w = r["warnings"].to_string();
@@ -301,8 +301,16 @@ fn attached_controller_killed_goes_safe_and_is_reported() {
     let kill_tick = ((kill_ns - t0) / seat_protocol::TICK_NS) as i64;
     let (code, err) = b.finish();
     drop(ctl);
-    assert_eq!(code, Some(0), "{err}");
+    // Degraded (issue 15): the controller was lost and not replaced.
+    assert_eq!(code, Some(4), "{err}");
     let r = report(&out);
+    assert!(
+        r["degraded_reasons"]
+            .to_string()
+            .contains("controller_lost"),
+        "{}",
+        r["degraded_reasons"]
+    );
     let faults = r["faults"].to_string();
     assert!(
         faults.contains(&format!(

@@ -91,7 +91,7 @@ fn realtime_short_run_has_no_gaps_and_matches_lockstep() {
     let s = Scratch::new("rt");
     let args = ["--excitation", "EM3", "--duration", "2", "--seed", "3"];
     let o = bridge_run(&s, "rt", &[&["--mode", "realtime"][..], &args].concat());
-    assert!(o.status.success(), "bridge failed: {}", stderr(&o));
+    assert_ran_to_its_end(o.status.code(), &stderr(&o), &s.path("rt"));
     let r = report(&s.path("rt"));
     assert_eq!(r["ticks"]["expected"], 2001);
     assert_eq!(r["ticks"]["recorded"], 2001);
@@ -143,7 +143,7 @@ fn clean_shutdown_leaves_nothing_behind() {
     let _serial = serial();
     let s = Scratch::new("clean");
     let o = bridge_run(&s, "out", &["--mode", "realtime", "--duration", "1"]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    assert_ran_to_its_end(o.status.code(), &stderr(&o), &s.path("out"));
     let left = seat_protocol::namespace_leftovers(&s.run);
     assert!(left.is_empty(), "left behind: {left:?}");
     let r = report(&s.path("out"));
@@ -314,7 +314,7 @@ fn replay_backend_produces_a_full_report() {
             "2",
         ],
     );
-    assert!(o.status.success(), "{}", stderr(&o));
+    assert_ran_to_its_end(o.status.code(), &stderr(&o), &s.path("rp"));
     let r = report(&s.path("rp"));
     assert_eq!(r["header"]["backend"], "replay");
     assert_eq!(r["ticks"]["recorded"], 2001);

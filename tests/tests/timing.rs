@@ -96,7 +96,7 @@ fn run_with_stop(s: &Scratch, role: &str, stop: Duration) -> (u64, u64) {
     drop(stopped);
     let cont_ns = seat_protocol::now_ns();
     let (code, err) = bridge.finish();
-    assert_eq!(code, Some(0), "{err}");
+    assert_ran_to_its_end(code, &err, &s.path("out"));
     let tick = |ns: u64| (ns - t0) / seat_protocol::TICK_NS;
     (tick(stop_ns), tick(cont_ns))
 }
@@ -196,7 +196,7 @@ fn probe_off_and_lockstep_say_what_they_lack() {
     let s = Scratch::new("tnoprobe");
     let (code, err) =
         Bridge::start(&s, "off", &["--duration", "1", "--host-probe", "off"]).finish();
-    assert_eq!(code, Some(0), "{err}");
+    assert_ran_to_its_end(code, &err, &s.path("off"));
     let r = report(&s.path("off"));
     assert_eq!(r["host_probe"], "off");
     assert!(r["host"].is_null());

@@ -24,6 +24,7 @@ enum Cmd {
 }
 
 fn main() {
+    seat_protocol::owner::owner_only();
     let cli = seat_protocol::cli::parse::<Cli>();
     let result = match cli.cmd {
         Cmd::Simulate(a) => seat_tools::run::simulate(&a),
@@ -34,6 +35,9 @@ fn main() {
     };
     if let Err(e) = result {
         eprintln!("seat: error: {e:#}");
-        std::process::exit(2);
+        let numeric = e
+            .downcast_ref::<seat_tools::run::NumericFaultExit>()
+            .is_some();
+        std::process::exit(if numeric { 3 } else { 2 });
     }
 }

@@ -1,7 +1,6 @@
 //! `seat simulate`: flags → validated inputs → in-process run → a run's folder.
 
 use crate::sim;
-use anyhow::bail;
 use seat_bridge::analysis::RunAnalysis;
 use seat_bridge::inputs::CommonArgs;
 use seat_bridge::record::write_samples_csv;
@@ -46,6 +45,23 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
             .map(|f| json!(f.to_string()))
             .unwrap_or(serde_json::Value::Null),
     );
+    // The same outcome keys as a bridge run's report (issue 15, item 5).
+    let last = rows.len().saturating_sub(1);
+    let reason = fault
+        .as_ref()
+        .map(|_| format!("numerical fault in the plant at tick {last}"));
+    let faults: Vec<String> = fault
+        .iter()
+        .map(|f| format!("tick {last}: numerical fault in the plant: {f}; integration stopped"))
+        .collect();
+    extra.insert("faults".into(), json!(faults));
+    extra.insert("cut_short_reason".into(), json!(reason));
+    extra.insert("degraded".into(), json!(false));
+    extra.insert("degraded_reasons".into(), json!(Vec::<String>::new()));
+    extra.insert(
+        "exit_code".into(),
+        json!(if fault.is_some() { 3 } else { 0 }),
+    );
     let report = Report {
         title: inputs.title("seat simulate"),
         inputs: inputs.to_json(),
@@ -74,7 +90,17 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
         a.out.display()
     );
     if let Some(f) = fault {
-        bail!("{f} (recorded {} ticks up to the fault)", rows.len());
+        return Err(NumericFaultExit(format!(
+            "{f} (recorded {} ticks up to the fault)",
+            rows.len()
+        ))
+        .into());
     }
     Ok(())
 }
+
+/// `seat simulate` stopped at a numerical fault (its folder is written): exit code 3,
+/// as `bridge run`'s table says.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct NumericFaultExit(pub String);

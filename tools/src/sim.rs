@@ -12,7 +12,7 @@ use seat_bridge::record::Row;
 use seat_controller::{Command, ControlLaw, LawParams, Measurement};
 use seat_plant::params::PlantParams;
 use seat_plant::seat::{NumericFault, Seat, Sensors};
-use seat_plant::tick::{Choice, Step, TickPolicy, TickRules};
+use seat_plant::tick::{Choice, CommandLimits, Step, TickPolicy, TickRules};
 use seat_protocol::{CommandSample, PROTOCOL_VERSION};
 
 /// What the law reads from the sensors.
@@ -67,8 +67,12 @@ pub fn run_loop(
     mut sink: impl FnMut(&TickView<'_>),
 ) -> Result<(), NumericFault> {
     let mut seat = Seat::new(*plant);
+    let limits = CommandLimits {
+        u_min_v: law.u_min_v,
+        u_max_v: law.u_max_v,
+    };
     let mut law = ControlLaw::new(*law);
-    let mut policy = TickPolicy::new(rules);
+    let mut policy = TickPolicy::new(rules).limited(limits);
     for (k, &floor_k) in floor.iter().enumerate() {
         let k = k as u64;
         let applied = policy.choose(Step::into_tick(k));

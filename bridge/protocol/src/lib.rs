@@ -16,6 +16,7 @@ pub mod cli;
 pub mod clock;
 pub mod config;
 pub mod names;
+pub mod owner;
 pub mod ports;
 pub mod process;
 pub mod signals;

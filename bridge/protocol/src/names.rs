@@ -62,6 +62,15 @@ pub enum NodeError {
         #[source]
         source: SemanticStringError,
     },
+    /// The run's namespace is not this user's alone (issue 15, item 2).
+    #[error("run '{run}': {source}")]
+    Namespace {
+        /// Run name.
+        run: String,
+        /// What is wrong with it.
+        #[source]
+        source: crate::owner::OwnerError,
+    },
     /// iceoryx2 could not create the node.
     #[error("run '{run}': cannot create the node '{role}': {source}")]
     Create {
@@ -93,9 +102,10 @@ pub fn service_name(run: &str, stream: Stream) -> String {
     format!("seat-hil/{run}/{}", stream.as_str())
 }
 
-/// Root directory for a run's iceoryx2 files (below `/tmp/iceoryx2`).
+/// Root directory for a run's iceoryx2 files (below [`crate::owner::ipc_base`],
+/// `/tmp/iceoryx2` by default).
 pub fn run_root_path(run: &str) -> String {
-    format!("/tmp/iceoryx2/seat-hil/{run}/")
+    format!("{}/seat-hil/{run}/", crate::owner::ipc_base().display())
 }
 
 /// The iceoryx2 config of a run: its own root path and shared-memory prefix.
@@ -178,9 +188,15 @@ pub fn clean_up_namespace(run: &str, wait: std::time::Duration) -> std::io::Resu
     }
 }
 
-/// Creates the node of one process of a run, in the run's namespace.
+/// Creates the node of one process of a run, in the run's namespace: refused when the
+/// namespace is not this user's alone ([`crate::owner::check_namespace`]); the files the
+/// node made are owner-only after it ([`crate::owner::seal_shm`]).
 pub fn run_node(run: &str, role: &str) -> Result<Node<ipc::Service>, NodeError> {
     let config = run_config(run)?;
+    crate::owner::check_namespace(run).map_err(|source| NodeError::Namespace {
+        run: run.to_string(),
+        source,
+    })?;
     let name = NodeName::new(role).map_err(|source| NodeError::Name {
         role: role.to_string(),
         source,
@@ -194,5 +210,8 @@ pub fn run_node(run: &str, role: &str) -> Result<Node<ipc::Service>, NodeError> 
             run: run.to_string(),
             role: role.to_string(),
             source,
+        })
+        .inspect(|_| {
+            crate::owner::seal_shm(run);
         })
 }

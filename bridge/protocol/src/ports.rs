@@ -47,6 +47,18 @@ pub fn max_buffer(stream: Stream) -> usize {
     }
 }
 
+/// How many publishers a stream's service admits. The command stream admits one: the
+/// run's controller (the bridge and the recorder only subscribe); a second
+/// `controller --run NAME` cannot even create its publisher. A dead controller's slot
+/// is reclaimed by iceoryx2's dead-node cleanup before a restart
+/// (`RunServices::reclaim_dead_nodes` in the bridge).
+pub fn max_publishers(stream: Stream) -> usize {
+    match stream {
+        Stream::Command => 1,
+        _ => 4,
+    }
+}
+
 /// A stream's service name that iceoryx2 refuses.
 #[derive(Debug, thiserror::Error)]
 #[error("service name '{name}': {source}")]
@@ -174,7 +186,7 @@ pub fn create_pubsub<T: Debug + ZeroCopySend>(
         .subscriber_max_buffer_size(max_buffer(stream))
         .enable_safe_overflow(true)
         .history_size(0)
-        .max_publishers(4)
+        .max_publishers(max_publishers(stream))
         .max_subscribers(4)
         .subscriber_max_borrowed_samples(2)
         .create()
@@ -301,6 +313,71 @@ pub fn drain<T: Debug + ZeroCopySend + Copy>(
             Ok(None) => return Ok(n),
             Err(e) => return Err(DrainError(e)),
         }
+    }
+}
+
+/// Receives every pending sample with the process id of the node that published it
+/// (`None`: the publisher is no longer in the service's list), newest last. Returns how
+/// many.
+pub fn drain_with_origin<T: Debug + ZeroCopySend + Copy>(
+    svc: &PubSub<T>,
+    s: &iceoryx2::port::subscriber::Subscriber<ipc::Service, T, ()>,
+    origins: &mut Origins,
+    mut f: impl FnMut(T, Option<u32>),
+) -> Result<usize, DrainError> {
+    let mut n = 0;
+    loop {
+        match s.receive() {
+            Ok(Some(sample)) => {
+                let pid = origins.pid_of(svc, sample.header().publisher_id());
+                f(*sample, pid);
+                n += 1;
+            }
+            Ok(None) => return Ok(n),
+            Err(e) => return Err(DrainError(e)),
+        }
+    }
+}
+
+/// Publisher id → process id of its node, looked up once per publisher in the service's
+/// dynamic config (iceoryx2's `PublisherDetails::node_id`, whose pid is the creating
+/// process's).
+#[derive(Debug, Default)]
+pub struct Origins {
+    known: Vec<(u128, u32)>,
+}
+
+impl Origins {
+    /// The pid of the process whose publisher `id` is, if still registered.
+    pub fn pid_of<T: Debug + ZeroCopySend>(
+        &mut self,
+        svc: &PubSub<T>,
+        id: iceoryx2::identifiers::UniquePublisherId,
+    ) -> Option<u32> {
+        let key = id.value();
+        if let Some(&(_, pid)) = self.known.iter().find(|(k, _)| *k == key) {
+            return Some(pid);
+        }
+        let mut found = None;
+        svc.dynamic_config().list_publishers(|d| {
+            if d.publisher_id == id {
+                found = d
+                    .node_id
+                    .pid::<ipc::Service>()
+                    .ok()
+                    .map(|p| p.value() as u32);
+                CallbackProgression::Stop
+            } else {
+                CallbackProgression::Continue
+            }
+        });
+        if let Some(pid) = found {
+            if self.known.len() >= 64 {
+                self.known.clear();
+            }
+            self.known.push((key, pid));
+        }
+        found
     }
 }
 

@@ -137,11 +137,25 @@ pub struct Member {
     /// The newest run control received.
     pub last_control: RunControl,
     role: Role,
+    /// Dropped last, after the node: removes the namespace if this member was its only
+    /// user (a member that gave up before any bridge came).
+    _leave: Leave,
+}
+
+/// Cleans a namespace nobody else uses when a member ends (see
+/// [`crate::owner::leave_if_unused`]).
+struct Leave(String);
+
+impl Drop for Leave {
+    fn drop(&mut self) {
+        crate::owner::leave_if_unused(&self.0);
+    }
 }
 
 impl Member {
     /// Joins run `run` as `role`, waiting up to `timeout` for the bridge's services.
     pub fn join(run: &str, role: Role, timeout: Duration) -> Result<Member, JoinError> {
+        let leave = Leave(run.to_string());
         let node = run_node(run, role.as_str())?;
         let stop = || stop_requested();
         let control = open_pubsub::<RunControl>(&node, run, Stream::Control, timeout, &stop)?
@@ -165,6 +179,7 @@ impl Member {
             hello,
             last_control: RunControl::default(),
             role,
+            _leave: leave,
         })
     }
 

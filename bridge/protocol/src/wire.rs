@@ -3,7 +3,7 @@
 use iceoryx2::prelude::*;
 
 /// Version of the wire protocol; part of every payload's type name.
-pub const PROTOCOL_VERSION: u32 = 2;
+pub const PROTOCOL_VERSION: u32 = 3;
 
 /// Status flag: the plant holds the valves in the safe state (both closed).
 pub const STATUS_SAFE_STATE: u32 = 1 << 0;
@@ -17,6 +17,12 @@ pub const STATUS_FLOOR_UNDERRUN: u32 = 1 << 3;
 pub const STATUS_NUMERIC_FAULT: u32 = 1 << 4;
 /// Status flag: the last sample of the run.
 pub const STATUS_LAST: u32 = 1 << 5;
+/// Status flag: the command due for the step into this tick was refused (not finite or
+/// outside [u_min, u_max], Eq 11); the valves were held closed for the step.
+pub const STATUS_COMMAND_REFUSED: u32 = 1 << 6;
+/// Status flag: since the previous tick the plant refused commands from a publisher that
+/// is not the run's controller ([`RunControl::controller_pid`]).
+pub const STATUS_FOREIGN_COMMAND: u32 = 1 << 7;
 
 /// excitation → plant, bridge: the floor (cabin platform) motion of one tick.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
@@ -176,9 +182,10 @@ pub enum RunPhase {
     Stop = 2,
 }
 
-/// bridge → all: run control (start time, stop).
+/// bridge → all: run control (start time, stop, who the run's controller is).
+/// v2 (protocol 3): `controller_pid` replaces a reserved field.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("seat-hil/RunControl/v1")]
+#[type_name("seat-hil/RunControl/v2")]
 #[repr(C)]
 pub struct RunControl {
     /// [`RunPhase`] as u32.
@@ -193,8 +200,10 @@ pub struct RunControl {
     pub recorded_seq: i64,
     /// [`RunMode`] as u32.
     pub mode: u32,
-    /// Reserved, 0.
-    pub reserved: u32,
+    /// Process id of the run's controller: the plant applies (and the bridge records)
+    /// only commands whose publisher belongs to this process; 0: none (every command is
+    /// refused — the controller was lost and not replaced).
+    pub controller_pid: u32,
 }
 
 /// How the processes keep time.

@@ -6,7 +6,8 @@ use clap::{Parser, Subcommand};
 #[command(
     name = "bridge",
     version,
-    about = "seat-hil: plant, controller and excitation over iceoryx2, supervised and measured"
+    about = "seat-hil: plant, controller and excitation over iceoryx2, supervised and measured",
+    after_help = seat_bridge::watch::EXIT_CODES
 )]
 struct Cli {
     #[command(subcommand)]
@@ -16,10 +17,12 @@ struct Cli {
 #[derive(Subcommand)]
 enum Cmd {
     /// Start (or attach to) the three processes, run, record, report.
+    #[command(after_help = seat_bridge::watch::EXIT_CODES)]
     Run(seat_bridge::supervise::RunArgs),
 }
 
 fn main() {
+    seat_protocol::owner::owner_only();
     let cli = seat_protocol::cli::parse::<Cli>();
     let code = match cli.cmd {
         Cmd::Run(a) => match seat_bridge::supervise::run(&a) {

@@ -35,6 +35,7 @@ struct Args {
 }
 
 fn main() {
+    seat_protocol::owner::owner_only();
     install_stop_handler();
     let args = seat_protocol::cli::parse::<Args>();
     if let Err(e) = run(&args) {
@@ -63,7 +64,14 @@ fn open_ports(member: &Member, timeout: Duration) -> anyhow::Result<Ports> {
         commands: open_pubsub::<CommandSample>(node, run, Stream::Command, timeout, &stop)?
             .publisher_builder()
             .create()
-            .map_err(|e| anyhow::anyhow!("command publisher: {e:?}"))?,
+            .map_err(|e| match e {
+                iceoryx2::port::publisher::PublisherCreateError::ExceedsMaxSupportedPublishers => {
+                    anyhow::anyhow!(
+                        "run '{run}': the command service admits one publisher, the run's controller, and it is taken: this controller is not the run's and commands nothing"
+                    )
+                }
+                e => anyhow::anyhow!("command publisher: {e:?}"),
+            })?,
         sensors_evt: open_event(node, run, Stream::Sensors, timeout, &stop)?
             .listener_builder()
             .create()

@@ -34,6 +34,7 @@ struct Args {
 const WAKE_TICKS: u64 = 8;
 
 fn main() {
+    seat_protocol::owner::owner_only();
     install_stop_handler();
     let args = seat_protocol::cli::parse::<Args>();
     if let Err(e) = run(&args) {

@@ -11,6 +11,7 @@ use clap::Parser;
 use seat_plant::daq::{DaqConfig, DaqPlant, ReplayDaq, SimDaq};
 use seat_plant::params::PlantParams;
 use seat_plant::rig::{LoopSettings, PlantIo, Ports, SimSeat, run_plant};
+use seat_plant::tick::CommandLimits;
 use seat_protocol::config::MemberConfig;
 use seat_protocol::ports::Role;
 use seat_protocol::process::{Identity, Member, ProcessArgs};
@@ -47,6 +48,8 @@ struct Args {
     wait_spin_us: u64,
     timeout: Duration,
     rt_bits: u32,
+    /// The commands the valves accept: the run's `[controller]` u_min / u_max (Eq 11).
+    limits: CommandLimits,
     /// What the plant announces in its hello.
     identity: Identity,
 }
@@ -61,6 +64,7 @@ impl Args {
         };
         let params = PlantParams::from_toml_str(&cfg.text).map_err(|e| ctx(&e))?;
         let daq = DaqConfig::from_toml_str(&cfg.text).map_err(|e| ctx(&e))?;
+        let law = seat_controller::LawParams::from_toml_str(&cfg.text).map_err(|e| ctx(&e))?;
         let r = &cfg.run;
         let backend = r.plant_backend.as_str();
         let identity = Identity::new(
@@ -82,12 +86,17 @@ impl Args {
             wait_spin_us: r.wait_spin_us,
             timeout: cfg.timeout(&cli.process).map_err(anyhow::Error::msg)?,
             rt_bits: cfg.apply_rt("plant", r.plant_cpu, &cli.process),
+            limits: CommandLimits {
+                u_min_v: law.u_min_v,
+                u_max_v: law.u_max_v,
+            },
             identity,
         })
     }
 }
 
 fn main() {
+    seat_protocol::owner::owner_only();
     install_stop_handler();
     let cli = seat_protocol::cli::parse::<Cli>();
     match Args::from_cli(&cli).and_then(|args| run(&args)) {
@@ -135,6 +144,7 @@ fn loop_settings(args: &Args, mode: RunMode) -> LoopSettings {
         budget_ticks: args.budget_ticks,
         spin_us: args.spin_us,
         wait_spin_us: args.wait_spin_us,
+        limits: args.limits,
     }
 }
 

@@ -26,14 +26,14 @@ pub use ports::{COMMAND_BUFFER, Ports};
 
 use crate::daq::DaqError;
 use crate::seat::Sensors;
-use crate::tick::{Choice, FloorRing, Step, TickPolicy, TickRules};
+use crate::tick::{Choice, CommandLimits, FloorRing, Step, TickPolicy, TickRules};
 use seat_protocol::ports::{DrainError, OpenError, PublishError, publish};
 use seat_protocol::process::Member;
 use seat_protocol::*;
 use std::time::Duration;
 
 /// Everything the loop needs besides the ports, the plant and the go.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LoopSettings {
     /// Lockstep or real time.
     pub mode: RunMode,
@@ -47,6 +47,8 @@ pub struct LoopSettings {
     pub spin_us: u64,
     /// After publishing, spin this long for the command before blocking, µs.
     pub wait_spin_us: u64,
+    /// The commands the valves accept (the run's `[controller]` u_min / u_max, Eq 11).
+    pub limits: CommandLimits,
 }
 
 impl LoopSettings {
@@ -110,10 +112,21 @@ struct Tick {
     last_floor: f64,
     /// The choice for the step into the current tick (made at the previous tick).
     applied: Choice,
+    /// Foreign commands already flagged in a telemetry sample.
+    foreign_flagged: u64,
+    /// Refusals printed so far (the first few are).
+    refusals_printed: u64,
 }
 
+/// The plant's exit code at the end of the recorded data (replay): the run is degraded
+/// (shorter than asked), not failed — the bridge's table, code 4.
+pub const EXIT_END_OF_DATA: i32 = 4;
+/// The plant's exit code after a numerical fault.
+pub const EXIT_NUMERIC_FAULT: i32 = 3;
+
 /// Runs ticks 0..=N of the go `go` (tick 0 at `go.t0_ns`); returns the exit code
-/// (0, or 3 after a numerical fault). The outputs go to the safe state on every way out.
+/// (0, [`EXIT_NUMERIC_FAULT`] after a numerical fault, [`EXIT_END_OF_DATA`] when
+/// recorded data ended first). The outputs go to the safe state on every way out.
 /// `backend` names the plant in the lockstep refusal.
 pub fn run_plant(
     s: &LoopSettings,
@@ -137,7 +150,7 @@ pub fn run_plant(
     let code = match result {
         Err(RigError::EndOfData { tick }) => {
             eprintln!("plant: end of the recorded data at tick {tick}");
-            0
+            EXIT_END_OF_DATA
         }
         r => r?,
     };
@@ -156,10 +169,12 @@ fn ticks(
     let rt = s.mode == RunMode::Realtime;
     let spin_ns = s.spin_us * 1000;
     let mut st = Tick {
-        policy: TickPolicy::new(s.rules()),
+        policy: TickPolicy::new(s.rules()).limited(s.limits),
         floors: FloorRing::new(),
         last_floor: 0.0,
         applied: Choice::NONE,
+        foreign_flagged: 0,
+        refusals_printed: 0,
     };
     for k in 0..=n {
         let scheduled = if rt { tick_time_ns(t0, k) } else { 0 };
@@ -168,7 +183,8 @@ fn ticks(
         };
         let published = read_and_publish(io, ports, &mut st, k, n, [scheduled, wake])?;
         let Some(publish_ns) = published else {
-            return Ok(3); // numerical fault: flagged, published, integration stopped
+            // numerical fault: flagged, published, integration stopped
+            return Ok(EXIT_NUMERIC_FAULT);
         };
         if k == n {
             break;
@@ -176,7 +192,8 @@ fn ticks(
         if rt {
             let block_until = tick_time_ns(t0, k + 1).saturating_sub(spin_ns + 20_000);
             let spin_until = publish_ns + s.wait_spin_us * 1000;
-            ports.await_command(&mut st.policy, k, spin_until, block_until)?;
+            let pid = member.last_control.controller_pid;
+            ports.await_command(&mut st.policy, k, spin_until, block_until, pid)?;
         } else {
             let step = Step::after_daq_read(k);
             let ready = |_: &FloorRing, p: &TickPolicy, _: &Member| (p.due_in_hand(step), false);
@@ -185,6 +202,7 @@ fn ticks(
             }
         }
         st.applied = st.policy.choose(Step::after_daq_read(k));
+        report_refusals(&mut st);
         let shaker = match st.floors.get(k + 1) {
             Some(f) => f,
             None => st.last_floor,
@@ -192,6 +210,17 @@ fn ticks(
         io.write(k, st.applied.input, shaker)?;
     }
     Ok(0)
+}
+
+/// Prints the first refused commands (each refusal is flagged in the telemetry of the
+/// step it was due for).
+fn report_refusals(st: &mut Tick) {
+    for (seq, why) in st.policy.take_refusals() {
+        st.refusals_printed += 1;
+        if st.refusals_printed <= 5 {
+            eprintln!("plant: command seq {seq} refused: {why}; valves safe for its step");
+        }
+    }
 }
 
 /// Waits for tick k's inputs; `None` when the run was stopped meanwhile. Returns wake_ns.
@@ -205,7 +234,8 @@ fn wait_tick(
 ) -> Result<Option<u64>, RigError> {
     if s.mode == RunMode::Realtime {
         let wake = wait_until_ns(scheduled, s.spin_us * 1000);
-        ports.take(&mut st.floors, &mut st.policy)?;
+        let pid = member.last_control.controller_pid;
+        ports.take(&mut st.floors, &mut st.policy, pid)?;
         return Ok((!member.should_stop()).then_some(wake));
     }
     // Lockstep: floor_k here and the bridge's recording within the window.
@@ -229,6 +259,10 @@ fn read_and_publish(
     [scheduled, wake]: [u64; 2],
 ) -> Result<Option<u64>, RigError> {
     let mut flags = st.applied.flags;
+    if ports.foreign() > st.foreign_flagged {
+        flags |= STATUS_FOREIGN_COMMAND;
+        st.foreign_flagged = ports.foreign();
+    }
     let floor_now = match st.floors.get(k) {
         Some(f) => f,
         None => {

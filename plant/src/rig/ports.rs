@@ -7,9 +7,12 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use seat_protocol::ports::{drain, open_event, open_pubsub, wait_event_until};
+use seat_protocol::ports::{
+    Origins, PubSub, drain, drain_with_origin, open_event, open_pubsub, wait_event_until,
+};
 use seat_protocol::process::Member;
 use seat_protocol::{CommandSample, FloorSample, SensorSample, Stream, Telemetry, now_ns, ports};
+use std::cell::{Cell, RefCell};
 use std::time::Duration;
 
 /// Depth of the command subscriber's buffer.
@@ -29,6 +32,12 @@ pub struct Ports {
     pub sensors_evt: Notifier<ipc::Service>,
     /// Wakes the plant on u_k.
     pub cmd_evt: Listener<ipc::Service>,
+    /// The command service (its publisher list tells who sent a sample).
+    cmd_service: PubSub<CommandSample>,
+    origins: RefCell<Origins>,
+    /// Commands refused because their publisher is not the run's controller.
+    foreign: Cell<u64>,
+    foreign_pids: RefCell<Vec<Option<u32>>>,
 }
 
 fn port_err<E: std::fmt::Display>(what: &'static str) -> impl FnOnce(E) -> RigError {
@@ -46,13 +55,14 @@ impl Ports {
         stop: &dyn Fn() -> bool,
     ) -> Result<Ports, RigError> {
         let (node, run) = (&member.node, member.run.as_str());
+        let cmd_service = open_pubsub::<CommandSample>(node, run, Stream::Command, timeout, stop)?;
         Ok(Ports {
             floor_sub: open_pubsub::<FloorSample>(node, run, Stream::Floor, timeout, stop)?
                 .subscriber_builder()
                 .buffer_size(ports::FLOOR_BUFFER)
                 .create()
                 .map_err(port_err("floor subscriber"))?,
-            cmd_sub: open_pubsub::<CommandSample>(node, run, Stream::Command, timeout, stop)?
+            cmd_sub: cmd_service
                 .subscriber_builder()
                 .buffer_size(COMMAND_BUFFER)
                 .create()
@@ -74,15 +84,52 @@ impl Ports {
                 .listener_builder()
                 .create()
                 .map_err(port_err("command listener"))?,
+            cmd_service,
+            origins: RefCell::new(Origins::default()),
+            foreign: Cell::new(0),
+            foreign_pids: RefCell::new(Vec::new()),
         })
     }
 
-    /// Takes every pending floor sample and command (commands stamped with now).
-    pub fn take(&self, floors: &mut FloorRing, policy: &mut TickPolicy) -> Result<(), RigError> {
-        drain(&self.floor_sub, |f| floors.put(&f))?;
+    /// Takes every pending command stamped `now`: those of the run's controller (the
+    /// process `controller_pid`, from the run control) go to the policy, any other
+    /// publisher's are refused and counted (see [`Ports::foreign`]).
+    fn take_commands(&self, policy: &mut TickPolicy, controller_pid: u32) -> Result<(), RigError> {
         let now = now_ns();
-        drain(&self.cmd_sub, |c| policy.put(c, now))?;
+        let mut origins = self.origins.borrow_mut();
+        drain_with_origin(&self.cmd_service, &self.cmd_sub, &mut origins, |c, pid| {
+            if controller_pid != 0 && pid == Some(controller_pid) {
+                policy.put(c, now);
+            } else {
+                self.foreign.set(self.foreign.get() + 1);
+                let mut seen = self.foreign_pids.borrow_mut();
+                if !seen.contains(&pid) && seen.len() < 16 {
+                    seen.push(pid);
+                    eprintln!(
+                        "plant: refused commands from pid {} (the run's controller is pid {controller_pid}): not applied",
+                        pid.map_or("unknown".to_string(), |p| p.to_string())
+                    );
+                }
+            }
+        })?;
         Ok(())
+    }
+
+    /// Commands refused so far because their publisher is not the run's controller.
+    pub fn foreign(&self) -> u64 {
+        self.foreign.get()
+    }
+
+    /// Takes every pending floor sample and command (commands stamped with now; only the
+    /// run's controller's, see [`Ports::take_commands`]).
+    pub fn take(
+        &self,
+        floors: &mut FloorRing,
+        policy: &mut TickPolicy,
+        controller_pid: u32,
+    ) -> Result<(), RigError> {
+        drain(&self.floor_sub, |f| floors.put(&f))?;
+        self.take_commands(policy, controller_pid)
     }
 
     /// Real time, after publishing y_k: waits for u_k — spinning until `spin_until`,
@@ -94,10 +141,11 @@ impl Ports {
         k: u64,
         spin_until: u64,
         block_until: u64,
+        controller_pid: u32,
     ) -> Result<(), RigError> {
         loop {
             let now = now_ns();
-            drain(&self.cmd_sub, |c| policy.put(c, now))?;
+            self.take_commands(policy, controller_pid)?;
             if policy.commands().get(k).is_some() || now >= block_until {
                 return Ok(());
             }
@@ -121,7 +169,7 @@ impl Ports {
     ) -> Result<bool, RigError> {
         let mut spins = 0u64;
         loop {
-            self.take(floors, policy)?;
+            self.take(floors, policy, member.last_control.controller_pid)?;
             let (ok, behind) = ready(floors, policy, member);
             if ok {
                 return Ok(true);

@@ -1,0 +1,298 @@
+//! Who owns a run's namespace (issue 15, item 2): every file and directory a run creates
+//! is its user's alone, a namespace another user prepared is refused before anything
+//! starts, and default run names cannot be guessed.
+//!
+//! Where the modes come from, measured on iceoryx2 0.10: its directories are created
+//! 0750 and its files 0400 / 0600 (explicit modes, not the umask), except the per-prefix
+//! management segment `/dev/shm/<prefix>.<version>.global_mgmt`, which iceoryx2 makes
+//! 0666 on purpose (`enable_global_access(true)`). [`seal_shm`] sets it to 0600 right
+//! after the node that created it exists (called by `names::run_node`); [`owner_only`]
+//! sets the umask to 077 at the start of every binary, so what the run writes itself
+//! (the run folder) is owner-only too.
+//!
+//! The iceoryx2 root of every run is below [`ipc_base`] (`/tmp/iceoryx2`, or
+//! `$SEAT_HIL_IPC_ROOT`, which a test points at a folder of its own). [`check_namespace`]
+//! walks that base, `seat-hil/` and the run's folder (and its `services/`, `nodes/`),
+//! plus the run's files in /dev/shm: each must be owned by the effective user and not
+//! writable by group or others, a directory must not be a symbolic link.
+
+use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
+use std::path::{Path, PathBuf};
+
+/// The environment variable that moves the iceoryx2 base folder (tests, or a rig that
+/// keeps its namespaces elsewhere). Every member of a run must see the same value.
+pub const IPC_ROOT_ENV: &str = "SEAT_HIL_IPC_ROOT";
+
+/// The iceoryx2 base folder: `$SEAT_HIL_IPC_ROOT`, or `/tmp/iceoryx2`.
+pub fn ipc_base() -> PathBuf {
+    match std::env::var_os(IPC_ROOT_ENV) {
+        Some(v) if !v.is_empty() => {
+            let s = v.to_string_lossy();
+            PathBuf::from(s.trim_end_matches('/'))
+        }
+        _ => PathBuf::from("/tmp/iceoryx2"),
+    }
+}
+
+/// A namespace that is not the running user's alone.
+#[derive(Debug, thiserror::Error)]
+pub enum OwnerError {
+    /// Owned by another user.
+    #[error(
+        "{path} is owned by uid {uid}, not by this user (uid {euid}): another account prepared this namespace; refusing to use it (remove it as its owner, or set {IPC_ROOT_ENV} / --run to another place)"
+    )]
+    NotOwned {
+        /// The path.
+        path: PathBuf,
+        /// Its owner.
+        uid: u32,
+        /// The effective user.
+        euid: u32,
+    },
+    /// Writable by group or others.
+    #[error(
+        "{path} has mode {mode:04o}: writable by group or others, so another account could swap or rewrite the run's namespace; refusing to use it (chmod go-w it, or remove it)"
+    )]
+    Writable {
+        /// The path.
+        path: PathBuf,
+        /// Its permission bits.
+        mode: u32,
+    },
+    /// Not a real directory (a symbolic link or a file).
+    #[error("{path}: expected a directory (not a symbolic link); refusing to use it")]
+    NotADirectory {
+        /// The path.
+        path: PathBuf,
+    },
+    /// The run's socket paths would not fit a Unix socket address.
+    #[error(
+        "the run's event sockets would be {len} bytes long under {root} (a Unix socket path holds at most 107): use a shorter --run or {IPC_ROOT_ENV}"
+    )]
+    PathTooLong {
+        /// The run's root path.
+        root: String,
+        /// The longest socket path, bytes.
+        len: usize,
+    },
+    /// A system call failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The path.
+        path: PathBuf,
+        /// The error.
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+fn euid() -> u32 {
+    // SAFETY: geteuid has no preconditions.
+    unsafe { libc::geteuid() }
+}
+
+/// Sets the process umask to 077: every file and folder this process creates without an
+/// explicit mode is owner-only. Call first thing in every binary.
+pub fn owner_only() {
+    // SAFETY: umask has no preconditions and cannot fail.
+    unsafe {
+        libc::umask(0o077);
+    }
+}
+
+/// Checks one existing path: owned by us, not writable by group or others (a directory:
+/// not a symbolic link).
+fn check_path(path: &Path, dir: bool) -> Result<(), OwnerError> {
+    let m = std::fs::symlink_metadata(path).map_err(|source| OwnerError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    if dir && !m.file_type().is_dir() {
+        return Err(OwnerError::NotADirectory {
+            path: path.to_path_buf(),
+        });
+    }
+    let me = euid();
+    if m.uid() != me {
+        return Err(OwnerError::NotOwned {
+            path: path.to_path_buf(),
+            uid: m.uid(),
+            euid: me,
+        });
+    }
+    let mode = m.permissions().mode() & 0o7777;
+    if mode & 0o022 != 0 {
+        return Err(OwnerError::Writable {
+            path: path.to_path_buf(),
+            mode,
+        });
+    }
+    Ok(())
+}
+
+/// Creates `dir` owner-only if it is missing (so nobody else can create it first between
+/// the check and iceoryx2's use), then checks it.
+fn ensure_dir(dir: &Path) -> Result<(), OwnerError> {
+    match std::fs::DirBuilder::new().mode(0o700).create(dir) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+        Err(source) => {
+            return Err(OwnerError::Io {
+                path: dir.to_path_buf(),
+                source,
+            });
+        }
+    }
+    check_path(dir, true)
+}
+
+/// The run's files in /dev/shm (prefix `sh_<run>_`).
+fn shm_files(run: &str) -> Vec<PathBuf> {
+    let prefix = crate::names::shm_prefix(run);
+    std::fs::read_dir("/dev/shm")
+        .map(|rd| {
+            rd.flatten()
+                .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+                .map(|e| e.path())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Refuses a namespace of run `run` that is not this user's alone (see the module doc).
+/// Creates the base and `seat-hil/` owner-only when missing.
+pub fn check_namespace(run: &str) -> Result<(), OwnerError> {
+    // iceoryx2's event sockets: <root><prefix><30 digits>.event (as measured: the ids
+    // seen had 29–30 digits); a longer path fails later as ResourceCreationFailed.
+    let root_path = crate::names::run_root_path(run);
+    let len = root_path.len() + crate::names::shm_prefix(run).len() + 36;
+    if len > 107 {
+        return Err(OwnerError::PathTooLong {
+            root: root_path,
+            len,
+        });
+    }
+    let base = ipc_base();
+    ensure_dir(&base)?;
+    let hil = base.join("seat-hil");
+    ensure_dir(&hil)?;
+    let root = hil.join(run);
+    if std::fs::symlink_metadata(&root).is_ok() {
+        check_path(&root, true)?;
+        for sub in ["services", "nodes"] {
+            let p = root.join(sub);
+            if std::fs::symlink_metadata(&p).is_ok() {
+                check_path(&p, true)?;
+            }
+        }
+    }
+    for f in shm_files(run) {
+        check_path(&f, false)?;
+    }
+    Ok(())
+}
+
+/// Makes the run's own files in /dev/shm owner-only (iceoryx2 creates the management
+/// segment 0666) and the folders of its root path (iceoryx2 makes them 0750). Returns
+/// what it changed. Called after every node is created and after the bridge made the
+/// services (the folders they add).
+pub fn seal_shm(run: &str) -> Vec<PathBuf> {
+    let me = euid();
+    let mut sealed = Vec::new();
+    let mut dirs = vec![PathBuf::from(crate::names::run_root_path(run))];
+    while let Some(d) = dirs.pop() {
+        let Ok(m) = std::fs::symlink_metadata(&d) else {
+            continue;
+        };
+        if !m.file_type().is_dir() || m.uid() != me {
+            continue;
+        }
+        if m.permissions().mode() & 0o077 != 0
+            && std::fs::set_permissions(&d, std::fs::Permissions::from_mode(0o700)).is_ok()
+        {
+            sealed.push(d.clone());
+        }
+        if let Ok(rd) = std::fs::read_dir(&d) {
+            dirs.extend(
+                rd.flatten()
+                    .filter(|e| e.file_type().is_ok_and(|t| t.is_dir()))
+                    .map(|e| e.path()),
+            );
+        }
+    }
+    for f in shm_files(run) {
+        let Ok(m) = std::fs::symlink_metadata(&f) else {
+            continue;
+        };
+        if m.uid() == me && m.permissions().mode() & 0o077 != 0 {
+            let ok = std::fs::set_permissions(&f, std::fs::Permissions::from_mode(0o600));
+            if ok.is_ok() {
+                sealed.push(f);
+            }
+        }
+    }
+    sealed
+}
+
+/// A run name nobody can guess: `r` and 16 hex digits from getrandom(2) (valid for
+/// `check_run_name`).
+pub fn random_run_name() -> String {
+    let mut b = [0u8; 8];
+    // SAFETY: getrandom writes at most b.len() bytes into b.
+    let n = unsafe { libc::getrandom(b.as_mut_ptr().cast(), b.len(), 0) };
+    if n != b.len() as isize {
+        // Not expected on Linux ≥ 3.17; still unguessable enough from the clock's low bits.
+        b = (crate::clock::now_ns() ^ ((std::process::id() as u64) << 40)).to_le_bytes();
+    }
+    format!("r{:016x}", u64::from_le_bytes(b))
+}
+
+/// A member that gives up (no bridge, no go) removes the namespace it created, when
+/// nothing else uses it: no node registered and no service created.
+/// Never touches a namespace that fails [`check_namespace`].
+pub fn leave_if_unused(run: &str) {
+    if check_namespace(run).is_err() {
+        return;
+    }
+    let root = PathBuf::from(crate::names::run_root_path(run));
+    let empty = |p: PathBuf| std::fs::read_dir(p).map_or(true, |mut rd| rd.next().is_none());
+    if empty(root.join("nodes")) && empty(root.join("services")) {
+        let _ = crate::names::remove_namespace(run);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn random_names_are_valid_and_differ() {
+        let a = random_run_name();
+        let b = random_run_name();
+        assert_ne!(a, b);
+        crate::names::check_run_name(&a).unwrap();
+        assert_eq!(a.len(), 17);
+    }
+
+    #[test]
+    fn a_folder_writable_by_others_is_refused() {
+        let dir = std::env::temp_dir().join(format!("owner-test-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        ensure_dir(&dir).unwrap();
+        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o777)).unwrap();
+        let e = check_path(&dir, true).unwrap_err();
+        assert!(matches!(e, OwnerError::Writable { mode: 0o777, .. }), "{e}");
+        assert!(e.to_string().contains("0777"), "{e}");
+        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700)).unwrap();
+        check_path(&dir, true).unwrap();
+        let link = dir.with_extension("link");
+        let _ = std::fs::remove_file(&link);
+        std::os::unix::fs::symlink(&dir, &link).unwrap();
+        assert!(matches!(
+            check_path(&link, true),
+            Err(OwnerError::NotADirectory { .. })
+        ));
+        let _ = std::fs::remove_file(&link);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
