@@ -452,3 +452,55 @@ impl TickPolicy {
         c
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cmd(seq: u64, u_i_v: f64, u_e_v: f64) -> CommandSample {
+        CommandSample {
+            seq,
+            u_v: u_i_v - u_e_v,
+            u_i_v,
+            u_e_v,
+            ..CommandSample::default()
+        }
+    }
+
+    #[test]
+    fn a_refused_command_makes_its_step_safe_and_is_never_clamped() {
+        let limits = CommandLimits {
+            u_min_v: -1.0,
+            u_max_v: 1.0,
+        };
+        let mut p = TickPolicy::new(TickRules::with_delay(0)).limited(limits);
+        p.put(cmd(0, 0.5, 0.0), 0);
+        p.put(cmd(1, 100.0, 0.0), 0);
+        p.put(cmd(2, f64::NAN, 0.0), 0);
+        p.put(cmd(3, 0.0, 0.25), 0);
+        assert_eq!(p.choose(Step::into_tick(1)).input.u_i_v, 0.5);
+        for k in [2, 3] {
+            assert!(p.due_in_hand(Step::into_tick(k)));
+            let c = p.choose(Step::into_tick(k));
+            assert_eq!(c.input, ValveInput::default(), "step {k}");
+            assert_eq!(c.flags, STATUS_COMMAND_REFUSED | STATUS_SAFE_STATE);
+            assert_eq!(c.seq, 0, "the held command stays the admitted one");
+        }
+        let c = p.choose(Step::into_tick(4));
+        assert_eq!((c.input.u_e_v, c.flags), (0.25, 0));
+        let why: Vec<u64> = p.take_refusals().iter().map(|(s, _)| *s).collect();
+        assert_eq!(why, vec![1, 2]);
+        for bad in [
+            cmd(9, 1.0 + 1e-12, 0.0),
+            cmd(9, 0.0, 1.5),
+            cmd(9, -0.1, 0.0),
+        ] {
+            assert!(limits.check(&bad).is_err(), "{bad:?}");
+        }
+        assert!(matches!(
+            limits.check(&cmd(9, 0.5, 0.5)),
+            Err(Refusal::BothOpen { .. })
+        ));
+        assert!(limits.check(&cmd(9, 1.0, 0.0)).is_ok());
+    }
+}

@@ -14,7 +14,9 @@
 //! `$SEAT_HIL_IPC_ROOT`, which a test points at a folder of its own). [`check_namespace`]
 //! walks that base, `seat-hil/` and the run's folder (and its `services/`, `nodes/`),
 //! plus the run's files in /dev/shm: each must be owned by the effective user and not
-//! writable by group or others, a directory must not be a symbolic link.
+//! writable by group or others, a directory must not be a symbolic link; the run's
+//! /dev/shm files must be the user's, and are then sealed (a member started at the same
+//! moment may not have sealed its management segment yet).
 
 use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};
@@ -98,6 +100,30 @@ pub fn owner_only() {
     unsafe {
         libc::umask(0o077);
     }
+}
+
+/// Checks that an existing path is owned by us (no symbolic link followed).
+/// A file that is gone meanwhile (removed by its owner) passes.
+fn check_owner(path: &Path) -> Result<(), OwnerError> {
+    let m = match std::fs::symlink_metadata(path) {
+        Ok(m) => m,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(source) => {
+            return Err(OwnerError::Io {
+                path: path.to_path_buf(),
+                source,
+            });
+        }
+    };
+    let me = euid();
+    if m.uid() != me {
+        return Err(OwnerError::NotOwned {
+            path: path.to_path_buf(),
+            uid: m.uid(),
+            euid: me,
+        });
+    }
+    Ok(())
 }
 
 /// Checks one existing path: owned by us, not writable by group or others (a directory:
@@ -186,9 +212,13 @@ pub fn check_namespace(run: &str) -> Result<(), OwnerError> {
             }
         }
     }
+    // A management segment this user's member is making this moment is 0666 until that
+    // member seals it (iceoryx2 makes it so): the run's /dev/shm files must be ours, and
+    // ours are sealed here; another user's are refused.
     for f in shm_files(run) {
-        check_path(&f, false)?;
+        check_owner(&f)?;
     }
+    seal_shm(run);
     Ok(())
 }
 
