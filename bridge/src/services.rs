@@ -59,6 +59,8 @@ struct Held {
     hello: PubSub<Hello>,
     sensors_evt: ports::Event,
     command_evt: ports::Event,
+    tune: seat_protocol::tuning::TuneService,
+    law_events: PubSub<seat_protocol::tuning::LawEvent>,
 }
 
 /// The run's services and the bridge's ports. Fields drop in declaration order: ports,
@@ -67,6 +69,7 @@ pub struct RunServices {
     tele_sub: Subscriber<ipc::Service, Telemetry, ()>,
     cmd_sub: Subscriber<ipc::Service, CommandSample, ()>,
     hello_sub: Subscriber<ipc::Service, Hello, ()>,
+    law_sub: Subscriber<ipc::Service, seat_protocol::tuning::LawEvent, ()>,
     ctl_pub: Publisher<ipc::Service, RunControl, ()>,
     _held: Held,
     _node: Node<ipc::Service>,
@@ -100,6 +103,8 @@ impl RunServices {
             hello: create_pubsub::<Hello>(&node, run, Stream::Hello)?,
             sensors_evt: create_event(&node, run, Stream::Sensors)?,
             command_evt: create_event(&node, run, Stream::Command)?,
+            tune: seat_protocol::tuning::create_tune(&node, run)?,
+            law_events: create_pubsub(&node, run, Stream::LawEvents)?,
         };
         // The folders iceoryx2 made for the services: owner-only (issue 15, item 2).
         seat_protocol::owner::seal_shm(run);
@@ -122,6 +127,11 @@ impl RunServices {
                 .subscriber_builder()
                 .create()
                 .map_err(|e| port("hello subscriber", &e))?,
+            law_sub: held
+                .law_events
+                .subscriber_builder()
+                .create()
+                .map_err(|e| port("law-event subscriber", &e))?,
             ctl_pub: held
                 .control
                 .publisher_builder()
@@ -202,6 +212,14 @@ impl RunServices {
                 self.run, r.failed_cleanups
             );
         }
+    }
+
+    /// Hands every change the controller announced to `f` (`crate::tune`).
+    pub fn drain_law_events(
+        &self,
+        f: impl FnMut(seat_protocol::tuning::LawEvent),
+    ) -> anyhow::Result<usize> {
+        Ok(drain(&self.law_sub, f)?)
     }
 
     /// Closes ports, services and node, then removes the namespace's files.
