@@ -360,11 +360,13 @@ fn run_controller(
         n_ticks: rec.len() as u64 - 1,
         recorded_seq: -1,
         mode: Mode::Lockstep.to_wire() as u32,
-        reserved: 0,
+        controller_pid: 0,
     };
     let result = (|| {
         let plant = PlantSide::open(run)?;
         roster.connect(&svc, &mut control, timeout_s)?;
+        control.controller_pid = roster.controller_pid();
+        svc.set_controller_pid(control.controller_pid);
         control.phase = RunPhase::Run as u32;
         svc.publish_control(control)?;
         drive(rec, &plant, &svc, &mut roster)

@@ -28,6 +28,7 @@ enum Cmd {
 }
 
 fn main() {
+    seat_protocol::owner::owner_only();
     let cli = seat_protocol::cli::parse::<Cli>();
     let result = match cli.cmd {
         Cmd::Simulate(a) => seat_tools::run::simulate(&a),
@@ -47,6 +48,9 @@ fn main() {
             "seat: error: {}",
             seat_protocol::cli::line(&format!("{e:#}"))
         );
-        std::process::exit(2);
+        let numeric = e
+            .downcast_ref::<seat_tools::run::NumericFaultExit>()
+            .is_some();
+        std::process::exit(if numeric { 3 } else { 2 });
     }
 }

@@ -1,7 +1,7 @@
 //! `seat simulate`: flags → validated inputs → in-process run → a run's folder.
 
 use crate::sim;
-use anyhow::{Context, bail};
+use anyhow::Context;
 use seat_bridge::analysis::RunAnalysis;
 use seat_bridge::folder::RunFolder;
 use seat_bridge::inputs::CommonArgs;
@@ -55,6 +55,23 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
             .map(|f| json!(f.to_string()))
             .unwrap_or(serde_json::Value::Null),
     );
+    // The same outcome keys as a bridge run's report (issue 15, item 5).
+    let last = rows.len().saturating_sub(1);
+    let reason = fault
+        .as_ref()
+        .map(|_| format!("numerical fault in the plant at tick {last}"));
+    let faults: Vec<String> = fault
+        .iter()
+        .map(|f| format!("tick {last}: numerical fault in the plant: {f}; integration stopped"))
+        .collect();
+    extra.insert("faults".into(), json!(faults));
+    extra.insert("cut_short_reason".into(), json!(reason));
+    extra.insert("degraded".into(), json!(false));
+    extra.insert("degraded_reasons".into(), json!(Vec::<String>::new()));
+    extra.insert(
+        "exit_code".into(),
+        json!(if fault.is_some() { 3 } else { 0 }),
+    );
     let mut tune = RunTuning::new(dir, cfg.tuned_law(), cfg.run.settle_s)?;
     for (k, done) in &changes {
         tune.record(*k, done, "schedule")?;
@@ -91,7 +108,17 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
         a.out.display()
     );
     if let Some(f) = fault {
-        bail!("{f} (recorded {} ticks up to the fault)", rows.len());
+        return Err(NumericFaultExit(format!(
+            "{f} (recorded {} ticks up to the fault)",
+            rows.len()
+        ))
+        .into());
     }
     Ok(())
 }
+
+/// `seat simulate` stopped at a numerical fault (its folder is written): exit code 3,
+/// as `bridge run`'s table says.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct NumericFaultExit(pub String);

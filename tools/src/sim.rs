@@ -13,7 +13,7 @@ use seat_controller::tuning::{Applied, Schedule, TunedLaw};
 use seat_controller::{Command, ControlLaw, LawParams, Measurement};
 use seat_plant::params::PlantParams;
 use seat_plant::seat::{NumericFault, Seat, Sensors};
-use seat_plant::tick::{Choice, Step, TickPolicy, TickRules};
+use seat_plant::tick::{Choice, CommandLimits, Step, TickPolicy, TickRules};
 use seat_protocol::config::Control;
 use seat_protocol::{CommandSample, PROTOCOL_VERSION};
 
@@ -87,8 +87,14 @@ pub fn run_loop_tuned(
     mut sink: impl FnMut(&TickView<'_>),
 ) -> Result<(), NumericFault> {
     let mut seat = Seat::new(*plant);
-    let mut law = ControlLaw::new(tuned.effective());
-    let mut policy = TickPolicy::new(rules);
+    let initial = tuned.effective();
+    // The plant's limits are the run's [controller] u_min / u_max, as the plant reads them.
+    let limits = CommandLimits {
+        u_min_v: initial.u_min_v,
+        u_max_v: initial.u_max_v,
+    };
+    let mut law = ControlLaw::new(initial);
+    let mut policy = TickPolicy::new(rules).limited(limits);
     let mut cursor = 0;
     for (k, &floor_k) in floor.iter().enumerate() {
         let k = k as u64;

@@ -17,6 +17,7 @@ pub mod clock;
 pub mod config;
 pub mod live;
 pub mod names;
+pub mod owner;
 pub mod ports;
 pub mod process;
 pub mod signals;

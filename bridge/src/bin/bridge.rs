@@ -6,7 +6,8 @@ use clap::{Parser, Subcommand};
 #[command(
     name = "bridge",
     version,
-    about = "seat-hil: plant, controller and excitation over iceoryx2, supervised and measured"
+    about = "seat-hil: plant, controller and excitation over iceoryx2, supervised and measured",
+    after_help = seat_bridge::watch::EXIT_CODES
 )]
 struct Cli {
     #[command(subcommand)]
@@ -17,6 +18,7 @@ struct Cli {
 #[allow(clippy::large_enum_variant)] // parsed once per process
 enum Cmd {
     /// Start (or attach to) the three processes, run, record, report.
+    #[command(after_help = seat_bridge::watch::EXIT_CODES)]
     Run(seat_bridge::supervise::RunArgs),
     /// Watch a run live (read-only): strip charts, SEAT, latency, counters, processes.
     Watch(seat_bridge::tui::WatchArgs),
@@ -32,6 +34,7 @@ enum Cmd {
 }
 
 fn main() {
+    seat_protocol::owner::owner_only();
     let cli = seat_protocol::cli::parse::<Cli>();
     let code = match cli.cmd {
         Cmd::Run(a) => match seat_bridge::supervise::run(&a) {
