@@ -7,6 +7,7 @@
 
 use anyhow::Context;
 use seat_controller::LawParams;
+use seat_controller::tuning::Schedule;
 use seat_plant::daq::DaqConfig;
 use seat_plant::excitation::{Excitation, SignalSpec};
 use seat_plant::excitation_section::{ExcitationSection, RawExcitationSection};
@@ -48,6 +49,10 @@ pub struct CommonArgs {
     /// than 20 s].
     #[arg(long, allow_negative_numbers = true)]
     pub settle: Option<f64>,
+    /// Changes of the law at stamped ticks, TOML (`[[change]] t_s = 20.0 k1_v_s2_m = 0.6`,
+    /// `control = "passive"`); overrides the `[schedule]` of --config (see README).
+    #[arg(long)]
+    pub schedule: Option<PathBuf>,
 }
 
 /// Every section of a run's configuration, resolved and validated: what `run.toml` holds.
@@ -63,6 +68,9 @@ pub struct RunConfig {
     pub controller: LawParams,
     /// `[daq]`: channel map and calibration of a DAQ-backed plant.
     pub daq: DaqConfig,
+    /// `[schedule]`: changes of the law at stamped ticks (`--schedule`, `crate::tune`).
+    #[serde(skip_serializing_if = "Schedule::is_empty")]
+    pub schedule: Schedule,
 }
 
 /// Reads a config file (or the defaults) into plant and law parameters.
@@ -86,6 +94,59 @@ fn read_config(path: Option<&Path>) -> anyhow::Result<String> {
         Some(p) => std::fs::read_to_string(p)
             .with_context(|| format!("--config {}: cannot read", p.display())),
     }
+}
+
+/// The files a run reads, checked before anything starts: a `csv:` floor record and, for
+/// the replay backend, the replay file (its path resolved against the config file's
+/// folder), each read bounded and long enough for the run.
+fn check_files(
+    run: &RunSection,
+    excitation: &ExcitationSection,
+    spec: &SignalSpec,
+    daq: &mut DaqConfig,
+    config: Option<&Path>,
+) -> anyhow::Result<()> {
+    excitation.check_covers(spec, run.n_ticks())?;
+    seat_plant::daq::resolve_replay_path(daq, config);
+    if run.plant_backend == seat_protocol::config::Backend::Replay {
+        seat_plant::daq::ReplayDaq::open_for_run(daq, run.n_ticks())?;
+    }
+    if run.plant_backend == seat_protocol::config::Backend::Comedi {
+        use std::os::unix::fs::FileTypeExt;
+        let dev = &daq.comedi.device;
+        let is_card = std::fs::metadata(dev).is_ok_and(|m| m.file_type().is_char_device());
+        if !is_card {
+            anyhow::bail!(
+                "[daq.comedi] device {}: not a character device here; plant_backend = comedi needs the card",
+                seat_protocol::cli::echo(dev)
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The plant binary beside this one can run `backend` (a comedi plant is a build with
+/// the `comedi` feature: `plant --version` lists its backends). Asked before a run
+/// starts a plant of that backend itself.
+pub fn check_plant_build(backend: seat_protocol::config::Backend) -> anyhow::Result<()> {
+    if backend != seat_protocol::config::Backend::Comedi {
+        return Ok(());
+    }
+    let exe = std::env::current_exe()
+        .context("current_exe")?
+        .with_file_name("plant");
+    let out = std::process::Command::new(&exe)
+        .arg("--version")
+        .output()
+        .with_context(|| format!("{}: cannot run", exe.display()))?;
+    let text = String::from_utf8_lossy(&out.stdout);
+    if !text.contains("comedi") {
+        anyhow::bail!(
+            "--plant-backend comedi: {} was built without the `comedi` feature (cargo build --release -p seat-plant --features comedi), or attach a plant started by hand",
+            exe.display()
+        );
+    }
+    Ok(())
 }
 
 impl RunConfig {
@@ -114,14 +175,17 @@ impl RunConfig {
         }
         let controller = LawParams::from_toml_str(&text).with_context(ctx)?;
         // [daq] is read by a DAQ-backed plant; checked here too, so a bad channel map
-        // fails before anything starts.
-        let daq = DaqConfig::from_toml_str(&text).with_context(ctx)?;
+        // fails before anything starts; a replay file is opened and checked here too.
+        let mut daq = DaqConfig::from_toml_str(&text).with_context(ctx)?;
+        check_files(&run, &excitation, &spec, &mut daq, path)?;
+        let schedule = Schedule::from_run_toml(&text, run.n_ticks()).with_context(ctx)?;
         let cfg = RunConfig {
             run,
             excitation,
             plant,
             controller,
             daq,
+            schedule,
         };
         Ok((cfg, spec))
     }
@@ -132,6 +196,11 @@ impl RunConfig {
             Control::Active => self.controller,
             Control::Passive => self.controller.without_gains(),
         }
+    }
+
+    /// The law's tunable state at the start: `[controller]` and `[run] control`.
+    pub fn tuned_law(&self) -> seat_controller::tuning::TunedLaw {
+        seat_controller::tuning::TunedLaw::new(self.controller, self.run.control)
     }
 
     /// The whole configuration as TOML, every field explicit.
@@ -183,12 +252,15 @@ impl CommonArgs {
             seed: self.seed,
             stall_after_tick,
         };
-        let (cfg, spec) = RunConfig::resolve(
+        let (mut cfg, spec) = RunConfig::resolve(
             self.config.as_deref(),
             run.or(self.raw_run()),
             excitation,
             self.mass,
         )?;
+        if let Some(p) = &self.schedule {
+            cfg.schedule = crate::tune::read_schedule(p, cfg.run.n_ticks())?;
+        }
         Ok(RunInputs {
             cfg,
             spec,

@@ -13,7 +13,14 @@ use serde::{Deserialize, Serialize};
 /// The top-level tables of a run's config file: `[run]` (`seat_protocol::config`),
 /// `[plant]` (here), `[controller]` (seat-controller), `[daq]` (`daq::DaqConfig`) and
 /// `[excitation]` (`excitation_section`).
-pub const CONFIG_TABLES: [&str; 5] = ["run", "plant", "controller", "daq", "excitation"];
+pub const CONFIG_TABLES: [&str; 6] = [
+    "run",
+    "plant",
+    "controller",
+    "daq",
+    "excitation",
+    "schedule",
+];
 
 /// A parameter that failed validation.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -50,7 +57,7 @@ pub enum PlantConfigError {
     },
     /// A top-level key that is none of [`CONFIG_TABLES`].
     #[error(
-        "config: unknown top-level key `{0}`: allowed tables are [run], [plant], [controller], [daq], [excitation]"
+        "config: unknown top-level key `{0}`: allowed tables are [run], [plant], [controller], [daq], [excitation], [schedule]"
     )]
     UnknownTable(String),
     /// A value out of range.
@@ -412,7 +419,8 @@ impl PlantParams {
             "kg",
         )?;
         r("plant.gravity_m_s2", self.gravity_m_s2, 0.0, 30.0, "m/s²")?;
-        r("plant.set_height_m", self.set_height_m, 0.0, 1.0, "m")?;
+        // At least 5 mm: the stroke (at least 0.01 m) is bounded by twice the set height.
+        r("plant.set_height_m", self.set_height_m, 0.005, 1.0, "m")?;
         self.spring.validate()?;
         self.valve.validate()?;
         self.passive.validate(self.set_height_m)?;
@@ -480,7 +488,8 @@ impl PlantParams {
     }
 }
 
-/// Folds a multi-line parser message into one line.
+/// Folds a multi-line parser message into one line, bounded in length
+/// ([`seat_protocol::cli::line`]: a parser echoes the input).
 pub fn one_line(s: &str) -> String {
-    s.split_whitespace().collect::<Vec<_>>().join(" ")
+    seat_protocol::cli::line(&s.split_whitespace().collect::<Vec<_>>().join(" "))
 }

@@ -23,6 +23,8 @@ enum Cmd {
     Paper(seat_tools::paper::PaperArgs),
     /// The ISO 7096 / ISO 10326-1 lab procedure on the simulated seat, as one command.
     Test(seat_tools::lab::TestArgs),
+    /// Multi-objective gain design robust to the operator's mass (issue 12).
+    Optimize(seat_tools::optimize::OptimizeArgs),
 }
 
 fn main() {
@@ -38,9 +40,13 @@ fn main() {
                 std::process::exit(c)
             }
         }),
+        Cmd::Optimize(a) => seat_tools::optimize::run(&a),
     };
     if let Err(e) = result {
-        eprintln!("seat: error: {e:#}");
+        eprintln!(
+            "seat: error: {}",
+            seat_protocol::cli::line(&format!("{e:#}"))
+        );
         std::process::exit(2);
     }
 }

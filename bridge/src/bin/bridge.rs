@@ -19,6 +19,10 @@ enum Cmd {
     Run(seat_bridge::supervise::RunArgs),
     /// The ISO 7096 / ISO 10326-1 lab procedure through the rig: one `bridge run` per run.
     Test(seat_bridge::lab_rig::TestArgs),
+    /// Change the law of a running run: `bridge set RUN K1=0.6 control=passive`.
+    Set(seat_bridge::tune::SetArgs),
+    /// Print a run's events.csv as a schedule file (`--schedule` replays it).
+    Schedule(seat_bridge::tune::ScheduleArgs),
 }
 
 fn main() {
@@ -27,12 +31,24 @@ fn main() {
         Cmd::Run(a) => match seat_bridge::supervise::run(&a) {
             Ok(code) => code,
             Err(e) => {
+                eprintln!(
+                    "bridge: error: {}",
+                    seat_protocol::cli::line(&format!("{e:#}"))
+                );
+                2
+            }
+        },
+        Cmd::Set(a) => seat_bridge::tune::set(&a),
+        Cmd::Schedule(a) => match seat_bridge::tune::schedule(&a) {
+            Ok(()) => 0,
+            Err(e) => {
                 eprintln!("bridge: error: {e:#}");
                 2
             }
         },
         Cmd::Test(a) => seat_bridge::lab_rig::run(&a).unwrap_or_else(|e| {
-            eprintln!("bridge: error: {e:#}");
+            let e = seat_protocol::cli::line(&format!("{e:#}"));
+            eprintln!("bridge: error: {e}");
             2
         }),
     };

@@ -72,8 +72,8 @@ impl RunSpec {
             duration: Some(self.duration_s),
             seed: Some(self.seed),
             config,
-            delay_ticks: None,
             settle: Some(self.settle_s),
+            ..CommonArgs::default()
         }
     }
 
