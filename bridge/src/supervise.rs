@@ -294,7 +294,7 @@ fn run_staged(
         tx,
         analysis: RunAnalysis::new(cfg.settle_s, inputs.cfg.plant.valve.norm_density_kg_m3),
         stats: RunStats::new(cfg.mode),
-        watch: FaultWatch::new(cfg, control.t0_ns).with_limits(command_limits(&inputs)),
+        watch: FaultWatch::new(cfg, control.t0_ns).with_limits(command_limits(inputs)),
         timing,
         live: LiveBuilder::of_run(&inputs.cfg),
         link: crate::remote::LinkClock::default(),

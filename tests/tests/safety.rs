@@ -246,7 +246,7 @@ fn rogue(k: u64) -> (f64, f64, bool) {
         (f64::NAN, 0.0, true)
     } else if k == 777 {
         (0.02, 0.02, true)
-    } else if k % 2 == 0 {
+    } else if k.is_multiple_of(2) {
         (0.02, 0.0, false)
     } else {
         (0.0, 0.02, false)
@@ -390,12 +390,8 @@ fn no_file_a_run_creates_is_accessible_to_others() {
 fn chown(p: &Path, uid: u32) {
     let c = std::ffi::CString::new(p.as_os_str().as_encoded_bytes()).unwrap();
     // SAFETY: a valid NUL-terminated path; the test owns the file.
-    assert_eq!(
-        unsafe { libc::chown(c.as_ptr(), uid, uid) },
-        0,
-        "chown {}",
-        p.display()
-    );
+    let rc = unsafe { libc::chown(c.as_ptr(), uid, uid) };
+    assert_eq!(rc, 0, "chown {}", p.display());
 }
 
 /// `bridge run` with the iceoryx2 base moved to `base`; must be refused before anything

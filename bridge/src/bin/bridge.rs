@@ -60,7 +60,8 @@ fn main() {
             }
         },
         Cmd::Test(a) => seat_bridge::lab_rig::run(&a).unwrap_or_else(|e| {
-            eprintln!("bridge: error: {e:#}");
+            let e = seat_protocol::cli::line(&format!("{e:#}"));
+            eprintln!("bridge: error: {e}");
             2
         }),
         Cmd::Replay(a) => seat_bridge::replay::replay(&a).unwrap_or_else(|e| {

@@ -18,7 +18,7 @@ fn command_for(k: u64) -> (f64, f64, f64) {
         (f64::NAN, f64::NAN, 0.0)
     } else if k == 777 {
         (0.0, 0.02, 0.02) // both valves open
-    } else if k % 2 == 0 {
+    } else if k.is_multiple_of(2) {
         (0.02, 0.02, 0.0)
     } else {
         (-0.02, 0.0, 0.02)
