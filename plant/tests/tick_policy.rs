@@ -15,7 +15,7 @@ fn cmd(seq: u64) -> CommandSample {
         seq,
         u_v: seq as f64 + 0.5,
         u_i_v: seq as f64 + 0.25,
-        u_e_v: -(seq as f64),
+        u_e_v: 0.0, // a valid Eq 11 command (u_E ≥ 0, never both valves open)
         ..CommandSample::default()
     }
 }

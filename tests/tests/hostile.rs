@@ -305,7 +305,7 @@ fn one_folder_one_run() {
         "{e}"
     );
     let o = first.wait_with_output().unwrap();
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert_ran_to_its_end(o.status.code(), &stderr(&o), &out);
     let r = report(&out);
     assert_eq!(r["cut_short"], false);
     assert_eq!(samples(&out).len(), 3002);

@@ -255,9 +255,9 @@ fn field<'a>(out: &'a str, key: &str) -> &'a str {
 
 /// t_0 of the run from processes.json (written at the go).
 fn t0_ns(out: &Path) -> u64 {
-    wait_for(&out.join("processes.json"));
+    wait_for(&live(&out).join("processes.json"));
     std::thread::sleep(Duration::from_millis(50));
-    let text = std::fs::read_to_string(out.join("processes.json")).expect("processes.json");
+    let text = std::fs::read_to_string(live(&out).join("processes.json")).expect("processes.json");
     let v: serde_json::Value = serde_json::from_str(&text).expect("processes.json parses");
     v["t0_ns"].as_u64().expect("t0_ns")
 }
@@ -293,8 +293,8 @@ fn remote_run(n: u32, tag: &str, cut: bool) -> Option<Remote> {
         ],
     )));
     let tunnel_a = plant_tunnel(&h, &s.run);
-    wait_for(&out.join("run.toml"));
-    let remote = remote_host(&h, &s.run, &out.join("run.toml"));
+    wait_for(&live(&out).join("run.toml"));
+    let remote = remote_host(&h, &s.run, &live(&out).join("run.toml"));
     let t0 = t0_ns(&out);
     // While the run goes: no controller node on this host (it lives in B's namespace).
     seat_protocol::sleep_until_ns(t0 + 2_000_000_000);
@@ -445,7 +445,7 @@ fn foreign_protocol_is_refused_across_the_link() {
         ],
     )));
     let tunnel_a = plant_tunnel(&h, &s.run);
-    wait_for(&out.join("run.toml"));
+    wait_for(&live(&out).join("run.toml"));
     let peer = bin("fake_peer");
     let member = format!(
         "'{p}' {run} payload-layout; echo \"layout-exit $?\"
@@ -453,7 +453,7 @@ fn foreign_protocol_is_refused_across_the_link() {
         p = peer.display(),
         run = s.run
     );
-    let remote = remote_host_running(&h, &s.run, &out.join("run.toml"), &member);
+    let remote = remote_host_running(&h, &s.run, &live(&out).join("run.toml"), &member);
     let (code, _, err) = bridge.finish(Duration::from_secs(40));
     let (_, remote_out, remote_err) = remote.finish(Duration::from_secs(15));
     let _ = tunnel_a.finish(Duration::from_secs(5));

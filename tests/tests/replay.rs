@@ -201,7 +201,8 @@ fn a_scheduled_run_replays_identical_and_differs_without_its_schedule() {
 
     let text = std::fs::read_to_string(dir.join("run.toml")).unwrap();
     let cut = text
-        .find("[schedule")
+        .find("[[schedule")
+        .or_else(|| text.find("[schedule"))
         .expect("run.toml carries the schedule");
     let tables_after: Vec<&str> = text[cut..]
         .lines()

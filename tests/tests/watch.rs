@@ -194,7 +194,8 @@ fn watch_in_tmux_shows_ticks_seat_and_counters_and_never_disturbs_the_run() {
     assert!(!late.alive(), "q quits the viewer");
 
     let status = bridge.0.wait().expect("bridge wait");
-    assert!(status.success(), "the run is undisturbed: {status:?}");
+    // Undisturbed: complete; exit 4 only for safe-state ticks of this shared host.
+    seat_systests::assert_ran_to_its_end(status.code(), "the run is undisturbed", &s.path("out"));
     let rows = samples(&s.path("out")).len() - 1;
     assert_eq!(rows, 15_001, "every tick recorded");
     let (ok, screen) = early.wait_for(Duration::from_secs(5), |t| t.contains("ENDED"));

@@ -104,7 +104,9 @@ pub fn run_rig(s: &RigSlice) -> Result<CaseResult> {
         std::thread::sleep(Duration::from_millis(20));
     };
     let err = stderr.join().unwrap_or_default();
-    if !status.success() {
+    // Exit 4 is a complete run the report marks degraded (safe-state ticks): a measured
+    // outcome of the case, counted in its misses, not a failure of the bench.
+    if !status.success() && status.code() != Some(4) {
         return Err(child_failure("bridge run", status, &err));
     }
     read_run(out)
