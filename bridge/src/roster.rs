@@ -412,10 +412,17 @@ impl Roster {
     /// The run's controller: the process whose commands the plant applies (0: none —
     /// it ended and was not replaced).
     pub fn controller_pid(&self) -> u32 {
-        self.procs
+        let alive = self
+            .procs
             .iter()
-            .find(|p| p.role == Role::Controller && p.exit.is_none())
-            .map_or(0, |p| p.pid)
+            .find(|p| p.role == Role::Controller && p.exit.is_none());
+        match alive {
+            Some(_) if self.remote.iter().any(|m| m.role == Role::Controller) => {
+                seat_protocol::REMOTE_CONTROLLER_PID
+            }
+            Some(p) => p.pid,
+            None => 0,
+        }
     }
 
     /// Reaps whichever member has ended, spawned or attached (one per call).

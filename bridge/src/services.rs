@@ -180,7 +180,7 @@ impl RunServices {
             &self.cmd_sub,
             &mut origins,
             |c, pid| {
-                if rightful != 0 && pid == Some(rightful) {
+                if seat_protocol::is_rightful_publisher(rightful, pid) {
                     f(c);
                 } else {
                     o.foreign.set(o.foreign.get() + 1);

@@ -311,7 +311,9 @@ fn remote_run(n: u32, tag: &str, cut: bool) -> Option<Remote> {
         (before, after)
     });
     let (code, _, err) = bridge.finish(Duration::from_secs(60));
-    assert_eq!(code, Some(0), "bridge: {err}");
+    // Complete; exit 4 only for safe-state ticks (the pulled cable's, or this shared
+    // host's stalls) — the exit-code table of issue 15.
+    assert_ran_to_its_end(code, &format!("bridge: {err}"), &out);
     let (_, remote_out, remote_err) = remote.finish(Duration::from_secs(10));
     let (tcode, _, terr) = tunnel_a.finish(Duration::from_secs(5));
     assert_eq!(tcode, Some(0), "plant-side tunnel: {terr}");

@@ -170,6 +170,16 @@ pub struct Telemetry {
     pub protocol_version: u32,
 }
 
+/// [`RunControl::controller_pid`] of a run whose controller is remote (issue 13): the
+/// sole publisher of the command service (the local tunnel) is the rightful one.
+pub const REMOTE_CONTROLLER_PID: u32 = u32::MAX;
+
+/// Whether a command published by process `pid` comes from the run's controller
+/// `controller_pid` (the one rule for the plant and the bridge's recorder).
+pub fn is_rightful_publisher(controller_pid: u32, pid: Option<u32>) -> bool {
+    controller_pid == REMOTE_CONTROLLER_PID || (controller_pid != 0 && pid == Some(controller_pid))
+}
+
 /// Phase of a run, carried by [`RunControl`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u32)]
@@ -202,7 +212,10 @@ pub struct RunControl {
     pub mode: u32,
     /// Process id of the run's controller: the plant applies (and the bridge records)
     /// only commands whose publisher belongs to this process; 0: none (every command is
-    /// refused — the controller was lost and not replaced).
+    /// refused — the controller was lost and not replaced); [`REMOTE_CONTROLLER_PID`]:
+    /// the controller is on another host and its commands come through this host's
+    /// tunnel, whose pid the bridge does not know — the one publisher the command service
+    /// admits is then the rightful one.
     pub controller_pid: u32,
 }
 

@@ -98,7 +98,7 @@ impl Ports {
         let now = now_ns();
         let mut origins = self.origins.borrow_mut();
         drain_with_origin(&self.cmd_service, &self.cmd_sub, &mut origins, |c, pid| {
-            if controller_pid != 0 && pid == Some(controller_pid) {
+            if seat_protocol::is_rightful_publisher(controller_pid, pid) {
                 policy.put(c, now);
             } else {
                 self.foreign.set(self.foreign.get() + 1);
