@@ -68,7 +68,7 @@ fn wait_for(path: &Path) -> PathBuf {
 fn go_of(out: &Path, role: &str) -> (u64, i32) {
     let start = Instant::now();
     loop {
-        if let Ok(t) = std::fs::read_to_string(live(&out).join("processes.json"))
+        if let Ok(t) = std::fs::read_to_string(live(out).join("processes.json"))
             && let Ok(v) = serde_json::from_str::<serde_json::Value>(&t)
         {
             let pid = v["processes"]
@@ -107,7 +107,7 @@ fn flags(r: &[String]) -> u32 {
 /// OUT/run.toml with `[run] control` set to active: what a careless user's second
 /// controller would load.
 fn active_config(s: &Scratch, out: &Path) -> PathBuf {
-    let text = std::fs::read_to_string(wait_for(&live(&out).join("run.toml"))).unwrap();
+    let text = std::fs::read_to_string(wait_for(&live(out).join("run.toml"))).unwrap();
     let p = s.path("active.toml");
     std::fs::write(
         &p,
