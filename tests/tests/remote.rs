@@ -255,9 +255,9 @@ fn field<'a>(out: &'a str, key: &str) -> &'a str {
 
 /// t_0 of the run from processes.json (written at the go).
 fn t0_ns(out: &Path) -> u64 {
-    wait_for(&live(&out).join("processes.json"));
+    wait_for(&live(out).join("processes.json"));
     std::thread::sleep(Duration::from_millis(50));
-    let text = std::fs::read_to_string(live(&out).join("processes.json")).expect("processes.json");
+    let text = std::fs::read_to_string(live(out).join("processes.json")).expect("processes.json");
     let v: serde_json::Value = serde_json::from_str(&text).expect("processes.json parses");
     v["t0_ns"].as_u64().expect("t0_ns")
 }
