@@ -280,28 +280,7 @@ fn run_staged(
     };
     let (wall_start, cpu_start) = go(a, inputs, run, &svc, &mut roster, &mut control)?;
     let timing = crate::remote::start_timing(cfg, control.t0_ns, &roster, &remote, &a.out)?;
-    let (tx, rx) = bounded(1 << 14);
-    let rec_failed = Arc::new(OnceLock::new());
-    let rec = spawn_recorder(
-        a.out.join("samples.csv"),
-        COLUMNS.join(","),
-        rx,
-        rec_failed.clone(),
-    );
-    let parquet = crate::record_parquet::wanted(a.parquet.map(OnOff::is_on))?;
-    let parquet = crate::record_parquet::ParquetThread::start(&a.out.join("samples.csv"), parquet);
-    let mut sink = Sink {
-        tx,
-        analysis: RunAnalysis::new(cfg.settle_s, inputs.cfg.plant.valve.norm_density_kg_m3),
-        stats: RunStats::new(cfg.mode),
-        watch: FaultWatch::new(cfg, control.t0_ns).with_limits(command_limits(inputs)),
-        timing,
-        live: LiveBuilder::of_run(&inputs.cfg),
-        link: crate::remote::LinkClock::default(),
-        tune: crate::tune::RunTuning::new(&a.out, inputs.cfg.tuned_law(), cfg.settle_s)?,
-        rec_failed,
-        parquet,
-    };
+    let (mut sink, rec) = open_sink(a, inputs, &control, timing)?;
     let mut asm = Assembler::new(cfg.n_ticks());
     supervise(
         a,
@@ -350,6 +329,41 @@ fn run_staged(
         tune: sink.tune,
     };
     report(a, inputs, run, ended)
+}
+
+/// The sink of every recorded row (issue 15's whole-line CSV recorder, the Parquet thread,
+/// the analysis, statistics, fault watch, timing, live status, link clock and tuning) and
+/// the CSV recorder's thread.
+fn open_sink(
+    a: &RunArgs,
+    inputs: &RunInputs,
+    control: &RunControl,
+    timing: Timing,
+) -> anyhow::Result<(Sink, std::thread::JoinHandle<u64>)> {
+    let cfg = &inputs.cfg.run;
+    let (tx, rx) = bounded(1 << 14);
+    let rec_failed = Arc::new(OnceLock::new());
+    let rec = spawn_recorder(
+        a.out.join("samples.csv"),
+        COLUMNS.join(","),
+        rx,
+        rec_failed.clone(),
+    );
+    let parquet = crate::record_parquet::wanted(a.parquet.map(OnOff::is_on))?;
+    let parquet = crate::record_parquet::ParquetThread::start(&a.out.join("samples.csv"), parquet);
+    let sink = Sink {
+        tx,
+        analysis: RunAnalysis::new(cfg.settle_s, inputs.cfg.plant.valve.norm_density_kg_m3),
+        stats: RunStats::new(cfg.mode),
+        watch: FaultWatch::new(cfg, control.t0_ns).with_limits(command_limits(inputs)),
+        timing,
+        live: LiveBuilder::of_run(&inputs.cfg),
+        link: crate::remote::LinkClock::default(),
+        tune: crate::tune::RunTuning::new(&a.out, inputs.cfg.tuned_law(), cfg.settle_s)?,
+        rec_failed,
+        parquet,
+    };
+    Ok((sink, rec))
 }
 
 /// Waits for every process, gives the go (t_0), writes processes.json; returns the wall

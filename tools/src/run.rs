@@ -41,20 +41,7 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
     let analysis =
         RunAnalysis::of_rows(&rows, cfg.run.settle_s, cfg.plant.valve.norm_density_kg_m3);
     let metrics = analysis.metrics.finish();
-    let mut extra = serde_json::Map::new();
-    extra.insert("mode".into(), json!("in-process"));
-    extra.insert(
-        "ticks".into(),
-        json!({"expected": inputs.n_ticks() + 1, "recorded": rows.len(), "gaps": 0}),
-    );
-    extra.insert("wall_time_s".into(), json!(elapsed));
-    extra.insert(
-        "fault".into(),
-        fault
-            .as_ref()
-            .map(|f| json!(f.to_string()))
-            .unwrap_or(serde_json::Value::Null),
-    );
+    let mut extra = base_extra(inputs.n_ticks() + 1, rows.len(), elapsed, fault.as_ref());
     // The same outcome keys as a bridge run's report (issue 15, item 5).
     let last = rows.len().saturating_sub(1);
     let reason = fault
@@ -122,3 +109,27 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
 #[derive(Debug, thiserror::Error)]
 #[error("{0}")]
 pub struct NumericFaultExit(pub String);
+
+/// report.json's run keys of an in-process run: mode, ticks (no gaps in one process), wall
+/// time and the numerical fault, if any.
+fn base_extra(
+    expected: usize,
+    recorded: usize,
+    wall_time_s: f64,
+    fault: Option<&impl std::fmt::Display>,
+) -> serde_json::Map<String, serde_json::Value> {
+    let mut extra = serde_json::Map::new();
+    extra.insert("mode".into(), json!("in-process"));
+    extra.insert(
+        "ticks".into(),
+        json!({"expected": expected, "recorded": recorded, "gaps": 0}),
+    );
+    extra.insert("wall_time_s".into(), json!(wall_time_s));
+    extra.insert(
+        "fault".into(),
+        fault
+            .map(|f| json!(f.to_string()))
+            .unwrap_or(serde_json::Value::Null),
+    );
+    extra
+}
