@@ -349,6 +349,53 @@ fn degraded_md(reasons: &[String], code: i32) -> String {
     )
 }
 
+/// report.json's run figures beside the metrics: ticks, misses and their causes, the safe
+/// state, faults, the exit code, the latency summaries, CPU, the header and the timing.
+fn extra_json(
+    x: &ReportInputs,
+    stats: &RunStats,
+    n_expected: u64,
+    hists: &Hists,
+) -> anyhow::Result<Map<String, Value>> {
+    let r = &x.inputs.cfg.run;
+    let mut lat = Map::new();
+    for (name, h) in hists {
+        lat.insert((*name).into(), serde_json::to_value(h.summary())?);
+    }
+    let speed = stats.rows as f64 / FS_HZ / x.wall_s.max(1e-9);
+    let mut extra = Map::new();
+    extra.insert("mode".into(), json!(r.mode));
+    extra.insert(
+        "ticks".into(),
+        json!({"expected": n_expected, "recorded": stats.rows, "gaps": stats.gaps}),
+    );
+    extra.insert("deadline_misses".into(), json!(stats.misses));
+    extra.insert("budget_violations".into(), json!(stats.violations));
+    extra.insert("floor_underruns".into(), json!(stats.underruns));
+    extra.insert(
+        "safe_state".into(),
+        json!({"ticks": stats.safe_ticks, "episodes": stats.episodes}),
+    );
+    extra.insert("faults".into(), json!(x.faults));
+    extra.insert("cut_short_reason".into(), json!(x.cut_short));
+    extra.insert("degraded".into(), json!(!x.degraded_reasons.is_empty()));
+    extra.insert("degraded_reasons".into(), json!(x.degraded_reasons));
+    extra.insert("exit_code".into(), json!(x.exit_code));
+    extra.insert("latency_ns".into(), Value::Object(lat));
+    extra.insert("cpu".into(), cpu_json(x));
+    extra.insert("wall_time_s".into(), json!(x.wall_s));
+    extra.insert("speed_x_real_time".into(), json!(speed));
+    extra.insert("header".into(), header_json(x));
+    extra.insert("t0_ns".into(), json!(x.t0_ns));
+    extra.insert(
+        "controller_restarts".into(),
+        json!(x.roster.controller_restarts),
+    );
+    extra.insert("peak_rss_mb".into(), peak_rss_json(x));
+    x.timing.json_into(&mut extra, r.budget_ticks);
+    Ok(extra)
+}
+
 /// Builds the report of a `bridge run` (keys of report.json as before this split).
 pub fn build_report(mut x: ReportInputs) -> anyhow::Result<RunReport> {
     let n_expected = x.inputs.n_ticks() as u64 + 1;
@@ -370,42 +417,8 @@ pub fn build_report(mut x: ReportInputs) -> anyhow::Result<RunReport> {
     if let Some(h) = &x.timing.host {
         hists.push(("host_probe_lateness", h.hist.clone()));
     }
-    let mut lat = Map::new();
-    for (name, h) in &hists {
-        lat.insert((*name).into(), serde_json::to_value(h.summary())?);
-    }
     let metrics = x.analysis.metrics.finish();
-    let speed = stats.rows as f64 / FS_HZ / x.wall_s.max(1e-9);
-    let mut extra = Map::new();
-    extra.insert("mode".into(), json!(r.mode));
-    extra.insert(
-        "ticks".into(),
-        json!({"expected": n_expected, "recorded": stats.rows, "gaps": gaps}),
-    );
-    extra.insert("deadline_misses".into(), json!(stats.misses));
-    extra.insert("budget_violations".into(), json!(stats.violations));
-    extra.insert("floor_underruns".into(), json!(stats.underruns));
-    extra.insert(
-        "safe_state".into(),
-        json!({"ticks": stats.safe_ticks, "episodes": stats.episodes}),
-    );
-    extra.insert("faults".into(), json!(x.faults));
-    extra.insert("cut_short_reason".into(), json!(x.cut_short));
-    extra.insert("degraded".into(), json!(!x.degraded_reasons.is_empty()));
-    extra.insert("degraded_reasons".into(), json!(x.degraded_reasons));
-    extra.insert("exit_code".into(), json!(x.exit_code));
-    extra.insert("latency_ns".into(), Value::Object(lat));
-    extra.insert("cpu".into(), cpu_json(&x));
-    extra.insert("wall_time_s".into(), json!(x.wall_s));
-    extra.insert("speed_x_real_time".into(), json!(speed));
-    extra.insert("header".into(), header_json(&x));
-    extra.insert("t0_ns".into(), json!(x.t0_ns));
-    extra.insert(
-        "controller_restarts".into(),
-        json!(x.roster.controller_restarts),
-    );
-    extra.insert("peak_rss_mb".into(), peak_rss_json(&x));
-    x.timing.json_into(&mut extra, r.budget_ticks);
+    let extra = extra_json(&x, &stats, n_expected, &hists)?;
     let table = latency_table(&hists);
     x.stats = stats;
     let md = timing_md(&x, &extra, &table);

@@ -92,6 +92,47 @@ pub fn live(out: &Path) -> PathBuf {
     out.with_file_name(format!(".{name}.live"))
 }
 
+/// Waits (at most 40 s, else panics) for a file a run writes — run.toml before the
+/// members connect, `live(out)/processes.json` at the go — and a moment more for its
+/// writer to finish it.
+pub fn wait_for(path: &Path) -> PathBuf {
+    let start = std::time::Instant::now();
+    while !path.exists() {
+        assert!(
+            start.elapsed() < std::time::Duration::from_secs(40),
+            "{} never appeared",
+            path.display()
+        );
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(20));
+    path.to_path_buf()
+}
+
+/// A running run's processes.json (written at the go, in `live(out)`): its t0_ns and
+/// the pid of `role`. Waits for it at most 30 s.
+pub fn go_of(out: &Path, role: &str) -> (u64, i32) {
+    let start = std::time::Instant::now();
+    loop {
+        if let Ok(t) = std::fs::read_to_string(live(out).join("processes.json"))
+            && let Ok(v) = serde_json::from_str::<serde_json::Value>(&t)
+        {
+            let pid = v["processes"]
+                .as_array()
+                .and_then(|ps| ps.iter().find(|p| p["role"] == role))
+                .and_then(|p| p["pid"].as_i64())
+                .unwrap_or_else(|| panic!("no pid of {role} in processes.json: {t}"));
+            return (v["t0_ns"].as_u64().expect("t0_ns"), pid as i32);
+        }
+        assert!(
+            start.elapsed() < std::time::Duration::from_secs(30),
+            "{}: the run never went",
+            out.display()
+        );
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+}
+
 /// Runs a command to completion.
 pub fn run(cmd: &mut Command) -> Output {
     cmd.output().expect("spawn")

@@ -252,17 +252,6 @@ fn staging_left(out: &Path) -> Vec<PathBuf> {
         .collect()
 }
 
-fn wait_live(out: &Path) {
-    let start = Instant::now();
-    while !live(out).join("processes.json").exists() {
-        assert!(
-            start.elapsed() < Duration::from_secs(30),
-            "the run never went"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
 fn spawn(s: &Scratch, run: &str, out: &str, extra: &[&str]) -> Child {
     Command::new(bin("bridge"))
         .args(["run", "--quiet", "--run", run, "--out"])
@@ -282,7 +271,7 @@ fn one_folder_one_run() {
     let s = Scratch::new("hlock");
     let out = s.path("out");
     let first = spawn(&s, &s.run, "out", &["--duration", "3"]);
-    wait_live(&out);
+    wait_for(&live(&out).join("processes.json"));
     let other = format!("{}-b", s.run);
     let o = run_bounded(
         Command::new(bin("bridge"))

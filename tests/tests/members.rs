@@ -4,9 +4,8 @@
 //! death of an attached member is seen within the watchdog's ticks.
 
 use seat_systests::*;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
 
 /// The watchdog of these runs, ticks (the default).
 const WATCHDOG_TICKS: i64 = 5;
@@ -67,22 +66,6 @@ fn member(s: &Scratch, role: &str, config: &Path) -> Guard {
             .spawn()
             .expect("start member"),
     ))
-}
-
-/// Waits for a file the bridge writes (run.toml before the connect, processes.json at
-/// the go).
-fn wait_for(path: &Path) -> PathBuf {
-    let start = Instant::now();
-    while !path.exists() {
-        assert!(
-            start.elapsed() < Duration::from_secs(30),
-            "{} never appeared",
-            path.display()
-        );
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    std::thread::sleep(Duration::from_millis(20));
-    path.to_path_buf()
 }
 
 fn json_of(path: &Path) -> serde_json::Value {

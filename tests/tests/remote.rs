@@ -218,18 +218,6 @@ wait $T; echo \"tunnel-exit $?\"
     )
 }
 
-fn wait_for(path: &Path) {
-    let start = Instant::now();
-    while !path.exists() {
-        assert!(
-            start.elapsed() < Duration::from_secs(40),
-            "{} never appeared",
-            path.display()
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
 /// The names of the live nodes in the run's namespace on this (the plant's) host.
 fn local_node_names(run: &str) -> Vec<String> {
     use iceoryx2::node::NodeView;

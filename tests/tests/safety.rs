@@ -11,7 +11,7 @@ use seat_systests::*;
 use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 const NOBODY: u32 = 65534;
 /// Columns of samples.csv (record::COLUMNS).
@@ -48,40 +48,6 @@ impl Drop for Guard {
             let _ = c.kill();
             let _ = c.wait();
         }
-    }
-}
-
-fn wait_for(path: &Path) -> PathBuf {
-    let start = Instant::now();
-    while !path.exists() {
-        assert!(
-            start.elapsed() < Duration::from_secs(30),
-            "{} never appeared",
-            path.display()
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    path.to_path_buf()
-}
-
-/// processes.json at the go: (t0_ns, pid of `role`).
-fn go_of(out: &Path, role: &str) -> (u64, i32) {
-    let start = Instant::now();
-    loop {
-        if let Ok(t) = std::fs::read_to_string(live(out).join("processes.json"))
-            && let Ok(v) = serde_json::from_str::<serde_json::Value>(&t)
-        {
-            let pid = v["processes"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .find(|p| p["role"] == role)
-                .and_then(|p| p["pid"].as_i64())
-                .unwrap();
-            return (v["t0_ns"].as_u64().unwrap(), pid as i32);
-        }
-        assert!(start.elapsed() < Duration::from_secs(30), "no go");
-        std::thread::sleep(Duration::from_millis(10));
     }
 }
 

@@ -5,7 +5,7 @@
 use seat_systests::*;
 use std::path::Path;
 use std::process::Child;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// The bridge of a test, killed (SIGKILL, by its pid) if the test ends before it does;
 /// its children die with it (PR_SET_PDEATHSIG).
@@ -60,35 +60,11 @@ fn signal(pid: i32, sig: i32) {
     assert_eq!(unsafe { libc::kill(pid, sig) }, 0, "kill({pid}, {sig})");
 }
 
-/// Waits for processes.json (written at the go); returns t0_ns and the pid of `role`.
-fn wait_for_go(dir: &Path, role: &str) -> (u64, i32) {
-    let start = Instant::now();
-    loop {
-        if let Ok(text) = std::fs::read_to_string(live(dir).join("processes.json"))
-            && let Ok(v) = serde_json::from_str::<serde_json::Value>(&text)
-        {
-            let pid = v["processes"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .find(|p| p["role"] == role)
-                .and_then(|p| p["pid"].as_i64())
-                .unwrap() as i32;
-            return (v["t0_ns"].as_u64().unwrap(), pid);
-        }
-        assert!(
-            start.elapsed() < Duration::from_secs(30),
-            "run did not start"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
-}
-
 /// Stops `role` at tick 1500 of a 3 s run for `stop`; returns the run's folder and the
 /// ticks (by the test's clock) the process was stopped and continued at.
 fn run_with_stop(s: &Scratch, role: &str, stop: Duration) -> (u64, u64) {
     let bridge = Bridge::start(s, "out", &["--duration", "3"]);
-    let (t0, pid) = wait_for_go(&s.path("out"), role);
+    let (t0, pid) = go_of(&s.path("out"), role);
     seat_protocol::sleep_until_ns(t0 + 1500 * seat_protocol::TICK_NS);
     let stop_ns = seat_protocol::now_ns();
     let stopped = Stopped::new(pid);

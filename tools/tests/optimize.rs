@@ -147,6 +147,7 @@ fn written_configs_reproduce_the_reported_figures() {
         duration_s: 8.0,
         plant: seat_plant::params::PlantParams::default(),
         delay_ticks: 0,
+        stroke_margin_mm: 10.0,
     })
     .unwrap();
     let rows = front_rows(&out);
@@ -277,4 +278,38 @@ fn bad_flags_are_one_line_errors() {
         assert!(err.contains(needle), "{args:?}: {err}");
         assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
     }
+}
+
+/// The training constraint keeps a clearance from the end stops: the same run that stays
+/// inside the stroke counts as an excursion once the margin exceeds its clearance, by
+/// exactly the margin it lacks.
+#[test]
+fn the_stroke_margin_shortens_the_stroke_at_both_ends() {
+    let signals = ["EM3".to_string()];
+    let grid = |stroke_margin_mm| Grid {
+        signals: &signals,
+        masses_kg: &[100.0],
+        seeds: &[2001],
+        settle_s: 2.0,
+        duration_s: 8.0,
+        plant: seat_plant::params::PlantParams::default(),
+        delay_ticks: 0,
+        stroke_margin_mm,
+    };
+    let law = seat_controller::LawParams::default();
+    let real = Scenarios::new(&grid(0.0)).unwrap().run(0, &law);
+    assert_eq!(
+        real.endstop_mm, 0.0,
+        "the paper's gains on EM3 clear the stops"
+    );
+    // Stroke ±60 mm: with a 59 mm margin, anything beyond ±1 mm of the set height counts.
+    let tight = Scenarios::new(&grid(59.0)).unwrap().run(0, &law);
+    assert!(tight.endstop_mm > 0.0, "{tight:?}");
+    let tighter = Scenarios::new(&grid(59.5)).unwrap().run(0, &law);
+    assert!(
+        (tighter.endstop_mm - tight.endstop_mm - 0.5).abs() < 1e-9,
+        "{} vs {}",
+        tighter.endstop_mm,
+        tight.endstop_mm
+    );
 }

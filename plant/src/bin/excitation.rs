@@ -52,6 +52,39 @@ fn identity(args: &Args, cfg: &MemberConfig, signal: &str) -> Identity {
     Identity::new(signal, "-", args.config.as_deref(), &cfg.text, version)
 }
 
+/// The last tick the excitation may publish now: in lockstep a window ahead of the
+/// bridge's recorded tick, in real time [`FLOOR_LEAD`] ticks ahead of the wall clock.
+fn publish_limit(mode: RunMode, recorded_seq: i64, t0_ns: u64) -> u64 {
+    match mode {
+        RunMode::Lockstep => (recorded_seq + (LOCKSTEP_WINDOW + FLOOR_LEAD) as i64).max(0) as u64,
+        RunMode::Realtime => now_ns().saturating_sub(t0_ns) / TICK_NS + FLOOR_LEAD,
+    }
+}
+
+/// Floor sample `k` of `n` (acceleration m/s², velocity m/s, displacement m).
+fn floor_sample(
+    k: u64,
+    n: u64,
+    mode: RunMode,
+    t0_ns: u64,
+    [acc, vel, disp]: [f64; 3],
+) -> FloorSample {
+    FloorSample {
+        seq: k,
+        scheduled_ns: if mode == RunMode::Realtime {
+            tick_time_ns(t0_ns, k)
+        } else {
+            0
+        },
+        publish_ns: now_ns(),
+        floor_acc_m_s2: acc,
+        floor_vel_m_s: vel,
+        floor_disp_m: disp,
+        flags: if k == n { STATUS_LAST } else { 0 },
+        protocol_version: PROTOCOL_VERSION,
+    }
+}
+
 fn run(args: &Args) -> anyhow::Result<()> {
     check_run_name(&args.run)?;
     let fs = 1e9 / TICK_NS as f64;
@@ -85,40 +118,13 @@ fn run(args: &Args) -> anyhow::Result<()> {
         if member.should_stop() {
             return Ok(());
         }
-        // How far may we publish?
-        let limit = match mode {
-            RunMode::Lockstep => (member.last_control.recorded_seq
-                + (LOCKSTEP_WINDOW + FLOOR_LEAD) as i64)
-                .max(0) as u64,
-            RunMode::Realtime => {
-                let now = now_ns();
-                let current = if now > t0 { (now - t0) / TICK_NS } else { 0 };
-                current + FLOOR_LEAD
-            }
-        };
-        let limit = limit
+        let limit = publish_limit(mode, member.last_control.recorded_seq, t0)
             .min(n)
             .min(ex_cfg.stall_after_tick.unwrap_or(u64::MAX));
         while k <= limit {
             let acc = ex.next_acc();
             let (vel, disp) = integ.push(acc);
-            publish(
-                &floor,
-                FloorSample {
-                    seq: k,
-                    scheduled_ns: if mode == RunMode::Realtime {
-                        tick_time_ns(t0, k)
-                    } else {
-                        0
-                    },
-                    publish_ns: now_ns(),
-                    floor_acc_m_s2: acc,
-                    floor_vel_m_s: vel,
-                    floor_disp_m: disp,
-                    flags: if k == n { STATUS_LAST } else { 0 },
-                    protocol_version: PROTOCOL_VERSION,
-                },
-            )?;
+            publish(&floor, floor_sample(k, n, mode, t0, [acc, vel, disp]))?;
             k += 1;
         }
         match mode {

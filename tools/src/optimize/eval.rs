@@ -47,6 +47,8 @@ pub struct Scenarios {
     pub masses_kg: Vec<f64>,
     /// Seeds in order.
     pub seeds: Vec<u64>,
+    /// Clearance kept from each end stop, mm (see [`Grid::stroke_margin_mm`]).
+    pub stroke_margin_mm: f64,
 }
 
 /// What the grid is made of.
@@ -66,6 +68,9 @@ pub struct Grid<'a> {
     pub plant: PlantParams,
     /// Extra loop delay, ticks.
     pub delay_ticks: usize,
+    /// Clearance the run must keep from each end stop, mm: `endstop_mm` counts the
+    /// excursion beyond the stroke shortened by this at both ends (0: real contact).
+    pub stroke_margin_mm: f64,
 }
 
 impl Scenarios {
@@ -106,6 +111,7 @@ impl Scenarios {
             signals: g.signals.to_vec(),
             masses_kg: g.masses_kg.to_vec(),
             seeds: g.seeds.to_vec(),
+            stroke_margin_mm: g.stroke_margin_mm,
         })
     }
 
@@ -132,6 +138,10 @@ impl Scenarios {
         };
         let m = spec.metrics(&t);
         let (lo, hi) = SeatModel::new(s.plant).stroke_limits_m();
+        let (lo, hi) = (
+            lo + self.stroke_margin_mm * 1e-3,
+            hi - self.stroke_margin_mm * 1e-3,
+        );
         let excursion_m = t
             .rel_disp_m
             .iter()
@@ -173,7 +183,8 @@ pub struct ScenarioOut {
     pub air_nl_min: f64,
     /// Mean ride height above the set height, mm.
     pub mean_offset_mm: f64,
-    /// Largest excursion beyond the stroke (end-stop contact), mm; 0 when none.
+    /// Largest excursion beyond the stroke less the scenarios' margin (end-stop
+    /// contact when the margin is 0), mm; 0 when none.
     pub endstop_mm: f64,
 }
 

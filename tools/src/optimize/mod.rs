@@ -76,6 +76,12 @@ pub struct OptimizeArgs {
     /// Time dropped at the start of each run, s.
     #[arg(long, default_value_t = crate::calibrate::DEFAULT_SETTLE_S)]
     pub settle: f64,
+    /// Clearance a training run must keep from each end stop, mm [0, 50]: the hard
+    /// constraint is "no excursion beyond the stroke shortened by this", so a design
+    /// trained on one seed still clears the stops on held-out seeds (validation reports
+    /// real contact, margin 0).
+    #[arg(long, default_value_t = 10.0)]
+    pub stroke_margin_mm: f64,
     /// Validation classes not trained on (default: every ISO 7096 class EM1–EM9).
     #[arg(
         long,
@@ -122,6 +128,7 @@ fn check_args(a: &OptimizeArgs) -> anyhow::Result<()> {
         "s",
     )?;
     range("--settle", a.settle, 0.0, 60.0, "s")?;
+    range("--stroke-margin-mm", a.stroke_margin_mm, 0.0, 50.0, "mm")?;
     if a.laws.is_empty() {
         bail!("--laws: give paper, extended or both");
     }
@@ -203,6 +210,7 @@ pub fn training(s: &Settings) -> anyhow::Result<Scenarios> {
         duration_s: a.duration,
         plant: s.plant,
         delay_ticks: 0,
+        stroke_margin_mm: a.stroke_margin_mm,
     })
 }
 
@@ -223,38 +231,48 @@ pub struct LawRun {
     pub search: SearchSettings,
 }
 
-/// The chosen design of a front: for the paper's law, the best worst-case SEAT among the
-/// designs that dominate the reference in SEAT (no cell worse) inside the stroke, else
-/// the smallest dominance ratio; for the extended law, the best worst-case SEAT with Δ
-/// at most half the reference's, else the best worst-case SEAT.
+/// The chosen design of a front. Both laws: only designs with no (signal, mass) cell of
+/// the training set worse in SEAT than the reference (`dominance` ≤ 1) qualify — a mean
+/// over the signals would let a gain on one signal hide a loss on another; among them the
+/// best worst-case SEAT, for the extended law first among those that also halve the
+/// reference's Δ (its purpose is robustness to the mass). When none qualifies, the design
+/// with the smallest dominance ratio (the least loss anywhere).
 pub fn choose(
     kind: LawKind,
     archive: &[Design],
     front: &[usize],
     reference_delta: f64,
 ) -> Option<usize> {
-    let by = |f: &dyn Fn(&Design) -> f64, pool: &mut dyn Iterator<Item = usize>| {
-        pool.min_by(|&a, &b| f(&archive[a]).total_cmp(&f(&archive[b])))
+    let best = |pool: Vec<usize>| {
+        pool.into_iter().min_by(|&a, &b| {
+            archive[a]
+                .obj
+                .worst_seat_ratio
+                .total_cmp(&archive[b].obj.worst_seat_ratio)
+        })
     };
-    let worst = |d: &Design| d.obj.worst_seat_ratio;
-    match kind {
-        LawKind::Paper => by(
-            &worst,
-            &mut front
-                .iter()
-                .copied()
-                .filter(|&i| archive[i].obj.dominance <= 1.0),
-        )
-        .or_else(|| by(&|d: &Design| d.obj.dominance, &mut front.iter().copied())),
-        LawKind::Extended => by(
-            &worst,
-            &mut front
-                .iter()
-                .copied()
-                .filter(|&i| archive[i].obj.delta_seat_pct <= 0.5 * reference_delta),
-        )
-        .or_else(|| by(&worst, &mut front.iter().copied())),
-    }
+    let dominating: Vec<usize> = front
+        .iter()
+        .copied()
+        .filter(|&i| archive[i].obj.dominance <= 1.0)
+        .collect();
+    let robust: Vec<usize> = dominating
+        .iter()
+        .copied()
+        .filter(|&i| archive[i].obj.delta_seat_pct <= 0.5 * reference_delta)
+        .collect();
+    let first = match kind {
+        LawKind::Paper => best(dominating),
+        LawKind::Extended => best(robust).or_else(|| best(dominating)),
+    };
+    first.or_else(|| {
+        front.iter().copied().min_by(|&a, &b| {
+            archive[a]
+                .obj
+                .dominance
+                .total_cmp(&archive[b].obj.dominance)
+        })
+    })
 }
 
 /// Runs `seat optimize`.
@@ -307,4 +325,50 @@ pub fn run(a: &OptimizeArgs) -> anyhow::Result<()> {
         a.out.display()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn design(worst: f64, dominance: f64, delta: f64) -> Design {
+        Design {
+            genes: Vec::new(),
+            law: LawParams::default(),
+            eval: Evaluation {
+                signals: Vec::new(),
+                masses_kg: Vec::new(),
+                cells: Vec::new(),
+            },
+            obj: Objectives {
+                worst_seat_ratio: worst,
+                mean_seat_ratio: worst,
+                dominance,
+                travel_mm: 50.0,
+                air_nl_min: 50.0,
+                delta_seat_pct: delta,
+                endstop_mm: 0.0,
+            },
+        }
+    }
+
+    #[test]
+    fn a_design_worse_anywhere_is_not_chosen_over_one_that_is_not() {
+        // 0: best on average but one cell 20 % worse; 1: no cell worse; 2: no cell worse
+        // and half the reference's Δ (40 %).
+        let a = [
+            design(0.5, 1.2, 10.0),
+            design(0.7, 0.9, 30.0),
+            design(0.8, 0.95, 15.0),
+        ];
+        let front = [0, 1, 2];
+        assert_eq!(choose(LawKind::Paper, &a, &front, 40.0), Some(1));
+        assert_eq!(choose(LawKind::Extended, &a, &front, 40.0), Some(2));
+        // Δ of the reference so small that none halves it: the dominating rule alone.
+        assert_eq!(choose(LawKind::Extended, &a, &front, 1.0), Some(1));
+        // None dominates: the least loss anywhere.
+        let b = [design(0.5, 1.2, 10.0), design(0.6, 1.1, 10.0)];
+        assert_eq!(choose(LawKind::Paper, &b, &[0, 1], 40.0), Some(1));
+        assert_eq!(choose(LawKind::Paper, &b, &[], 40.0), None);
+    }
 }

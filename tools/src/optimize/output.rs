@@ -306,8 +306,8 @@ fn settings_md(md: &mut String, s: &Settings, train: &Scenarios, runs: &[LawRun]
     );
     let _ = writeln!(
         md,
-        "- Optimiser: NSGA-II (`moors` 0.2.11), seed {}, population {}, budget {} evaluations; objectives (minimised): mean over signals of worst-case SEAT / paper's, mean SEAT ratio, largest SEAT ratio of any (signal, mass), max travel, mean air, mean Δ SEAT; constraint: no end-stop contact.",
-        a.seed, a.population, a.budget
+        "- Optimiser: NSGA-II (`moors` 0.2.11), seed {}, population {}, budget {} evaluations; objectives (minimised): mean over signals of worst-case SEAT / paper's, mean SEAT ratio, largest SEAT ratio of any (signal, mass), max travel, mean air, mean Δ SEAT; constraint: no excursion within {} mm of either end stop; chosen: no (signal, mass) worse than the paper's gains, then the best worst-case SEAT (extended: first among those with half the paper's Δ).",
+        a.seed, a.population, a.budget, a.stroke_margin_mm
     );
     for r in runs {
         let _ = writeln!(

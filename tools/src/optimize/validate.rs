@@ -69,6 +69,7 @@ fn grid<'a>(s: &'a Settings, signals: &'a [String], masses: &'a [f64]) -> Grid<'
         duration_s: s.args.validation_duration,
         plant: s.plant,
         delay_ticks: 0,
+        stroke_margin_mm: 0.0,
     }
 }
 
