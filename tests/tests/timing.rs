@@ -62,8 +62,9 @@ fn signal(pid: i32, sig: i32) {
 
 /// Stops `role` at tick 1500 of a 3 s run for `stop`; returns the run's folder and the
 /// ticks (by the test's clock) the process was stopped and continued at.
-fn run_with_stop(s: &Scratch, role: &str, stop: Duration) -> (u64, u64) {
-    let bridge = Bridge::start(s, "out", &["--duration", "3"]);
+fn run_with_stop(s: &Scratch, role: &str, stop: Duration, extra: &[&str]) -> (u64, u64) {
+    let args: Vec<&str> = ["--duration", "3"].iter().chain(extra).copied().collect();
+    let bridge = Bridge::start(s, "out", &args);
     let (t0, pid) = go_of(&s.path("out"), role);
     seat_protocol::sleep_until_ns(t0 + 1500 * seat_protocol::TICK_NS);
     let stop_ns = seat_protocol::now_ns();
@@ -135,7 +136,7 @@ fn assert_counts_match(dir: &Path, lines: &[Line]) {
 fn a_stopped_plant_is_blamed_on_the_plant() {
     let _serial = serial();
     let s = Scratch::new("tplant");
-    let (stop, cont) = run_with_stop(&s, "plant", Duration::from_millis(20));
+    let (stop, cont) = run_with_stop(&s, "plant", Duration::from_millis(20), &[]);
     let lines = misses(&s.path("out"));
     assert_counts_match(&s.path("out"), &lines);
     let (n, plant) = window(&lines, stop.saturating_sub(1), cont + 1, "plant");
@@ -147,19 +148,27 @@ fn a_stopped_plant_is_blamed_on_the_plant() {
     assert!(4 * plant >= 3 * n, "{plant} of {n} the plant's");
 }
 
-/// The controller stopped for 3 ms while the plant keeps time: the misses of that window
-/// are the controller's.
+/// The controller stopped for 10 ms while the plant keeps time (the watchdog set above
+/// the stop, so the valves stay under the law): the misses of that window are the
+/// controller's. Ten or so misses, so that one at the window's edge taken by the host's
+/// noise cannot decide the test (a 3 ms stop gave two, one of them the host's, on a
+/// clean-clone CI run).
 #[test]
 fn a_stopped_controller_is_blamed_on_the_controller() {
     let _serial = serial();
     let s = Scratch::new("tctl");
-    let (stop, cont) = run_with_stop(&s, "controller", Duration::from_millis(3));
+    let (stop, cont) = run_with_stop(
+        &s,
+        "controller",
+        Duration::from_millis(10),
+        &["--watchdog-ticks", "50"],
+    );
     let lines = misses(&s.path("out"));
     assert_counts_match(&s.path("out"), &lines);
     let (n, ctl) = window(&lines, stop.saturating_sub(1), cont + 1, "controller");
     eprintln!("controller stopped ticks {stop}..{cont}: {n} misses in the window, {ctl} its");
     assert!(
-        ctl >= 1,
+        ctl >= 5,
         "{ctl} of {n} misses in {stop}..={cont} the controller's: {lines:?}"
     );
     assert!(4 * ctl >= 3 * n, "{ctl} of {n} the controller's");
