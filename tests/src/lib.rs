@@ -133,6 +133,40 @@ pub fn go_of(out: &Path, role: &str) -> (u64, i32) {
     }
 }
 
+/// A process a test started, SIGKILLed and reaped when dropped (a failed assertion
+/// leaves nothing running).
+pub struct Guard(pub Option<std::process::Child>);
+
+impl Guard {
+    /// Its pid.
+    pub fn pid(&self) -> i32 {
+        self.0.as_ref().expect("child").id() as i32
+    }
+
+    /// Waits for it to end; returns (exit code, stderr).
+    pub fn finish(mut self) -> (Option<i32>, String) {
+        let o = self
+            .0
+            .take()
+            .expect("child")
+            .wait_with_output()
+            .expect("wait");
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    }
+}
+
+impl Drop for Guard {
+    fn drop(&mut self) {
+        if let Some(c) = self.0.as_mut() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
 /// Runs a command to completion.
 pub fn run(cmd: &mut Command) -> Output {
     cmd.output().expect("spawn")

@@ -5,43 +5,10 @@
 
 use seat_systests::*;
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 
 /// The watchdog of these runs, ticks (the default).
 const WATCHDOG_TICKS: i64 = 5;
-
-/// A process this test started, SIGKILLed and reaped when dropped (a failed assertion
-/// leaves nothing running).
-struct Guard(Option<Child>);
-
-impl Guard {
-    fn pid(&self) -> i32 {
-        self.0.as_ref().expect("child").id() as i32
-    }
-
-    /// Waits for it to end; returns (exit code, stderr).
-    fn finish(mut self) -> (Option<i32>, String) {
-        let o = self
-            .0
-            .take()
-            .expect("child")
-            .wait_with_output()
-            .expect("wait");
-        (
-            o.status.code(),
-            String::from_utf8_lossy(&o.stderr).into_owned(),
-        )
-    }
-}
-
-impl Drop for Guard {
-    fn drop(&mut self) {
-        if let Some(c) = self.0.as_mut() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
 
 fn bridge(s: &Scratch, attach: &str, extra: &[&str]) -> Guard {
     Guard(Some(spawn_bridge(

@@ -10,7 +10,7 @@
 use seat_systests::*;
 use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::Duration;
 
 const NOBODY: u32 = 65534;
@@ -19,37 +19,6 @@ const U_I_APPLIED: usize = 21;
 const U_E_APPLIED: usize = 22;
 const U_I_SENT: usize = 25;
 const U_E_SENT: usize = 26;
-
-/// A child killed and reaped on drop (also when the test panics).
-struct Guard(Option<Child>);
-
-impl Guard {
-    fn pid(&self) -> i32 {
-        self.0.as_ref().expect("child").id() as i32
-    }
-
-    fn finish(mut self) -> (Option<i32>, String) {
-        let o = self
-            .0
-            .take()
-            .expect("child")
-            .wait_with_output()
-            .expect("wait");
-        (
-            o.status.code(),
-            String::from_utf8_lossy(&o.stderr).into_owned(),
-        )
-    }
-}
-
-impl Drop for Guard {
-    fn drop(&mut self) {
-        if let Some(c) = self.0.as_mut() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
 
 /// Data rows of samples.csv, split into fields.
 fn rows(out: &Path) -> Vec<Vec<String>> {

@@ -4,38 +4,14 @@
 
 use seat_systests::*;
 use std::path::Path;
-use std::process::Child;
 use std::time::Duration;
 
-/// The bridge of a test, killed (SIGKILL, by its pid) if the test ends before it does;
-/// its children die with it (PR_SET_PDEATHSIG).
-struct Bridge(Option<Child>);
+/// The bridge of a test run.
+struct Bridge;
 
 impl Bridge {
-    fn start(s: &Scratch, out: &str, extra: &[&str]) -> Bridge {
-        Bridge(Some(spawn_bridge(s, out, extra)))
-    }
-
-    fn finish(mut self) -> (Option<i32>, String) {
-        let o = self
-            .0
-            .take()
-            .unwrap()
-            .wait_with_output()
-            .expect("bridge wait");
-        (
-            o.status.code(),
-            String::from_utf8_lossy(&o.stderr).into_owned(),
-        )
-    }
-}
-
-impl Drop for Bridge {
-    fn drop(&mut self) {
-        if let Some(c) = &mut self.0 {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
+    fn start(s: &Scratch, out: &str, extra: &[&str]) -> Guard {
+        Guard(Some(spawn_bridge(s, out, extra)))
     }
 }
 
