@@ -37,9 +37,11 @@ setsid "$bin/bridge" run --quiet --run "$run" --out "$out" --remote "controller=
 bridge=$!; pids+=("$bridge")
 setsid nsenter --net="/run/netns/$a" "$bin/seat-tunnel" --quiet --run "$run" --listen "$ep" &
 pids+=($!)
-while [ ! -f "$out/run.toml" ]; do sleep 0.05; done
+# While the run goes, its folder is the staging folder behind PARENT/.NAME.live.
+live="$(dirname "$out")/.$(basename "$out").live"
+while [ ! -f "$live/run.toml" ]; do sleep 0.05; done
 setsid nsenter --net="/run/netns/$b" unshare -m --propagation private sh -c "
-exec 3< '$out/run.toml'
+exec 3< '$live/run.toml'
 mount -t tmpfs tmpfs /dev/shm && mount -t tmpfs tmpfs /tmp
 cat <&3 > /tmp/run.toml
 '$bin/seat-tunnel' --quiet --member-host --run $run --connect $ep & T=\$!

@@ -62,7 +62,7 @@ pub struct OptimizeArgs {
     #[arg(long, value_delimiter = ',', default_value = "50,75,100,125,150")]
     pub masses: Vec<f64>,
     /// Training seeds of the floor records.
-    #[arg(long, value_delimiter = ',', default_value = "2001")]
+    #[arg(long, value_delimiter = ',', default_value = "2001,2002")]
     pub train_seeds: Vec<u64>,
     /// Held-out validation seeds (disjoint from --train-seeds).
     #[arg(long, value_delimiter = ',', default_value = "3001,3002")]

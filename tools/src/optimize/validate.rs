@@ -243,7 +243,7 @@ fn bridge_lockstep(
     let v: serde_json::Value =
         serde_json::from_str(&text).with_context(|| format!("{}", path.display()))?;
     // Only the small files stay in the run folder.
-    for f in ["samples.csv", "latency.hlog"] {
+    for f in ["samples.csv", "samples.parquet", "latency.hlog"] {
         let _ = std::fs::remove_file(out.join(f));
     }
     let f = |k: &str| {
