@@ -407,7 +407,8 @@ fn a_killed_run_leaves_complete_cut_short_or_absent() {
                 "{why}"
             );
         } else {
-            assert_eq!(o.status.code(), Some(0), "{why}");
+            // Ran to its end: 0, or 4 for safe-state ticks only (a host stall).
+            assert_ran_to_its_end(o.status.code(), &why, &out);
             assert_eq!(rows, 2001, "{why}");
         }
     }

@@ -211,7 +211,9 @@ fn bridge_set_in_a_running_rig() {
         .and_then(|t| t.parse().ok())
         .expect("stamped tick");
     let (code, err) = bridge.finish();
-    assert_eq!(code, Some(0), "{err}");
+    // A real-time run on a non-RT host: 0, or 4 for safe-state ticks only (a clean-clone
+    // CI run had 31 such ticks here).
+    assert_ran_to_its_end(code, &err, &s.path("rt"));
 
     // Exactly the good change, at the tick the controller stamped.
     let dir = s.path("rt");

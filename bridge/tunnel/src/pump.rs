@@ -103,6 +103,10 @@ pub struct Outcome {
     pub failed_cycles: u64,
     /// Discovery cycles that failed.
     pub failed_discoveries: u64,
+    /// Discovery cycles run.
+    pub discoveries: u64,
+    /// The longest discovery cycle (the loop moves no sample while it runs).
+    pub longest_discovery: Duration,
     /// True when it ended because the bridge said stop (false: a signal).
     pub run_stopped: bool,
 }
@@ -165,16 +169,14 @@ impl Local {
         }
     }
 
-    /// True once the bridge's run control said stop.
-    fn stop_seen(&self) -> bool {
-        let Some(c) = &self.control else {
-            return false;
-        };
-        let mut stop = false;
+    /// The newest phase the bridge's run control announced since the last call, if any.
+    fn phase_seen(&self) -> Option<u32> {
+        let c = self.control.as_ref()?;
+        let mut phase = None;
         while let Ok(Some(s)) = c.receive() {
-            stop |= s.phase == RunPhase::Stop as u32;
+            phase = Some(phase.unwrap_or(0).max(s.phase));
         }
-        stop
+        phase
     }
 
     fn fds(&self) -> Vec<RawFd> {
@@ -219,8 +221,14 @@ fn wait_any(fds: &[RawFd], timeout: Duration) {
     };
 }
 
-/// How often the tunnel looks for services appearing or going on either side.
+/// How often the tunnel looks for services and ports appearing or going on either side
+/// while the run connects.
 const DISCOVERY_PERIOD: Duration = Duration::from_millis(50);
+/// The same once the run goes: every member is connected by then, and a discovery cycle
+/// holds the loop for milliseconds (it lists the namespace and the other side), which at
+/// 50 ms recurred as short safe-state episodes about every 50 ticks; once a second still
+/// finds a restarted member's ports.
+const RUNNING_DISCOVERY_PERIOD: Duration = Duration::from_millis(1000);
 /// The longest sleep without a wake-up (the run control and the hellos have no event).
 const IDLE_WAIT: Duration = Duration::from_millis(1);
 
@@ -274,6 +282,7 @@ pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
     };
     let mut out = Outcome::default();
     let (mut next_discovery, mut stop_at, mut bridged) = (Instant::now(), None, false);
+    let mut period = DISCOVERY_PERIOD;
     let say = |m: String| {
         if !a.quiet {
             eprintln!("seat-tunnel: run '{}': {m}", a.run);
@@ -287,9 +296,12 @@ pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
     ));
     while !stop_requested() {
         if Instant::now() >= next_discovery {
+            let t = Instant::now();
             out.failed_discoveries += link.discover().is_err() as u64;
+            out.discoveries += 1;
+            out.longest_discovery = out.longest_discovery.max(t.elapsed());
             local.open_missing(link.node(), a.remote);
-            next_discovery = Instant::now() + DISCOVERY_PERIOD;
+            next_discovery = Instant::now() + period;
             if bridged == link.bridges().empty() {
                 bridged = !bridged;
                 say(if bridged {
@@ -301,8 +313,12 @@ pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
         }
         out.cycles += 1;
         out.failed_cycles += link.propagate().is_err() as u64;
-        if stop_at.is_none() && local.stop_seen() {
-            stop_at = Some(Instant::now() + Duration::from_millis(a.linger_ms));
+        match local.phase_seen() {
+            Some(p) if p == RunPhase::Stop as u32 && stop_at.is_none() => {
+                stop_at = Some(Instant::now() + Duration::from_millis(a.linger_ms));
+            }
+            Some(p) if p == RunPhase::Run as u32 => period = RUNNING_DISCOVERY_PERIOD,
+            _ => {}
         }
         if stop_at.is_some_and(|t| Instant::now() >= t) {
             out.run_stopped = true;
@@ -316,7 +332,7 @@ pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
         local.drain();
     }
     say(format!(
-        "ended ({}): {} cycles, {} with a failed bridge, {} failed discoveries",
+        "ended ({}): {} cycles, {} with a failed bridge, {} discoveries ({} failed, longest {:.2} ms)",
         if out.run_stopped {
             "the run stopped"
         } else {
@@ -324,7 +340,9 @@ pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
         },
         out.cycles,
         out.failed_cycles,
-        out.failed_discoveries
+        out.discoveries,
+        out.failed_discoveries,
+        out.longest_discovery.as_secs_f64() * 1e3
     ));
     Ok(out)
 }
