@@ -167,6 +167,17 @@ impl Drop for Guard {
     }
 }
 
+/// A lockstep `bridge run --quiet` of this scratch's run name into `s/out` with `extra`
+/// flags, to completion.
+pub fn lockstep_bridge(s: &Scratch, out: &str, extra: &[&str]) -> Output {
+    run(Command::new(bin("bridge"))
+        .args([
+            "run", "--quiet", "--mode", "lockstep", "--run", &s.run, "--out",
+        ])
+        .arg(s.path(out))
+        .args(extra))
+}
+
 /// Runs a command to completion.
 pub fn run(cmd: &mut Command) -> Output {
     cmd.output().expect("spawn")

@@ -13,17 +13,11 @@ use std::process::Command;
 
 /// A lockstep active EM3 run of 3 s into `s/out`.
 fn lockstep_run(s: &Scratch, out: &str) {
-    let o = run(Command::new(bin("bridge"))
-        .args([
-            "run",
-            "--quiet",
-            "--mode",
-            "lockstep",
-            "--excitation",
-            "EM3",
-        ])
-        .args(["--duration", "3", "--seed", "5", "--run", &s.run, "--out"])
-        .arg(s.path(out)));
+    let o = lockstep_bridge(
+        s,
+        out,
+        &["--excitation", "EM3", "--duration", "3", "--seed", "5"],
+    );
     assert!(o.status.success(), "bridge failed: {}", stderr(&o));
 }
 

@@ -9,18 +9,20 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 fn record(s: &Scratch, out: &str) {
-    let o = run(Command::new(bin("bridge"))
-        .args([
-            "run",
-            "--quiet",
-            "--mode",
-            "lockstep",
+    let o = lockstep_bridge(
+        s,
+        out,
+        &[
             "--excitation",
             "EM3",
-        ])
-        .args(["--control", "active", "--duration", "2", "--seed", "11"])
-        .args(["--run", &s.run, "--out"])
-        .arg(s.path(out)));
+            "--control",
+            "active",
+            "--duration",
+            "2",
+            "--seed",
+            "11",
+        ],
+    );
     assert!(o.status.success(), "bridge run failed: {}", stderr(&o));
 }
 

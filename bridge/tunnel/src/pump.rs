@@ -296,11 +296,7 @@ pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
     ));
     while !stop_requested() {
         if Instant::now() >= next_discovery {
-            let t = Instant::now();
-            out.failed_discoveries += link.discover().is_err() as u64;
-            out.discoveries += 1;
-            out.longest_discovery = out.longest_discovery.max(t.elapsed());
-            local.open_missing(link.node(), a.remote);
+            discover(&mut link, &mut local, a.remote, &mut out);
             next_discovery = Instant::now() + period;
             if bridged == link.bridges().empty() {
                 bridged = !bridged;
@@ -331,18 +327,40 @@ pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
         let _ = wake.try_wait(|_| {});
         local.drain();
     }
-    say(format!(
-        "ended ({}): {} cycles, {} with a failed bridge, {} discoveries ({} failed, longest {:.2} ms)",
-        if out.run_stopped {
-            "the run stopped"
-        } else {
-            "signal"
-        },
-        out.cycles,
-        out.failed_cycles,
-        out.discoveries,
-        out.failed_discoveries,
-        out.longest_discovery.as_secs_f64() * 1e3
-    ));
+    say(out.to_string());
     Ok(out)
+}
+
+/// One discovery cycle of the link and of this side's own ports, timed into `out`.
+fn discover(
+    link: &mut Link<ipc::Service, Tunnel<ZenohCarrier>>,
+    local: &mut Local,
+    remote: Remote,
+    out: &mut Outcome,
+) {
+    let t = Instant::now();
+    out.failed_discoveries += link.discover().is_err() as u64;
+    out.discoveries += 1;
+    out.longest_discovery = out.longest_discovery.max(t.elapsed());
+    local.open_missing(link.node(), remote);
+}
+
+/// The tunnel's last status line.
+impl std::fmt::Display for Outcome {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "ended ({}): {} cycles, {} with a failed bridge, {} discoveries ({} failed, longest {:.2} ms)",
+            if self.run_stopped {
+                "the run stopped"
+            } else {
+                "signal"
+            },
+            self.cycles,
+            self.failed_cycles,
+            self.discoveries,
+            self.failed_discoveries,
+            self.longest_discovery.as_secs_f64() * 1e3
+        )
+    }
 }
