@@ -26,10 +26,11 @@ r = json.load(open(d + '/report.json')); c = json.load(open(d + '/recorder.json'
 l = r['latency_ns']
 f = lambda h: f"p50 {l[h]['p50']/1e3:.0f} p99 {l[h]['p99']/1e3:.0f} p99.9 {l[h]['p999']/1e3:.0f} max {l[h]['max']/1e3:.0f} µs"
 pq = c['parquet']
-print(f"   recorder thread {c['recorder_thread_cpu_s']*1e3:.1f} ms CPU"
-      + (f", parquet writer thread {pq['writer_cpu_s']*1e3:.1f} ms" if pq else " (no parquet)")
+print(f"   parquet thread {c['parquet_thread_cpu_s']*1e3:.1f} ms CPU"
+      + (f" (the writer's share {pq['writer_cpu_s']*1e3:.1f} ms)" if pq else " (no parquet)")
       + f", bridge {r['cpu']['bridge_pct_of_core']:.2f} % of a core; misses {r['deadline_misses']}"
-      f" gaps {r['ticks']['gaps']}; s2c {f('sensor_to_command')}; host probe {f('host_probe_lateness')}")
+      f" {r['deadline_misses_by_cause']} gaps {r['ticks']['gaps']}; s2c {f('sensor_to_command')};"
+      f" host probe {f('host_probe_lateness')}; steal {r['host']['steal_pct']:.2f} %")
 PY
   done
 done
@@ -41,5 +42,5 @@ c = json.load(open(sys.argv[1] + '/recorder.json'))
 p = c['parquet']
 print(f"600 s lockstep: {c['rows']} rows; samples.csv {c['csv_bytes']/1e6:.1f} MB, samples.parquet "
       f"{p['bytes']/1e6:.1f} MB ({p['bytes']/c['csv_bytes']*100:.0f} %), {p['row_groups']} row groups; "
-      f"recorder thread {c['recorder_thread_cpu_s']:.2f} s CPU, parquet writer thread {p['writer_cpu_s']:.2f} s")
+      f"parquet thread {c['parquet_thread_cpu_s']:.2f} s CPU, of which the writer {p['writer_cpu_s']:.2f} s")
 PY

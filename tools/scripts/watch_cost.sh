@@ -4,8 +4,9 @@
 # session, as an operator's terminal would hold it), cyclictest beside each run as an
 # independent host floor, the rig's own host probe from report.json. Prints one line per
 # run (misses, budget violations, safe ticks, latencies, host floors, the viewer's CPU)
-# and the medians per variant.
-# Usage: B=target/release D=30 N=4 OUT=/tmp/watch-cost tools/scripts/watch_cost.sh
+# and the medians per variant; the terminal's (tmux server's) CPU beside the viewer's, misses by cause
+# (host/plant/controller/loop) and the run's steal.
+# Usage: B=target/release D=30 N=4 OUT=/tmp/watch-cost [VIEWER_WRAP="chrt -i 0"] tools/scripts/watch_cost.sh
 set -u
 here=$(cd "$(dirname "$0")" && pwd)
 B=${B:-target/release}; D=${D:-30}; N=${N:-4}; OUT=${OUT:-/tmp/watch-cost}
@@ -22,10 +23,11 @@ for i in $(seq 1 "$N"); do
     run="wc$$-$v-$i"; dir="$OUT/$v-$i"; rm -rf "$dir"
     wpid=""; c0=0; t0=0
     if [ $v = with ]; then
-      tmux -L "$sock" new-session -d -s "$run" -x 80 -y 24 "exec $B/bridge watch $run"
+      tmux -L "$sock" new-session -d -s "$run" -x 80 -y 24 "exec ${VIEWER_WRAP:-} $B/bridge watch $run"
       sleep 0.5
       wpid=$(tmux -L "$sock" display -p -t "$run" '#{pane_pid}')
-      c0=$(cpu_s "$wpid"); t0=$(date +%s.%N)
+      tpid=$(tmux -L "$sock" display -p -t "$run" '#{pid}')  # the terminal: tmux's server
+      c0=$(cpu_s "$wpid"); tc0=$(cpu_s "$tpid"); t0=$(date +%s.%N)
     fi
     if command -v cyclictest >/dev/null; then
       cyclictest -t1 -m -q -i1000 -l$((D*1000)) -h 20000 --histfile="$OUT/ct-$v-$i.hist" >/dev/null 2>&1 &
@@ -34,19 +36,20 @@ for i in $(seq 1 "$N"); do
     "$B/bridge" run --run "$run" --excitation "$EXC" --seed "$SEED" --control active \
       --duration "$D" --out "$dir" --quiet >"$dir.log" 2>&1
     [ -n "$ct" ] && wait "$ct"
-    wcpu="-"
+    wcpu="-"; tcpu="-"
     if [ -n "$wpid" ]; then
       sleep 0.3  # the viewer takes the last status
-      c1=$(cpu_s "$wpid"); t1=$(date +%s.%N)
+      c1=$(cpu_s "$wpid"); tc1=$(cpu_s "$tpid"); t1=$(date +%s.%N)
       wcpu=$(python3 -c "print(f'{100*($c1-$c0)/($t1-$t0):.2f}')")
+      tcpu=$(python3 -c "print(f'{100*($tc1-$tc0)/($t1-$t0):.2f}')")
       tmux -L "$sock" send-keys -t "$run" q
       sleep 0.3; tmux -L "$sock" kill-session -t "$run" 2>/dev/null || true
     fi
     ctl="-"
     [ -f "$OUT/ct-$v-$i.hist" ] && ctl=$(python3 "$here/cyclictest_hist.py" "$OUT/ct-$v-$i.hist")
-    python3 - "$dir" "$v" "$i" "$wcpu" "$ctl" <<'PY' | tee -a "$OUT/summary.txt"
+    python3 - "$dir" "$v" "$i" "$wcpu" "$tcpu" "$ctl" <<'PY' | tee -a "$OUT/summary.txt"
 import json, sys
-d, v, i, wcpu, ct = sys.argv[1:]
+d, v, i, wcpu, tcpu, ct = sys.argv[1:]
 r = json.load(open(d + '/report.json'))
 l = r['latency_ns']
 us = lambda x: f"{x/1e3:.0f}"
@@ -55,7 +58,9 @@ probe = (r.get('host') or {}).get('lateness_ns') or {}
 print(f"{v:7} {i} misses {r['deadline_misses']:5} budget {r['budget_violations']:5} "
       f"safe {r['safe_state']['ticks']:5} s2c p50/p99/p99.9 {us(s2c['p50'])}/{us(s2c['p99'])}/{us(s2c['p999'])} µs "
       f"tick-late p99 {us(late['p99'])} µs probe p99 {us(probe.get('p99', 0))} µs "
-      f"viewer cpu {wcpu} % | cyclictest {ct}")
+      f"viewer cpu {wcpu} % terminal cpu {tcpu} % "
+      f"by cause {'/'.join(str(r['deadline_misses_by_cause'][k]) for k in ('host', 'plant', 'controller', 'loop'))} "
+      f"steal {(r.get('host') or {}).get('steal_pct', 0):.2f} % | cyclictest {ct}")
 PY
   done
 done
@@ -67,6 +72,8 @@ for v in ("without", "with"):
     if not rs: continue
     m = lambda k: statistics.median(float(r[r.index(k) + 1]) for r in rs)
     cpu = [float(r[r.index('cpu') + 1]) for r in rs if r[r.index('cpu') + 1] != '-']
+    term = [float(r[r.index('terminal') + 2]) for r in rs if 'terminal' in r and r[r.index('terminal') + 2] != '-']
     print(f"median {v:7}: misses {m('misses'):.0f} budget {m('budget'):.0f} safe {m('safe'):.0f} "
-          + (f"viewer cpu {statistics.median(cpu):.2f} % of one core" if cpu else ""))
+          + (f"viewer cpu {statistics.median(cpu):.2f} % of one core" if cpu else "")
+          + (f", its terminal (tmux server) {statistics.median(term):.2f} %" if term else ""))
 PY
