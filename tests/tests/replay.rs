@@ -175,27 +175,21 @@ fn a_scheduled_run_replays_identical_and_differs_without_its_schedule() {
     let s = Scratch::new("rplsched");
     let sched = s.path("s.toml");
     std::fs::write(&sched, "[[change]]\nt_s = 0.8\nk1_v_s2_m = 0.9\n").unwrap();
-    let o = run(Command::new(bin("bridge"))
-        .args([
-            "run",
-            "--quiet",
-            "--mode",
-            "lockstep",
+    let sched_arg = sched.to_str().unwrap();
+    let o = lockstep_bridge(
+        &s,
+        "run",
+        &[
             "--excitation",
             "EM3",
-        ])
-        .args([
             "--duration",
             "2",
             "--seed",
             "3",
-            "--run",
-            &s.run,
             "--schedule",
-        ])
-        .arg(&sched)
-        .arg("--out")
-        .arg(s.path("run")));
+            sched_arg,
+        ],
+    );
     assert!(o.status.success(), "bridge run failed: {}", stderr(&o));
     let dir = s.path("run");
     let o = replay(&s, "same", &dir, &[]);

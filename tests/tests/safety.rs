@@ -511,10 +511,5 @@ fn exit_codes_say_what_happened() {
 }
 
 fn bridge_numeric(s: &Scratch, args: &[&str]) -> std::process::Output {
-    run(Command::new(bin("bridge"))
-        .args([
-            "run", "--quiet", "--mode", "lockstep", "--run", &s.run, "--out",
-        ])
-        .arg(s.path("num"))
-        .args(args))
+    lockstep_bridge(s, "num", args)
 }

@@ -81,13 +81,7 @@ fn lockstep_with_a_schedule_equals_seat_simulate() {
     write(&sched, SCHEDULE);
     let args = ["--excitation", "EM3", "--duration", "3", "--seed", "5"];
     let sched_arg = ["--schedule", sched.to_str().unwrap()];
-    let o = run(Command::new(bin("bridge"))
-        .args([
-            "run", "--quiet", "--mode", "lockstep", "--run", &s.run, "--out",
-        ])
-        .arg(s.path("lock"))
-        .args(args)
-        .args(sched_arg));
+    let o = lockstep_bridge(&s, "lock", &[&args[..], &sched_arg].concat());
     assert!(o.status.success(), "bridge: {}", stderr(&o));
     let o = run(Command::new(bin("seat"))
         .args(["simulate", "--out"])

@@ -54,13 +54,14 @@ r = json.load(open(d + '/report.json'))
 l = r['latency_ns']
 us = lambda x: f"{x/1e3:.0f}"
 s2c, late = l['sensor_to_command'], l['tick_lateness']
-probe = (r.get('host') or {}).get('lateness_ns') or {}
+host = r.get('host') or {}
+probe = host.get('lateness_ns') or {}
 print(f"{v:7} {i} misses {r['deadline_misses']:5} budget {r['budget_violations']:5} "
       f"safe {r['safe_state']['ticks']:5} s2c p50/p99/p99.9 {us(s2c['p50'])}/{us(s2c['p99'])}/{us(s2c['p999'])} µs "
       f"tick-late p99 {us(late['p99'])} µs probe p99 {us(probe.get('p99', 0))} µs "
       f"viewer cpu {wcpu} % terminal cpu {tcpu} % "
       f"by cause {'/'.join(str(r['deadline_misses_by_cause'][k]) for k in ('host', 'plant', 'controller', 'loop'))} "
-      f"steal {(r.get('host') or {}).get('steal_pct', 0):.2f} % | cyclictest {ct}")
+      f"steal {host.get('steal_pct', 0):.2f} % | cyclictest {ct}")
 PY
   done
 done
