@@ -29,6 +29,7 @@
 //! from the other side) and on listeners of the run's own events (data from this side),
 //! so a sample crosses as soon as it is published, not on a polling period.
 
+#[cfg(feature = "zenoh")]
 pub mod pump;
 
 use iceoryx2::config::Config;
@@ -108,6 +109,7 @@ pub fn tunnel_config(run: &str) -> Result<Config, BadRunName> {
 /// The zenoh session of one tunnel: peer mode, no multicast scouting (the peers are
 /// named by `--listen` / `--connect`, so a tunnel never joins another rig's run on the
 /// same network).
+#[cfg(feature = "zenoh")]
 pub fn zenoh_config(listen: &[String], connect: &[String]) -> Result<zenoh::Config, String> {
     let mut c = zenoh::Config::default();
     let list = |v: &[String]| serde_list(v);
@@ -127,6 +129,7 @@ pub fn zenoh_config(listen: &[String], connect: &[String]) -> Result<zenoh::Conf
 
 /// `["a","b"]` with each endpoint quoted (endpoints hold no quotes: checked by
 /// [`check_endpoint`]).
+#[cfg(feature = "zenoh")]
 fn serde_list(v: &[String]) -> String {
     let items: Vec<String> = v.iter().map(|e| format!("\"{e}\"")).collect();
     format!("[{}]", items.join(","))
@@ -175,6 +178,11 @@ mod tests {
         assert!(check_endpoint("--listen", "tcp/10.77.0.1:7447").is_ok());
         assert!(check_endpoint("--listen", "10.77.0.1").is_err());
         assert!(check_endpoint("--connect", "tcp/\"x").is_err());
+    }
+
+    #[cfg(feature = "zenoh")]
+    #[test]
+    fn zenoh_takes_the_config() {
         let c = zenoh_config(&["tcp/127.0.0.1:0".into()], &[]);
         assert!(c.is_ok(), "{c:?}");
     }
