@@ -22,11 +22,11 @@ pub fn bin_dir() -> PathBuf {
 /// Path of one binary; panics with a hint when it was not built.
 pub fn bin(name: &str) -> PathBuf {
     let p = bin_dir().join(name);
-    assert!(
-        p.exists(),
-        "{} not built: run the tests with `cargo test --workspace --release` (it builds every binary)",
-        p.display()
-    );
+    let how = match name {
+        "seat-tunnel" => "cargo build --release -p seat-tunnel --features zenoh",
+        _ => "cargo test --workspace --release (it builds every binary)",
+    };
+    assert!(p.exists(), "{} not built: {how}", p.display());
     p
 }
 

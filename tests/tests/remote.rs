@@ -176,29 +176,43 @@ fn plant_tunnel(h: &Hosts, run: &str) -> Group {
 /// /dev/shm held before and during the run.
 fn remote_host(h: &Hosts, run: &str, run_toml: &Path) -> Group {
     let controller = format!(
-        "'{}' --run {run} --config /tmp/run.toml --connect-timeout-s 30 & C=$!
+        "/tmp/controller --run {run} --config /tmp/run.toml --connect-timeout-s 30 & C=$!
 sleep 8
 echo \"shm-during $(ls -A /dev/shm | grep -c '^sh_{run}_')\"
-wait $C; echo \"controller-exit $?\"",
-        bin("controller").display()
+wait $C; echo \"controller-exit $?\""
     );
     remote_host_running(h, run, run_toml, &controller)
+}
+
+/// The shell lines that give the other host its files (issue 27): opened here, before
+/// its fresh tmpfs hides the checkout (which may itself live under /tmp), then copied
+/// onto that tmpfs — `/tmp/run.toml` and `/tmp/NAME` for each binary of `bins`.
+fn handover(run_toml: &Path, bins: &[&str]) -> String {
+    let mut opens = format!("exec 3< '{}'", run_toml.display());
+    let mut copies = String::from("cat <&3 > /tmp/run.toml && exec 3<&-");
+    for (i, name) in bins.iter().enumerate() {
+        let fd = 4 + i;
+        opens += &format!(" {fd}< '{}'", bin(name).display());
+        copies += &format!(" && cat <&{fd} > /tmp/{name} && chmod 700 /tmp/{name} && exec {fd}<&-");
+    }
+    format!(
+        "{opens} || exit 96
+mount -t tmpfs tmpfs /dev/shm && mount -t tmpfs tmpfs /tmp || exit 97
+{copies} || exit 98"
+    )
 }
 
 /// The other host running `member` (shell lines) beside its tunnel.
 fn remote_host_running(h: &Hosts, run: &str, run_toml: &Path, member: &str) -> Group {
     let script = format!(
-        "exec 3< '{toml}' || exit 96
-mount -t tmpfs tmpfs /dev/shm && mount -t tmpfs tmpfs /tmp || exit 97
-cat <&3 > /tmp/run.toml
+        "{handover}
 echo \"shm-before $(ls -A /dev/shm | wc -l)\"
 echo \"shm-dev $(stat -c %d /dev/shm)\"
-'{tunnel}' --quiet --member-host --run {run} --connect {ep} & T=$!
+/tmp/seat-tunnel --quiet --member-host --run {run} --connect {ep} & T=$!
 {member}
 wait $T; echo \"tunnel-exit $?\"
 ",
-        toml = run_toml.display(),
-        tunnel = bin("seat-tunnel").display(),
+        handover = handover(run_toml, &["seat-tunnel", "controller", "fake_peer"]),
         ep = h.endpoint(),
     );
     Group::spawn(
@@ -436,11 +450,9 @@ fn foreign_protocol_is_refused_across_the_link() {
     )));
     let tunnel_a = plant_tunnel(&h, &s.run);
     wait_for(&live(&out).join("run.toml"));
-    let peer = bin("fake_peer");
     let member = format!(
-        "'{p}' {run} payload-layout; echo \"layout-exit $?\"
-'{p}' {run} hello-version; echo \"hello-exit $?\"",
-        p = peer.display(),
+        "/tmp/fake_peer {run} payload-layout; echo \"layout-exit $?\"
+/tmp/fake_peer {run} hello-version; echo \"hello-exit $?\"",
         run = s.run
     );
     let remote = remote_host_running(&h, &s.run, &live(&out).join("run.toml"), &member);

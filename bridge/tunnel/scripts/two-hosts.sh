@@ -41,10 +41,13 @@ pids+=($!)
 live="$(dirname "$out")/.$(basename "$out").live"
 while [ ! -f "$live/run.toml" ]; do sleep 0.05; done
 setsid nsenter --net="/run/netns/$b" unshare -m --propagation private sh -c "
-exec 3< '$live/run.toml'
-mount -t tmpfs tmpfs /dev/shm && mount -t tmpfs tmpfs /tmp
-cat <&3 > /tmp/run.toml
-'$bin/seat-tunnel' --quiet --member-host --run $run --connect $ep & T=\$!
-'$bin/controller' --run $run --config /tmp/run.toml; wait \$T" &
+exec 3< '$live/run.toml' 4< '$bin/seat-tunnel' 5< '$bin/controller' || exit 96
+mount -t tmpfs tmpfs /dev/shm && mount -t tmpfs tmpfs /tmp || exit 97
+# The fresh /tmp hides the checkout if it lives under /tmp (issue 27): the files were
+# opened above and are copied onto the new tmpfs.
+cat <&3 > /tmp/run.toml && cat <&4 > /tmp/seat-tunnel && cat <&5 > /tmp/controller || exit 98
+chmod 700 /tmp/seat-tunnel /tmp/controller
+/tmp/seat-tunnel --quiet --member-host --run $run --connect $ep & T=\$!
+/tmp/controller --run $run --config /tmp/run.toml; wait \$T" &
 pids+=($!)
 wait "$bridge"
