@@ -125,28 +125,16 @@ fn check_files(
     Ok(())
 }
 
-/// The plant binary beside this one can run `backend` (a comedi plant is a build with
-/// the `comedi` feature: `plant --version` lists its backends). Asked before a run
-/// starts a plant of that backend itself.
+/// The plant this bridge starts (itself, [`crate::multicall`]) can run `backend`: a
+/// comedi plant needs a build with the `comedi` feature. Asked before a run starts a
+/// plant of that backend itself.
 pub fn check_plant_build(backend: seat_protocol::config::Backend) -> anyhow::Result<()> {
-    if backend != seat_protocol::config::Backend::Comedi {
+    if backend != seat_protocol::config::Backend::Comedi || seat_plant::member::plant::WITH_COMEDI {
         return Ok(());
     }
-    let exe = std::env::current_exe()
-        .context("current_exe")?
-        .with_file_name("plant");
-    let out = std::process::Command::new(&exe)
-        .arg("--version")
-        .output()
-        .with_context(|| format!("{}: cannot run", exe.display()))?;
-    let text = String::from_utf8_lossy(&out.stdout);
-    if !text.contains("comedi") {
-        anyhow::bail!(
-            "--plant-backend comedi: {} was built without the `comedi` feature (cargo build --release -p seat-plant --features comedi), or attach a plant started by hand",
-            exe.display()
-        );
-    }
-    Ok(())
+    anyhow::bail!(
+        "--plant-backend comedi: this bridge was built without the `comedi` feature (cargo build --release -p seat-bridge --features comedi), or attach a plant started by hand (cargo build --release -p seat-plant --features comedi)"
+    )
 }
 
 impl RunConfig {

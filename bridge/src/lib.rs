@@ -10,6 +10,7 @@ pub mod lab;
 pub mod lab_rig;
 pub mod latency;
 pub mod live;
+pub mod multicall;
 pub mod plot;
 pub mod record;
 pub mod record_parquet;

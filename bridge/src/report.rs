@@ -66,6 +66,10 @@ pub struct Report {
     /// Warnings written at the top of report.md and as `warnings` in report.json (e.g.
     /// a member that loaded another config file than the run's).
     pub warnings: Vec<String>,
+    /// What the machine did to the run without degrading it (e.g. safe-state ticks its
+    /// stalls caused), one line each: at the top of report.md and `notices` in
+    /// report.json.
+    pub notices: Vec<String>,
 }
 
 impl Report {
@@ -75,6 +79,7 @@ impl Report {
         let obj = v.as_object_mut().expect("metrics are an object");
         obj.insert("cut_short".into(), json!(self.cut_short));
         obj.insert("warnings".into(), json!(self.warnings));
+        obj.insert("notices".into(), json!(self.notices));
         obj.insert("inputs".into(), self.inputs.clone());
         for (k, x) in &self.extra {
             obj.insert(k.clone(), x.clone());
@@ -89,6 +94,9 @@ impl Report {
         let _ = writeln!(s, "# {}\n", self.title);
         for w in &self.warnings {
             let _ = writeln!(s, "**Warning:** {w}\n");
+        }
+        for n in &self.notices {
+            let _ = writeln!(s, "**Note:** {n}\n");
         }
         if self.cut_short {
             let why = match self.extra.get("cut_short_reason").and_then(Value::as_str) {

@@ -26,7 +26,7 @@ use serde_json::{Value, json};
 use std::collections::BTreeMap;
 use std::os::fd::{AsFd, OwnedFd};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 
 /// One process of the run.
@@ -156,25 +156,12 @@ pub struct Roster {
     pub warnings: Vec<String>,
     /// Members on another host (no pidfd: see [`crate::remote`]).
     remote: Vec<crate::remote::RemoteMember>,
-}
-
-fn sibling_exe(name: &str) -> anyhow::Result<PathBuf> {
-    let me = std::env::current_exe().context("current_exe")?;
-    let dir = me.parent().context("exe dir")?;
-    let p = dir.join(name);
-    if p.exists() {
-        Ok(p)
-    } else {
-        bail!(
-            "cannot find the `{name}` binary beside {} (build the workspace: cargo build --release)",
-            me.display()
-        )
-    }
+    /// Config paths as the report names them: (what a member said, what to show).
+    config_shown: Vec<(String, String)>,
 }
 
 fn spawn(role: Role, run: &str, config: &Path) -> anyhow::Result<Child> {
-    let exe = sibling_exe(role.as_str())?;
-    let mut c = Command::new(&exe);
+    let mut c = crate::multicall::member_command(role)?;
     c.arg("--run").arg(run).arg("--config").arg(config);
     c.stdin(Stdio::null())
         .stdout(Stdio::null())
@@ -188,7 +175,7 @@ fn spawn(role: Role, run: &str, config: &Path) -> anyhow::Result<Child> {
         c.pre_exec(die_with_parent);
     }
     c.spawn()
-        .with_context(|| format!("starting {}", exe.display()))
+        .with_context(|| format!("starting the {}", role.as_str()))
 }
 
 impl Roster {
@@ -246,6 +233,7 @@ impl Roster {
             config_hash: fnv1a64(text.as_bytes()),
             warnings: Vec::new(),
             remote: Vec::new(),
+            config_shown: Vec::new(),
         })
     }
 
@@ -498,7 +486,7 @@ impl Roster {
                 "{} (device {}; config {} {}; plant v{}, pid {}, {})",
                 get_text(&h.backend),
                 get_text(&h.device),
-                get_text(&h.config_path),
+                self.shown_config(h),
                 hash_text(h.config_hash),
                 get_text(&h.version),
                 h.pid,
@@ -512,12 +500,33 @@ impl Roster {
         self.procs
             .iter()
             .map(|p| {
-                let mut v = p.json(self.hellos.get(&(p.role as u32)), t0_ns);
+                let hello = self.hellos.get(&(p.role as u32));
+                let mut v = p.json(hello, t0_ns);
+                if let Some(h) = hello {
+                    v["config_path"] = json!(self.shown_config(h));
+                }
                 let via = self.remote.iter().find(|m| m.role == p.role);
                 v["remote"] = json!(via.map(|m| m.via.clone()));
                 v
             })
             .collect()
+    }
+
+    /// From now on the report names the config path `told` (what a member's hello says,
+    /// e.g. the staging folder's run.toml) as `shown` (where it is once the run folder is
+    /// in place).
+    pub fn show_config_as(&mut self, told: &Path, shown: &Path) {
+        let pair = (told.display().to_string(), shown.display().to_string());
+        self.config_shown.push(pair);
+    }
+
+    /// A member's config path as the report names it.
+    fn shown_config(&self, h: &Hello) -> String {
+        let told = get_text(&h.config_path);
+        match self.config_shown.iter().find(|(t, _)| *t == told) {
+            Some((_, shown)) => shown.clone(),
+            None => told,
+        }
     }
 
     /// Marks members as being on another host (attached without a pidfd).

@@ -188,6 +188,8 @@ pub struct ReportInputs<'a> {
     pub faults: Vec<String>,
     /// Why the run is degraded (empty: it is not; `FaultWatch::degraded_reasons`).
     pub degraded_reasons: Vec<String>,
+    /// What the machine did without degrading the run (`FaultWatch::notices`).
+    pub notices: Vec<String>,
     /// The exit code of the run (`watch::EXIT_CODES`).
     pub exit_code: i32,
     /// t_0 of the run, ns.
@@ -439,6 +441,7 @@ pub fn build_report(mut x: ReportInputs) -> anyhow::Result<RunReport> {
         md_sections: vec![md, degraded_md(&x.degraded_reasons, x.exit_code)],
         cut_short: x.cut_short.is_some(),
         warnings: x.roster.warnings.clone(),
+        notices: x.notices.clone(),
     };
     Ok(RunReport {
         report,

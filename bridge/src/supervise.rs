@@ -46,6 +46,10 @@ pub struct RunArgs {
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
+    /// The run folder once moved into place, when `out` is its staging folder (the
+    /// report names `final_out/run.toml`, never a path that is gone).
+    #[arg(skip)]
+    pub final_out: Option<PathBuf>,
     /// Run name (namespace); default `r` + 16 random hex digits (not guessable).
     /// Processes started by hand join with `--run`.
     #[arg(long)]
@@ -88,6 +92,10 @@ pub struct RunArgs {
     /// [default: on].
     #[arg(long, value_enum)]
     pub pin: Option<OnOff>,
+    /// Any safe-state tick makes the run degraded (exit 4), also those the host's stalls
+    /// caused (default: only the rig's own; `[run] strict_safe_state`).
+    #[arg(long)]
+    pub strict_safe_state: bool,
     /// Fault injection (tests): the excitation stops publishing after this tick.
     #[arg(long, hide = true)]
     pub inject_excitation_stall_after: Option<u64>,
@@ -139,6 +147,7 @@ impl RunArgs {
             underrun_limit_ticks: self.underrun_limit_ticks,
             host_probe: self.host_probe.map(OnOff::is_on),
             pin: self.pin.map(OnOff::is_on),
+            strict_safe_state: self.strict_safe_state.then_some(true),
             ..RawRunSection::default()
         }
     }
@@ -238,6 +247,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     let folder = RunFolder::claim(&a.out, a.force)?;
     let staged = RunArgs {
         out: folder.staging().to_path_buf(),
+        final_out: Some(a.out.clone()),
         ..a.clone()
     };
     if !attach.is_empty() && !a.quiet {
@@ -427,19 +437,31 @@ struct Ended {
 fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Result<i32> {
     let bridge_peak_rss_mb = crate::sys::own_peak_rss_mb();
     let cut_short = e.watch.cut_short.clone();
-    let (degraded_reasons, code) = (e.watch.degraded_reasons(), e.watch.exit_code());
+    let mut watch = e.watch;
+    let mut roster = e.roster;
+    if let Some(fin) = &a.final_out {
+        // The members were told the staging folder's (or, attached, the live link's)
+        // run.toml; once moved into place it is OUT/run.toml.
+        let shown = fin.join("run.toml");
+        roster.show_config_as(&a.out.join("run.toml"), &shown);
+        roster.show_config_as(&crate::folder::live_dir(fin).join("run.toml"), &shown);
+    }
+    watch.machine_share(e.timing.attribution.as_ref());
+    let (degraded_reasons, code) = (watch.degraded_reasons(), watch.exit_code());
+    let notices = watch.notices();
     let mut out = build_report(ReportInputs {
         inputs,
         run,
-        roster: &e.roster,
+        roster: &roster,
         stats: e.stats,
         analysis: &e.analysis,
         wall_s: e.wall_s,
         bridge_cpu_s: e.bridge_cpu_s,
         bridge_peak_rss_mb,
         cut_short: cut_short.clone(),
-        faults: e.watch.faults,
+        faults: watch.faults,
         degraded_reasons: degraded_reasons.clone(),
+        notices: notices.clone(),
         exit_code: code,
         t0_ns: e.t0_ns,
         timing: e.timing,
@@ -452,7 +474,7 @@ fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Resul
         .insert("samples_csv_rows".into(), serde_json::json!(e.csv_rows));
     RunFolder::release_reserve(&a.out);
     write_latency_files(&a.out, &out.hists)?;
-    let procs = e.roster.summary_json(e.t0_ns, bridge_peak_rss_mb);
+    let procs = roster.summary_json(e.t0_ns, bridge_peak_rss_mb);
     write_file(
         &a.out.join("processes.json"),
         serde_json::to_string_pretty(&procs)? + "\n",
@@ -463,6 +485,9 @@ fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Resul
     }
     if !degraded_reasons.is_empty() {
         eprintln!("bridge: run degraded: {}", degraded_reasons.join("; "));
+    }
+    for n in &notices {
+        eprintln!("bridge: note: {n}");
     }
     if !a.quiet {
         eprintln!("{}", out.summary);

@@ -28,6 +28,19 @@ pub fn free_bytes(path: &std::ffi::CStr) -> std::io::Result<u64> {
     Ok(st.f_bavail as u64 * st.f_frsize as u64)
 }
 
+/// Names the calling thread (for the main thread: the process's `comm`, what `ps` and
+/// `/proc/PID/comm` show); names longer than 15 bytes are cut by the kernel.
+pub fn set_thread_name(name: &str) {
+    let Ok(c) = std::ffi::CString::new(name) else {
+        return;
+    };
+    // SAFETY: PR_SET_NAME reads a NUL-terminated string of at most 16 bytes from the
+    // pointer, which `c` keeps alive for the call.
+    unsafe {
+        libc::prctl(libc::PR_SET_NAME, c.as_ptr() as libc::c_ulong, 0, 0, 0);
+    }
+}
+
 /// Makes the calling (forked, not yet exec'd) child get SIGTERM when its parent dies.
 /// Meant for `CommandExt::pre_exec`: prctl is async-signal-safe.
 pub fn die_with_parent() -> std::io::Result<()> {

@@ -29,9 +29,11 @@ pub const EXIT_CODES: &str = "Exit codes of `bridge run` (report.json says the s
   2  bad input or could not start (one line names the flag/field/path); nothing was run
   3  numerical fault in the plant: integration stopped, valves safe
   4  degraded: the run went to its end (or to the end of the replay data) but the valves were
-     not always under the run's controller: safe-state ticks, commands refused as not finite or
-     outside [u_min, u_max] (Eq 11), commands from a publisher that is not the run's controller,
-     the controller lost and not replaced, or the replay data ended before the run
+     not always under the run's controller: safe-state ticks the rig caused (those the host's
+     stalls caused are reported, not failed; --strict-safe-state fails them too), commands
+     refused as not finite or outside [u_min, u_max] (Eq 11), commands from a publisher that
+     is not the run's controller, the controller lost and not replaced, or the replay data
+     ended before the run
   When several apply: 2, then 3, then 1, then 4.";
 
 /// What the supervisor does about a process that ended.
@@ -78,6 +80,13 @@ pub struct FaultWatch {
     pub controller_lost: Option<String>,
     /// The plant's recorded data ended after this tick.
     pub end_of_data: Option<i64>,
+    /// Of [`Self::safe_ticks`], those the attribution gives to the host (its stalls):
+    /// reported, not degrading the run unless [`Self::strict_safe_state`].
+    pub machine_safe_ticks: u64,
+    /// Safe-state episodes the attribution gives to the host.
+    pub machine_safe_episodes: u64,
+    /// `[run] strict_safe_state`: every safe-state tick degrades the run.
+    pub strict_safe_state: bool,
 }
 
 impl FaultWatch {
@@ -85,6 +94,7 @@ impl FaultWatch {
     pub fn new(run: &RunSection, t0_ns: u64) -> Self {
         FaultWatch {
             underrun_limit: run.underrun_limit_ticks,
+            strict_safe_state: run.strict_safe_state,
             t0_ns,
             ..FaultWatch::default()
         }
@@ -187,11 +197,22 @@ impl FaultWatch {
     /// Why the run is degraded (empty: it is not), one `kind: detail` line each.
     pub fn degraded_reasons(&self) -> Vec<String> {
         let mut r = Vec::new();
-        if self.safe_ticks > 0 {
-            r.push(format!(
-                "safe_state: {} ticks with the valves held closed",
-                self.safe_ticks
-            ));
+        let counted = if self.strict_safe_state {
+            self.safe_ticks
+        } else {
+            self.safe_ticks.saturating_sub(self.machine_safe_ticks)
+        };
+        if counted > 0 {
+            r.push(match (self.strict_safe_state, self.machine_safe_ticks) {
+                (true, m) if m > 0 => format!(
+                    "safe_state: {} ticks with the valves held closed ({m} of them the \
+                     machine's; counted by [run] strict_safe_state)",
+                    self.safe_ticks
+                ),
+                _ => format!(
+                    "safe_state: {counted} ticks with the valves held closed, caused by the rig"
+                ),
+            });
         }
         if self.commands_refused > 0 || self.refused_ticks > 0 {
             r.push(format!(
@@ -214,6 +235,32 @@ impl FaultWatch {
             ));
         }
         r
+    }
+
+    /// What the machine did to the run without degrading it: safe-state ticks its stalls
+    /// caused (the attribution's cause `host`), when not counted as degraded. One line
+    /// (report.json `notices`, report.md's outcome, stderr).
+    pub fn notices(&self) -> Vec<String> {
+        if self.machine_safe_ticks == 0 || self.strict_safe_state {
+            return Vec::new();
+        }
+        vec![format!(
+            "the machine held the loop: {} safe-state ticks in {} episodes caused by host \
+             stalls (cause host in safe_state_episodes), not by the rig; not counted as \
+             degraded (--strict-safe-state counts them)",
+            self.machine_safe_ticks, self.machine_safe_episodes
+        )]
+    }
+
+    /// Takes the machine's share of the safe state from the run's attribution.
+    pub fn machine_share(&mut self, a: Option<&crate::attribution::AttributionReport>) {
+        let Some(a) = a else { return };
+        self.machine_safe_ticks = a.safe_state_ticks_by_cause.host;
+        self.machine_safe_episodes = a
+            .safe_state_episodes
+            .iter()
+            .filter(|e| e.cause == crate::attribution::Cause::Host)
+            .count() as u64;
     }
 
     /// The exit code of the run (the table of [`EXIT_CODES`]).
@@ -316,4 +363,51 @@ fn seen_at(seen_ns: u64, t0_ns: u64, tick: i64) -> String {
         "at tick {k} (+{:.2} ms after tick {tick} was due)",
         (into as f64 - tick as f64 * TICK_NS as f64) * 1e-6
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn watch(safe: u64, machine: u64, strict: bool) -> FaultWatch {
+        FaultWatch {
+            safe_ticks: safe,
+            machine_safe_ticks: machine,
+            machine_safe_episodes: u64::from(machine > 0),
+            strict_safe_state: strict,
+            ..FaultWatch::default()
+        }
+    }
+
+    #[test]
+    fn the_machines_safe_state_is_a_note_not_a_failure() {
+        let w = watch(3, 3, false);
+        assert_eq!(w.exit_code(), EXIT_CLEAN);
+        assert!(w.degraded_reasons().is_empty());
+        let n = w.notices();
+        assert_eq!(n.len(), 1);
+        assert!(n[0].contains("3 safe-state ticks in 1 episodes"), "{n:?}");
+    }
+
+    #[test]
+    fn the_rigs_safe_state_degrades() {
+        let w = watch(5, 2, false);
+        assert_eq!(w.exit_code(), EXIT_DEGRADED);
+        let r = w.degraded_reasons();
+        assert!(
+            r[0].contains("3 ticks") && r[0].contains("caused by the rig"),
+            "{r:?}"
+        );
+        assert_eq!(watch(4, 0, false).exit_code(), EXIT_DEGRADED);
+        assert_eq!(watch(0, 0, false).exit_code(), EXIT_CLEAN);
+    }
+
+    #[test]
+    fn strict_counts_every_safe_tick() {
+        let w = watch(3, 3, true);
+        assert_eq!(w.exit_code(), EXIT_DEGRADED);
+        assert!(w.notices().is_empty());
+        let r = w.degraded_reasons();
+        assert!(r[0].contains("3 of them the machine's"), "{r:?}");
+    }
 }

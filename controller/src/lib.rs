@@ -14,6 +14,7 @@ pub mod ext;
 
 use serde::{Deserialize, Serialize};
 
+pub mod member;
 pub mod tuning;
 
 /// A config value that failed validation.

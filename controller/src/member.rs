@@ -2,14 +2,14 @@
 //! sensor sample (iceoryx2 event, time-triggered sleep-then-poll, or pure spin),
 //! answers with u_k = g(y_k), and stamps every step of the way for the bridge.
 
+use crate::tuning::{Schedule, TunedLaw};
+use crate::{ControlLaw, LawParams, Measurement};
 use clap::Parser;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use seat_controller::tuning::{Schedule, TunedLaw};
-use seat_controller::{ControlLaw, LawParams, Measurement};
 use seat_protocol::config::{Control, MemberConfig, Wake};
 use seat_protocol::ports::{Role, open_event, open_pubsub, publish, wait_event_until};
 use seat_protocol::process::{Identity, Member, ProcessArgs};
@@ -17,7 +17,6 @@ use seat_protocol::signals::{install_stop_handler, stop_requested};
 use seat_protocol::*;
 use std::time::Duration;
 
-#[path = "controller/tune.rs"]
 mod tune;
 
 #[derive(Parser, Debug)]
@@ -38,7 +37,10 @@ struct Args {
     process: ProcessArgs,
 }
 
-fn main() {
+/// The process: parse the flags, join the run, answer every sensor sample; exits with
+/// the code of the run (called by the `controller` binary and by the `bridge` started
+/// as a member, see `seat_bridge::multicall`).
+pub fn main() -> ! {
     seat_protocol::owner::owner_only();
     install_stop_handler();
     let args = seat_protocol::cli::parse::<Args>();
@@ -46,6 +48,7 @@ fn main() {
         eprintln!("controller: error: {e:#}");
         std::process::exit(2);
     }
+    std::process::exit(0);
 }
 
 /// The controller's ports of a run.

@@ -16,6 +16,7 @@ pub mod csvcell;
 pub mod daq;
 pub mod excitation;
 pub mod excitation_section;
+pub mod member;
 pub mod model;
 pub mod params;
 pub mod parquet_read;

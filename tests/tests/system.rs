@@ -391,3 +391,41 @@ fn bad_daq_config_fails_before_anything_starts() {
         "processes were started"
     );
 }
+
+/// The README's first command works from nothing (issue 20): the `bridge` binary alone,
+/// copied where no `plant`, `controller` or `excitation` binary lies beside it, runs a
+/// whole run (it starts its members as itself), and the report names the run folder's
+/// run.toml, never the staging folder that is gone.
+#[test]
+fn the_bridge_alone_runs_a_run_and_names_real_paths() {
+    let s = Scratch::new("alone");
+    let lone = s.path("bin");
+    std::fs::create_dir_all(&lone).unwrap();
+    std::fs::copy(bin("bridge"), lone.join("bridge")).unwrap();
+    let out = s.path("out");
+    let o = run(Command::new(lone.join("bridge"))
+        .args(["run", "--quiet", "--mode", "lockstep", "--run", &s.run])
+        .args(["--duration", "2", "--out"])
+        .arg(&out));
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let r = report(&out);
+    assert_eq!(r["ticks"]["gaps"], 0);
+    let toml = out.join("run.toml").display().to_string();
+    let procs = r["header"]["processes"].as_array().expect("processes");
+    assert_eq!(procs.len(), 3, "{procs:?}");
+    for p in procs {
+        assert_eq!(p["config_path"], toml.as_str(), "{p}");
+    }
+    assert!(
+        r["header"]["plant_member"]
+            .as_str()
+            .is_some_and(|l| l.contains(&toml) && !l.contains("staging")),
+        "{}",
+        r["header"]["plant_member"]
+    );
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        !md.contains("staging"),
+        "report.md names the staging folder"
+    );
+}

@@ -72,6 +72,7 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
         md_sections: fault.iter().map(|f| format!("## Fault\n\n{f}")).collect(),
         cut_short: fault.is_some(),
         warnings: Vec::new(),
+        notices: Vec::new(),
     };
     tune.into_report(&mut report, dir)?;
     cfg.write(&dir.join("run.toml"))?;

@@ -253,6 +253,8 @@ pub struct RawRunSection {
     pub host_probe: Option<bool>,
     /// See [`RunSection::pin`].
     pub pin: Option<bool>,
+    /// See [`RunSection::strict_safe_state`].
+    pub strict_safe_state: Option<bool>,
 }
 
 /// `[run]`, resolved and validated: every field explicit.
@@ -303,6 +305,11 @@ pub struct RunSection {
     /// With `rt`: pin the plant and the controller to their CPUs (false: SCHED_FIFO and
     /// mlockall without pinning).
     pub pin: bool,
+    /// Any safe-state tick makes the run degraded (exit 4), the machine's too. Off (the
+    /// default): only the rig's own safe state does; safe-state ticks the attribution
+    /// gives to the host (its stalls) are reported, not failed.
+    #[serde(default)]
+    pub strict_safe_state: bool,
 }
 
 /// Default settle time, s.
@@ -334,7 +341,8 @@ impl RawRunSection {
             restart_controller,
             max_controller_restarts,
             host_probe,
-            pin
+            pin,
+            strict_safe_state
         )
     }
 
@@ -379,6 +387,7 @@ impl RawRunSection {
             max_controller_restarts: self.max_controller_restarts.unwrap_or(10),
             host_probe: self.host_probe.unwrap_or(true),
             pin: self.pin.unwrap_or(true),
+            strict_safe_state: self.strict_safe_state.unwrap_or(false),
         };
         r.validate()?;
         Ok(r)

@@ -1,4 +1,5 @@
-//! `bridge`: runs, supervises and reports a seat-hil run of three processes.
+//! `bridge`: runs, supervises and reports a seat-hil run of three processes (and is
+//! those processes too: [`seat_bridge::multicall`]).
 
 use clap::{Parser, Subcommand};
 
@@ -34,6 +35,8 @@ enum Cmd {
 }
 
 fn main() {
+    // Started by a run as its plant, controller or excitation: that member's main.
+    seat_bridge::multicall::dispatch();
     seat_protocol::owner::owner_only();
     let cli = seat_protocol::cli::parse::<Cli>();
     let code = match cli.cmd {

@@ -11,13 +11,13 @@
 //!    held for the next tick. Nothing of this sits between sensors k and command k but
 //!    the application of changes that are due.
 
+use crate::ControlLaw;
+use crate::tuning::wire::{decode_request, encode_response, law_events, request_source};
+use crate::tuning::{ParamChange, Schedule, TunedLaw};
 use iceoryx2::active_request::ActiveRequest;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::server::Server;
 use iceoryx2::prelude::*;
-use seat_controller::ControlLaw;
-use seat_controller::tuning::wire::{decode_request, encode_response, law_events, request_source};
-use seat_controller::tuning::{ParamChange, Schedule, TunedLaw};
 use seat_protocol::Stream;
 use seat_protocol::ports::{open_pubsub, publish};
 use seat_protocol::process::Member;
@@ -111,7 +111,7 @@ impl Tuning {
     fn announce(
         &self,
         k: u64,
-        done: &[seat_controller::tuning::Applied],
+        done: &[crate::tuning::Applied],
         source: &str,
     ) -> anyhow::Result<()> {
         for e in law_events(k, done, source) {

@@ -2,9 +2,9 @@
 //! known in advance, so it stays off the critical path). On a rig its samples are the
 //! shaker demand; the simulated plant takes them as the floor motion.
 
+use crate::excitation::{Excitation, FloorIntegrator};
+use crate::excitation_section::ExcitationSection;
 use clap::Parser;
-use seat_plant::excitation::{Excitation, FloorIntegrator};
-use seat_plant::excitation_section::ExcitationSection;
 use seat_protocol::config::MemberConfig;
 use seat_protocol::ports::{FLOOR_LEAD, LOCKSTEP_WINDOW, Role, open_pubsub, publish};
 use seat_protocol::process::{Identity, Member, ProcessArgs};
@@ -33,7 +33,10 @@ struct Args {
 /// How often the excitation wakes in real time, ticks (< FLOOR_LEAD).
 const WAKE_TICKS: u64 = 8;
 
-fn main() {
+/// The process: parse the flags, join the run, run the loop; exits with the code of
+/// the run (a thin `main` calls it: the `plant` binary, and the `bridge` started as its
+/// members, see `seat_bridge::multicall`).
+pub fn main() -> ! {
     seat_protocol::owner::owner_only();
     install_stop_handler();
     let args = seat_protocol::cli::parse::<Args>();
@@ -44,6 +47,7 @@ fn main() {
         );
         std::process::exit(2);
     }
+    std::process::exit(0);
 }
 
 /// What the excitation announces in its hello: its signal, the config it loaded.

@@ -7,11 +7,11 @@
 //! the run, then [`seat_plant::rig::run_plant`] (the loop, every backend) with the one
 //! tick policy of [`seat_plant::tick`].
 
+use crate::daq::{DaqConfig, DaqPlant, ReplayDaq, SimDaq};
+use crate::params::PlantParams;
+use crate::rig::{LoopSettings, PlantIo, Ports, SimSeat, run_plant};
+use crate::tick::CommandLimits;
 use clap::Parser;
-use seat_plant::daq::{DaqConfig, DaqPlant, ReplayDaq, SimDaq};
-use seat_plant::params::PlantParams;
-use seat_plant::rig::{LoopSettings, PlantIo, Ports, SimSeat, run_plant};
-use seat_plant::tick::CommandLimits;
 use seat_protocol::config::MemberConfig;
 use seat_protocol::ports::Role;
 use seat_protocol::process::{Identity, Member, ProcessArgs};
@@ -34,6 +34,9 @@ struct Cli {
     #[command(flatten)]
     process: ProcessArgs,
 }
+
+/// This build has the Comedi backend (the `comedi` feature).
+pub const WITH_COMEDI: bool = cfg!(feature = "comedi");
 
 /// `plant --version`: the version and the backends of this build (the bridge asks before
 /// it starts a comedi run).
@@ -80,7 +83,7 @@ impl Args {
         };
         let params = PlantParams::from_toml_str(&cfg.text).map_err(|e| ctx(&e))?;
         let mut daq = DaqConfig::from_toml_str(&cfg.text).map_err(|e| ctx(&e))?;
-        seat_plant::daq::resolve_replay_path(&mut daq, cli.config.as_deref());
+        crate::daq::resolve_replay_path(&mut daq, cli.config.as_deref());
         let law = seat_controller::LawParams::from_toml_str(&cfg.text).map_err(|e| ctx(&e))?;
         let r = &cfg.run;
         let backend = r.plant_backend.as_str();
@@ -113,7 +116,10 @@ impl Args {
     }
 }
 
-fn main() {
+/// The process: parse the flags, join the run, run the loop; exits with the code of
+/// the run (a thin `main` calls it: the `plant` binary, and the `bridge` started as its
+/// members, see `seat_bridge::multicall`).
+pub fn main() -> ! {
     seat_protocol::owner::owner_only();
     install_stop_handler();
     let cli = seat_protocol::cli::parse::<Cli>();
@@ -196,7 +202,7 @@ fn open_backend(
         )?),
         #[cfg(feature = "comedi")]
         "comedi" => Box::new(DaqPlant::new(
-            seat_plant::daq::ComediDaq::open(daq_cfg)?,
+            crate::daq::ComediDaq::open(daq_cfg)?,
             daq_cfg,
         )?),
         other => anyhow::bail!("--backend {other}: not available in this build"),
