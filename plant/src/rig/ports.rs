@@ -91,15 +91,16 @@ impl Ports {
         })
     }
 
-    /// Takes every pending command stamped `now`: those of the run's controller (the
-    /// process `controller_pid`, from the run control) go to the policy, any other
-    /// publisher's are refused and counted (see [`Ports::foreign`]).
+    /// Takes every pending command, each stamped when it is in hand: those of the run's
+    /// controller (the process `controller_pid`, from the run control) go to the policy,
+    /// any other publisher's are refused and counted (see [`Ports::foreign`]). (One stamp
+    /// taken before the drain gave a command that arrived during the drain an arrival
+    /// before its own publish stamp: a remote run's clock offset fell outside its bound.)
     fn take_commands(&self, policy: &mut TickPolicy, controller_pid: u32) -> Result<(), RigError> {
-        let now = now_ns();
         let mut origins = self.origins.borrow_mut();
         drain_with_origin(&self.cmd_service, &self.cmd_sub, &mut origins, |c, pid| {
             if seat_protocol::is_rightful_publisher(controller_pid, pid) {
-                policy.put(c, now);
+                policy.put(c, now_ns());
             } else {
                 self.foreign.set(self.foreign.get() + 1);
                 let mut seen = self.foreign_pids.borrow_mut();
