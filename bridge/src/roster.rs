@@ -512,12 +512,15 @@ impl Roster {
             .collect()
     }
 
-    /// From now on the report names the config path `told` (what a member's hello says,
-    /// e.g. the staging folder's run.toml) as `shown` (where it is once the run folder is
-    /// in place).
-    pub fn show_config_as(&mut self, told: &Path, shown: &Path) {
-        let pair = (told.display().to_string(), shown.display().to_string());
-        self.config_shown.push(pair);
+    /// From now on the report names the run.toml the members were told — the staging
+    /// folder's, or (attached) the live link's — as `fin/run.toml`, where it is once the
+    /// run folder `fin` is in place.
+    pub fn show_configs_in(&mut self, staging: &Path, fin: &Path) {
+        let shown = fin.join("run.toml").display().to_string();
+        for told in [staging.to_path_buf(), crate::folder::live_dir(fin)] {
+            let told = told.join("run.toml").display().to_string();
+            self.config_shown.push((told, shown.clone()));
+        }
     }
 
     /// A member's config path as the report names it.

@@ -436,19 +436,16 @@ struct Ended {
 /// returns the exit code ([`crate::watch::EXIT_CODES`]).
 fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Result<i32> {
     let bridge_peak_rss_mb = crate::sys::own_peak_rss_mb();
-    let cut_short = e.watch.cut_short.clone();
     let mut watch = e.watch;
+    let cut_short = watch.cut_short.clone();
     let mut roster = e.roster;
     if let Some(fin) = &a.final_out {
-        // The members were told the staging folder's (or, attached, the live link's)
-        // run.toml; once moved into place it is OUT/run.toml.
-        let shown = fin.join("run.toml");
-        roster.show_config_as(&a.out.join("run.toml"), &shown);
-        roster.show_config_as(&crate::folder::live_dir(fin).join("run.toml"), &shown);
+        roster.show_configs_in(&a.out, fin);
     }
     watch.machine_share(e.timing.attribution.as_ref());
     let (degraded_reasons, code) = (watch.degraded_reasons(), watch.exit_code());
     let notices = watch.notices();
+    let outcome = watch.outcome_lines();
     let mut out = build_report(ReportInputs {
         inputs,
         run,
@@ -458,10 +455,10 @@ fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Resul
         wall_s: e.wall_s,
         bridge_cpu_s: e.bridge_cpu_s,
         bridge_peak_rss_mb,
-        cut_short: cut_short.clone(),
+        cut_short,
         faults: watch.faults,
-        degraded_reasons: degraded_reasons.clone(),
-        notices: notices.clone(),
+        degraded_reasons,
+        notices,
         exit_code: code,
         t0_ns: e.t0_ns,
         timing: e.timing,
@@ -480,14 +477,8 @@ fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Resul
         serde_json::to_string_pretty(&procs)? + "\n",
     )?;
     write_run_folder(&a.out, &out.report, e.analysis.spectra.finish().as_ref())?;
-    if let Some(reason) = &cut_short {
-        eprintln!("bridge: run cut short: {reason}");
-    }
-    if !degraded_reasons.is_empty() {
-        eprintln!("bridge: run degraded: {}", degraded_reasons.join("; "));
-    }
-    for n in &notices {
-        eprintln!("bridge: note: {n}");
+    for line in outcome {
+        eprintln!("bridge: {line}");
     }
     if !a.quiet {
         eprintln!("{}", out.summary);

@@ -252,6 +252,20 @@ impl FaultWatch {
         )]
     }
 
+    /// The run's outcome for stderr, one line each: cut short, degraded, the notices.
+    pub fn outcome_lines(&self) -> Vec<String> {
+        let mut lines = Vec::new();
+        if let Some(reason) = &self.cut_short {
+            lines.push(format!("run cut short: {reason}"));
+        }
+        let degraded = self.degraded_reasons();
+        if !degraded.is_empty() {
+            lines.push(format!("run degraded: {}", degraded.join("; ")));
+        }
+        lines.extend(self.notices().into_iter().map(|n| format!("note: {n}")));
+        lines
+    }
+
     /// Takes the machine's share of the safe state from the run's attribution.
     pub fn machine_share(&mut self, a: Option<&crate::attribution::AttributionReport>) {
         let Some(a) = a else { return };
