@@ -91,8 +91,7 @@ fn config_context(path: Option<&Path>) -> String {
 fn read_config(path: Option<&Path>) -> anyhow::Result<String> {
     match path {
         None => Ok(String::new()),
-        Some(p) => std::fs::read_to_string(p)
-            .with_context(|| format!("--config {}: cannot read", p.display())),
+        Some(p) => seat_protocol::files::read_config_file("--config", p).map_err(anyhow::Error::msg),
     }
 }
 

@@ -90,7 +90,8 @@ pub fn read_recording(file: &Path) -> anyhow::Result<Vec<RecordedTick>> {
     let text = if seat_plant::parquet_read::is_parquet(file) {
         seat_plant::parquet_read::parquet_as_csv(file, &READ_COLUMNS)?
     } else {
-        std::fs::read(file).with_context(|| format!("{name}: cannot read"))?
+        seat_protocol::files::read_bounded_bytes(file, seat_plant::daq::REPLAY_MAX_BYTES)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", seat_protocol::cli::echo(&name)))?
     };
     parse_recording(&text, &name)
 }
@@ -323,8 +324,8 @@ pub fn replay(a: &ReplayArgs) -> anyhow::Result<i32> {
         .config
         .clone()
         .unwrap_or_else(|| a.run_dir.join("run.toml"));
-    let text = std::fs::read_to_string(&config)
-        .with_context(|| format!("--config {}: cannot read", config.display()))?;
+    let text =
+        seat_protocol::files::read_config_file("--config", &config).map_err(anyhow::Error::msg)?;
     let timeout_s = RunSection::from_toml_str(&text)
         .with_context(|| format!("--config {}", config.display()))?
         .connect_timeout_s;

@@ -207,8 +207,8 @@ impl Roster {
         roles: &[Role],
         attach: &[Role],
     ) -> anyhow::Result<Roster> {
-        let text = std::fs::read_to_string(config)
-            .with_context(|| format!("{}: cannot read", config.display()))?;
+        let text =
+            seat_protocol::files::read_config_file("run.toml", config).map_err(anyhow::Error::msg)?;
         let expect_backend = RunSection::from_toml_str(&text)
             .with_context(|| format!("{}", config.display()))?
             .plant_backend;

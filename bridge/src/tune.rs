@@ -512,7 +512,8 @@ pub fn schedule_of_events(csv_text: &str, origin: &str) -> anyhow::Result<String
 /// Reads and validates a `--schedule` file for a run of ticks 0..=`n_ticks`.
 pub fn read_schedule(path: &Path, n_ticks: u64) -> anyhow::Result<Schedule> {
     let origin = format!("--schedule {}", path.display());
-    let text = std::fs::read_to_string(path).with_context(|| format!("{origin}: cannot read"))?;
+    let text =
+        seat_protocol::files::read_config_file("--schedule", path).map_err(anyhow::Error::msg)?;
     Ok(Schedule::from_toml_str(&text, n_ticks, &origin)?)
 }
 
@@ -578,8 +579,8 @@ pub struct ScheduleArgs {
 /// Runs `bridge schedule`: prints the schedule file of a run's changes.
 pub fn schedule(a: &ScheduleArgs) -> anyhow::Result<()> {
     let origin = a.events.display().to_string();
-    let text =
-        std::fs::read_to_string(&a.events).with_context(|| format!("{origin}: cannot read"))?;
+    let text = seat_protocol::files::read_config_file("EVENTS", &a.events)
+        .map_err(anyhow::Error::msg)?;
     print!("{}", schedule_of_events(&text, &origin)?);
     Ok(())
 }

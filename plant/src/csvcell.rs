@@ -7,76 +7,16 @@ use std::path::Path;
 
 /// Opens a file a reader is given, bounded before a byte is read: a regular file only
 /// (a FIFO, /dev/zero or a folder is refused — the open does not block on a FIFO) of at
-/// most `max_bytes`. The error is one line without the path (the caller names it).
+/// most `max_bytes` — the one opener, [`seat_protocol::files::open_bounded`]. The error
+/// is one line without the path (the caller names it).
 pub fn open_bounded(path: &Path, max_bytes: u64) -> Result<std::fs::File, String> {
-    use std::os::unix::fs::{FileTypeExt, OpenOptionsExt};
-    let f = std::fs::OpenOptions::new()
-        .read(true)
-        .custom_flags(libc::O_NONBLOCK)
-        .open(path)
-        .map_err(|e| e.to_string().replace('\n', " "))?;
-    let m = f.metadata().map_err(|e| e.to_string())?;
-    let t = m.file_type();
-    if !t.is_file() {
-        let kind = if t.is_fifo() {
-            "a FIFO"
-        } else if t.is_char_device() {
-            "a character device"
-        } else if t.is_block_device() {
-            "a block device"
-        } else if t.is_dir() {
-            "a folder"
-        } else if t.is_socket() {
-            "a socket"
-        } else {
-            "not a regular file"
-        };
-        return Err(format!("{kind}; only regular files are read"));
-    }
-    if m.len() > max_bytes {
-        return Err(format!(
-            "{} bytes, larger than the limit of {max_bytes} bytes; split the record",
-            m.len()
-        ));
-    }
-    Ok(f)
+    seat_protocol::files::open_bounded(path, max_bytes).map_err(|e| match e {
+        seat_protocol::files::FileError::TooLarge { .. } => format!("{e}; split the record"),
+        e => e.to_string(),
+    })
 }
 
-/// A reader that fails once more than its limit has been read (a file that grows while
-/// it is read stays bounded); [`Limited::hit`] tells that error from others.
-pub struct Limited<R> {
-    inner: R,
-    left: u64,
-    hit: bool,
-}
-
-impl<R> Limited<R> {
-    /// `inner`, at most `limit` bytes of it.
-    pub fn new(inner: R, limit: u64) -> Self {
-        Limited {
-            inner,
-            left: limit,
-            hit: false,
-        }
-    }
-
-    /// True once the limit was passed.
-    pub fn hit(&self) -> bool {
-        self.hit
-    }
-}
-
-impl<R: Read> Read for Limited<R> {
-    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
-        let n = self.inner.read(buf)?;
-        if n as u64 > self.left {
-            self.hit = true;
-            return Err(std::io::Error::other("file too large"));
-        }
-        self.left -= n as u64;
-        Ok(n)
-    }
-}
+pub use seat_protocol::files::Limited;
 
 /// The first column name that appears twice in `names`.
 pub fn duplicate(names: &[String]) -> Option<&str> {

@@ -147,7 +147,9 @@ mod imp {
             path: path.display().to_string(),
             message: message.replace('\n', " "),
         };
-        let file = std::fs::File::open(path).map_err(|e| err(e.to_string()))?;
+        // The one opener: a regular file (a FIFO never blocks), bounded as the CSV.
+        let file = seat_protocol::files::open_bounded(path, crate::daq::REPLAY_MAX_BYTES)
+            .map_err(|e| err(e.to_string()))?;
         ParquetRecordBatchReaderBuilder::try_new(file).map_err(|e| err(e.to_string()))
     }
 

@@ -458,3 +458,74 @@ fn disk_full_stops_the_run_with_whole_lines() {
     assert!(rows > 1000 && rows < 60_001, "{rows}");
     assert_links_exist(&copy);
 }
+
+/// Makes a FIFO at `path` (nobody ever writes it: an `open` without `O_NONBLOCK` would
+/// block forever).
+fn mkfifo(path: &Path) {
+    let c = std::ffi::CString::new(path.display().to_string()).unwrap();
+    // SAFETY: mkfifo(3) with a valid NUL-terminated path of the test's own folder.
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+}
+
+/// Issue 21, item 3: every file a binary reads goes through the one opener
+/// (`seat_protocol::files`): /dev/zero (read until the OOM killer, before) and a FIFO
+/// (a hang in `open` that ignored SIGTERM, before) are refused with one line naming the
+/// flag and the kind, exit 2, for every input that takes a path. `run_bounded` fails
+/// the test if any of them does not end.
+#[test]
+fn every_input_file_is_a_bounded_regular_file() {
+    let s = Scratch::new("hfile");
+    mkfifo(&s.path("fifo"));
+    // A recorded run whose samples.csv is a FIFO, and one whose samples.csv is /dev/zero.
+    for (dir, target) in [("recfifo", None), ("reczero", Some("/dev/zero"))] {
+        std::fs::create_dir(s.path(dir)).unwrap();
+        std::fs::write(s.path(dir).join("run.toml"), "[run]\nduration_s = 1\n").unwrap();
+        let csv = s.path(dir).join("samples.csv");
+        match target {
+            None => mkfifo(&csv),
+            Some(t) => std::os::unix::fs::symlink(t, &csv).unwrap(),
+        }
+    }
+    let inputs = ["fifo", "recfifo", "reczero"];
+    let fifo = s.path("fifo").display().to_string();
+    let out = s.path("out").display().to_string();
+    let limit = Duration::from_secs(20);
+    for (path, kind) in [(fifo.as_str(), "a FIFO"), ("/dev/zero", "a character device")] {
+        let runs: Vec<(Vec<&str>, &str)> = vec![
+            (vec!["run", "--out", &out, "--config", path], "--config"),
+            (vec!["run", "--out", &out, "--schedule", path], "--schedule"),
+            (
+                vec!["test", "--out", &out, "--lab-config", path],
+                "--lab-config",
+            ),
+            (vec!["schedule", path], path),
+        ];
+        for (args, flag) in runs {
+            let o = run_bounded(Command::new(bin("bridge")).args(&args), limit);
+            assert_refused(&s, &o, &[flag, path, kind], &inputs);
+        }
+        let rec = s.path("recfifo").display().to_string();
+        let o = run_bounded(
+            Command::new(bin("bridge")).args(["replay", &rec, "--config", path]),
+            limit,
+        );
+        assert_refused(&s, &o, &["--config", path, kind], &inputs);
+        for role in ["plant", "controller", "excitation"] {
+            let o = run_bounded(
+                Command::new(bin(role)).args(["--run", &s.run, "--config", path]),
+                limit,
+            );
+            assert_refused(&s, &o, &[role, "--config", path, kind], &inputs);
+        }
+        let o = run_bounded(
+            Command::new(bin("seat")).args(["simulate", "--out", &out, "--config", path]),
+            limit,
+        );
+        assert_refused(&s, &o, &["--config", path, kind], &inputs);
+    }
+    for (dir, kind) in [("recfifo", "a FIFO"), ("reczero", "a character device")] {
+        let rec = s.path(dir).display().to_string();
+        let o = run_bounded(Command::new(bin("bridge")).args(["replay", &rec]), limit);
+        assert_refused(&s, &o, &["samples.csv", kind], &inputs);
+    }
+}

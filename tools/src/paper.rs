@@ -264,8 +264,8 @@ fn resolve(a: &PaperArgs) -> anyhow::Result<Settings> {
     }
     let (plant, law) = match &a.config {
         Some(p) => {
-            let text =
-                std::fs::read_to_string(p).with_context(|| format!("--config {}", p.display()))?;
+            let text = seat_protocol::files::read_config_file("--config", p)
+                .map_err(anyhow::Error::msg)?;
             let plant = PlantParams::from_toml_str(&text)
                 .with_context(|| format!("--config {}", p.display()))?;
             let law = LawParams::from_toml_str(&text)

@@ -471,8 +471,7 @@ impl MemberConfig {
     /// Reads `path` (None: every default).
     pub fn read(path: Option<&std::path::Path>) -> Result<MemberConfig, String> {
         let text = match path {
-            Some(p) => std::fs::read_to_string(p)
-                .map_err(|e| format!("--config {}: cannot read: {e}", p.display()))?,
+            Some(p) => crate::files::read_config_file("--config", p)?,
             None => String::new(),
         };
         let run = RunSection::from_toml_str(&text).map_err(|e| match path {

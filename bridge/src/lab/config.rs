@@ -14,7 +14,7 @@ pub const DEFAULT_TOML: &str = include_str!("../../config/iso7096.toml");
 #[derive(Debug, thiserror::Error)]
 pub enum LabConfigError {
     /// The file could not be read.
-    #[error("--lab-config {path}: cannot read: {message}")]
+    #[error("--lab-config {path}: {message}")]
     Io {
         /// The file.
         path: String,
@@ -160,10 +160,11 @@ impl LabConfig {
                 "built-in iso7096.toml".to_string(),
             ),
             Some(p) => (
-                std::fs::read_to_string(p).map_err(|e| LabConfigError::Io {
-                    path: p.display().to_string(),
-                    message: e.to_string(),
-                })?,
+                seat_protocol::files::read_bounded(p, seat_protocol::files::CONFIG_MAX_BYTES)
+                    .map_err(|e| LabConfigError::Io {
+                        path: p.display().to_string(),
+                        message: e.to_string(),
+                    })?,
                 format!("--lab-config {}", p.display()),
             ),
         };
