@@ -326,9 +326,9 @@ pub fn replay(a: &ReplayArgs) -> anyhow::Result<i32> {
         .unwrap_or_else(|| a.run_dir.join("run.toml"));
     let text =
         seat_protocol::files::read_config_file("--config", &config).map_err(anyhow::Error::msg)?;
-    let timeout_s = RunSection::from_toml_str(&text)
-        .with_context(|| format!("--config {}", config.display()))?
-        .connect_timeout_s;
+    let section = RunSection::from_toml_str(&text)
+        .with_context(|| format!("--config {}", config.display()))?;
+    let timeout_s = section.connect_timeout_s;
     let rec = read_recording(&file)?;
     let out = a.out.clone().unwrap_or_else(|| a.run_dir.join("replay"));
     std::fs::create_dir_all(&out)
@@ -361,13 +361,15 @@ fn run_controller(
         n_ticks: rec.len() as u64 - 1,
         recorded_seq: -1,
         mode: Mode::Lockstep.to_wire() as u32,
-        controller_pid: 0,
+        ..RunControl::default()
     };
     let result = (|| {
         let plant = PlantSide::open(run)?;
         roster.connect(&svc, &mut control, timeout_s)?;
-        control.controller_pid = roster.controller_pid();
-        svc.set_controller_pid(control.controller_pid);
+        roster.set_rightful(&svc, &mut control);
+        // The bridge plays the plant.
+        control.plant_pid = std::process::id();
+        svc.set_rightful(&control);
         control.phase = RunPhase::Run as u32;
         svc.publish_control(control)?;
         drive(rec, &plant, &svc, &mut roster)

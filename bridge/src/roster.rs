@@ -400,7 +400,7 @@ impl Roster {
     fn note_foreign_hello(&mut self, h: &Hello, started_pid: u32) {
         let role = Role::from_u32(h.role).map_or("unknown", |r| r.as_str());
         let line = format!(
-            "a {role} hello from pid {} was ignored: the run's {role} is pid {started_pid}, started by the bridge",
+            "a {role} hello from pid {} was ignored: the run's {role} is pid {started_pid}",
             h.pid
         );
         if !self.warnings.contains(&line) {
@@ -412,17 +412,49 @@ impl Roster {
     /// The run's controller: the process whose commands the plant applies (0: none —
     /// it ended and was not replaced).
     pub fn controller_pid(&self) -> u32 {
+        self.member_pid(Role::Controller)
+    }
+
+    /// The process of the run's `role` (0: none alive; [`REMOTE_CONTROLLER_PID`]: it is
+    /// on another host, its tunnel publishes for it).
+    pub fn member_pid(&self, role: Role) -> u32 {
         let alive = self
             .procs
             .iter()
-            .find(|p| p.role == Role::Controller && p.exit.is_none());
+            .find(|p| p.role == role && p.exit.is_none());
         match alive {
-            Some(_) if self.remote.iter().any(|m| m.role == Role::Controller) => {
+            Some(_) if self.remote.iter().any(|m| m.role == role) => {
                 seat_protocol::REMOTE_CONTROLLER_PID
             }
             Some(p) => p.pid,
             None => 0,
         }
+    }
+
+    /// Names the run's members in `control` (the one rightful publisher of each stream,
+    /// issue 21) and tells the bridge's own subscribers.
+    pub fn set_rightful(&self, svc: &RunServices, control: &mut RunControl) {
+        control.controller_pid = self.member_pid(Role::Controller);
+        control.excitation_pid = self.member_pid(Role::Excitation);
+        control.plant_pid = self.member_pid(Role::Plant);
+        svc.set_rightful(control);
+    }
+
+    /// During the run: a hello from a process that is not the run's member of that role
+    /// (a second `excitation --run NAME` refused its publisher) becomes a warning in the
+    /// report, once per pid.
+    pub fn note_late_hellos(&mut self, svc: &RunServices) -> anyhow::Result<()> {
+        let mut foreign = Vec::new();
+        svc.drain_hellos(|h| {
+            let member = Role::from_u32(h.role).map_or(0, |r| self.member_pid(r));
+            if member != h.pid && member != seat_protocol::REMOTE_CONTROLLER_PID {
+                foreign.push((h, member));
+            }
+        })?;
+        for (h, pid) in foreign {
+            self.note_foreign_hello(&h, pid);
+        }
+        Ok(())
     }
 
     /// Reaps whichever member has ended, spawned or attached (one per call).

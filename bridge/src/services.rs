@@ -70,6 +70,7 @@ pub struct RunServices {
     cmd_sub: Subscriber<ipc::Service, CommandSample, ()>,
     hello_sub: Subscriber<ipc::Service, Hello, ()>,
     law_sub: Subscriber<ipc::Service, seat_protocol::tuning::LawEvent, ()>,
+    floor_sub: Subscriber<ipc::Service, FloorSample, ()>,
     ctl_pub: Publisher<ipc::Service, RunControl, ()>,
     status: crate::live::StatusPort,
     _held: Held,
@@ -80,13 +81,60 @@ pub struct RunServices {
     _namespace: NamespaceGuard,
 }
 
-/// The bridge records only the run's controller's commands; the others are counted.
+/// One stream's rightful publisher (a pid of [`RunControl`]) and who else published on
+/// it: the bridge records only the rightful one's samples, the others are counted.
 #[derive(Default)]
-struct OriginWatch {
+struct Rightful {
     origins: RefCell<Origins>,
-    controller_pid: Cell<u32>,
+    pid: Cell<u32>,
     foreign: Cell<u64>,
     foreign_pids: RefCell<Vec<Option<u32>>>,
+}
+
+impl Rightful {
+    /// Whether a sample of `pid` is the rightful publisher's (counted when not).
+    fn admit(&self, pid: Option<u32>) -> bool {
+        if seat_protocol::is_rightful_publisher(self.pid.get(), pid) {
+            return true;
+        }
+        self.foreign.set(self.foreign.get() + 1);
+        let mut pids = self.foreign_pids.borrow_mut();
+        if !pids.contains(&pid) && pids.len() < 16 {
+            pids.push(pid);
+        }
+        false
+    }
+
+    fn foreign(&self) -> Foreign {
+        (self.foreign.get(), self.foreign_pids.borrow().clone())
+    }
+}
+
+/// Samples from publishers that are not the stream's rightful one, and their pids
+/// (`None`: a publisher already gone when its sample was read).
+pub type Foreign = (u64, Vec<Option<u32>>);
+
+/// Who may publish what the bridge reads (issue 21): commands and law events the run's
+/// controller, telemetry the run's plant, the floor the run's excitation.
+#[derive(Default)]
+struct OriginWatch {
+    command: Rightful,
+    law: Rightful,
+    telemetry: Rightful,
+    floor: Rightful,
+}
+
+/// What [`RunServices::foreign`] found, per stream.
+#[derive(Debug, Clone, Default)]
+pub struct ForeignSamples {
+    /// Commands not from the run's controller.
+    pub command: Foreign,
+    /// Law events not from the run's controller.
+    pub law: Foreign,
+    /// Telemetry not from the run's plant.
+    pub telemetry: Foreign,
+    /// Floor samples not from the run's excitation.
+    pub floor: Foreign,
 }
 
 impl RunServices {
@@ -131,8 +179,15 @@ impl RunServices {
             law_sub: held
                 .law_events
                 .subscriber_builder()
+                .buffer_size(ports::max_buffer(Stream::LawEvents))
                 .create()
                 .map_err(|e| port("law-event subscriber", &e))?,
+            floor_sub: held
+                .floor
+                .subscriber_builder()
+                .buffer_size(ports::FLOOR_BUFFER)
+                .create()
+                .map_err(|e| port("floor subscriber", &e))?,
             ctl_pub: held
                 .control
                 .publisher_builder()
@@ -163,48 +218,63 @@ impl RunServices {
         Ok(drain(&self.hello_sub, f)?)
     }
 
-    /// Hands every waiting telemetry sample to `f`.
-    pub fn drain_telemetry(&self, f: impl FnMut(Telemetry)) -> anyhow::Result<usize> {
-        Ok(drain(&self.tele_sub, f)?)
+    /// Hands every waiting telemetry sample of the run's plant to `f` (any other
+    /// publisher's is counted, [`RunServices::foreign`]).
+    pub fn drain_telemetry(&self, mut f: impl FnMut(Telemetry)) -> anyhow::Result<usize> {
+        let r = &self.origin.telemetry;
+        let svc = &self._held.telemetry;
+        let mut origins = r.origins.borrow_mut();
+        Ok(drain_with_origin(svc, &self.tele_sub, &mut origins, |t, pid| {
+            if r.admit(pid) {
+                f(t);
+            }
+        })?)
     }
 
     /// Hands every waiting command of the run's controller to `f`; a command from any
     /// other publisher is not recorded, only counted ([`RunServices::foreign`]).
     pub fn drain_commands(&self, mut f: impl FnMut(CommandSample)) -> anyhow::Result<usize> {
-        let o = &self.origin;
-        let rightful = o.controller_pid.get();
-        let mut origins = o.origins.borrow_mut();
+        let r = &self.origin.command;
         let svc = &self._held.command;
-        Ok(drain_with_origin(
-            svc,
-            &self.cmd_sub,
-            &mut origins,
-            |c, pid| {
-                if seat_protocol::is_rightful_publisher(rightful, pid) {
-                    f(c);
-                } else {
-                    o.foreign.set(o.foreign.get() + 1);
-                    let mut pids = o.foreign_pids.borrow_mut();
-                    if !pids.contains(&pid) && pids.len() < 16 {
-                        pids.push(pid);
-                    }
-                }
-            },
-        )?)
+        let mut origins = r.origins.borrow_mut();
+        Ok(drain_with_origin(svc, &self.cmd_sub, &mut origins, |c, pid| {
+            if r.admit(pid) {
+                f(c);
+            }
+        })?)
     }
 
-    /// The process whose commands are the run's (0: none — every command is foreign).
-    pub fn set_controller_pid(&self, pid: u32) {
-        self.origin.controller_pid.set(pid);
+    /// Reads the floor samples offered to the plant and counts those not from the run's
+    /// excitation (the plant refuses them; the bridge records the floor from telemetry).
+    pub fn watch_floor(&self) -> anyhow::Result<usize> {
+        let r = &self.origin.floor;
+        let svc = &self._held.floor;
+        let mut origins = r.origins.borrow_mut();
+        Ok(drain_with_origin(svc, &self.floor_sub, &mut origins, |_, pid| {
+            r.admit(pid);
+        })?)
     }
 
-    /// Commands seen from publishers that are not the run's controller, and their pids
-    /// (`None`: a publisher already gone when its sample was read).
-    pub fn foreign(&self) -> (u64, Vec<Option<u32>>) {
-        (
-            self.origin.foreign.get(),
-            self.origin.foreign_pids.borrow().clone(),
-        )
+    /// The run's members whose samples the bridge takes (0: none — every sample of that
+    /// stream is foreign): the controller's commands and law events, the plant's
+    /// telemetry, the excitation's floor.
+    pub fn set_rightful(&self, c: &RunControl) {
+        let o = &self.origin;
+        o.command.pid.set(c.controller_pid);
+        o.law.pid.set(c.controller_pid);
+        o.telemetry.pid.set(c.plant_pid);
+        o.floor.pid.set(c.excitation_pid);
+    }
+
+    /// Samples seen from publishers that are not their stream's rightful one.
+    pub fn foreign(&self) -> ForeignSamples {
+        let o = &self.origin;
+        ForeignSamples {
+            command: o.command.foreign(),
+            law: o.law.foreign(),
+            telemetry: o.telemetry.foreign(),
+            floor: o.floor.foreign(),
+        }
     }
 
     /// Removes the resources of the run's dead nodes (a SIGKILLed controller's publisher
@@ -221,12 +291,20 @@ impl RunServices {
         }
     }
 
-    /// Hands every change the controller announced to `f` (`crate::tune`).
+    /// Hands every change the run's controller announced to `f` with its publisher's
+    /// pid (`crate::tune`); another publisher's announcement is counted, not recorded.
     pub fn drain_law_events(
         &self,
-        f: impl FnMut(seat_protocol::tuning::LawEvent),
+        mut f: impl FnMut(seat_protocol::tuning::LawEvent, Option<u32>),
     ) -> anyhow::Result<usize> {
-        Ok(drain(&self.law_sub, f)?)
+        let r = &self.origin.law;
+        let svc = &self._held.law_events;
+        let mut origins = r.origins.borrow_mut();
+        Ok(drain_with_origin(svc, &self.law_sub, &mut origins, |e, pid| {
+            if r.admit(pid) {
+                f(e, pid);
+            }
+        })?)
     }
 
     /// Closes ports, services and node, then removes the namespace's files.

@@ -276,7 +276,7 @@ fn run_staged(
         n_ticks: cfg.n_ticks(),
         recorded_seq: -1,
         mode: cfg.mode.to_wire() as u32,
-        controller_pid: 0,
+        ..RunControl::default()
     };
     let (wall_start, cpu_start) = go(a, inputs, run, &svc, &mut roster, &mut control)?;
     let timing = crate::remote::start_timing(cfg, control.t0_ns, &roster, &remote, &a.out)?;
@@ -295,7 +295,7 @@ fn run_staged(
     let wall_s = wall_start.elapsed().as_secs_f64();
     let timing = sink.timing.finish()?;
     roster.stop_all(&svc, &mut control);
-    sink.watch.finish(svc.foreign());
+    sink.watch.finish(svc.foreign(), sink.tune.lost);
     svc.close();
     drop(sink.tx);
     let csv_rows = rec
@@ -378,8 +378,7 @@ fn go(
 ) -> anyhow::Result<(Instant, f64)> {
     let cfg = &inputs.cfg.run;
     roster.connect(svc, control, cfg.connect_timeout_s)?;
-    control.controller_pid = roster.controller_pid();
-    svc.set_controller_pid(control.controller_pid);
+    roster.set_rightful(svc, control);
     // Give lazily formed connections a moment, then go.
     std::thread::sleep(Duration::from_millis(50));
     let (wall_start, cpu_start) = (Instant::now(), crate::sys::own_cpu_s());
@@ -497,6 +496,8 @@ fn supervise(
     loop {
         let (got_t, _) = asm.poll(svc)?;
         sink.tune.poll(svc)?;
+        svc.watch_floor()?;
+        roster.note_late_hellos(svc)?;
         while let Some(r) = asm.next_row() {
             sink.take(r);
         }
@@ -522,8 +523,7 @@ fn supervise(
                 OnExit::Stop => break,
             }
             // The plant applies only the run's controller's commands (0: none now).
-            control.controller_pid = roster.controller_pid();
-            svc.set_controller_pid(control.controller_pid);
+            roster.set_rightful(svc, control);
             svc.publish_control(*control)?;
         }
         if stop_requested() {

@@ -347,6 +347,10 @@ pub struct RunTuning {
     pub events: LawEvents,
     segments: Segments,
     seen: usize,
+    /// The publisher of the last announcement and the `seq` expected next.
+    next: Option<(Option<u32>, u64)>,
+    /// Announcements lost (a gap in `seq`; the law-event buffer overflowed).
+    pub lost: u64,
 }
 
 impl RunTuning {
@@ -356,6 +360,8 @@ impl RunTuning {
             events: LawEvents::create(dir, law)?,
             segments: Segments::new(settle_s, law),
             seen: 0,
+            next: None,
+            lost: 0,
         })
     }
 
@@ -363,12 +369,24 @@ impl RunTuning {
     /// poll: the controller announces a change before it publishes that tick's command).
     pub fn poll(&mut self, svc: &crate::services::RunServices) -> anyhow::Result<()> {
         let mut got = Vec::new();
-        svc.drain_law_events(|e| got.push(e))?;
-        for e in &got {
+        svc.drain_law_events(|e, pid| got.push((e, pid)))?;
+        for (e, pid) in &got {
+            self.count_lost(e.seq, *pid);
             self.events.record_wire(e)?;
         }
         self.mark();
         Ok(())
+    }
+
+    /// Counts the announcements missing before `seq` of publisher `pid` (a controller
+    /// numbers its announcements from 0; a restarted one starts again).
+    fn count_lost(&mut self, seq: u64, pid: Option<u32>) {
+        let expected = match self.next {
+            Some((p, next)) if p == pid => next,
+            _ => 0,
+        };
+        self.lost += seq.saturating_sub(expected);
+        self.next = Some((pid, seq + 1));
     }
 
     /// Records changes made in process (`seat simulate`) at `tick`.

@@ -31,7 +31,10 @@ pub const EXIT_CODES: &str = "Exit codes of `bridge run` (report.json says the s
   4  degraded: the run went to its end (or to the end of the replay data) but the valves were
      not always under the run's controller: safe-state ticks, commands refused as not finite or
      outside [u_min, u_max] (Eq 11), commands from a publisher that is not the run's controller,
-     the controller lost and not replaced, or the replay data ended before the run
+     the controller lost and not replaced, or the replay data ended before the run; or the
+     record is not the run's alone: floor samples, telemetry or law events offered by a
+     publisher that is not the run's excitation, plant or controller (refused), law events
+     lost before the bridge read them (events.csv incomplete)
   When several apply: 2, then 3, then 1, then 4.";
 
 /// What the supervisor does about a process that ended.
@@ -71,9 +74,13 @@ pub struct FaultWatch {
     pub refused_ticks: u64,
     /// Ticks the plant flagged with commands refused from a foreign publisher.
     pub foreign_ticks: u64,
-    /// Commands from publishers that are not the run's controller (the bridge's count)
-    /// and their pids.
-    pub foreign: (u64, Vec<Option<u32>>),
+    /// Ticks the plant flagged with floor samples refused from a foreign publisher.
+    pub foreign_floor_ticks: u64,
+    /// Samples from publishers that are not their stream's rightful one (the bridge's
+    /// count) and their pids.
+    pub foreign: crate::services::ForeignSamples,
+    /// Law events lost before the bridge read them (a gap in their `seq`).
+    pub events_lost: u64,
     /// The controller ended and was not replaced (real time goes on passively).
     pub controller_lost: Option<String>,
     /// The plant's recorded data ended after this tick.
@@ -148,6 +155,9 @@ impl FaultWatch {
         if t.flags & STATUS_FOREIGN_COMMAND != 0 {
             self.foreign_ticks += 1;
         }
+        if t.flags & STATUS_FOREIGN_FLOOR != 0 {
+            self.foreign_floor_ticks += 1;
+        }
         let Some(limits) = self.limits else { return };
         if let Err(why) = limits.check(&r.command) {
             self.commands_refused += 1;
@@ -160,26 +170,49 @@ impl FaultWatch {
         }
     }
 
-    /// The run has ended: `foreign` is the bridge's count of commands from publishers
-    /// that are not the run's controller; adds the summary fault lines.
-    pub fn finish(&mut self, foreign: (u64, Vec<Option<u32>>)) {
+    /// The run has ended: `foreign` is the bridge's count of samples from publishers
+    /// that are not their stream's rightful one, `events_lost` the law events that never
+    /// reached it; adds the summary fault lines.
+    pub fn finish(&mut self, foreign: crate::services::ForeignSamples, events_lost: u64) {
         self.foreign = foreign;
+        self.events_lost = events_lost;
         if self.commands_refused > 5 {
             self.faults.push(format!(
                 "{} commands refused in all (out of range or not finite; first 5 above)",
                 self.commands_refused
             ));
         }
-        let (n, pids) = &self.foreign;
-        if *n > 0 || self.foreign_ticks > 0 {
+        let f = &self.foreign;
+        let lines = [
+            ("foreign_publisher", "commands", "controller", &f.command, self.foreign_ticks),
+            ("foreign_floor", "floor samples", "excitation", &f.floor, self.foreign_floor_ticks),
+            ("foreign_telemetry", "telemetry samples", "plant", &f.telemetry, 0),
+            ("foreign_law_events", "law events", "controller", &f.law, 0),
+        ];
+        let mut out = Vec::new();
+        for (kind, what, member, (n, pids), ticks) in lines {
+            if *n == 0 && ticks == 0 {
+                continue;
+            }
             let pids: Vec<String> = pids
                 .iter()
                 .map(|p| p.map_or("gone".into(), |p| p.to_string()))
                 .collect();
+            let flagged = match kind {
+                "foreign_publisher" | "foreign_floor" => {
+                    format!("; the plant flagged {ticks} ticks")
+                }
+                _ => String::new(),
+            };
+            out.push(format!(
+                "{kind}: {n} {what} from publishers that are not the run's {member} (pids [{}]) refused{flagged}",
+                pids.join(", ")
+            ));
+        }
+        self.faults.extend(out);
+        if events_lost > 0 {
             self.faults.push(format!(
-                "foreign_publisher: {n} commands from publishers that are not the run's controller (pids [{}]) refused; the plant flagged {} ticks",
-                pids.join(", "),
-                self.foreign_ticks
+                "events_lost: {events_lost} law events announced by the controller never reached the bridge; events.csv, segments and schedule.toml miss them"
             ));
         }
     }
@@ -199,10 +232,29 @@ impl FaultWatch {
                 self.commands_refused, self.refused_ticks
             ));
         }
-        if self.foreign.0 > 0 || self.foreign_ticks > 0 {
+        let f = &self.foreign;
+        if f.command.0 > 0 || self.foreign_ticks > 0 {
             r.push(format!(
                 "foreign_publisher: {} commands from another publisher than the run's controller",
-                self.foreign.0
+                f.command.0
+            ));
+        }
+        if f.floor.0 > 0 || self.foreign_floor_ticks > 0 {
+            r.push(format!(
+                "foreign_floor: {} floor samples from another publisher than the run's excitation (refused)",
+                f.floor.0
+            ));
+        }
+        if f.telemetry.0 > 0 || f.law.0 > 0 {
+            r.push(format!(
+                "foreign_record: {} telemetry samples and {} law events from another publisher than the run's plant / controller (not recorded)",
+                f.telemetry.0, f.law.0
+            ));
+        }
+        if self.events_lost > 0 {
+            r.push(format!(
+                "events_lost: {} law events lost; events.csv is incomplete",
+                self.events_lost
             ));
         }
         if let Some(what) = &self.controller_lost {

@@ -513,3 +513,75 @@ fn exit_codes_say_what_happened() {
 fn bridge_numeric(s: &Scratch, args: &[&str]) -> std::process::Output {
     lockstep_bridge(s, "num", args)
 }
+
+/// The columns of samples.csv whose name starts with `prefix`, every data row.
+fn columns(out: &Path, prefix: &str) -> Vec<Vec<String>> {
+    let lines = samples(out);
+    let header: Vec<&str> = lines[0].split(',').collect();
+    let idx: Vec<usize> = (0..header.len())
+        .filter(|&i| header[i].starts_with(prefix))
+        .collect();
+    assert!(!idx.is_empty(), "no {prefix}* column");
+    lines[1..]
+        .iter()
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            idx.iter().map(|&i| f[i].to_string()).collect()
+        })
+        .collect()
+}
+
+/// Issue 21, item 1: a second `excitation --run NAME --config evil.toml` (the run's
+/// run.toml with a 50 m/s² sine) during a run took over the floor. Now the floor service
+/// admits one publisher: the stray is refused (exit 2, one line), the report names it
+/// (warnings, report.md), and the floor recorded equals a lockstep run without the
+/// stray bit for bit. The plant is SIGSTOPped while the stray tries, so the stray
+/// meets the run in the middle, whatever the machine's speed (lockstep waits).
+#[test]
+fn a_stray_excitation_is_refused_and_the_floor_stays_the_runs() {
+    let _serial = serial();
+    let s = Scratch::new("sexc");
+    let out = s.path("out");
+    let args = ["--mode", "lockstep", "--duration", "5"];
+    let b = Guard(Some(spawn_bridge(&s, "out", &args)));
+    let (_, plant) = go_of(&out, "plant");
+    // SAFETY: kill(2) of the run's plant, a process this test's bridge started.
+    assert_eq!(unsafe { libc::kill(plant, libc::SIGSTOP) }, 0);
+    let text = std::fs::read_to_string(live(&out).join("run.toml")).unwrap();
+    let evil = s.path("evil.toml");
+    let signal = text
+        .lines()
+        .find(|l| l.starts_with("signal = "))
+        .expect("[excitation] signal in run.toml");
+    std::fs::write(&evil, text.replace(signal, "signal = \"sine:2:50\"")).unwrap();
+    let stray = Command::new(bin("excitation"))
+        .args(["--run", &s.run, "--config"])
+        .arg(&evil)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start the stray excitation");
+    let stray_pid = stray.id();
+    let (code, err) = Guard(Some(stray)).finish();
+    // SAFETY: as above.
+    assert_eq!(unsafe { libc::kill(plant, libc::SIGCONT) }, 0);
+    assert_eq!(code, Some(2), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(
+        err.contains("the floor service admits one publisher, the run's excitation"),
+        "{err}"
+    );
+    let (code, err) = b.finish();
+    assert_ran_to_its_end(code, &err, &out);
+    let r = report(&out);
+    let needle = format!("excitation hello from pid {stray_pid} was ignored");
+    assert!(r["warnings"].to_string().contains(&needle), "{r}");
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains(&needle), "{md}");
+    // The floor the plant was driven by: that of the same run without the stray.
+    let o = lockstep_bridge(&s, "ref", &args[2..]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let (got, want) = (columns(&out, "floor_"), columns(&s.path("ref"), "floor_"));
+    assert_eq!(got.len(), 5001);
+    assert!(got == want, "the floor recorded differs from the run's excitation");
+}

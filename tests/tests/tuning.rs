@@ -295,3 +295,48 @@ fn a_live_lockstep_session_replays_bit_for_bit() {
     assert_eq!(events(&s.path("replay")).len(), 3);
     assert_same_samples(&dir, &s.path("replay"), "live lockstep vs replay");
 }
+
+/// A schedule of `n` changes, one a tick from tick 5 on, alternating K1 between two
+/// values (every one a change, so every one an event).
+fn dense_schedule(n: usize) -> String {
+    (0..n)
+        .map(|k| {
+            let v = if k % 2 == 0 { "0.5" } else { "0.4" };
+            format!("[[change]]\nt_s = {:.3}\nk1_v_s2_m = {v}\n", (5 + k) as f64 / 1000.0)
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+/// Issue 21, item 2: events.csv lost contiguous blocks of a 4,990-change schedule (the
+/// law-event buffer held 64 while lockstep lets the bridge fall 2,048 ticks behind). 20
+/// lockstep runs of 5 s: every change is in events.csv at its tick, in `segments` and in
+/// schedule.toml, and the run is clean (a loss would be `events_lost`, exit 4).
+#[test]
+fn a_dense_schedule_is_recorded_whole_every_time() {
+    let s = Scratch::new("tdense");
+    let sched = s.path("dense.toml");
+    let n = 4990;
+    write(&sched, &dense_schedule(n));
+    for i in 0..20 {
+        let out = format!("out{i}");
+        let o = lockstep_bridge(
+            &s,
+            &out,
+            &["--duration", "5", "--schedule", sched.to_str().unwrap()],
+        );
+        let dir = s.path(&out);
+        assert_eq!(o.status.code(), Some(0), "run {i}: {}", stderr(&o));
+        let ev = events(&dir);
+        assert_eq!(ev.len(), n, "run {i}: events.csv");
+        for (k, e) in ev.iter().enumerate() {
+            assert_eq!(e[0], (5 + k).to_string(), "run {i}: event {k}");
+        }
+        let r = report(&dir);
+        assert_eq!(r["segments"].as_array().unwrap().len(), n + 1, "run {i}");
+        assert!(!r["faults"].to_string().contains("events_lost"), "run {i}");
+        let toml = std::fs::read_to_string(dir.join("schedule.toml")).unwrap();
+        assert_eq!(toml.matches("[[change]]").count(), n, "run {i}: schedule.toml");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -45,20 +45,51 @@ pub fn max_buffer(stream: Stream) -> usize {
         Stream::Control => 4,
         Stream::Hello => 16,
         Stream::Status => 16,
-        Stream::Tune | Stream::LawEvents => 64,
+        Stream::Tune => 64,
+        // Every announcement is recorded (issue 21): as deep as the recorded streams, so
+        // a bridge the lockstep window lets fall behind still has them; a gap in
+        // `LawEvent::seq` is counted as lost (a fault) all the same.
+        Stream::LawEvents => RECORD_BUFFER,
     }
 }
 
-/// How many publishers a stream's service admits. The command stream admits one: the
-/// run's controller (the bridge and the recorder only subscribe); a second
-/// `controller --run NAME` cannot even create its publisher. A dead controller's slot
-/// is reclaimed by iceoryx2's dead-node cleanup before a restart
-/// (`RunServices::reclaim_dead_nodes` in the bridge).
+/// How many publishers a stream's service admits. The two streams that move hardware
+/// admit one: commands (the run's controller) and the floor (the run's excitation — on a
+/// rig the shaker's demand); a second `controller --run NAME` or `excitation --run NAME`
+/// cannot even create its publisher ([`publisher_taken`]). A dead controller's slot is
+/// reclaimed by iceoryx2's dead-node cleanup before a restart
+/// (`RunServices::reclaim_dead_nodes` in the bridge). The other streams keep room for a
+/// tunnel's relay publisher (iceoryx2's link makes one on every service that crosses);
+/// their subscribers take only the rightful member's samples
+/// ([`crate::is_rightful_publisher`] with the pids of [`crate::RunControl`]).
 pub fn max_publishers(stream: Stream) -> usize {
     match stream {
-        Stream::Command => 1,
+        Stream::Command | Stream::Floor => 1,
+        // Every member, a refused stray and a tunnel.
+        Stream::Hello => 8,
         _ => 4,
     }
+}
+
+/// The member that alone publishes `stream` in a run.
+pub fn rightful_publisher(stream: Stream) -> &'static str {
+    match stream {
+        Stream::Floor => "excitation",
+        Stream::Sensors | Stream::Telemetry => "plant",
+        Stream::Command | Stream::LawEvents => "controller",
+        Stream::Control | Stream::Status => "bridge",
+        Stream::Hello | Stream::Tune => "any member",
+    }
+}
+
+/// The one line of a process whose publisher the stream's service refused: its one
+/// slot is the run's member's ([`max_publishers`]).
+pub fn publisher_taken(run: &str, stream: Stream) -> String {
+    let who = rightful_publisher(stream);
+    format!(
+        "run '{run}': the {} service admits one publisher, the run's {who}, and it is taken: this {who} is not the run's and publishes nothing",
+        stream.as_str()
+    )
 }
 
 /// A stream's service name that iceoryx2 refuses.

@@ -111,11 +111,15 @@ impl Default for TuneResponse {
     }
 }
 
-/// controller → bridge: one change made, in effect from tick `tick` on.
+/// controller → bridge: one change made, in effect from tick `tick` on. v2 (protocol
+/// 4): `seq`, so a lost announcement is seen (issue 21).
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("seat-hil/LawEvent/v1")]
+#[type_name("seat-hil/LawEvent/v2")]
 #[repr(C)]
 pub struct LawEvent {
+    /// 0 for the controller's first announcement, then +1 each: the bridge counts a gap
+    /// as announcements lost (a fault, never silent). A restarted controller starts at 0.
+    pub seq: u64,
     /// Tick k whose command is the first computed with the new value.
     pub tick: u64,
     /// Parameter code.

@@ -3,7 +3,7 @@
 use iceoryx2::prelude::*;
 
 /// Version of the wire protocol; part of every payload's type name.
-pub const PROTOCOL_VERSION: u32 = 3;
+pub const PROTOCOL_VERSION: u32 = 4;
 
 /// Status flag: the plant holds the valves in the safe state (both closed).
 pub const STATUS_SAFE_STATE: u32 = 1 << 0;
@@ -23,6 +23,9 @@ pub const STATUS_COMMAND_REFUSED: u32 = 1 << 6;
 /// Status flag: since the previous tick the plant refused commands from a publisher that
 /// is not the run's controller ([`RunControl::controller_pid`]).
 pub const STATUS_FOREIGN_COMMAND: u32 = 1 << 7;
+/// Status flag: since the previous tick the plant refused floor samples from a publisher
+/// that is not the run's excitation ([`RunControl::excitation_pid`]): not applied.
+pub const STATUS_FOREIGN_FLOOR: u32 = 1 << 8;
 
 /// excitation → plant, bridge: the floor (cabin platform) motion of one tick.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
@@ -174,10 +177,13 @@ pub struct Telemetry {
 /// sole publisher of the command service (the local tunnel) is the rightful one.
 pub const REMOTE_CONTROLLER_PID: u32 = u32::MAX;
 
-/// Whether a command published by process `pid` comes from the run's controller
-/// `controller_pid` (the one rule for the plant and the bridge's recorder).
-pub fn is_rightful_publisher(controller_pid: u32, pid: Option<u32>) -> bool {
-    controller_pid == REMOTE_CONTROLLER_PID || (controller_pid != 0 && pid == Some(controller_pid))
+/// Whether a sample published by process `pid` comes from the run's member `rightful`
+/// (its pid from [`RunControl`]: `controller_pid` for commands and law events,
+/// `excitation_pid` for the floor, `plant_pid` for telemetry; [`REMOTE_CONTROLLER_PID`]:
+/// the member is remote, its tunnel the one publisher; 0: none, nothing is accepted).
+/// The one rule for the plant and the bridge's recorder.
+pub fn is_rightful_publisher(rightful: u32, pid: Option<u32>) -> bool {
+    rightful == REMOTE_CONTROLLER_PID || (rightful != 0 && pid == Some(rightful))
 }
 
 /// Phase of a run, carried by [`RunControl`].
@@ -192,10 +198,11 @@ pub enum RunPhase {
     Stop = 2,
 }
 
-/// bridge → all: run control (start time, stop, who the run's controller is).
-/// v2 (protocol 3): `controller_pid` replaces a reserved field.
+/// bridge → all: run control (start time, stop, who the run's members are).
+/// v2 (protocol 3): `controller_pid` replaces a reserved field; v3 (protocol 4):
+/// `excitation_pid` and `plant_pid` (issue 21: one rightful publisher per stream).
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("seat-hil/RunControl/v2")]
+#[type_name("seat-hil/RunControl/v3")]
 #[repr(C)]
 pub struct RunControl {
     /// [`RunPhase`] as u32.
@@ -217,6 +224,12 @@ pub struct RunControl {
     /// tunnel, whose pid the bridge does not know — the one publisher the command service
     /// admits is then the rightful one.
     pub controller_pid: u32,
+    /// Process id of the run's excitation: the plant applies (and the bridge counts as
+    /// the run's) only floor samples of this process; 0 and [`REMOTE_CONTROLLER_PID`] as
+    /// for `controller_pid`.
+    pub excitation_pid: u32,
+    /// Process id of the run's plant: the bridge records only its telemetry.
+    pub plant_pid: u32,
 }
 
 /// How the processes keep time.

@@ -70,9 +70,7 @@ fn open_ports(member: &Member, timeout: Duration) -> anyhow::Result<Ports> {
             .create()
             .map_err(|e| match e {
                 iceoryx2::port::publisher::PublisherCreateError::ExceedsMaxSupportedPublishers => {
-                    anyhow::anyhow!(
-                        "run '{run}': the command service admits one publisher, the run's controller, and it is taken: this controller is not the run's and commands nothing"
-                    )
+                    anyhow::anyhow!("{}", seat_protocol::ports::publisher_taken(run, Stream::Command))
                 }
                 e => anyhow::anyhow!("command publisher: {e:?}"),
             })?,

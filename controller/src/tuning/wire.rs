@@ -125,10 +125,11 @@ pub fn response_state(r: &TuneResponse, params: crate::LawParams) -> Option<Tune
     Some(law)
 }
 
-/// The events announcing `done` at `tick` from `source`.
+/// The events announcing `done` at `tick` from `source` (`seq` 0: the publisher numbers them).
 pub fn law_events(tick: u64, done: &[Applied], source: &str) -> Vec<LawEvent> {
     done.iter()
         .map(|a| LawEvent {
+            seq: 0,
             tick,
             param: a.param.code(),
             protocol_version: seat_protocol::PROTOCOL_VERSION,

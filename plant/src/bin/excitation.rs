@@ -6,7 +6,9 @@ use clap::Parser;
 use seat_plant::excitation::{Excitation, FloorIntegrator};
 use seat_plant::excitation_section::ExcitationSection;
 use seat_protocol::config::MemberConfig;
-use seat_protocol::ports::{FLOOR_LEAD, LOCKSTEP_WINDOW, Role, open_pubsub, publish};
+use seat_protocol::ports::{
+    FLOOR_LEAD, LOCKSTEP_WINDOW, Role, open_pubsub, publish, publisher_taken,
+};
 use seat_protocol::process::{Identity, Member, ProcessArgs};
 use seat_protocol::signals::{install_stop_handler, stop_requested};
 use seat_protocol::*;
@@ -103,11 +105,21 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let timeout = cfg.timeout(&args.process).map_err(anyhow::Error::msg)?;
     let mut member = Member::join(&args.run, Role::Excitation, timeout)?;
     let stop = || stop_requested();
+    let id = identity(args, &cfg, &ex_cfg.signal);
     let floor = open_pubsub::<FloorSample>(&member.node, &args.run, Stream::Floor, timeout, &stop)?
         .publisher_builder()
         .create()
-        .map_err(|e| anyhow::anyhow!("floor publisher: {e:?}"))?;
-    let Some(go) = member.wait_for_go(&identity(args, &cfg, &ex_cfg.signal), 0, timeout)? else {
+        .map_err(|e| match e {
+            iceoryx2::port::publisher::PublisherCreateError::ExceedsMaxSupportedPublishers => {
+                // One hello, so the bridge's report names this refused process; a moment
+                // for the bridge to take it before this process's node goes.
+                let _ = member.hello(&id, 0);
+                std::thread::sleep(Duration::from_millis(100));
+                anyhow::anyhow!("{}", publisher_taken(&args.run, Stream::Floor))
+            }
+            e => anyhow::anyhow!("floor publisher: {e:?}"),
+        })?;
+    let Some(go) = member.wait_for_go(&id, 0, timeout)? else {
         return Ok(());
     };
     let mode = RunMode::from_u32(go.mode).unwrap_or(RunMode::Lockstep);

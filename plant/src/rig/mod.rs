@@ -114,6 +114,7 @@ struct Tick {
     applied: Choice,
     /// Foreign commands already flagged in a telemetry sample.
     foreign_flagged: u64,
+    foreign_floor_flagged: u64,
     /// Refusals printed so far (the first few are).
     refusals_printed: u64,
 }
@@ -174,6 +175,7 @@ fn ticks(
         last_floor: 0.0,
         applied: Choice::NONE,
         foreign_flagged: 0,
+        foreign_floor_flagged: 0,
         refusals_printed: 0,
     };
     for k in 0..=n {
@@ -234,8 +236,7 @@ fn wait_tick(
 ) -> Result<Option<u64>, RigError> {
     if s.mode == RunMode::Realtime {
         let wake = wait_until_ns(scheduled, s.spin_us * 1000);
-        let pid = member.last_control.controller_pid;
-        ports.take(&mut st.floors, &mut st.policy, pid)?;
+        ports.take(&mut st.floors, &mut st.policy, &member.last_control)?;
         return Ok((!member.should_stop()).then_some(wake));
     }
     // Lockstep: floor_k here and the bridge's recording within the window.
@@ -262,6 +263,10 @@ fn read_and_publish(
     if ports.foreign() > st.foreign_flagged {
         flags |= STATUS_FOREIGN_COMMAND;
         st.foreign_flagged = ports.foreign();
+    }
+    if ports.foreign_floor() > st.foreign_floor_flagged {
+        flags |= STATUS_FOREIGN_FLOOR;
+        st.foreign_floor_flagged = ports.foreign_floor();
     }
     let floor_now = match st.floors.get(k) {
         Some(f) => f,

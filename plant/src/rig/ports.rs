@@ -8,10 +8,12 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use seat_protocol::ports::{
-    Origins, PubSub, drain, drain_with_origin, open_event, open_pubsub, wait_event_until,
+    Origins, PubSub, drain_with_origin, open_event, open_pubsub, wait_event_until,
 };
 use seat_protocol::process::Member;
-use seat_protocol::{CommandSample, FloorSample, SensorSample, Stream, Telemetry, now_ns, ports};
+use seat_protocol::{
+    CommandSample, FloorSample, RunControl, SensorSample, Stream, Telemetry, now_ns, ports,
+};
 use std::cell::{Cell, RefCell};
 use std::time::Duration;
 
@@ -34,10 +36,36 @@ pub struct Ports {
     pub cmd_evt: Listener<ipc::Service>,
     /// The command service (its publisher list tells who sent a sample).
     cmd_service: PubSub<CommandSample>,
+    /// The floor service (likewise).
+    floor_service: PubSub<FloorSample>,
     origins: RefCell<Origins>,
+    floor_origins: RefCell<Origins>,
     /// Commands refused because their publisher is not the run's controller.
-    foreign: Cell<u64>,
-    foreign_pids: RefCell<Vec<Option<u32>>>,
+    foreign: Refused,
+    /// Floor samples refused because their publisher is not the run's excitation.
+    foreign_floor: Refused,
+}
+
+/// Samples refused from publishers that are not the stream's rightful one.
+#[derive(Default)]
+struct Refused {
+    n: Cell<u64>,
+    pids: RefCell<Vec<Option<u32>>>,
+}
+
+impl Refused {
+    /// Counts one sample of `pid`; names the pid on stderr the first time.
+    fn note(&self, what: &str, pid: Option<u32>, rightful: &str, rightful_pid: u32) {
+        self.n.set(self.n.get() + 1);
+        let mut seen = self.pids.borrow_mut();
+        if !seen.contains(&pid) && seen.len() < 16 {
+            seen.push(pid);
+            eprintln!(
+                "plant: refused {what} from pid {} (the run's {rightful} is pid {rightful_pid}): not applied",
+                pid.map_or("unknown".to_string(), |p| p.to_string())
+            );
+        }
+    }
 }
 
 fn port_err<E: std::fmt::Display>(what: &'static str) -> impl FnOnce(E) -> RigError {
@@ -56,8 +84,9 @@ impl Ports {
     ) -> Result<Ports, RigError> {
         let (node, run) = (&member.node, member.run.as_str());
         let cmd_service = open_pubsub::<CommandSample>(node, run, Stream::Command, timeout, stop)?;
+        let floor_service = open_pubsub::<FloorSample>(node, run, Stream::Floor, timeout, stop)?;
         Ok(Ports {
-            floor_sub: open_pubsub::<FloorSample>(node, run, Stream::Floor, timeout, stop)?
+            floor_sub: floor_service
                 .subscriber_builder()
                 .buffer_size(ports::FLOOR_BUFFER)
                 .create()
@@ -85,9 +114,11 @@ impl Ports {
                 .create()
                 .map_err(port_err("command listener"))?,
             cmd_service,
+            floor_service,
             origins: RefCell::new(Origins::default()),
-            foreign: Cell::new(0),
-            foreign_pids: RefCell::new(Vec::new()),
+            floor_origins: RefCell::new(Origins::default()),
+            foreign: Refused::default(),
+            foreign_floor: Refused::default(),
         })
     }
 
@@ -101,15 +132,8 @@ impl Ports {
             if seat_protocol::is_rightful_publisher(controller_pid, pid) {
                 policy.put(c, now);
             } else {
-                self.foreign.set(self.foreign.get() + 1);
-                let mut seen = self.foreign_pids.borrow_mut();
-                if !seen.contains(&pid) && seen.len() < 16 {
-                    seen.push(pid);
-                    eprintln!(
-                        "plant: refused commands from pid {} (the run's controller is pid {controller_pid}): not applied",
-                        pid.map_or("unknown".to_string(), |p| p.to_string())
-                    );
-                }
+                self.foreign
+                    .note("commands", pid, "controller", controller_pid);
             }
         })?;
         Ok(())
@@ -117,19 +141,34 @@ impl Ports {
 
     /// Commands refused so far because their publisher is not the run's controller.
     pub fn foreign(&self) -> u64 {
-        self.foreign.get()
+        self.foreign.n.get()
     }
 
-    /// Takes every pending floor sample and command (commands stamped with now; only the
-    /// run's controller's, see [`Ports::take_commands`]).
+    /// Floor samples refused so far because their publisher is not the run's excitation.
+    pub fn foreign_floor(&self) -> u64 {
+        self.foreign_floor.n.get()
+    }
+
+    /// Takes every pending floor sample of the run's excitation (`control.excitation_pid`;
+    /// any other publisher's is refused and counted, [`Ports::foreign_floor`]) and every
+    /// command (stamped with now; only the run's controller's, see
+    /// [`Ports::take_commands`]).
     pub fn take(
         &self,
         floors: &mut FloorRing,
         policy: &mut TickPolicy,
-        controller_pid: u32,
+        control: &RunControl,
     ) -> Result<(), RigError> {
-        drain(&self.floor_sub, |f| floors.put(&f))?;
-        self.take_commands(policy, controller_pid)
+        let exc = control.excitation_pid;
+        let mut origins = self.floor_origins.borrow_mut();
+        drain_with_origin(&self.floor_service, &self.floor_sub, &mut origins, |f, pid| {
+            if seat_protocol::is_rightful_publisher(exc, pid) {
+                floors.put(&f);
+            } else {
+                self.foreign_floor.note("floor samples", pid, "excitation", exc);
+            }
+        })?;
+        self.take_commands(policy, control.controller_pid)
     }
 
     /// Real time, after publishing y_k: waits for u_k — spinning until `spin_until`,
@@ -169,7 +208,7 @@ impl Ports {
     ) -> Result<bool, RigError> {
         let mut spins = 0u64;
         loop {
-            self.take(floors, policy, member.last_control.controller_pid)?;
+            self.take(floors, policy, &member.last_control)?;
             let (ok, behind) = ready(floors, policy, member);
             if ok {
                 return Ok(true);

@@ -44,6 +44,8 @@ pub struct Tuning {
     cursor: usize,
     server: Server<ipc::Service, TuneRequest, (), TuneResponse, ()>,
     events: Publisher<ipc::Service, LawEvent, ()>,
+    /// The next announcement's [`LawEvent::seq`].
+    announced: std::cell::Cell<u64>,
     held: Vec<Held>,
 }
 
@@ -72,6 +74,7 @@ impl Tuning {
             cursor: 0,
             server,
             events,
+            announced: std::cell::Cell::new(0),
             held: Vec::new(),
         })
     }
@@ -114,7 +117,9 @@ impl Tuning {
         done: &[seat_controller::tuning::Applied],
         source: &str,
     ) -> anyhow::Result<()> {
-        for e in law_events(k, done, source) {
+        for mut e in law_events(k, done, source) {
+            e.seq = self.announced.get();
+            self.announced.set(e.seq + 1);
             publish(&self.events, e)?;
         }
         Ok(())
