@@ -50,6 +50,29 @@ pub enum FolderError {
         /// OUT.
         path: String,
     },
+    /// OUT does not end in a name (`.`, `..`, `/`): there is no folder beside which to
+    /// stage it.
+    #[error(
+        "--out {path}: give a folder's name (a new or empty folder such as out/run1), not {path}"
+    )]
+    NoName {
+        /// OUT.
+        path: String,
+    },
+    /// The run was recorded whole but its staging folder could not be renamed into place
+    /// (exit [`crate::watch::EXIT_NOT_MOVED`]).
+    #[error(
+        "the run was recorded, but its folder could not be moved into place as --out {out} ({source}); the complete run is in {staging}"
+    )]
+    NotMoved {
+        /// OUT.
+        out: String,
+        /// The staging folder that holds the run.
+        staging: String,
+        /// The operating system's error.
+        #[source]
+        source: std::io::Error,
+    },
     /// Another run holds the lock of OUT.
     #[error("--out {path}: in use by another run (pid {holder}, lock {lock})")]
     Locked {
@@ -89,14 +112,16 @@ pub struct RunFolder {
 }
 
 impl RunFolder {
-    /// Claims `out`: takes its lock, checks it is absent or empty (or `force`), makes the
-    /// staging folder with its reserve.
+    /// Claims `out`: checks it is absent or empty (or `force`) before anything is made
+    /// (a refused OUT leaves nothing, not even a lock file), takes its lock, checks again
+    /// under the lock, makes the staging folder with its reserve. Any failure after the
+    /// lock removes what was made (the lock file too).
     pub fn claim(out: &Path, force: bool) -> Result<RunFolder, FolderError> {
         let name = out
             .file_name()
             .filter(|n| !n.is_empty() && *n != "." && *n != "..")
-            .ok_or_else(|| FolderError::NotAFolder {
-                path: out.display().to_string(),
+            .ok_or_else(|| FolderError::NoName {
+                path: seat_protocol::cli::echo(&out.display().to_string()),
             })?
             .to_string_lossy()
             .into_owned();
@@ -104,35 +129,41 @@ impl RunFolder {
             Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
             _ => PathBuf::from("."),
         };
+        check_target(out, force)?;
         std::fs::create_dir_all(&parent).map_err(io_err(&parent, "cannot create"))?;
         let lock_path = parent.join(format!(".{name}.lock"));
-        let lock = take_lock(&lock_path, out)?;
-        check_target(out, force)?;
-        note_killed_runs(&parent, &name);
         let pid = std::process::id();
-        let staging = parent.join(format!(".{name}.staging-{pid}"));
-        if staging.exists() {
-            std::fs::remove_dir_all(&staging).map_err(io_err(&staging, "cannot remove"))?;
-        }
-        std::fs::DirBuilder::new()
-            .mode(0o700)
-            .create(&staging)
-            .map_err(io_err(&staging, "cannot create"))?;
-        let live = live_dir(out);
-        let _ = std::fs::remove_file(&live);
-        std::os::unix::fs::symlink(staging.file_name().unwrap_or_default(), &live)
-            .map_err(io_err(&live, "cannot create the link"))?;
-        let folder = RunFolder {
+        let mut folder = RunFolder {
             out: out.to_path_buf(),
-            staging,
+            staging: parent.join(format!(".{name}.staging-{pid}")),
+            lock: Some(take_lock(&lock_path, out)?),
             lock_path,
-            lock: Some(lock),
             committed: false,
         };
+        // From here on a failure drops `folder`: the lock file goes with it.
+        check_target(out, force)?;
+        note_killed_runs(&parent, &name);
+        folder.make_staging()?;
         let reserve = folder.staging.join(RESERVE_FILE);
         std::fs::write(&reserve, vec![0u8; RESERVE_BYTES])
             .map_err(io_err(&reserve, "cannot write (is the disk full?)"))?;
         Ok(folder)
+    }
+
+    /// Makes the (fresh) staging folder and the `.NAME.live` link to it.
+    fn make_staging(&mut self) -> Result<(), FolderError> {
+        let staging = &self.staging;
+        if staging.exists() {
+            std::fs::remove_dir_all(staging).map_err(io_err(staging, "cannot remove"))?;
+        }
+        std::fs::DirBuilder::new()
+            .mode(0o700)
+            .create(staging)
+            .map_err(io_err(staging, "cannot create"))?;
+        let live = live_dir(&self.out);
+        let _ = std::fs::remove_file(&live);
+        std::os::unix::fs::symlink(staging.file_name().unwrap_or_default(), &live)
+            .map_err(io_err(&live, "cannot create the link"))
     }
 
     /// Where the run writes until [`RunFolder::commit`].
@@ -170,8 +201,16 @@ impl RunFolder {
                 moved_aside = true;
             }
         }
-        std::fs::rename(&self.staging, &self.out)
-            .map_err(io_err(&self.staging, "cannot rename into place"))?;
+        if let Err(source) = std::fs::rename(&self.staging, &self.out) {
+            // The run is whole in the staging folder: kept, named in the error, not
+            // reported again as partial data when this drops.
+            self.committed = true;
+            return Err(FolderError::NotMoved {
+                out: self.out.display().to_string(),
+                staging: self.staging.display().to_string(),
+                source,
+            });
+        }
         self.committed = true;
         if moved_aside {
             std::fs::remove_dir_all(&aside).map_err(io_err(&aside, "cannot remove"))?;

@@ -84,8 +84,9 @@ pub struct RecordedTick {
     pub has_command: bool,
 }
 
-/// Reads `file` (CSV text, or a .parquet turned into the same text).
-pub fn read_recording(file: &Path) -> anyhow::Result<Vec<RecordedTick>> {
+/// Reads `file` (CSV text, or a .parquet turned into the same text); `reads_pressure`:
+/// whether the law reads `p_as_pa` (see [`parse_recording`]).
+pub fn read_recording(file: &Path, reads_pressure: bool) -> anyhow::Result<Vec<RecordedTick>> {
     let name = file.display().to_string();
     let text = if seat_plant::parquet_read::is_parquet(file) {
         seat_plant::parquet_read::parquet_as_csv(file, &READ_COLUMNS)?
@@ -93,12 +94,18 @@ pub fn read_recording(file: &Path) -> anyhow::Result<Vec<RecordedTick>> {
         seat_protocol::files::read_bounded_bytes(file, seat_plant::daq::REPLAY_MAX_BYTES)
             .map_err(|e| anyhow::anyhow!("{}: {e}", seat_protocol::cli::echo(&name)))?
     };
-    parse_recording(&text, &name)
+    parse_recording(&text, &name, reads_pressure)
 }
 
 /// Parses the recording's text (`name` in errors): every column of [`READ_COLUMNS`],
-/// ticks 0, 1, 2, … without a gap, every value a finite number.
-pub fn parse_recording(text: &[u8], name: &str) -> anyhow::Result<Vec<RecordedTick>> {
+/// ticks 0, 1, 2, … without a gap, every value a finite number — but `p_as_pa` may be
+/// NaN when the law does not read it (`!reads_pressure`: a rig without a pressure
+/// transducer, e.g. a `sim-daq` recording; issue 21, item 6).
+pub fn parse_recording(
+    text: &[u8],
+    name: &str,
+    reads_pressure: bool,
+) -> anyhow::Result<Vec<RecordedTick>> {
     let mut rdr = csv::ReaderBuilder::new().from_reader(text);
     let header = rdr
         .headers()
@@ -119,11 +126,17 @@ pub fn parse_recording(text: &[u8], name: &str) -> anyhow::Result<Vec<RecordedTi
         let rec = rec.with_context(|| format!("{name}: line {line}"))?;
         let num = |i: usize| -> anyhow::Result<f64> {
             let raw = rec.get(idx[i]).unwrap_or("").trim();
+            let unread = i == 4 && !reads_pressure;
             match raw.parse::<f64>() {
-                Ok(v) if v.is_finite() => Ok(v),
+                Ok(v) if v.is_finite() || unread => Ok(v),
+                _ if i == 4 => bail!(
+                    "{name}: line {line}, column 'p_as_pa': '{}' — a finite number is required: the law's gain schedule ([controller.schedule] enabled) reads the pressure",
+                    seat_protocol::cli::echo(raw)
+                ),
                 _ => bail!(
-                    "{name}: line {line}, column '{}': '{raw}' — a finite number is required",
-                    READ_COLUMNS[i]
+                    "{name}: line {line}, column '{}': '{}' — a finite number is required",
+                    READ_COLUMNS[i],
+                    seat_protocol::cli::echo(raw)
                 ),
             }
         };
@@ -316,6 +329,32 @@ fn recording_file(a: &ReplayArgs) -> anyhow::Result<PathBuf> {
     Ok(file)
 }
 
+/// Refuses a recording shorter than its run (issue 21, item 6: a samples.csv cut at a
+/// line boundary replayed as "identical"): as many rows as the run's report.json says
+/// samples.csv got (`samples_csv_rows`, a run cut short included), or without a report as
+/// many as run.toml's ticks.
+fn check_whole(run_dir: &Path, file: &Path, rows: u64, ticks: u64) -> anyhow::Result<()> {
+    let report = seat_protocol::files::read_bounded(
+        &run_dir.join("report.json"),
+        seat_protocol::files::CONFIG_MAX_BYTES,
+    );
+    let recorded = report
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| v["samples_csv_rows"].as_u64());
+    let (want, by) = match recorded {
+        Some(n) => (n, "the run's report.json (samples_csv_rows)"),
+        None => (ticks, "run.toml (duration_s)"),
+    };
+    if rows < want {
+        bail!(
+            "{}: {rows} ticks, but {by} says {want}: the recording is short (cut or truncated); nothing was replayed",
+            seat_protocol::cli::echo(&file.display().to_string())
+        );
+    }
+    Ok(())
+}
+
 /// Runs `bridge replay`; returns the exit code (0 identical, 1 differs).
 pub fn replay(a: &ReplayArgs) -> anyhow::Result<i32> {
     install_stop_handler();
@@ -329,7 +368,10 @@ pub fn replay(a: &ReplayArgs) -> anyhow::Result<i32> {
     let section = RunSection::from_toml_str(&text)
         .with_context(|| format!("--config {}", config.display()))?;
     let timeout_s = section.connect_timeout_s;
-    let rec = read_recording(&file)?;
+    let law = seat_controller::LawParams::from_toml_str(&text)
+        .with_context(|| format!("--config {}", config.display()))?;
+    let rec = read_recording(&file, law.schedule.enabled)?;
+    check_whole(&a.run_dir, &file, rec.len() as u64, section.n_ticks() + 1)?;
     let out = a.out.clone().unwrap_or_else(|| a.run_dir.join("replay"));
     std::fs::create_dir_all(&out)
         .with_context(|| format!("--out {}: cannot create", out.display()))?;
@@ -522,18 +564,28 @@ mod tests {
     fn a_gap_or_a_bad_value_is_one_line() {
         let head = READ_COLUMNS.join(",");
         let ok = format!("{head}\n0,1,2,3,4,5,6,7,8,0\n1,1,2,3,4,5,6,7,8,0\n");
-        assert_eq!(parse_recording(ok.as_bytes(), "x").unwrap().len(), 2);
+        assert_eq!(parse_recording(ok.as_bytes(), "x", true).unwrap().len(), 2);
         let gap = format!("{head}\n0,1,2,3,4,5,6,7,8,0\n2,1,2,3,4,5,6,7,8,0\n");
-        let e = parse_recording(gap.as_bytes(), "x")
+        let e = parse_recording(gap.as_bytes(), "x", true)
             .unwrap_err()
             .to_string();
         assert!(e.contains("line 3, column 'tick'"), "{e}");
         let nan = format!("{head}\n0,1,NaN,3,4,5,6,7,8,0\n");
-        let e = parse_recording(nan.as_bytes(), "x")
+        let e = parse_recording(nan.as_bytes(), "x", false)
             .unwrap_err()
             .to_string();
         assert!(e.contains("column 'rel_vel_m_s': 'NaN'"), "{e}");
-        let e = parse_recording(b"tick,u_v\n0,1\n", "x")
+        // No pressure transducer: p_as_pa NaN is fine unless the law reads it.
+        let no_p = format!("{head}\n0,1,2,3,NaN,5,6,7,8,0\n");
+        assert!(parse_recording(no_p.as_bytes(), "x", false).is_ok());
+        let e = parse_recording(no_p.as_bytes(), "x", true)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("'p_as_pa': 'NaN'") && e.contains("gain schedule"),
+            "{e}"
+        );
+        let e = parse_recording(b"tick,u_v\n0,1\n", "x", true)
             .unwrap_err()
             .to_string();
         assert!(e.contains("no column 'seat_acc_m_s2'"), "{e}");

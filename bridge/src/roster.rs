@@ -207,8 +207,8 @@ impl Roster {
         roles: &[Role],
         attach: &[Role],
     ) -> anyhow::Result<Roster> {
-        let text =
-            seat_protocol::files::read_config_file("run.toml", config).map_err(anyhow::Error::msg)?;
+        let text = seat_protocol::files::read_config_file("run.toml", config)
+            .map_err(anyhow::Error::msg)?;
         let expect_backend = RunSection::from_toml_str(&text)
             .with_context(|| format!("{}", config.display()))?
             .plant_backend;
@@ -440,10 +440,12 @@ impl Roster {
         svc.set_rightful(control);
     }
 
-    /// During the run: a hello from a process that is not the run's member of that role
-    /// (a second `excitation --run NAME` refused its publisher) becomes a warning in the
-    /// report, once per pid.
-    pub fn note_late_hellos(&mut self, svc: &RunServices) -> anyhow::Result<()> {
+    /// During the run: counts floor samples not from the run's excitation
+    /// ([`RunServices::watch_floor`]), and a hello from a process that is not the run's
+    /// member of that role (a second `excitation --run NAME` refused its publisher)
+    /// becomes a warning in the report, once per pid.
+    pub fn watch_strays(&mut self, svc: &RunServices) -> anyhow::Result<()> {
+        svc.watch_floor()?;
         let mut foreign = Vec::new();
         svc.drain_hellos(|h| {
             let member = Role::from_u32(h.role).map_or(0, |r| self.member_pid(r));

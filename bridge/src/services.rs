@@ -224,11 +224,16 @@ impl RunServices {
         let r = &self.origin.telemetry;
         let svc = &self._held.telemetry;
         let mut origins = r.origins.borrow_mut();
-        Ok(drain_with_origin(svc, &self.tele_sub, &mut origins, |t, pid| {
-            if r.admit(pid) {
-                f(t);
-            }
-        })?)
+        Ok(drain_with_origin(
+            svc,
+            &self.tele_sub,
+            &mut origins,
+            |t, pid| {
+                if r.admit(pid) {
+                    f(t);
+                }
+            },
+        )?)
     }
 
     /// Hands every waiting command of the run's controller to `f`; a command from any
@@ -237,11 +242,16 @@ impl RunServices {
         let r = &self.origin.command;
         let svc = &self._held.command;
         let mut origins = r.origins.borrow_mut();
-        Ok(drain_with_origin(svc, &self.cmd_sub, &mut origins, |c, pid| {
-            if r.admit(pid) {
-                f(c);
-            }
-        })?)
+        Ok(drain_with_origin(
+            svc,
+            &self.cmd_sub,
+            &mut origins,
+            |c, pid| {
+                if r.admit(pid) {
+                    f(c);
+                }
+            },
+        )?)
     }
 
     /// Reads the floor samples offered to the plant and counts those not from the run's
@@ -250,9 +260,14 @@ impl RunServices {
         let r = &self.origin.floor;
         let svc = &self._held.floor;
         let mut origins = r.origins.borrow_mut();
-        Ok(drain_with_origin(svc, &self.floor_sub, &mut origins, |_, pid| {
-            r.admit(pid);
-        })?)
+        Ok(drain_with_origin(
+            svc,
+            &self.floor_sub,
+            &mut origins,
+            |_, pid| {
+                r.admit(pid);
+            },
+        )?)
     }
 
     /// The run's members whose samples the bridge takes (0: none — every sample of that
@@ -300,11 +315,16 @@ impl RunServices {
         let r = &self.origin.law;
         let svc = &self._held.law_events;
         let mut origins = r.origins.borrow_mut();
-        Ok(drain_with_origin(svc, &self.law_sub, &mut origins, |e, pid| {
-            if r.admit(pid) {
-                f(e, pid);
-            }
-        })?)
+        Ok(drain_with_origin(
+            svc,
+            &self.law_sub,
+            &mut origins,
+            |e, pid| {
+                if r.admit(pid) {
+                    f(e, pid);
+                }
+            },
+        )?)
     }
 
     /// Closes ports, services and node, then removes the namespace's files.

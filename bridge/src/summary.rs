@@ -38,6 +38,8 @@ pub struct RunStats {
     safe_ticks: u64,
     episodes: Vec<Episode>,
     gaps: u64,
+    /// Ticks after the last recorded one (a run cut short), set when the report is built.
+    tail: u64,
     prev: Option<Row>,
 }
 
@@ -66,6 +68,7 @@ impl RunStats {
             safe_ticks: 0,
             episodes: Vec::new(),
             gaps: 0,
+            tail: 0,
             prev: None,
         }
     }
@@ -316,7 +319,7 @@ fn timing_md(x: &ReportInputs, extra: &Map<String, Value>, table: &str) -> Strin
             .join("\n")
     };
     format!(
-        "## Timing ({} mode, controller wake `{}`)\n\n{top}Ticks expected {n_expected}, recorded {}, gaps {}; deadline misses {}; budget violations {}; floor underruns {}; safe-state ticks {}. Wall time {:.2} s ({:.1}× real time).\n\n```\n{table}```\n\n![latency percentiles](latency.svg)\n\nRun header: backend {}, plant {}, controller {}, kernel {}.\n\n## Faults\n\n{faults}\n",
+        "## Timing ({} mode, controller wake `{}`)\n\n{top}Ticks expected {n_expected}, recorded {}, gaps {}, unrecorded tail {}; deadline misses {}; budget violations {}; floor underruns {}; safe-state ticks {}. Wall time {:.2} s ({:.1}× real time).\n\n```\n{table}```\n\n![latency percentiles](latency.svg)\n\nRun header: backend {}, plant {}, controller {}, kernel {}.\n\n## Faults\n\n{faults}\n",
         match r.mode {
             Mode::Realtime => "real-time",
             Mode::Lockstep => "lockstep",
@@ -324,6 +327,7 @@ fn timing_md(x: &ReportInputs, extra: &Map<String, Value>, table: &str) -> Strin
         r.controller_wake.as_str(),
         s.rows,
         s.gaps,
+        s.tail,
         s.misses,
         s.violations,
         s.underruns,
@@ -367,7 +371,7 @@ fn extra_json(
     extra.insert("mode".into(), json!(r.mode));
     extra.insert(
         "ticks".into(),
-        json!({"expected": n_expected, "recorded": stats.rows, "gaps": stats.gaps}),
+        json!({"expected": n_expected, "recorded": stats.rows, "gaps": stats.gaps, "unrecorded_tail": stats.tail}),
     );
     extra.insert("deadline_misses".into(), json!(stats.misses));
     extra.insert("budget_violations".into(), json!(stats.violations));
@@ -402,8 +406,10 @@ pub fn build_report(mut x: ReportInputs) -> anyhow::Result<RunReport> {
     let r = x.inputs.cfg.run.clone();
     let stats = std::mem::replace(&mut x.stats, RunStats::new(r.mode));
     let mut stats = stats;
-    stats.gaps = match &stats.prev {
-        Some(last) => stats.gaps + (n_expected - 1).saturating_sub(last.telemetry.seq),
+    // Gaps are missing ticks between recorded ones; a cut-short run's ticks after its
+    // last recorded one are its unrecorded tail, a field of their own (issue 21, item 6).
+    stats.tail = match &stats.prev {
+        Some(last) => (n_expected - 1).saturating_sub(last.telemetry.seq),
         None => n_expected,
     };
     let gaps = stats.gaps;

@@ -7,13 +7,12 @@ use crate::analysis::RunAnalysis;
 use crate::assemble::Assembler;
 use crate::folder::{RunFolder, spawn_recorder, write_file};
 use crate::inputs::{CommonArgs, RunInputs};
-use crate::latency::{LatencyHist, percentile_svg, write_interval_log};
 use crate::live::{LiveBuilder, LiveSources};
 use crate::record::{COLUMNS, Row};
-use crate::report::write_run_folder;
+use crate::report::{write_latency_files, write_run_folder};
 use crate::roster::Roster;
 use crate::services::RunServices;
-use crate::summary::{Hists, ReportInputs, RunStats, build_report};
+use crate::summary::{ReportInputs, RunStats, build_report};
 use crate::timing::{Timing, TimingOut};
 use crate::watch::{FaultWatch, OnExit};
 use anyhow::bail;
@@ -23,7 +22,7 @@ use seat_protocol::live::LivePhase;
 use seat_protocol::ports::Role;
 use seat_protocol::signals::{install_stop_handler, stop_requested, stop_signal};
 use seat_protocol::*;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
@@ -248,7 +247,17 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         );
     }
     let code = run_staged(&staged, &inputs, &run, svc, (&attach, remote))?;
-    let out = folder.commit()?;
+    let out = match folder.commit() {
+        Ok(out) => out,
+        Err(e @ crate::folder::FolderError::NotMoved { .. }) => {
+            eprintln!(
+                "bridge: error: {}",
+                seat_protocol::cli::line(&e.to_string())
+            );
+            return Ok(crate::watch::EXIT_NOT_MOVED);
+        }
+        Err(e) => return Err(e.into()),
+    };
     if !a.quiet {
         eprintln!("bridge: run folder {}", out.display());
     }
@@ -295,7 +304,7 @@ fn run_staged(
     let wall_s = wall_start.elapsed().as_secs_f64();
     let timing = sink.timing.finish()?;
     roster.stop_all(&svc, &mut control);
-    sink.watch.finish(svc.foreign(), sink.tune.lost);
+    sink.watch.finish(svc.foreign(), sink.tune.seq.lost);
     svc.close();
     drop(sink.tx);
     let csv_rows = rec
@@ -496,8 +505,7 @@ fn supervise(
     loop {
         let (got_t, _) = asm.poll(svc)?;
         sink.tune.poll(svc)?;
-        svc.watch_floor()?;
-        roster.note_late_hellos(svc)?;
+        roster.watch_strays(svc)?;
         while let Some(r) = asm.next_row() {
             sink.take(r);
         }
@@ -559,39 +567,6 @@ fn supervise(
         while let Some(r) = asm.flush_row() {
             sink.take(r);
         }
-    }
-    Ok(())
-}
-
-fn write_latency_files(dir: &Path, hists: &Hists) -> anyhow::Result<()> {
-    let present: Vec<(&str, &LatencyHist)> = hists
-        .iter()
-        .filter(|(_, h)| h.count() > 0)
-        .map(|(n, h)| (*n, h))
-        .collect();
-    let hlog = dir.join("latency.hlog");
-    write_interval_log(&hlog, &present, 0.0)
-        .map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", hlog.display()))?;
-    let plotted: Vec<(&str, &LatencyHist)> = present
-        .iter()
-        .copied()
-        .filter(|(n, _)| {
-            matches!(
-                *n,
-                "sensor_to_command"
-                    | "tick_lateness"
-                    | "host_probe_lateness"
-                    | "controller_wakeup"
-                    | "sensor_publish_after_deadline"
-            )
-        })
-        .collect();
-    if !plotted.is_empty() {
-        percentile_svg(
-            dir.join("latency.svg"),
-            "Latency percentile spectrum",
-            &plotted,
-        )?;
     }
     Ok(())
 }

@@ -347,10 +347,8 @@ pub struct RunTuning {
     pub events: LawEvents,
     segments: Segments,
     seen: usize,
-    /// The publisher of the last announcement and the `seq` expected next.
-    next: Option<(Option<u32>, u64)>,
-    /// Announcements lost (a gap in `seq`; the law-event buffer overflowed).
-    pub lost: u64,
+    /// Announcements lost (a gap in `seq`: the law-event buffer overflowed).
+    pub seq: seat_protocol::tuning::LawEventSeq,
 }
 
 impl RunTuning {
@@ -360,8 +358,7 @@ impl RunTuning {
             events: LawEvents::create(dir, law)?,
             segments: Segments::new(settle_s, law),
             seen: 0,
-            next: None,
-            lost: 0,
+            seq: Default::default(),
         })
     }
 
@@ -371,22 +368,11 @@ impl RunTuning {
         let mut got = Vec::new();
         svc.drain_law_events(|e, pid| got.push((e, pid)))?;
         for (e, pid) in &got {
-            self.count_lost(e.seq, *pid);
+            self.seq.take(e.seq, *pid);
             self.events.record_wire(e)?;
         }
         self.mark();
         Ok(())
-    }
-
-    /// Counts the announcements missing before `seq` of publisher `pid` (a controller
-    /// numbers its announcements from 0; a restarted one starts again).
-    fn count_lost(&mut self, seq: u64, pid: Option<u32>) {
-        let expected = match self.next {
-            Some((p, next)) if p == pid => next,
-            _ => 0,
-        };
-        self.lost += seq.saturating_sub(expected);
-        self.next = Some((pid, seq + 1));
     }
 
     /// Records changes made in process (`seat simulate`) at `tick`.
@@ -597,8 +583,8 @@ pub struct ScheduleArgs {
 /// Runs `bridge schedule`: prints the schedule file of a run's changes.
 pub fn schedule(a: &ScheduleArgs) -> anyhow::Result<()> {
     let origin = a.events.display().to_string();
-    let text = seat_protocol::files::read_config_file("EVENTS", &a.events)
-        .map_err(anyhow::Error::msg)?;
+    let text =
+        seat_protocol::files::read_config_file("EVENTS", &a.events).map_err(anyhow::Error::msg)?;
     print!("{}", schedule_of_events(&text, &origin)?);
     Ok(())
 }

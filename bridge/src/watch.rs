@@ -21,6 +21,10 @@ pub const EXIT_BAD_INPUT: i32 = 2;
 pub const EXIT_NUMERIC_FAULT: i32 = 3;
 /// Exit code: degraded (see [`FaultWatch::degraded_reasons`]).
 pub const EXIT_DEGRADED: i32 = 4;
+/// Exit code: the run was recorded but its folder could not be renamed into place as
+/// --out (the message names the staging folder that holds it; its report has the run's
+/// own code).
+pub const EXIT_NOT_MOVED: i32 = 5;
 
 /// The exit-code table (`bridge --help`, README "Safety: who may command the valves").
 pub const EXIT_CODES: &str = "Exit codes of `bridge run` (report.json says the same in cut_short_reason, degraded_reasons and faults):
@@ -35,7 +39,9 @@ pub const EXIT_CODES: &str = "Exit codes of `bridge run` (report.json says the s
      record is not the run's alone: floor samples, telemetry or law events offered by a
      publisher that is not the run's excitation, plant or controller (refused), law events
      lost before the bridge read them (events.csv incomplete)
-  When several apply: 2, then 3, then 1, then 4.";
+  5  recorded, but the run folder could not be moved into place as --out: the message names
+     the staging folder that holds the complete run (its report.json has the run's own code)
+  When several apply: 5, then 2, then 3, then 1, then 4.";
 
 /// What the supervisor does about a process that ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -184,9 +190,27 @@ impl FaultWatch {
         }
         let f = &self.foreign;
         let lines = [
-            ("foreign_publisher", "commands", "controller", &f.command, self.foreign_ticks),
-            ("foreign_floor", "floor samples", "excitation", &f.floor, self.foreign_floor_ticks),
-            ("foreign_telemetry", "telemetry samples", "plant", &f.telemetry, 0),
+            (
+                "foreign_publisher",
+                "commands",
+                "controller",
+                &f.command,
+                self.foreign_ticks,
+            ),
+            (
+                "foreign_floor",
+                "floor samples",
+                "excitation",
+                &f.floor,
+                self.foreign_floor_ticks,
+            ),
+            (
+                "foreign_telemetry",
+                "telemetry samples",
+                "plant",
+                &f.telemetry,
+                0,
+            ),
             ("foreign_law_events", "law events", "controller", &f.law, 0),
         ];
         let mut out = Vec::new();

@@ -234,3 +234,56 @@ pub fn assert_ran_to_its_end(code: Option<i32>, err: &str, dir: &Path) {
         other => panic!("exit {other:?}: {err}"),
     }
 }
+
+/// Runs `cmd` to completion, killing it (and failing) after `limit`: a hang is a bug.
+pub fn run_bounded(cmd: &mut std::process::Command, limit: std::time::Duration) -> Output {
+    let mut child = cmd
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    let start = std::time::Instant::now();
+    loop {
+        if child.try_wait().expect("try_wait").is_some() {
+            return child.wait_with_output().expect("output");
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            let o = child.wait_with_output().expect("output");
+            panic!("{cmd:?} hung for {limit:?}: {}", stderr(&o));
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+/// The entries of the scratch folder other than the inputs the test wrote.
+pub fn made(s: &Scratch, inputs: &[&str]) -> Vec<String> {
+    std::fs::read_dir(&s.dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| !inputs.contains(&n.as_str()))
+        .collect()
+}
+
+/// Exit 2, one line containing every needle, no panic, and nothing made: no OUT, no
+/// staging folder, no lock (so no process was started either — the folder is claimed
+/// before the first spawn and a member's own error would be a second line).
+pub fn assert_refused(s: &Scratch, o: &Output, needles: &[&str], inputs: &[&str]) {
+    let e = stderr(o);
+    assert_eq!(o.status.code(), Some(2), "{needles:?}: {e}");
+    assert_eq!(
+        e.trim().lines().count(),
+        1,
+        "{needles:?}: not one line: {e}"
+    );
+    assert!(e.len() < 1200, "{needles:?}: line of {} bytes", e.len());
+    for n in needles {
+        assert!(e.contains(n), "{needles:?}: {e}");
+    }
+    assert!(!e.contains("panicked"), "{e}");
+    assert!(
+        made(s, inputs).is_empty(),
+        "{e}: left {:?}",
+        made(s, inputs)
+    );
+}

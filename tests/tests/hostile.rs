@@ -7,28 +7,7 @@
 use seat_systests::*;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
-use std::time::{Duration, Instant};
-
-/// Runs `cmd` to completion, killing it (and failing) after `limit`: a hang is a bug.
-fn run_bounded(cmd: &mut Command, limit: Duration) -> Output {
-    let mut child = cmd
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn");
-    let start = Instant::now();
-    loop {
-        if child.try_wait().expect("try_wait").is_some() {
-            return child.wait_with_output().expect("output");
-        }
-        if start.elapsed() > limit {
-            let _ = child.kill();
-            let o = child.wait_with_output().expect("output");
-            panic!("{cmd:?} hung for {limit:?}: {}", stderr(&o));
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
+use std::time::Duration;
 
 fn bridge(s: &Scratch, out: &str, extra: &[&str]) -> Output {
     let mut c = Command::new(bin("bridge"));
@@ -36,38 +15,6 @@ fn bridge(s: &Scratch, out: &str, extra: &[&str]) -> Output {
         .arg(s.path(out))
         .args(extra);
     run_bounded(&mut c, Duration::from_secs(60))
-}
-
-/// The entries of the scratch folder other than the inputs the test wrote.
-fn made(s: &Scratch, inputs: &[&str]) -> Vec<String> {
-    std::fs::read_dir(&s.dir)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .filter(|n| !inputs.contains(&n.as_str()))
-        .collect()
-}
-
-/// Exit 2, one line containing every needle, no panic, and nothing made: no OUT, no
-/// staging folder, no lock (so no process was started either — the folder is claimed
-/// before the first spawn and a member's own error would be a second line).
-fn assert_refused(s: &Scratch, o: &Output, needles: &[&str], inputs: &[&str]) {
-    let e = stderr(o);
-    assert_eq!(o.status.code(), Some(2), "{needles:?}: {e}");
-    assert_eq!(
-        e.trim().lines().count(),
-        1,
-        "{needles:?}: not one line: {e}"
-    );
-    assert!(e.len() < 1200, "{needles:?}: line of {} bytes", e.len());
-    for n in needles {
-        assert!(e.contains(n), "{needles:?}: {e}");
-    }
-    assert!(!e.contains("panicked"), "{e}");
-    assert!(
-        made(s, inputs).is_empty(),
-        "{e}: left {:?}",
-        made(s, inputs)
-    );
 }
 
 fn floor_csv(path: &Path, rows: usize, header: &str) {
@@ -490,7 +437,10 @@ fn every_input_file_is_a_bounded_regular_file() {
     let fifo = s.path("fifo").display().to_string();
     let out = s.path("out").display().to_string();
     let limit = Duration::from_secs(20);
-    for (path, kind) in [(fifo.as_str(), "a FIFO"), ("/dev/zero", "a character device")] {
+    for (path, kind) in [
+        (fifo.as_str(), "a FIFO"),
+        ("/dev/zero", "a character device"),
+    ] {
         let runs: Vec<(Vec<&str>, &str)> = vec![
             (vec!["run", "--out", &out, "--config", path], "--config"),
             (vec!["run", "--out", &out, "--schedule", path], "--schedule"),

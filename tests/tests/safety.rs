@@ -583,5 +583,8 @@ fn a_stray_excitation_is_refused_and_the_floor_stays_the_runs() {
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let (got, want) = (columns(&out, "floor_"), columns(&s.path("ref"), "floor_"));
     assert_eq!(got.len(), 5001);
-    assert!(got == want, "the floor recorded differs from the run's excitation");
+    assert!(
+        got == want,
+        "the floor recorded differs from the run's excitation"
+    );
 }

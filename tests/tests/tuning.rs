@@ -302,7 +302,10 @@ fn dense_schedule(n: usize) -> String {
     (0..n)
         .map(|k| {
             let v = if k % 2 == 0 { "0.5" } else { "0.4" };
-            format!("[[change]]\nt_s = {:.3}\nk1_v_s2_m = {v}\n", (5 + k) as f64 / 1000.0)
+            format!(
+                "[[change]]\nt_s = {:.3}\nk1_v_s2_m = {v}\n",
+                (5 + k) as f64 / 1000.0
+            )
         })
         .collect::<Vec<_>>()
         .join("\n")
@@ -336,7 +339,11 @@ fn a_dense_schedule_is_recorded_whole_every_time() {
         assert_eq!(r["segments"].as_array().unwrap().len(), n + 1, "run {i}");
         assert!(!r["faults"].to_string().contains("events_lost"), "run {i}");
         let toml = std::fs::read_to_string(dir.join("schedule.toml")).unwrap();
-        assert_eq!(toml.matches("[[change]]").count(), n, "run {i}: schedule.toml");
+        assert_eq!(
+            toml.matches("[[change]]").count(),
+            n,
+            "run {i}: schedule.toml"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -134,6 +134,28 @@ pub struct LawEvent {
     pub source: [u8; SOURCE_LEN],
 }
 
+/// The bridge's side of [`LawEvent::seq`]: how many announcements never arrived.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LawEventSeq {
+    /// The publisher of the last announcement and the `seq` expected next.
+    next: Option<(Option<u32>, u64)>,
+    /// Announcements missing so far.
+    pub lost: u64,
+}
+
+impl LawEventSeq {
+    /// Takes announcement `seq` of publisher `pid` (a controller numbers from 0; a
+    /// restarted one, another pid, starts again).
+    pub fn take(&mut self, seq: u64, pid: Option<u32>) {
+        let expected = match self.next {
+            Some((p, next)) if p == pid => next,
+            _ => 0,
+        };
+        self.lost += seq.saturating_sub(expected);
+        self.next = Some((pid, seq + 1));
+    }
+}
+
 /// Copies `s` into a NUL-padded field (cut at a char boundary when too long).
 pub fn put_text<const N: usize>(s: &str) -> [u8; N] {
     let mut out = [0u8; N];
@@ -259,6 +281,22 @@ pub fn open_tune(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_gap_in_law_event_numbers_is_counted_and_a_new_controller_starts_at_0() {
+        let mut s = LawEventSeq::default();
+        for seq in [0, 1, 2, 5, 6] {
+            s.take(seq, Some(10));
+        }
+        assert_eq!(s.lost, 2);
+        // A restarted controller (another pid) numbers from 0 again: nothing lost.
+        s.take(0, Some(11));
+        s.take(1, Some(11));
+        assert_eq!(s.lost, 2);
+        // Its first announcements lost: counted from 0.
+        s.take(3, Some(12));
+        assert_eq!(s.lost, 5);
+    }
 
     #[test]
     fn text_fields_round_trip_and_cut_at_a_char_boundary() {

@@ -70,7 +70,10 @@ fn open_ports(member: &Member, timeout: Duration) -> anyhow::Result<Ports> {
             .create()
             .map_err(|e| match e {
                 iceoryx2::port::publisher::PublisherCreateError::ExceedsMaxSupportedPublishers => {
-                    anyhow::anyhow!("{}", seat_protocol::ports::publisher_taken(run, Stream::Command))
+                    anyhow::anyhow!(
+                        "{}",
+                        seat_protocol::ports::publisher_taken(run, Stream::Command)
+                    )
                 }
                 e => anyhow::anyhow!("command publisher: {e:?}"),
             })?,

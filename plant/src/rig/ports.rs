@@ -161,13 +161,19 @@ impl Ports {
     ) -> Result<(), RigError> {
         let exc = control.excitation_pid;
         let mut origins = self.floor_origins.borrow_mut();
-        drain_with_origin(&self.floor_service, &self.floor_sub, &mut origins, |f, pid| {
-            if seat_protocol::is_rightful_publisher(exc, pid) {
-                floors.put(&f);
-            } else {
-                self.foreign_floor.note("floor samples", pid, "excitation", exc);
-            }
-        })?;
+        drain_with_origin(
+            &self.floor_service,
+            &self.floor_sub,
+            &mut origins,
+            |f, pid| {
+                if seat_protocol::is_rightful_publisher(exc, pid) {
+                    floors.put(&f);
+                } else {
+                    self.foreign_floor
+                        .note("floor samples", pid, "excitation", exc);
+                }
+            },
+        )?;
         self.take_commands(policy, control.controller_pid)
     }
 
