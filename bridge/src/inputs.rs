@@ -91,7 +91,9 @@ fn config_context(path: Option<&Path>) -> String {
 fn read_config(path: Option<&Path>) -> anyhow::Result<String> {
     match path {
         None => Ok(String::new()),
-        Some(p) => seat_protocol::files::read_config_file("--config", p).map_err(anyhow::Error::msg),
+        Some(p) => {
+            seat_protocol::files::read_config_file("--config", p).map_err(anyhow::Error::msg)
+        }
     }
 }
 
@@ -118,6 +120,37 @@ fn check_files(
             anyhow::bail!(
                 "[daq.comedi] device {}: not a character device here; plant_backend = comedi needs the card",
                 seat_protocol::cli::echo(dev)
+            );
+        }
+    }
+    Ok(())
+}
+
+/// A DAQ plant's valve outputs take every command the law can give (Eq 11: u_I up to
+/// u_max, u_E up to −u_min), else the DAQ refuses one mid-run (issue 21, item 5: a run
+/// died at tick 218 with `0.501 V outside [0, 0.5] V`). The simulated seat has no DAQ.
+fn check_valve_range(run: &RunSection, daq: &DaqConfig, law: &LawParams) -> anyhow::Result<()> {
+    if run.plant_backend == seat_protocol::config::Backend::Sim {
+        return Ok(());
+    }
+    let valves = [
+        (
+            "inlet_valve",
+            daq.inlet_valve.command_max_v,
+            "controller.u_max_v",
+            law.u_max_v,
+        ),
+        (
+            "exhaust_valve",
+            daq.exhaust_valve.command_max_v,
+            "-controller.u_min_v",
+            -law.u_min_v,
+        ),
+    ];
+    for (valve, max_v, bound, need) in valves {
+        if max_v < need {
+            anyhow::bail!(
+                "daq.{valve}.command_max_v {max_v}: must be >= {bound} = {need} V (the largest command the law gives, Eq 11), else the DAQ refuses it mid-run"
             );
         }
     }
@@ -168,15 +201,17 @@ impl RunConfig {
         let mut plant = PlantParams::from_toml_str(&text).with_context(ctx)?;
         if let Some(m) = mass_kg {
             plant.mass_kg = m;
-            plant
-                .validate()
-                .map_err(|e| anyhow::anyhow!("--mass {m}: {}", e.allowed))?;
+            plant.validate().map_err(|e| {
+                let m = seat_protocol::config::shown(m);
+                anyhow::anyhow!("--mass {m}: {}", e.allowed)
+            })?;
         }
         let controller = LawParams::from_toml_str(&text).with_context(ctx)?;
         // [daq] is read by a DAQ-backed plant; checked here too, so a bad channel map
         // fails before anything starts; a replay file is opened and checked here too.
         let mut daq = DaqConfig::from_toml_str(&text).with_context(ctx)?;
         check_files(&run, &excitation, &spec, &mut daq, path)?;
+        check_valve_range(&run, &daq, &controller)?;
         let schedule = Schedule::from_run_toml(&text, run.n_ticks()).with_context(ctx)?;
         let cfg = RunConfig {
             run,

@@ -2,6 +2,7 @@
 //! panic, and every rejection is one line that names a field or the parse problem.
 
 use proptest::prelude::*;
+use seat_plant::daq::DaqConfig;
 use seat_plant::params::PlantParams;
 
 const FIELDS: &[&str] = &[
@@ -138,4 +139,21 @@ mod readers {
             }
         }
     }
+}
+
+/// Issue 21, item 5: a `[daq.*]` table that names only some fields keeps the others'
+/// defaults (`[daq.exhaust_valve] command_max_v` alone used to reset `channel` to 0, the
+/// inlet valve's).
+#[test]
+fn a_partial_daq_table_keeps_the_other_defaults() {
+    let d = DaqConfig::default();
+    let c = DaqConfig::from_toml_str("[daq.exhaust_valve]\ncommand_max_v = 2.0\n").unwrap();
+    assert_eq!(c.exhaust_valve.channel, d.exhaust_valve.channel);
+    assert_eq!(c.exhaust_valve.command_max_v, 2.0);
+    let c = DaqConfig::from_toml_str("[daq.platform_acc]\noffset_v = 0.1\n").unwrap();
+    assert_eq!(c.platform_acc.channel, d.platform_acc.channel);
+    assert_eq!(c.inlet_valve, d.inlet_valve);
+    // Unknown keys are still refused, naming the field.
+    let e = DaqConfig::from_toml_str("[daq.exhaust_valve]\nchanel = 1\n").unwrap_err();
+    assert!(e.to_string().contains("daq.exhaust_valve"), "{e}");
 }

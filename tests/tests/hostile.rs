@@ -479,3 +479,101 @@ fn every_input_file_is_a_bounded_regular_file() {
         assert_refused(&s, &o, &["samples.csv", kind], &inputs);
     }
 }
+
+/// Issue 21, items 5 and 8: start checks that match the run (a DAQ valve that cannot take
+/// u_max, the lab config's relations) and messages (a negative or non-finite number
+/// reaches its range check; the missing argument named; every echo bounded).
+#[test]
+fn start_checks_and_messages_name_the_field_and_the_value() {
+    let s = Scratch::new("hmsg");
+    let cfg = |name: &str, text: &str| {
+        let p = s.path(name);
+        std::fs::write(&p, text).unwrap();
+        p.display().to_string()
+    };
+    let valve = cfg(
+        "valve.toml",
+        "[run]\nplant_backend = \"sim-daq\"\n[daq.inlet_valve]\ncommand_max_v = 0.5\n",
+    );
+    let lab = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../bridge/config/iso7096.toml"),
+    )
+    .unwrap();
+    let heavy = cfg(
+        "heavy.toml",
+        &lab.replace("heavy_mass_kg = 98.0", "heavy_mass_kg = 10.0"),
+    );
+    let em10 = cfg(
+        "em10.toml",
+        &lab.replace("[acceptance.EM7]", "[acceptance.EM10]"),
+    );
+    let inputs = ["valve.toml", "heavy.toml", "em10.toml"];
+    let out = s.path("out").display().to_string();
+    let long_run = "x".repeat(302);
+    let cases: Vec<(&str, Vec<&str>, Vec<&str>)> = vec![
+        (
+            "bridge",
+            vec!["run", "--config", &valve],
+            vec![
+                "daq.inlet_valve.command_max_v 0.5",
+                "controller.u_max_v = 1 V",
+            ],
+        ),
+        (
+            "bridge",
+            vec!["test", "--lab-config", &heavy],
+            vec!["seat_test.heavy_mass_kg 10", "(55, 500] kg"],
+        ),
+        (
+            "bridge",
+            vec!["test", "--lab-config", &em10],
+            vec!["acceptance.EM10", "EM1 … EM9"],
+        ),
+        (
+            "bridge",
+            vec!["run", "--mass", "-inf"],
+            vec!["--mass -inf", "[1, 500] kg"],
+        ),
+        (
+            "bridge",
+            vec!["run", "--mass", "1e308"],
+            vec!["--mass 1e308", "[1, 500] kg"],
+        ),
+        (
+            "bridge",
+            vec!["run", "--duration", "-1"],
+            vec!["--duration (run.duration_s) -1", "[0.1, 86400]"],
+        ),
+        (
+            "bridge",
+            vec!["run", "--seed", "-5"],
+            vec!["'-5'", "--seed"],
+        ),
+        (
+            "bridge",
+            vec!["run", "--run", &long_run],
+            vec!["(302 bytes in all)", "1 to 32 characters"],
+        ),
+        (
+            "bridge",
+            vec!["run", "--out", "."],
+            vec!["--out .", "give a folder's name"],
+        ),
+        ("excitation", vec![], vec!["not provided: --run <RUN>"]),
+        (
+            "seat",
+            vec!["simulate", "--mass", "-5"],
+            vec!["--mass -5", "[1, 500] kg"],
+        ),
+    ];
+    for (binary, args, needles) in &cases {
+        let mut c = Command::new(bin(binary));
+        c.current_dir(&s.dir).args(args);
+        if *binary != "excitation" && !args.contains(&"--out") {
+            c.args(["--out", &out]);
+        }
+        let o = run_bounded(&mut c, Duration::from_secs(20));
+        assert_refused(&s, &o, needles, &inputs);
+        assert!(stderr(&o).len() < 400, "{args:?}: {}", stderr(&o));
+    }
+}

@@ -1,10 +1,16 @@
 //! Command-line parsing with one-line errors for every seat-hil binary.
 
-/// Parses the command line; on a bad flag prints clap's first line (which names the flag
-/// and the value) plus a pointer to `--help`, and exits with code 2. `--help` and
-/// `--version` print as usual and exit 0.
+/// Parses the command line; on a bad flag prints clap's message as one line (which names
+/// the flag and the value, and for a missing argument its name; every quoted value cut by
+/// [`echo`]) plus a pointer to `--help`, and exits with code 2. `--help` and `--version`
+/// print as usual and exit 0. A value may start with `-` where it is a number (`--mass
+/// -inf`, `--seed -5` reach the range check, not "unexpected argument").
 pub fn parse<T: clap::Parser>() -> T {
-    match T::try_parse() {
+    let cmd = negative_numbers(T::command());
+    let parsed = cmd
+        .try_get_matches_from(joined_non_finite(std::env::args_os().collect()))
+        .and_then(|mut m| T::from_arg_matches_mut(&mut m));
+    match parsed {
         Ok(t) => t,
         Err(e) => {
             use clap::error::ErrorKind;
@@ -16,19 +22,85 @@ pub fn parse<T: clap::Parser>() -> T {
             ) {
                 e.exit();
             }
-            let text = e.render().to_string();
-            let first = text
-                .lines()
-                .find(|l| !l.trim().is_empty())
-                .unwrap_or("error: bad arguments");
             let bin = std::env::args()
                 .next()
                 .map(|a| a.rsplit('/').next().unwrap_or("").to_string())
                 .unwrap_or_default();
-            eprintln!("{bin}: {} (see --help)", line(first.trim()));
+            eprintln!("{bin}: {} (see --help)", clap_line(&e.render().to_string()));
             std::process::exit(2);
         }
     }
+}
+
+/// Every option of `cmd` and its subcommands that takes a value accepts one that looks
+/// like a negative number (`--seed -5`, `--mass -1e3`).
+fn negative_numbers(cmd: clap::Command) -> clap::Command {
+    use clap::ArgAction;
+    let cmd = cmd.mut_args(|a| {
+        if matches!(a.get_action(), ArgAction::Set | ArgAction::Append) {
+            a.allow_negative_numbers(true)
+        } else {
+            a
+        }
+    });
+    let subs: Vec<String> = cmd
+        .get_subcommands()
+        .map(|s| s.get_name().to_string())
+        .collect();
+    subs.iter()
+        .fold(cmd, |c, name| c.mut_subcommand(name, negative_numbers))
+}
+
+/// `--flag -inf` (or `-nan`, `-infinity`), which clap takes for flags, as `--flag=-inf`: a
+/// non-finite number reaches the flag's range check, which names it.
+fn joined_non_finite(args: Vec<std::ffi::OsString>) -> Vec<std::ffi::OsString> {
+    let mut out: Vec<std::ffi::OsString> = Vec::with_capacity(args.len());
+    for a in args {
+        let non_finite = a.to_str().is_some_and(|t| {
+            let t = t.to_ascii_lowercase();
+            matches!(t.as_str(), "-inf" | "-infinity" | "-nan")
+        });
+        let after_flag = out
+            .last()
+            .and_then(|p| p.to_str())
+            .is_some_and(|p| p.starts_with("--") && p.len() > 2 && !p.contains('='));
+        match out.last_mut() {
+            Some(prev) if non_finite && after_flag => {
+                prev.push("=");
+                prev.push(&a);
+            }
+            _ => out.push(a),
+        }
+    }
+    out
+}
+
+/// clap's message as one line: its first paragraph (the error and, for a missing
+/// argument, the names on the lines after it), each quoted value cut by [`echo`].
+pub fn clap_line(text: &str) -> String {
+    let para: Vec<&str> = text
+        .lines()
+        .skip_while(|l| l.trim().is_empty())
+        .take_while(|l| !l.trim().is_empty() && !l.starts_with("Usage:"))
+        .map(str::trim)
+        .collect();
+    let joined = if para.is_empty() {
+        "error: bad arguments".to_string()
+    } else {
+        para.join(" ")
+    };
+    let cut: Vec<String> = joined
+        .split('\'')
+        .enumerate()
+        .map(|(i, part)| {
+            if i % 2 == 1 {
+                echo(part)
+            } else {
+                part.to_string()
+            }
+        })
+        .collect();
+    line(&cut.join("'"))
 }
 
 /// The most characters of one input value echoed in an error message.
@@ -69,6 +141,22 @@ pub fn line(s: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn clap_lines_name_the_missing_argument_and_cut_values() {
+        let missing = "error: the following required arguments were not provided:\n  --run <RUN>\n\nUsage: excitation --run <RUN>\n\nFor more information, try '--help'.\n";
+        assert_eq!(
+            clap_line(missing),
+            "error: the following required arguments were not provided: --run <RUN>"
+        );
+        let long = format!(
+            "error: invalid value '{}' for '--run <RUN>'\n",
+            "x".repeat(300)
+        );
+        let l = clap_line(&long);
+        assert!(l.contains("… (300 bytes in all)'"), "{l}");
+        assert!(l.len() < 200, "{l}");
+    }
 
     #[test]
     fn bounded_cuts_and_escapes() {

@@ -43,6 +43,19 @@ pub fn check_cpu(field: &str, cpu: usize) -> Result<usize, RangeError> {
     check_range(field, cpu, 0..=n - 1, "(the CPUs of this host)")
 }
 
+/// A value as an error message shows it: as given, but a long number in exponent form
+/// (1e300 displays with 301 digits) and anything else long cut by [`crate::cli::echo`].
+pub fn shown<T: Display>(value: T) -> String {
+    let shown = value.to_string();
+    if shown.len() <= 24 {
+        return shown;
+    }
+    match shown.parse::<f64>() {
+        Ok(x) => format!("{x:e}"),
+        Err(_) => crate::cli::echo(&shown),
+    }
+}
+
 /// Checks `value` against `range` (NaN is never inside a bounded range: every
 /// comparison with NaN is false). `unit` follows the range in the message (may be "").
 pub fn check_range<T, R>(field: &str, value: T, range: R, unit: &str) -> Result<T, RangeError>
@@ -75,17 +88,9 @@ where
     } else {
         format!(" {unit}")
     };
-    let mut shown = value.to_string();
-    if shown.len() > 24 {
-        // 1e300 displays with 301 digits.
-        shown = match shown.parse::<f64>() {
-            Ok(x) => format!("{x:e}"),
-            Err(_) => crate::cli::echo(&shown),
-        };
-    }
     Err(RangeError {
         field: crate::cli::echo(field),
-        value: shown,
+        value: shown(value),
         allowed: format!("{lo}, {hi}{unit}"),
     })
 }

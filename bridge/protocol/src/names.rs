@@ -53,7 +53,10 @@ impl Stream {
 
 /// Error for a run name that cannot name a namespace.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("run name '{0}' is not allowed: use 1 to 32 characters from [A-Za-z0-9-]")]
+#[error(
+    "run name '{}' is not allowed: use 1 to 32 characters from [A-Za-z0-9-]",
+    crate::cli::echo(.0)
+)]
 pub struct BadRunName(pub String);
 
 /// Creating a process's node in a run's namespace failed.

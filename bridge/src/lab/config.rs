@@ -186,6 +186,17 @@ impl LabConfig {
         self.validate_procedure()?;
         self.validate_damping()?;
         for (class, a) in &self.acceptance {
+            // ISO 7096's classes only (an `[acceptance.EM10]` was taken).
+            let known = class
+                .strip_prefix("EM")
+                .is_some_and(|n| matches!(n, "1" | "2" | "3" | "4" | "5" | "6" | "7" | "8" | "9"));
+            if !known {
+                return Err(RangeError {
+                    field: format!("acceptance.{}", seat_protocol::cli::echo(class)),
+                    value: "(table)".into(),
+                    allowed: "the ISO 7096 input classes EM1 … EM9".into(),
+                });
+            }
             check_range(
                 &format!("acceptance.{class}.seat_max"),
                 a.seat_max,
@@ -222,11 +233,15 @@ impl LabConfig {
             1.0..=500.0,
             "kg",
         )?;
+        // The heavy mass above the light one (issue 21, item 5: 10 < 55 was taken).
         check_range(
             "seat_test.heavy_mass_kg",
             s.heavy_mass_kg,
-            1.0..=500.0,
-            "kg",
+            (
+                std::ops::Bound::Excluded(s.light_mass_kg),
+                std::ops::Bound::Included(500.0),
+            ),
+            "kg (above seat_test.light_mass_kg)",
         )?;
         check_range("seat_test.segment_len", s.segment_len, 256..=65536, "")?;
         check_range(

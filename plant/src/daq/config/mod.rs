@@ -364,14 +364,39 @@ impl DaqConfig {
         let doc: toml::Table = toml::from_str(text)
             .map_err(|e| err("daq", "(TOML syntax)".into(), one_line(&e.to_string())))?;
         let cfg: DaqConfig = match doc.get("daq") {
-            Some(v) => v
-                .clone()
-                .try_into()
-                .map_err(|e: toml::de::Error| serde_error(v, &one_line(&e.to_string())))?,
+            Some(v) => {
+                // Over the defaults, key by key: a table that names only some fields
+                // keeps the others' defaults (`[daq.exhaust_valve] command_max_v` alone
+                // keeps channel 1; serde's own default would be the type's, channel 0).
+                let mut merged = toml::Value::try_from(DaqConfig::default())
+                    .map_err(|e| err("daq", "(defaults)".into(), e.to_string()))?;
+                merge(&mut merged, v);
+                merged
+                    .clone()
+                    .try_into()
+                    .map_err(|e: toml::de::Error| serde_error(&merged, &one_line(&e.to_string())))?
+            }
             None => DaqConfig::default(),
         };
         cfg.validate()?;
         Ok(cfg)
+    }
+}
+
+/// `over` laid over `base`: tables key by key, anything else replaced.
+fn merge(base: &mut toml::Value, over: &toml::Value) {
+    match (base, over) {
+        (toml::Value::Table(b), toml::Value::Table(o)) => {
+            for (k, v) in o {
+                match b.get_mut(k) {
+                    Some(slot) => merge(slot, v),
+                    None => {
+                        b.insert(k.clone(), v.clone());
+                    }
+                }
+            }
+        }
+        (b, o) => *b = o.clone(),
     }
 }
 
