@@ -7,13 +7,12 @@ use crate::analysis::RunAnalysis;
 use crate::assemble::Assembler;
 use crate::folder::{RunFolder, spawn_recorder, write_file};
 use crate::inputs::{CommonArgs, RunInputs};
-use crate::latency::{LatencyHist, percentile_svg, write_interval_log};
 use crate::live::{LiveBuilder, LiveSources};
 use crate::record::{COLUMNS, Row};
-use crate::report::write_run_folder;
+use crate::report::{write_latency_files, write_run_folder};
 use crate::roster::Roster;
 use crate::services::RunServices;
-use crate::summary::{Hists, ReportInputs, RunStats, build_report};
+use crate::summary::{ReportInputs, RunStats, build_report};
 use crate::timing::{Timing, TimingOut};
 use crate::watch::{FaultWatch, OnExit};
 use anyhow::bail;
@@ -23,7 +22,7 @@ use seat_protocol::live::LivePhase;
 use seat_protocol::ports::Role;
 use seat_protocol::signals::{install_stop_handler, stop_requested, stop_signal};
 use seat_protocol::*;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
@@ -258,7 +257,17 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         );
     }
     let code = run_staged(&staged, &inputs, &run, svc, (&attach, remote))?;
-    let out = folder.commit()?;
+    let out = match folder.commit() {
+        Ok(out) => out,
+        Err(e @ crate::folder::FolderError::NotMoved { .. }) => {
+            eprintln!(
+                "bridge: error: {}",
+                seat_protocol::cli::line(&e.to_string())
+            );
+            return Ok(crate::watch::EXIT_NOT_MOVED);
+        }
+        Err(e) => return Err(e.into()),
+    };
     if !a.quiet {
         eprintln!("bridge: run folder {}", out.display());
     }
@@ -286,7 +295,7 @@ fn run_staged(
         n_ticks: cfg.n_ticks(),
         recorded_seq: -1,
         mode: cfg.mode.to_wire() as u32,
-        controller_pid: 0,
+        ..RunControl::default()
     };
     let (wall_start, cpu_start) = go(a, inputs, run, &svc, &mut roster, &mut control)?;
     let timing = crate::remote::start_timing(cfg, control.t0_ns, &roster, &remote, &a.out)?;
@@ -305,7 +314,7 @@ fn run_staged(
     let wall_s = wall_start.elapsed().as_secs_f64();
     let timing = sink.timing.finish()?;
     roster.stop_all(&svc, &mut control);
-    sink.watch.finish(svc.foreign());
+    sink.watch.finish(svc.foreign(), sink.tune.seq.lost);
     svc.close();
     drop(sink.tx);
     let csv_rows = rec
@@ -388,8 +397,7 @@ fn go(
 ) -> anyhow::Result<(Instant, f64)> {
     let cfg = &inputs.cfg.run;
     roster.connect(svc, control, cfg.connect_timeout_s)?;
-    control.controller_pid = roster.controller_pid();
-    svc.set_controller_pid(control.controller_pid);
+    roster.set_rightful(svc, control);
     // Give lazily formed connections a moment, then go.
     std::thread::sleep(Duration::from_millis(50));
     let (wall_start, cpu_start) = (Instant::now(), crate::sys::own_cpu_s());
@@ -513,6 +521,7 @@ fn supervise(
     loop {
         let (got_t, _) = asm.poll(svc)?;
         sink.tune.poll(svc)?;
+        roster.watch_strays(svc)?;
         while let Some(r) = asm.next_row() {
             sink.take(r);
         }
@@ -538,8 +547,7 @@ fn supervise(
                 OnExit::Stop => break,
             }
             // The plant applies only the run's controller's commands (0: none now).
-            control.controller_pid = roster.controller_pid();
-            svc.set_controller_pid(control.controller_pid);
+            roster.set_rightful(svc, control);
             svc.publish_control(*control)?;
         }
         if stop_requested() {
@@ -575,39 +583,6 @@ fn supervise(
         while let Some(r) = asm.flush_row() {
             sink.take(r);
         }
-    }
-    Ok(())
-}
-
-fn write_latency_files(dir: &Path, hists: &Hists) -> anyhow::Result<()> {
-    let present: Vec<(&str, &LatencyHist)> = hists
-        .iter()
-        .filter(|(_, h)| h.count() > 0)
-        .map(|(n, h)| (*n, h))
-        .collect();
-    let hlog = dir.join("latency.hlog");
-    write_interval_log(&hlog, &present, 0.0)
-        .map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", hlog.display()))?;
-    let plotted: Vec<(&str, &LatencyHist)> = present
-        .iter()
-        .copied()
-        .filter(|(n, _)| {
-            matches!(
-                *n,
-                "sensor_to_command"
-                    | "tick_lateness"
-                    | "host_probe_lateness"
-                    | "controller_wakeup"
-                    | "sensor_publish_after_deadline"
-            )
-        })
-        .collect();
-    if !plotted.is_empty() {
-        percentile_svg(
-            dir.join("latency.svg"),
-            "Latency percentile spectrum",
-            &plotted,
-        )?;
     }
     Ok(())
 }

@@ -347,6 +347,8 @@ pub struct RunTuning {
     pub events: LawEvents,
     segments: Segments,
     seen: usize,
+    /// Announcements lost (a gap in `seq`: the law-event buffer overflowed).
+    pub seq: seat_protocol::tuning::LawEventSeq,
 }
 
 impl RunTuning {
@@ -356,6 +358,7 @@ impl RunTuning {
             events: LawEvents::create(dir, law)?,
             segments: Segments::new(settle_s, law),
             seen: 0,
+            seq: Default::default(),
         })
     }
 
@@ -363,8 +366,9 @@ impl RunTuning {
     /// poll: the controller announces a change before it publishes that tick's command).
     pub fn poll(&mut self, svc: &crate::services::RunServices) -> anyhow::Result<()> {
         let mut got = Vec::new();
-        svc.drain_law_events(|e| got.push(e))?;
-        for e in &got {
+        svc.drain_law_events(|e, pid| got.push((e, pid)))?;
+        for (e, pid) in &got {
+            self.seq.take(e.seq, *pid);
             self.events.record_wire(e)?;
         }
         self.mark();
@@ -512,7 +516,8 @@ pub fn schedule_of_events(csv_text: &str, origin: &str) -> anyhow::Result<String
 /// Reads and validates a `--schedule` file for a run of ticks 0..=`n_ticks`.
 pub fn read_schedule(path: &Path, n_ticks: u64) -> anyhow::Result<Schedule> {
     let origin = format!("--schedule {}", path.display());
-    let text = std::fs::read_to_string(path).with_context(|| format!("{origin}: cannot read"))?;
+    let text =
+        seat_protocol::files::read_config_file("--schedule", path).map_err(anyhow::Error::msg)?;
     Ok(Schedule::from_toml_str(&text, n_ticks, &origin)?)
 }
 
@@ -579,7 +584,7 @@ pub struct ScheduleArgs {
 pub fn schedule(a: &ScheduleArgs) -> anyhow::Result<()> {
     let origin = a.events.display().to_string();
     let text =
-        std::fs::read_to_string(&a.events).with_context(|| format!("{origin}: cannot read"))?;
+        seat_protocol::files::read_config_file("EVENTS", &a.events).map_err(anyhow::Error::msg)?;
     print!("{}", schedule_of_events(&text, &origin)?);
     Ok(())
 }

@@ -7,28 +7,7 @@
 use seat_systests::*;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
-use std::time::{Duration, Instant};
-
-/// Runs `cmd` to completion, killing it (and failing) after `limit`: a hang is a bug.
-fn run_bounded(cmd: &mut Command, limit: Duration) -> Output {
-    let mut child = cmd
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn");
-    let start = Instant::now();
-    loop {
-        if child.try_wait().expect("try_wait").is_some() {
-            return child.wait_with_output().expect("output");
-        }
-        if start.elapsed() > limit {
-            let _ = child.kill();
-            let o = child.wait_with_output().expect("output");
-            panic!("{cmd:?} hung for {limit:?}: {}", stderr(&o));
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
+use std::time::Duration;
 
 fn bridge(s: &Scratch, out: &str, extra: &[&str]) -> Output {
     let mut c = Command::new(bin("bridge"));
@@ -36,38 +15,6 @@ fn bridge(s: &Scratch, out: &str, extra: &[&str]) -> Output {
         .arg(s.path(out))
         .args(extra);
     run_bounded(&mut c, Duration::from_secs(60))
-}
-
-/// The entries of the scratch folder other than the inputs the test wrote.
-fn made(s: &Scratch, inputs: &[&str]) -> Vec<String> {
-    std::fs::read_dir(&s.dir)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .filter(|n| !inputs.contains(&n.as_str()))
-        .collect()
-}
-
-/// Exit 2, one line containing every needle, no panic, and nothing made: no OUT, no
-/// staging folder, no lock (so no process was started either — the folder is claimed
-/// before the first spawn and a member's own error would be a second line).
-fn assert_refused(s: &Scratch, o: &Output, needles: &[&str], inputs: &[&str]) {
-    let e = stderr(o);
-    assert_eq!(o.status.code(), Some(2), "{needles:?}: {e}");
-    assert_eq!(
-        e.trim().lines().count(),
-        1,
-        "{needles:?}: not one line: {e}"
-    );
-    assert!(e.len() < 1200, "{needles:?}: line of {} bytes", e.len());
-    for n in needles {
-        assert!(e.contains(n), "{needles:?}: {e}");
-    }
-    assert!(!e.contains("panicked"), "{e}");
-    assert!(
-        made(s, inputs).is_empty(),
-        "{e}: left {:?}",
-        made(s, inputs)
-    );
 }
 
 fn floor_csv(path: &Path, rows: usize, header: &str) {
@@ -457,4 +404,176 @@ fn disk_full_stops_the_run_with_whole_lines() {
     let rows = assert_whole_lines(&copy);
     assert!(rows > 1000 && rows < 60_001, "{rows}");
     assert_links_exist(&copy);
+}
+
+/// Makes a FIFO at `path` (nobody ever writes it: an `open` without `O_NONBLOCK` would
+/// block forever).
+fn mkfifo(path: &Path) {
+    let c = std::ffi::CString::new(path.display().to_string()).unwrap();
+    // SAFETY: mkfifo(3) with a valid NUL-terminated path of the test's own folder.
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+}
+
+/// Issue 21, item 3: every file a binary reads goes through the one opener
+/// (`seat_protocol::files`): /dev/zero (read until the OOM killer, before) and a FIFO
+/// (a hang in `open` that ignored SIGTERM, before) are refused with one line naming the
+/// flag and the kind, exit 2, for every input that takes a path. `run_bounded` fails
+/// the test if any of them does not end.
+#[test]
+fn every_input_file_is_a_bounded_regular_file() {
+    let s = Scratch::new("hfile");
+    mkfifo(&s.path("fifo"));
+    // A recorded run whose samples.csv is a FIFO, and one whose samples.csv is /dev/zero.
+    for (dir, target) in [("recfifo", None), ("reczero", Some("/dev/zero"))] {
+        std::fs::create_dir(s.path(dir)).unwrap();
+        std::fs::write(s.path(dir).join("run.toml"), "[run]\nduration_s = 1\n").unwrap();
+        let csv = s.path(dir).join("samples.csv");
+        match target {
+            None => mkfifo(&csv),
+            Some(t) => std::os::unix::fs::symlink(t, &csv).unwrap(),
+        }
+    }
+    let inputs = ["fifo", "recfifo", "reczero"];
+    let fifo = s.path("fifo").display().to_string();
+    let out = s.path("out").display().to_string();
+    let limit = Duration::from_secs(20);
+    for (path, kind) in [
+        (fifo.as_str(), "a FIFO"),
+        ("/dev/zero", "a character device"),
+    ] {
+        let runs: Vec<(Vec<&str>, &str)> = vec![
+            (vec!["run", "--out", &out, "--config", path], "--config"),
+            (vec!["run", "--out", &out, "--schedule", path], "--schedule"),
+            (
+                vec!["test", "--out", &out, "--lab-config", path],
+                "--lab-config",
+            ),
+            (vec!["schedule", path], path),
+        ];
+        for (args, flag) in runs {
+            let o = run_bounded(Command::new(bin("bridge")).args(&args), limit);
+            assert_refused(&s, &o, &[flag, path, kind], &inputs);
+        }
+        let rec = s.path("recfifo").display().to_string();
+        let o = run_bounded(
+            Command::new(bin("bridge")).args(["replay", &rec, "--config", path]),
+            limit,
+        );
+        assert_refused(&s, &o, &["--config", path, kind], &inputs);
+        for role in ["plant", "controller", "excitation"] {
+            let o = run_bounded(
+                Command::new(bin(role)).args(["--run", &s.run, "--config", path]),
+                limit,
+            );
+            assert_refused(&s, &o, &[role, "--config", path, kind], &inputs);
+        }
+        let o = run_bounded(
+            Command::new(bin("seat")).args(["simulate", "--out", &out, "--config", path]),
+            limit,
+        );
+        assert_refused(&s, &o, &["--config", path, kind], &inputs);
+    }
+    for (dir, kind) in [("recfifo", "a FIFO"), ("reczero", "a character device")] {
+        let rec = s.path(dir).display().to_string();
+        let o = run_bounded(Command::new(bin("bridge")).args(["replay", &rec]), limit);
+        assert_refused(&s, &o, &["samples.csv", kind], &inputs);
+    }
+}
+
+/// Issue 21, items 5 and 8: start checks that match the run (a DAQ valve that cannot take
+/// u_max, the lab config's relations) and messages (a negative or non-finite number
+/// reaches its range check; the missing argument named; every echo bounded).
+#[test]
+fn start_checks_and_messages_name_the_field_and_the_value() {
+    let s = Scratch::new("hmsg");
+    let cfg = |name: &str, text: &str| {
+        let p = s.path(name);
+        std::fs::write(&p, text).unwrap();
+        p.display().to_string()
+    };
+    let valve = cfg(
+        "valve.toml",
+        "[run]\nplant_backend = \"sim-daq\"\n[daq.inlet_valve]\ncommand_max_v = 0.5\n",
+    );
+    let lab = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../bridge/config/iso7096.toml"),
+    )
+    .unwrap();
+    let heavy = cfg(
+        "heavy.toml",
+        &lab.replace("heavy_mass_kg = 98.0", "heavy_mass_kg = 10.0"),
+    );
+    let em10 = cfg(
+        "em10.toml",
+        &lab.replace("[acceptance.EM7]", "[acceptance.EM10]"),
+    );
+    let inputs = ["valve.toml", "heavy.toml", "em10.toml"];
+    let out = s.path("out").display().to_string();
+    let long_run = "x".repeat(302);
+    let cases: Vec<(&str, Vec<&str>, Vec<&str>)> = vec![
+        (
+            "bridge",
+            vec!["run", "--config", &valve],
+            vec![
+                "daq.inlet_valve.command_max_v 0.5",
+                "controller.u_max_v = 1 V",
+            ],
+        ),
+        (
+            "bridge",
+            vec!["test", "--lab-config", &heavy],
+            vec!["seat_test.heavy_mass_kg 10", "(55, 500] kg"],
+        ),
+        (
+            "bridge",
+            vec!["test", "--lab-config", &em10],
+            vec!["acceptance.EM10", "EM1 … EM9"],
+        ),
+        (
+            "bridge",
+            vec!["run", "--mass", "-inf"],
+            vec!["--mass -inf", "[1, 500] kg"],
+        ),
+        (
+            "bridge",
+            vec!["run", "--mass", "1e308"],
+            vec!["--mass 1e308", "[1, 500] kg"],
+        ),
+        (
+            "bridge",
+            vec!["run", "--duration", "-1"],
+            vec!["--duration (run.duration_s) -1", "[0.1, 86400]"],
+        ),
+        (
+            "bridge",
+            vec!["run", "--seed", "-5"],
+            vec!["'-5'", "--seed"],
+        ),
+        (
+            "bridge",
+            vec!["run", "--run", &long_run],
+            vec!["(302 bytes in all)", "1 to 32 characters"],
+        ),
+        (
+            "bridge",
+            vec!["run", "--out", "."],
+            vec!["--out .", "give a folder's name"],
+        ),
+        ("excitation", vec![], vec!["not provided: --run <RUN>"]),
+        (
+            "seat",
+            vec!["simulate", "--mass", "-5"],
+            vec!["--mass -5", "[1, 500] kg"],
+        ),
+    ];
+    for (binary, args, needles) in &cases {
+        let mut c = Command::new(bin(binary));
+        c.current_dir(&s.dir).args(args);
+        if *binary != "excitation" && !args.contains(&"--out") {
+            c.args(["--out", &out]);
+        }
+        let o = run_bounded(&mut c, Duration::from_secs(20));
+        assert_refused(&s, &o, needles, &inputs);
+        assert!(stderr(&o).len() < 400, "{args:?}: {}", stderr(&o));
+    }
 }
