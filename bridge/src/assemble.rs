@@ -6,7 +6,9 @@
 //! without its command, once the plant is more than [`GAP_TICKS`] ticks further on (that
 //! command never came) or the plant has sent its last tick and nothing has arrived for
 //! [`LAST_SILENCE`]. Tick k without telemetry is a gap once the plant is more than
-//! [`GAP_TICKS`] further on.
+//! [`GAP_TICKS`] further on. In lockstep with injected faults ([`Assembler::absent`]), a
+//! tick the controller is absent for has no command by the plan: it is emitted without
+//! waiting, and a late answer to it (a stopped controller's backlog) is dropped.
 
 use crate::record::Row;
 use crate::services::RunServices;
@@ -57,6 +59,7 @@ pub struct Assembler {
     last_data: Instant,
     /// Samples that arrived more than [`WINDOW`] ticks ahead of the recording (lost).
     pub too_far: u64,
+    absent: seat_protocol::fault::LoopFaults,
 }
 
 impl Assembler {
@@ -71,7 +74,20 @@ impl Assembler {
             max_is_last: false,
             last_data: Instant::now(),
             too_far: 0,
+            absent: seat_protocol::fault::LoopFaults::default(),
         }
+    }
+
+    /// The assembler of a lockstep run with the controller absent as `faults` says.
+    pub fn absent(mut self, faults: seat_protocol::fault::LoopFaults) -> Self {
+        self.absent = faults;
+        self
+    }
+
+    /// The bridge itself held the loop (a fault action): the silence so far is not the
+    /// members'.
+    pub fn heard(&mut self) {
+        self.last_data = Instant::now();
     }
 
     fn in_window(&mut self, seq: u64) -> bool {
@@ -99,7 +115,7 @@ impl Assembler {
 
     /// Takes the controller's command of one tick.
     pub fn take_command(&mut self, c: CommandSample) {
-        if self.in_window(c.seq) {
+        if self.in_window(c.seq) && !self.absent.controller_absent(c.seq) {
             self.cmds.put(c.seq, c);
         }
     }
@@ -125,7 +141,8 @@ impl Assembler {
             };
             let c = self.cmds.get(k);
             let plant_done = self.max_is_last && self.last_data.elapsed() > LAST_SILENCE;
-            if c.is_none() && !(behind || plant_done) {
+            let absent = self.absent.controller_absent(k);
+            if c.is_none() && !(behind || plant_done || absent) {
                 return None;
             }
             self.next = if t.flags & STATUS_LAST != 0 {

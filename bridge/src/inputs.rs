@@ -53,6 +53,12 @@ pub struct CommonArgs {
     /// `control = "passive"`); overrides the `[schedule]` of --config (see README).
     #[arg(long)]
     pub schedule: Option<PathBuf>,
+    /// Inject a fault, KIND@TICK[+TICKS] (repeatable; overrides the `[[fault]]` tables of
+    /// --config): controller-kill@K[+N] (killed before y_K, a new controller answers
+    /// from y_{K+N} in lockstep; N default 100), controller-stop@K[+N] (SIGSTOP for N
+    /// ticks, default 10), plant-kill@K, excitation-stall@K (no floor after tick K).
+    #[arg(long)]
+    pub fault: Vec<String>,
 }
 
 /// Every section of a run's configuration, resolved and validated: what `run.toml` holds.
@@ -71,6 +77,9 @@ pub struct RunConfig {
     /// `[schedule]`: changes of the law at stamped ticks (`--schedule`, `crate::tune`).
     #[serde(skip_serializing_if = "Schedule::is_empty")]
     pub schedule: Schedule,
+    /// `[[fault]]`: faults injected at stamped ticks (`seat_protocol::fault`).
+    #[serde(rename = "fault", skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<seat_protocol::fault::Fault>,
 }
 
 /// Reads a config file (or the defaults) into plant and law parameters.
@@ -179,6 +188,10 @@ impl RunConfig {
         let mut daq = DaqConfig::from_toml_str(&text).with_context(ctx)?;
         check_files(&run, &excitation, &spec, &mut daq, path)?;
         let schedule = Schedule::from_run_toml(&text, run.n_ticks()).with_context(ctx)?;
+        let faults = seat_protocol::fault::FaultPlan::from_toml_str(&text, run.n_ticks())
+            .map_err(anyhow::Error::msg)
+            .with_context(ctx)?
+            .faults;
         let cfg = RunConfig {
             run,
             excitation,
@@ -186,8 +199,16 @@ impl RunConfig {
             controller,
             daq,
             schedule,
+            faults,
         };
         Ok((cfg, spec))
+    }
+
+    /// The faults to inject (`[[fault]]`, `--fault`).
+    pub fn plan(&self) -> seat_protocol::fault::FaultPlan {
+        seat_protocol::fault::FaultPlan {
+            faults: self.faults.clone(),
+        }
     }
 
     /// The law the controller runs (passive: gains zero).
@@ -260,6 +281,20 @@ impl CommonArgs {
         )?;
         if let Some(p) = &self.schedule {
             cfg.schedule = crate::tune::read_schedule(p, cfg.run.n_ticks())?;
+        }
+        if !self.fault.is_empty() {
+            let faults = self
+                .fault
+                .iter()
+                .map(|f| seat_protocol::fault::Fault::parse(f))
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(anyhow::Error::msg)?;
+            cfg.faults = seat_protocol::fault::FaultPlan::new(faults, cfg.run.n_ticks())
+                .map_err(|e| anyhow::anyhow!("--fault: {e}"))?
+                .faults;
+        }
+        if let Some(k) = cfg.plan().stall_after() {
+            cfg.excitation.stall_after_tick = Some(k);
         }
         Ok(RunInputs {
             cfg,

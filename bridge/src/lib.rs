@@ -5,6 +5,7 @@ pub mod assemble;
 pub mod attribution;
 pub mod folder;
 pub mod host;
+pub mod inject;
 pub mod inputs;
 pub mod lab;
 pub mod lab_rig;

@@ -361,6 +361,7 @@ fn run_controller(
         recorded_seq: -1,
         mode: Mode::Lockstep.to_wire() as u32,
         controller_pid: 0,
+        ..RunControl::default()
     };
     let result = (|| {
         let plant = PlantSide::open(run)?;

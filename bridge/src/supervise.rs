@@ -18,7 +18,7 @@ use crate::timing::{Timing, TimingOut};
 use crate::watch::{FaultWatch, OnExit};
 use anyhow::bail;
 use crossbeam::channel::{Sender, bounded};
-use seat_protocol::config::{Backend, Mode, RawRunSection, Wake};
+use seat_protocol::config::{Backend, Mode, RawRunSection, RunSection, Wake};
 use seat_protocol::live::LivePhase;
 use seat_protocol::ports::Role;
 use seat_protocol::signals::{install_stop_handler, stop_requested, stop_signal};
@@ -179,6 +179,8 @@ struct Sink {
     rec_failed: Arc<OnceLock<String>>,
     /// samples.parquet, on its own thread.
     parquet: crate::record_parquet::ParquetThread,
+    /// The faults to inject (`--fault`).
+    inject: crate::inject::Injector,
 }
 
 impl Sink {
@@ -277,11 +279,15 @@ fn run_staged(
         recorded_seq: -1,
         mode: cfg.mode.to_wire() as u32,
         controller_pid: 0,
+        ..RunControl::default()
     };
     let (wall_start, cpu_start) = go(a, inputs, run, &svc, &mut roster, &mut control)?;
     let timing = crate::remote::start_timing(cfg, control.t0_ns, &roster, &remote, &a.out)?;
     let (mut sink, rec) = open_sink(a, inputs, &control, timing)?;
     let mut asm = Assembler::new(cfg.n_ticks());
+    if cfg.mode == Mode::Lockstep {
+        asm = asm.absent(sink.inject.loop_faults());
+    }
     supervise(
         a,
         inputs,
@@ -327,6 +333,7 @@ fn run_staged(
         link: sink.link,
         remote,
         tune: sink.tune,
+        injected: sink.inject.to_json(),
     };
     report(a, inputs, run, ended)
 }
@@ -362,6 +369,7 @@ fn open_sink(
         tune: crate::tune::RunTuning::new(&a.out, inputs.cfg.tuned_law(), cfg.settle_s)?,
         rec_failed,
         parquet,
+        inject: crate::inject::Injector::new(inputs.cfg.plan(), cfg.mode),
     };
     Ok((sink, rec))
 }
@@ -420,6 +428,7 @@ struct Ended {
     link: crate::remote::LinkClock,
     remote: Vec<crate::remote::RemoteMember>,
     tune: crate::tune::RunTuning,
+    injected: serde_json::Value,
 }
 
 /// Writes the run's folder (report, plots, latency files, the final processes.json);
@@ -450,6 +459,9 @@ fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Resul
     out.report
         .extra
         .insert("samples_csv_rows".into(), serde_json::json!(e.csv_rows));
+    out.report
+        .extra
+        .insert("faults_injected".into(), e.injected);
     RunFolder::release_reserve(&a.out);
     write_latency_files(&a.out, &out.hists)?;
     let procs = e.roster.summary_json(e.t0_ns, bridge_peak_rss_mb);
@@ -501,6 +513,7 @@ fn supervise(
             sink.take(r);
         }
         control.recorded_seq = asm.recorded_seq();
+        inject_due(svc, roster, asm, sink, control)?;
         sink.live_status(svc, roster, LivePhase::Run);
         if asm.done() || sink.watch.cut_short.is_some() {
             break;
@@ -511,8 +524,16 @@ fn supervise(
         }
         if let Some(x) = roster.reap_any() {
             let tick = control.recorded_seq.max(asm.max_tele());
-            let left = roster.controller_restarts < cfg.max_controller_restarts;
-            match sink.watch.process_ended(cfg, &x, tick, left) {
+            // The controller an injected fault killed is replaced (in lockstep at the
+            // fault's boundary, by the injector).
+            let planned = sink.inject.planned_death(&x);
+            let left = planned || roster.controller_restarts < cfg.max_controller_restarts;
+            let run = RunSection {
+                restart_controller: cfg.restart_controller || planned,
+                ..cfg.clone()
+            };
+            match sink.watch.process_ended(&run, &x, tick, left) {
+                OnExit::Restart if planned && sink.inject.restarts_later() => {}
                 OnExit::Restart => {
                     let pid = roster.restart_controller(svc)?;
                     sink.watch.restarted(tick, pid);
@@ -561,6 +582,29 @@ fn supervise(
         }
     }
     Ok(())
+}
+
+/// The injected faults' actions that are due (`crate::inject`), the control published
+/// when one was done.
+fn inject_due(
+    svc: &RunServices,
+    roster: &mut Roster,
+    asm: &mut Assembler,
+    sink: &mut Sink,
+    control: &mut RunControl,
+) -> anyhow::Result<()> {
+    let done = sink.inject.act(asm, roster, svc, control)?;
+    if done.is_empty() {
+        return Ok(());
+    }
+    for d in done {
+        sink.watch.faults.push(d.line);
+        if let Some(pid) = d.restarted {
+            sink.watch.restarted(control.recorded_seq, pid);
+            sink.timing.watch("controller", pid);
+        }
+    }
+    svc.publish_control(*control)
 }
 
 fn write_latency_files(dir: &Path, hists: &Hists) -> anyhow::Result<()> {

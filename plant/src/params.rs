@@ -13,13 +13,14 @@ use serde::{Deserialize, Serialize};
 /// The top-level tables of a run's config file: `[run]` (`seat_protocol::config`),
 /// `[plant]` (here), `[controller]` (seat-controller), `[daq]` (`daq::DaqConfig`) and
 /// `[excitation]` (`excitation_section`).
-pub const CONFIG_TABLES: [&str; 6] = [
+pub const CONFIG_TABLES: [&str; 7] = [
     "run",
     "plant",
     "controller",
     "daq",
     "excitation",
     "schedule",
+    "fault",
 ];
 
 /// A parameter that failed validation.
@@ -57,7 +58,7 @@ pub enum PlantConfigError {
     },
     /// A top-level key that is none of [`CONFIG_TABLES`].
     #[error(
-        "config: unknown top-level key `{0}`: allowed tables are [run], [plant], [controller], [daq], [excitation], [schedule]"
+        "config: unknown top-level key `{0}`: allowed tables are [run], [plant], [controller], [daq], [excitation], [schedule], [[fault]]"
     )]
     UnknownTable(String),
     /// A value out of range.

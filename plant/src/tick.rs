@@ -38,6 +38,10 @@
 //!   stored, applied nor clamped: the step it was due for is in the safe state (valves
 //!   closed), it is not fresh (the watchdog keeps counting), and what is held stays the
 //!   last admitted command.
+//! - **Absent** (lockstep fault injection, [`TickPolicy::absent`]): while the controller
+//!   is absent in loop time (`seat_protocol::fault`), no answer to y_seq for a seq in its
+//!   absence is taken — it is never due in hand, so those steps are misses and then safe
+//!   by the rules above.
 
 use crate::model::ValveInput;
 use seat_protocol::{
@@ -324,6 +328,7 @@ pub struct TickPolicy {
     /// Seqs of refused commands, by seq modulo the length (`u64::MAX`: none).
     refused: Vec<u64>,
     refusals: Vec<(u64, Refusal)>,
+    absent: seat_protocol::fault::LoopFaults,
 }
 
 impl TickPolicy {
@@ -340,7 +345,21 @@ impl TickPolicy {
             limits: CommandLimits::FINITE,
             refused: vec![u64::MAX; len],
             refusals: Vec::new(),
+            absent: seat_protocol::fault::LoopFaults::default(),
         }
+    }
+
+    /// The policy taking no answer to a sample the controller is absent for (lockstep
+    /// fault injection: see the module doc).
+    pub fn absent(mut self, faults: seat_protocol::fault::LoopFaults) -> Self {
+        self.absent = faults;
+        self
+    }
+
+    /// True when the seq due for `step` answers a sample the controller is absent for.
+    pub fn due_absent(&self, step: Step) -> bool {
+        self.due_seq(step)
+            .is_some_and(|s| self.absent.controller_absent(s))
     }
 
     /// The policy with every command checked against `limits` (Eq 11).
@@ -366,6 +385,9 @@ impl TickPolicy {
     /// A command taken from the port at `arrival_ns`: checked, then stored, or refused
     /// (its step will be safe; see the module doc).
     pub fn put(&mut self, cmd: CommandSample, arrival_ns: u64) {
+        if self.absent.controller_absent(cmd.seq) {
+            return;
+        }
         match self.limits.check(&cmd) {
             Ok(()) => self.cmds.put(cmd, arrival_ns),
             Err(why) => {

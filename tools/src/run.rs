@@ -8,6 +8,7 @@ use seat_bridge::inputs::CommonArgs;
 use seat_bridge::record::write_samples_csv;
 use seat_bridge::report::{FS_HZ, Report, write_run_folder};
 use seat_bridge::tune::RunTuning;
+use seat_protocol::fault::FaultKind;
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -28,6 +29,17 @@ pub struct SimulateArgs {
 /// Runs `seat simulate`.
 pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
     let inputs = a.common.resolve()?;
+    if let Some(f) = inputs.cfg.faults.iter().find(|f| {
+        !matches!(
+            f.kind,
+            FaultKind::ControllerKill | FaultKind::ControllerStop
+        )
+    }) {
+        anyhow::bail!(
+            "--fault {}: seat simulate runs the controller's faults only (controller-kill, controller-stop)",
+            f.label()
+        );
+    }
     let floor = inputs.floor()?;
     // The run folder of `bridge run`: locked, staged, moved into place.
     let folder = RunFolder::claim(&a.out, a.force)?;
@@ -35,8 +47,14 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
     let t0 = std::time::Instant::now();
     let cfg = &inputs.cfg;
     let rules = seat_plant::tick::TickRules::of_run(&cfg.run);
-    let (rows, changes, fault) =
-        sim::simulate_tuned(&cfg.plant, cfg.tuned_law(), &cfg.schedule, &floor, rules);
+    let plan = cfg.plan();
+    let (rows, changes, fault) = sim::simulate_tuned(
+        &cfg.plant,
+        cfg.tuned_law(),
+        &cfg.schedule,
+        &floor,
+        (rules, &plan),
+    );
     let elapsed = t0.elapsed().as_secs_f64();
     let analysis =
         RunAnalysis::of_rows(&rows, cfg.run.settle_s, cfg.plant.valve.norm_density_kg_m3);
@@ -52,6 +70,7 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
         .map(|f| format!("tick {last}: numerical fault in the plant: {f}; integration stopped"))
         .collect();
     extra.insert("faults".into(), json!(faults));
+    extra.insert("faults_injected".into(), json!({"faults": plan.faults}));
     extra.insert("cut_short_reason".into(), json!(reason));
     extra.insert("degraded".into(), json!(false));
     extra.insert("degraded_reasons".into(), json!(Vec::<String>::new()));

@@ -15,6 +15,7 @@ use seat_plant::params::PlantParams;
 use seat_plant::seat::{NumericFault, Seat, Sensors};
 use seat_plant::tick::{Choice, CommandLimits, Step, TickPolicy, TickRules};
 use seat_protocol::config::Control;
+use seat_protocol::fault::{FaultKind, FaultPlan};
 use seat_protocol::{CommandSample, PROTOCOL_VERSION};
 
 /// What the law reads from the sensors.
@@ -50,8 +51,10 @@ pub struct TickView<'a> {
     /// The tick policy's choice for the step into tick k (the command applied, its seq,
     /// −1 before the first is due, and its flags).
     pub applied: Choice,
-    /// u_k answering y_k.
+    /// u_k answering y_k (zero when no controller answered y_k: `answered`).
     pub command: Command,
+    /// False while the controller is absent for y_k (an injected fault): no u_k.
+    pub answered: bool,
     /// The changes of the law that took effect at this tick (the schedule's).
     pub changes: &'a [Applied],
 }
@@ -80,12 +83,38 @@ pub fn run_loop(
 /// the same schedule is bit-identical.
 pub fn run_loop_tuned(
     plant: &PlantParams,
-    mut tuned: TunedLaw,
+    tuned: TunedLaw,
     schedule: &Schedule,
     floor: &[f64],
     rules: TickRules,
+    sink: impl FnMut(&TickView<'_>),
+) -> Result<(), NumericFault> {
+    let none = &FaultPlan::default();
+    run_loop_faulted(plant, tuned, schedule, floor, (rules, none), sink)
+}
+
+/// [`run_loop_tuned`] with injected controller faults, in loop time as
+/// `seat_protocol::fault` defines them and a lockstep run does them: while the
+/// controller is absent for y_k no u_k is computed or put (the policy steps on: misses,
+/// then the safe state); a killed controller's replacement starts with the initial law
+/// and the schedule from its start (as a new `controller` process does) and answers
+/// first y_{K+N}. The plant's and the excitation's faults are not modelled in process.
+pub fn run_loop_faulted(
+    plant: &PlantParams,
+    mut tuned: TunedLaw,
+    schedule: &Schedule,
+    floor: &[f64],
+    (rules, faults): (TickRules, &FaultPlan),
     mut sink: impl FnMut(&TickView<'_>),
 ) -> Result<(), NumericFault> {
+    let absent = faults.loop_faults();
+    let restarts: Vec<u64> = faults
+        .faults
+        .iter()
+        .filter(|f| f.kind == FaultKind::ControllerKill)
+        .map(|f| f.end())
+        .collect();
+    let fresh = tuned.clone();
     let mut seat = Seat::new(*plant);
     let initial = tuned.effective();
     // The plant's limits are the run's [controller] u_min / u_max, as the plant reads them.
@@ -94,13 +123,19 @@ pub fn run_loop_tuned(
         u_max_v: initial.u_max_v,
     };
     let mut law = ControlLaw::new(initial);
-    let mut policy = TickPolicy::new(rules).limited(limits);
+    let mut policy = TickPolicy::new(rules).limited(limits).absent(absent);
     let mut cursor = 0;
     for (k, &floor_k) in floor.iter().enumerate() {
         let k = k as u64;
         let applied = policy.choose(Step::into_tick(k));
         if k > 0 {
             seat.step(applied.input, floor[k as usize - 1], floor_k)?;
+        }
+        if restarts.contains(&k) {
+            // A new controller process: the initial law, the schedule from its start.
+            tuned = fresh.clone();
+            law = ControlLaw::new(tuned.effective());
+            cursor = 0;
         }
         let due = schedule.due(&mut cursor, k);
         let changes = if due.is_empty() {
@@ -111,14 +146,21 @@ pub fn run_loop_tuned(
             law.set_params(tuned.effective());
             done
         };
-        let c = law.compute(&measurement(&seat.sensors()));
-        policy.put(command_sample(k, &c), 0);
+        let answered = !absent.controller_absent(k);
+        let c = match answered {
+            true => law.compute(&measurement(&seat.sensors())),
+            false => Command::default(),
+        };
+        if answered {
+            policy.put(command_sample(k, &c), 0);
+        }
         sink(&TickView {
             k,
             seat: &seat,
             floor_m_s2: floor_k,
             applied,
             command: c,
+            answered,
             changes: &changes,
         });
     }
@@ -132,7 +174,11 @@ pub fn row_of(v: &TickView<'_>) -> Row {
     telemetry.flags = v.applied.flags;
     Row {
         telemetry,
-        command: command_sample(v.k, &v.command),
+        command: match v.answered {
+            true => command_sample(v.k, &v.command),
+            // The recorder's row of a tick without a command.
+            false => CommandSample::default(),
+        },
     }
 }
 
@@ -158,11 +204,11 @@ pub fn simulate_tuned(
     law: TunedLaw,
     schedule: &Schedule,
     floor: &[f64],
-    rules: TickRules,
+    rules: (TickRules, &FaultPlan),
 ) -> (Vec<Row>, Vec<Changes>, Option<NumericFault>) {
     let mut rows = Vec::with_capacity(floor.len());
     let mut changes = Vec::new();
-    let r = run_loop_tuned(plant, law, schedule, floor, rules, |v| {
+    let r = run_loop_faulted(plant, law, schedule, floor, rules, |v| {
         rows.push(row_of(v));
         if !v.changes.is_empty() {
             changes.push((v.k, v.changes.to_vec()));

@@ -15,6 +15,7 @@
 pub mod cli;
 pub mod clock;
 pub mod config;
+pub mod fault;
 pub mod live;
 pub mod names;
 pub mod owner;

@@ -195,7 +195,7 @@ pub enum RunPhase {
 /// bridge → all: run control (start time, stop, who the run's controller is).
 /// v2 (protocol 3): `controller_pid` replaces a reserved field.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("seat-hil/RunControl/v2")]
+#[type_name("seat-hil/RunControl/v3")]
 #[repr(C)]
 pub struct RunControl {
     /// [`RunPhase`] as u32.
@@ -217,6 +217,12 @@ pub struct RunControl {
     /// tunnel, whose pid the bridge does not know — the one publisher the command service
     /// admits is then the rightful one.
     pub controller_pid: u32,
+    /// Fault injection: how many of the plan's actions the bridge has done
+    /// (`seat_protocol::fault`); in lockstep the plant holds before y_b until every
+    /// action at a boundary ≤ b is done.
+    pub faults_done: u32,
+    /// Zero (explicit padding).
+    pub reserved: u32,
 }
 
 /// How the processes keep time.

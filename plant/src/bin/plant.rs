@@ -68,6 +68,8 @@ struct Args {
     limits: CommandLimits,
     /// What the plant announces in its hello.
     identity: Identity,
+    /// The run's `[[fault]]` plan in loop form.
+    faults: seat_protocol::fault::LoopFaults,
 }
 
 impl Args {
@@ -83,6 +85,9 @@ impl Args {
         seat_plant::daq::resolve_replay_path(&mut daq, cli.config.as_deref());
         let law = seat_controller::LawParams::from_toml_str(&cfg.text).map_err(|e| ctx(&e))?;
         let r = &cfg.run;
+        let faults = seat_protocol::fault::FaultPlan::from_toml_str(&cfg.text, r.n_ticks())
+            .map_err(|e| ctx(&e))?
+            .loop_faults();
         let backend = r.plant_backend.as_str();
         let identity = Identity::new(
             backend,
@@ -109,6 +114,7 @@ impl Args {
                 u_max_v: law.u_max_v,
             },
             identity,
+            faults,
         })
     }
 }
@@ -166,6 +172,7 @@ fn loop_settings(args: &Args, mode: RunMode) -> LoopSettings {
         spin_us: args.spin_us,
         wait_spin_us: args.wait_spin_us,
         limits: args.limits,
+        faults: args.faults,
     }
 }
 

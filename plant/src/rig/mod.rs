@@ -49,6 +49,9 @@ pub struct LoopSettings {
     pub wait_spin_us: u64,
     /// The commands the valves accept (the run's `[controller]` u_min / u_max, Eq 11).
     pub limits: CommandLimits,
+    /// The run's injected faults; in lockstep the loop holds at their boundaries and
+    /// steps on without the controller while it is absent (`seat_protocol::fault`).
+    pub faults: seat_protocol::fault::LoopFaults,
 }
 
 impl LoopSettings {
@@ -168,8 +171,12 @@ fn ticks(
     let (n, t0) = (go.n_ticks, go.t0_ns);
     let rt = s.mode == RunMode::Realtime;
     let spin_ns = s.spin_us * 1000;
+    let mut policy = TickPolicy::new(s.rules()).limited(s.limits);
+    if !rt {
+        policy = policy.absent(s.faults);
+    }
     let mut st = Tick {
-        policy: TickPolicy::new(s.rules()).limited(s.limits),
+        policy,
         floors: FloorRing::new(),
         last_floor: 0.0,
         applied: Choice::NONE,
@@ -195,8 +202,11 @@ fn ticks(
             let pid = member.last_control.controller_pid;
             ports.await_command(&mut st.policy, k, spin_until, block_until, pid)?;
         } else {
+            // The command due, unless the controller is absent for it (then a miss).
             let step = Step::after_daq_read(k);
-            let ready = |_: &FloorRing, p: &TickPolicy, _: &Member| (p.due_in_hand(step), false);
+            let ready = |_: &FloorRing, p: &TickPolicy, _: &Member| {
+                (p.due_in_hand(step) || p.due_absent(step), false)
+            };
             if !ports.wait_lockstep(member, &mut st.floors, &mut st.policy, ready)? {
                 return Ok(0);
             }
@@ -238,11 +248,18 @@ fn wait_tick(
         ports.take(&mut st.floors, &mut st.policy, pid)?;
         return Ok((!member.should_stop()).then_some(wake));
     }
-    // Lockstep: floor_k here and the bridge's recording within the window.
+    // Lockstep: floor_k here (unless the excitation stalled by the plan), the bridge's
+    // recording within the window, and every fault action up to tick k done.
+    let faults = s.faults;
     let ready = |f: &FloorRing, _: &TickPolicy, m: &Member| {
-        let in_window = (k as i64)
-            <= m.last_control.recorded_seq + seat_protocol::ports::LOCKSTEP_WINDOW as i64;
-        (f.get(k).is_some() && in_window, !in_window)
+        let c = &m.last_control;
+        let in_window = (k as i64) <= c.recorded_seq + seat_protocol::ports::LOCKSTEP_WINDOW as i64;
+        let faults_done = c.faults_done >= faults.actions_before(k);
+        let floor = f.get(k).is_some() || faults.floor_stalled(k);
+        (
+            floor && in_window && faults_done,
+            !(in_window && faults_done),
+        )
     };
     let ok = ports.wait_lockstep(member, &mut st.floors, &mut st.policy, ready)?;
     Ok(ok.then(now_ns))
