@@ -1,7 +1,9 @@
 //! Fault injection by the bridge (`--fault`, `[[fault]]`; the rule is
 //! `seat_protocol::fault`'s): each action of the plan at its boundary b — in lockstep
 //! once tick b − 1 is recorded (the plant holds before y_b until the action is done), in
-//! real time once tick b − 1's telemetry is in. Every action done is counted in
+//! real time once tick b − 1 + s's telemetry is in, s being how many ticks late the
+//! previous action came (the bridge looks every 5 ms), so a stop lasts its N ticks. Every
+//! action done is counted in
 //! `RunControl::faults_done`, named in the report's faults and listed in report.json's
 //! `faults_injected`.
 
@@ -35,6 +37,8 @@ pub struct Injector {
     lockstep: bool,
     /// The controller the plan killed and whether it has been reaped.
     killed: Option<(u32, bool)>,
+    /// Real time: ticks the last action came after its boundary.
+    late: u64,
     log: Vec<Value>,
 }
 
@@ -47,6 +51,7 @@ impl Injector {
             next: 0,
             lockstep: mode == Mode::Lockstep,
             killed: None,
+            late: 0,
             log: Vec::new(),
         }
     }
@@ -86,7 +91,7 @@ impl Injector {
         while let Some(&(b, action)) = self.boundaries.get(self.next) {
             let reached = match self.lockstep {
                 true => asm.recorded_seq() >= b as i64 - 1,
-                false => asm.max_tele() >= b as i64 - 1,
+                false => asm.max_tele() >= (b + self.late) as i64 - 1,
             };
             if !reached {
                 break;
@@ -98,8 +103,13 @@ impl Injector {
                 "action": format!("{action:?}"),
                 "boundary_tick": b,
                 "after_recorded_tick": asm.recorded_seq(),
+                "telemetry_seen_tick": asm.max_tele(),
                 "line": d.line,
             }));
+            if !self.lockstep {
+                let seen = (asm.max_tele() + 1).max(0) as u64;
+                self.late = seen.saturating_sub(b);
+            }
             self.next += 1;
             control.faults_done += 1;
             asm.heard();

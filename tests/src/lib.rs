@@ -92,14 +92,18 @@ pub fn live(out: &Path) -> PathBuf {
     out.with_file_name(format!(".{name}.live"))
 }
 
-/// Waits (at most 40 s, else panics) for a file a run writes — run.toml before the
+/// How long a test waits for a process or a file before it fails: long, since a stalled
+/// shared host can stall seconds; every wait ends as soon as its condition holds.
+pub const PATIENCE: std::time::Duration = std::time::Duration::from_secs(120);
+
+/// Waits (at most [`PATIENCE`], else panics) for a file a run writes — run.toml before the
 /// members connect, `live(out)/processes.json` at the go — and a moment more for its
 /// writer to finish it.
 pub fn wait_for(path: &Path) -> PathBuf {
     let start = std::time::Instant::now();
     while !path.exists() {
         assert!(
-            start.elapsed() < std::time::Duration::from_secs(40),
+            start.elapsed() < PATIENCE,
             "{} never appeared",
             path.display()
         );
@@ -110,7 +114,7 @@ pub fn wait_for(path: &Path) -> PathBuf {
 }
 
 /// A running run's processes.json (written at the go, in `live(out)`): its t0_ns and
-/// the pid of `role`. Waits for it at most 30 s.
+/// the pid of `role`. Waits for it at most [`PATIENCE`].
 pub fn go_of(out: &Path, role: &str) -> (u64, i32) {
     let start = std::time::Instant::now();
     loop {
@@ -125,7 +129,7 @@ pub fn go_of(out: &Path, role: &str) -> (u64, i32) {
             return (v["t0_ns"].as_u64().expect("t0_ns"), pid as i32);
         }
         assert!(
-            start.elapsed() < std::time::Duration::from_secs(30),
+            start.elapsed() < PATIENCE,
             "{}: the run never went",
             out.display()
         );
@@ -232,5 +236,38 @@ pub fn assert_ran_to_its_end(code: Option<i32>, err: &str, dir: &Path) {
             );
         }
         other => panic!("exit {other:?}: {err}"),
+    }
+}
+
+/// What real time adds and the host cannot move, for a run that ran to its end: every
+/// tick recorded (report and samples.csv, in order, no gap), and every deadline miss,
+/// budget violation and safe-state tick attributed (each `*_by_cause` sums to its total).
+pub fn assert_every_tick_recorded_and_attributed(dir: &Path) {
+    let r = report(dir);
+    let t = &r["ticks"];
+    assert_eq!(t["recorded"], t["expected"], "{t}");
+    assert_eq!(t["gaps"], 0, "{t}");
+    let rows = samples(dir);
+    assert_eq!(rows.len() as u64 - 1, t["recorded"].as_u64().unwrap());
+    for (i, l) in rows.iter().skip(1).enumerate() {
+        assert!(
+            l.starts_with(&format!("{i},")),
+            "samples.csv row {i} is tick {}",
+            l.split(',').next().unwrap_or("")
+        );
+    }
+    let sum = |by: &serde_json::Value| -> u64 {
+        by.as_object()
+            .unwrap_or_else(|| panic!("not by cause: {by}"))
+            .values()
+            .map(|v| v.as_u64().unwrap())
+            .sum()
+    };
+    for (total, by) in [
+        (&r["deadline_misses"], &r["deadline_misses_by_cause"]),
+        (&r["budget_violations"], &r["budget_violations_by_cause"]),
+        (&r["safe_state"]["ticks"], &r["safe_state_ticks_by_cause"]),
+    ] {
+        assert_eq!(Some(sum(by)), total.as_u64(), "{by} vs {total}");
     }
 }

@@ -27,20 +27,9 @@ fn wait_for_go(dir: &Path) -> (u64, Vec<(String, i32)>) {
                 .collect();
             return (t0, procs);
         }
-        assert!(
-            start.elapsed() < Duration::from_secs(30),
-            "run did not start"
-        );
+        assert!(start.elapsed() < PATIENCE, "run did not start");
         std::thread::sleep(Duration::from_millis(10));
     }
-}
-
-fn pid_of(procs: &[(String, i32)], role: &str) -> i32 {
-    procs
-        .iter()
-        .find(|(r, _)| r == role)
-        .map(|(_, p)| *p)
-        .unwrap()
 }
 
 /// Sleeps until tick `k` of a real-time run (CLOCK_MONOTONIC, shared with the plant).
@@ -91,107 +80,196 @@ fn assert_all_gone(s: &Scratch, r: &serde_json::Value) {
     assert!(left.is_empty(), "left behind: {left:?}");
 }
 
-/// SIGKILL of the controller mid real-time run: the plant is in the safe state within
-/// the watchdog limit, the run carries on passively, the restarted controller takes
-/// over again, the report lists the fault and the recording has no gaps.
+/// `seat simulate` with `args` into `s/name` (it must succeed).
+fn simulate(s: &Scratch, name: &str, args: &[&str]) -> std::path::PathBuf {
+    let o = run(Command::new(bin("seat"))
+        .arg("simulate")
+        .args(args)
+        .arg("--out")
+        .arg(s.path(name)));
+    assert!(o.status.success(), "seat simulate: {}", stderr(&o));
+    s.path(name)
+}
+
+/// Column `i` of a samples.csv row.
+fn col(row: &str, i: usize) -> &str {
+    row.split(',').nth(i).unwrap()
+}
+
+/// samples.csv columns: command_seq_applied, u_v, flags.
+const SEQ_APPLIED: usize = 23;
+const U_V: usize = 24;
+const FLAGS: usize = 27;
+
+/// Checks every row's miss / safe flags against the watchdog rule for a controller absent
+/// for the samples K … K+N−1 (d = 0): steps K+1 … K+N miss, holding u_{K−1}; from the
+/// (W+1)-th miss, step K+1+W, to K+N they are safe (valves closed); step K+N+1 is fresh
+/// again (u_{K+N}, the first answer after the absence). No command is recorded for the
+/// ticks K … K+N−1.
+fn assert_absence_ticks(rows: &[String], k: u64, n: u64, w: u64) {
+    for (t, row) in rows.iter().skip(1).enumerate() {
+        let t = t as u64;
+        let flags: u32 = col(row, FLAGS).parse().unwrap();
+        let miss = flags & seat_protocol::STATUS_DEADLINE_MISS != 0;
+        let safe = flags & seat_protocol::STATUS_SAFE_STATE != 0;
+        assert_eq!(miss, (k + 1..=k + n).contains(&t), "tick {t} miss: {row}");
+        assert_eq!(
+            safe,
+            (k + 1 + w..=k + n).contains(&t),
+            "tick {t} safe: {row}"
+        );
+        if (k + 1..=k + n).contains(&t) {
+            assert_eq!(
+                col(row, SEQ_APPLIED),
+                (k - 1).to_string(),
+                "tick {t} holds u_(K-1)"
+            );
+        }
+        if (k..k + n).contains(&t) {
+            assert_eq!(
+                col(row, U_V),
+                "0",
+                "tick {t}: a command while absent: {row}"
+            );
+        }
+    }
+    let after = &rows[(k + n + 1) as usize + 1];
+    assert_eq!(col(after, SEQ_APPLIED), (k + n).to_string(), "{after}");
+}
+
+/// SIGKILL of the controller at tick K in loop time (lockstep, `--fault
+/// controller-kill@K+N`): the plant steps on without it — N misses, the safe state from
+/// exactly step K+1+W to K+N — the bridge starts a new controller, whose first command
+/// answers y_{K+N} and drives step K+N+1; the run equals `seat simulate` with the same
+/// fault bit for bit, and the report names the fault, the death and the restart.
 #[test]
 fn controller_killed_goes_safe_then_resumes() {
     let _serial = serial();
     let s = Scratch::new("ctlkill");
-    let watchdog = 5u64;
-    let child = spawn_bridge(
-        &s,
-        "out",
-        &[
-            "--duration",
-            "5",
-            "--restart-controller",
-            "--watchdog-ticks",
-            "5",
-        ],
-    );
-    let (t0, procs) = wait_for_go(&s.path("out"));
-    sleep_until_tick(t0, 1500);
-    let kill_ns = seat_protocol::now_ns();
-    kill(pid_of(&procs, "controller"), libc::SIGKILL);
-    let kill_tick = (kill_ns - t0) / seat_protocol::TICK_NS;
-    let (code, err) = finish(child);
+    let (k, n, w) = (1500u64, 200u64, 5u64);
+    let fault = format!("controller-kill@{k}+{n}");
+    // The default watchdog: W = 5 ticks.
+    let args = ["--duration", "5", "--fault", &fault];
+    let o = lockstep_bridge(&s, "out", &args);
     // Degraded (issue 15): the valves were safe while no controller ran.
-    assert_eq!(code, Some(4), "{err}");
-    let r = report(&s.path("out"));
-    assert_eq!(r["degraded"], true);
-    assert!(
-        r["degraded_reasons"].to_string().contains("safe_state"),
-        "{}",
-        r["degraded_reasons"]
-    );
-    assert_eq!(r["ticks"]["gaps"], 0);
+    assert_eq!(o.status.code(), Some(4), "{}", stderr(&o));
+    let dir = s.path("out");
+    let r = report(&dir);
     assert_eq!(r["ticks"]["recorded"], 5001);
-    assert_contiguous(&s.path("out"), &r);
-    let eps = r["safe_state"]["episodes"].as_array().unwrap();
-    let ep = eps
-        .iter()
-        .find(|e| e["start_tick"].as_u64().unwrap() + 50 >= kill_tick)
-        .unwrap_or_else(|| panic!("no safe episode after the kill at tick {kill_tick}: {eps:?}"));
-    let start = ep["start_tick"].as_u64().unwrap();
-    // The controller may have answered tick kill_tick already; that command drives step
-    // kill_tick + 1, the next watchdog steps miss theirs, and the one after is safe.
-    assert!(
-        start <= kill_tick + watchdog + 2,
-        "safe at tick {start}, kill at {kill_tick}: later than the watchdog ({watchdog}) allows"
+    assert_eq!(r["ticks"]["gaps"], 0);
+    assert_contiguous(&dir, &r);
+    assert_eq!(
+        samples(&dir),
+        samples(&simulate(&s, "sim", &args)),
+        "lockstep with the fault = seat simulate with the fault"
     );
-    eprintln!(
-        "controller kill at tick {kill_tick}: safe from tick {start} ({} ticks)",
-        start - kill_tick
+    assert_eq!(r["deadline_misses"], n);
+    let first_safe = k + 1 + w;
+    assert_eq!(
+        r["safe_state"]["episodes"],
+        serde_json::json!([{"start_tick": first_safe, "ticks": k + n - first_safe + 1}])
     );
+    assert_absence_ticks(&samples(&dir), k, n, w);
+    let faults = r["faults"].to_string();
+    for needle in [
+        &format!("tick {k}: injected fault: controller (pid "),
+        "killed by signal 9",
+        &format!("its first command answers y_{}", k + n),
+    ] {
+        assert!(faults.contains(needle), "{needle}: {faults}");
+    }
+    assert_eq!(r["controller_restarts"], 1);
+    assert_eq!(r["faults_injected"]["faults"][0]["fault"], fault);
+    assert_eq!(r["faults_injected"]["actions"].as_array().unwrap().len(), 2);
+    assert_all_gone(&s, &r);
+}
+
+/// SIGSTOP of the controller for N ticks in loop time (`--fault controller-stop@K+N`,
+/// the watchdog above N): exactly N misses (steps K+1 … K+N, holding u_{K−1}), no safe
+/// tick; its backlog answers after SIGCONT are dropped; = `seat simulate` bit for bit.
+#[test]
+fn controller_stopped_misses_exactly_its_ticks() {
+    let _serial = serial();
+    let s = Scratch::new("ctlstop");
+    let (k, n, w) = (1500u64, 10u64, 50u64);
+    let fault = format!("controller-stop@{k}+{n}");
+    // The watchdog (W = 50) from a config both read (seat simulate has no --watchdog-ticks).
+    let cfg = s.path("watchdog.toml");
+    std::fs::write(&cfg, "[run]\nwatchdog_ticks = 50\n").unwrap();
+    let cfg = cfg.display().to_string();
+    let args = ["--duration", "3", "--config", &cfg, "--fault", &fault];
+    let o = lockstep_bridge(&s, "out", &args);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let dir = s.path("out");
+    let r = report(&dir);
+    assert_eq!(r["deadline_misses"], n);
+    assert_eq!(r["safe_state"]["ticks"], 0);
+    assert_absence_ticks(&samples(&dir), k, n, w);
+    assert_eq!(samples(&dir), samples(&simulate(&s, "sim", &args)));
     let faults = r["faults"].to_string();
     assert!(
-        faults.contains("controller process ended") && faults.contains("restarted"),
+        faults.contains(&format!("tick {k}: injected fault: controller (pid "))
+            && faults.contains("stopped (SIGSTOP)")
+            && faults.contains(&format!("tick {}: injected fault", k + n))
+            && faults.contains("continued (SIGCONT)"),
         "{faults}"
-    );
-    assert_eq!(r["controller_restarts"], 1);
-    // Control resumed: the kill's episode ended long before the last second, and the
-    // last second is under the law again (fresh commands, valves moving). A safe tick
-    // there is the host's (a stall beyond the watchdog on this non-RT host, one
-    // clean-clone CI run had some), so the rule is "almost all", not "all".
-    let ticks = ep["ticks"].as_u64().unwrap();
-    assert!(
-        start + ticks < 4000,
-        "the kill's episode (from {start}, {ticks} ticks) still ran in the last second"
-    );
-    let rows = samples(&s.path("out"));
-    let tail = &rows[rows.len() - 1000..];
-    let flags = |l: &String| -> u32 { l.rsplit(',').next().unwrap().parse().unwrap() };
-    let safe = tail
-        .iter()
-        .filter(|l| flags(l) & seat_protocol::STATUS_SAFE_STATE != 0)
-        .count();
-    assert!(safe <= 50, "{safe} of the last 1000 rows safe");
-    let moving = tail
-        .iter()
-        .filter(|l| l.split(',').nth(24).is_some_and(|u| u != "0"))
-        .count();
-    assert!(
-        moving > 900,
-        "controller did not take over again ({moving} of 1000 rows with u ≠ 0)"
     );
     assert_all_gone(&s, &r);
 }
 
-/// SIGKILL of the plant: the bridge notices, stops the others, exits non-zero, and every
-/// sample received until then is on disk with a report that says what happened.
+/// The same kill in real time (`--fault controller-kill@1500`): what the host cannot
+/// move — the run ends by the exit-code table, every tick is recorded and every miss and
+/// safe tick attributed, the fault and the death are in the report with their cause, a
+/// safe episode begins after the kill (the replacement takes far longer than the
+/// watchdog's 5 ms to start), the controller was replaced once. How long the episode
+/// lasts and how the rest of the run went are the host's and are not judged.
+#[test]
+fn controller_killed_in_real_time_is_found_and_replaced() {
+    let _serial = serial();
+    let s = Scratch::new("ctlkillrt");
+    let child = spawn_bridge(
+        &s,
+        "out",
+        &["--duration", "4", "--fault", "controller-kill@1500"],
+    );
+    let (code, err) = finish(child);
+    let dir = s.path("out");
+    let r = report(&dir);
+    assert!(
+        matches!(code, Some(0) | Some(4)) && r["cut_short"] == false,
+        "exit {code:?}: {err}"
+    );
+    assert_every_tick_recorded_and_attributed(&dir);
+    let faults = r["faults"].to_string();
+    assert!(
+        faults.contains("tick 1500: injected fault: controller (pid ")
+            && faults.contains("the controller process ended (killed by signal 9)")
+            && faults.contains("controller restarted"),
+        "{faults}"
+    );
+    assert_eq!(r["controller_restarts"], 1);
+    let eps = r["safe_state"]["episodes"].as_array().unwrap();
+    assert!(
+        eps.iter()
+            .any(|e| e["start_tick"].as_u64().unwrap() >= 1500),
+        "no safe episode after the kill: {eps:?}"
+    );
+    assert_all_gone(&s, &r);
+}
+
+/// SIGKILL of the plant before y_K in loop time (`--fault plant-kill@K`): the bridge
+/// notices, stops the others, exits 1, and exactly the ticks 0 … K−1 are on disk with a
+/// report that says what happened.
 #[test]
 fn plant_killed_stops_the_run_and_keeps_the_recording() {
     let _serial = serial();
     let s = Scratch::new("plantkill");
-    let child = spawn_bridge(&s, "out", &["--duration", "6"]);
-    let (t0, procs) = wait_for_go(&s.path("out"));
-    sleep_until_tick(t0, 1000);
-    let kill_ns = seat_protocol::now_ns();
-    kill(pid_of(&procs, "plant"), libc::SIGKILL);
-    let (code, err) = finish(child);
-    let noticed_ms = (seat_protocol::now_ns() - kill_ns) as f64 / 1e6;
-    assert_eq!(code, Some(1), "{err}");
+    let o = lockstep_bridge(
+        &s,
+        "out",
+        &["--duration", "6", "--fault", "plant-kill@1000"],
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     let r = report(&s.path("out"));
     assert_eq!(r["cut_short"], true);
     let reason = r["cut_short_reason"].as_str().unwrap();
@@ -199,54 +277,51 @@ fn plant_killed_stops_the_run_and_keeps_the_recording() {
         reason.contains("plant") && reason.contains("signal 9"),
         "{reason}"
     );
-    let recorded = r["ticks"]["recorded"].as_u64().unwrap();
-    assert!(
-        (900..1200).contains(&recorded),
-        "recorded {recorded} ticks for a kill near tick 1000"
-    );
+    assert_eq!(r["ticks"]["recorded"], 1000);
     assert_contiguous(&s.path("out"), &r);
     assert!(
-        noticed_ms < 5000.0,
-        "bridge took {noticed_ms} ms to finish after the kill"
+        r["faults"]
+            .to_string()
+            .contains("tick 1000: injected fault: plant (pid "),
+        "{}",
+        r["faults"]
     );
     assert_all_gone(&s, &r);
 }
 
-/// The excitation stalls: underruns are counted, the plant holds the last floor input,
-/// and past the limit the run ends cleanly with a report that says so.
+/// The excitation stalls after tick K (`--fault excitation-stall@K`, lockstep): from
+/// tick K+1 every tick is an underrun, the plant holds floor_K, and at the underrun
+/// limit the run ends cleanly with a report that says so.
 #[test]
 fn excitation_stall_is_counted_and_ends_the_run() {
     let _serial = serial();
     let s = Scratch::new("stall");
-    let child = spawn_bridge(
+    let o = lockstep_bridge(
         &s,
         "out",
         &[
             "--duration",
             "5",
-            "--inject-excitation-stall-after",
-            "1000",
+            "--fault",
+            "excitation-stall@1000",
             "--underrun-limit-ticks",
             "300",
         ],
     );
-    let (code, err) = finish(child);
-    assert_eq!(code, Some(1), "{err}");
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     let r = report(&s.path("out"));
+    let reason = r["cut_short_reason"].as_str().unwrap();
     assert!(
-        r["cut_short_reason"]
-            .as_str()
-            .unwrap()
-            .contains("excitation stalled"),
+        reason.contains("excitation stalled") && reason.contains("from tick 1001"),
         "{r}"
     );
-    assert!(r["floor_underruns"].as_u64().unwrap() >= 300);
+    assert!(r["floor_underruns"].as_u64().unwrap() >= 301);
     assert_contiguous(&s.path("out"), &r);
-    // The plant held floor_1000 from tick 1001 on.
     let rows = samples(&s.path("out"));
-    let floor = |k: usize| rows[k + 1].split(',').nth(2).unwrap().to_string();
+    let floor = |k: usize| col(&rows[k + 1], 2).to_string();
     let held = floor(1000);
-    for k in 1001..1250 {
+    assert_ne!(floor(999), held);
+    for k in 1001..=1300 {
         assert_eq!(floor(k), held, "tick {k} did not hold the last floor input");
     }
     assert_all_gone(&s, &r);
@@ -295,7 +370,7 @@ fn after_a_bridge_crash_the_next_run_starts_clean() {
     let start = Instant::now();
     while procs.iter().any(|(_, p)| pid_alive(*p)) {
         assert!(
-            start.elapsed() < Duration::from_secs(15),
+            start.elapsed() < PATIENCE,
             "children outlived the bridge: {procs:?}"
         );
         std::thread::sleep(Duration::from_millis(20));
@@ -329,7 +404,14 @@ fn numerical_fault_stops_safely_without_nan() {
     let child = spawn_bridge(
         &s,
         "out",
-        &["--duration", "2", "--excitation", "sine:5:300"],
+        &[
+            "--mode",
+            "lockstep",
+            "--duration",
+            "2",
+            "--excitation",
+            "sine:5:300",
+        ],
     );
     let (code, err) = finish(child);
     // The table (issue 15, item 5): 3 is a numerical fault.
