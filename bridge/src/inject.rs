@@ -78,6 +78,30 @@ impl Injector {
         self.lockstep
     }
 
+    /// [`Injector::act`], each action noted in the fault watch (and a restarted
+    /// controller watched by the host probe); the control published when one was done.
+    pub fn act_noted(
+        &mut self,
+        asm: &mut Assembler,
+        (roster, svc): (&mut Roster, &RunServices),
+        control: &mut RunControl,
+        watch: &mut crate::watch::FaultWatch,
+        timing: &crate::timing::Timing,
+    ) -> anyhow::Result<()> {
+        let done = self.act(asm, roster, svc, control)?;
+        if done.is_empty() {
+            return Ok(());
+        }
+        for d in done {
+            watch.faults.push(d.line);
+            if let Some(pid) = d.restarted {
+                watch.restarted(control.recorded_seq, pid);
+                timing.watch("controller", pid);
+            }
+        }
+        svc.publish_control(*control)
+    }
+
     /// Does every action that is due; `control.faults_done` counts them. Returns what was
     /// done (empty: nothing; publish the control otherwise).
     pub fn act(

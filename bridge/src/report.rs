@@ -267,6 +267,43 @@ pub fn write_spectrum_plots(dir: &Path, sp: &Spectra) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The latency histograms of a run: `latency.hlog` and the percentile spectrum SVG.
+pub fn write_latency_files(
+    dir: &std::path::Path,
+    hists: &crate::summary::Hists,
+) -> anyhow::Result<()> {
+    let present: Vec<(&str, &crate::latency::LatencyHist)> = hists
+        .iter()
+        .filter(|(_, h)| h.count() > 0)
+        .map(|(n, h)| (*n, h))
+        .collect();
+    let hlog = dir.join("latency.hlog");
+    crate::latency::write_interval_log(&hlog, &present, 0.0)
+        .map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", hlog.display()))?;
+    let plotted: Vec<(&str, &crate::latency::LatencyHist)> = present
+        .iter()
+        .copied()
+        .filter(|(n, _)| {
+            matches!(
+                *n,
+                "sensor_to_command"
+                    | "tick_lateness"
+                    | "host_probe_lateness"
+                    | "controller_wakeup"
+                    | "sensor_publish_after_deadline"
+            )
+        })
+        .collect();
+    if !plotted.is_empty() {
+        crate::latency::percentile_svg(
+            dir.join("latency.svg"),
+            "Latency percentile spectrum",
+            &plotted,
+        )?;
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -7,13 +7,12 @@ use crate::analysis::RunAnalysis;
 use crate::assemble::Assembler;
 use crate::folder::{RunFolder, spawn_recorder, write_file};
 use crate::inputs::{CommonArgs, RunInputs};
-use crate::latency::{LatencyHist, percentile_svg, write_interval_log};
 use crate::live::{LiveBuilder, LiveSources};
 use crate::record::{COLUMNS, Row};
 use crate::report::write_run_folder;
 use crate::roster::Roster;
 use crate::services::RunServices;
-use crate::summary::{Hists, ReportInputs, RunStats, build_report};
+use crate::summary::{ReportInputs, RunStats, build_report};
 use crate::timing::{Timing, TimingOut};
 use crate::watch::{FaultWatch, OnExit};
 use anyhow::bail;
@@ -23,7 +22,7 @@ use seat_protocol::live::LivePhase;
 use seat_protocol::ports::Role;
 use seat_protocol::signals::{install_stop_handler, stop_requested, stop_signal};
 use seat_protocol::*;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
@@ -463,7 +462,7 @@ fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Resul
         .extra
         .insert("faults_injected".into(), e.injected);
     RunFolder::release_reserve(&a.out);
-    write_latency_files(&a.out, &out.hists)?;
+    crate::report::write_latency_files(&a.out, &out.hists)?;
     let procs = e.roster.summary_json(e.t0_ns, bridge_peak_rss_mb);
     write_file(
         &a.out.join("processes.json"),
@@ -492,6 +491,36 @@ fn command_limits(inputs: &RunInputs) -> seat_plant::tick::CommandLimits {
     }
 }
 
+/// A member ended (`x`, seen after `tick`): restart, carry on or stop, as the watch says.
+/// The controller an injected fault killed is replaced (in lockstep at the fault's
+/// boundary, by the injector).
+fn member_ended(
+    cfg: &RunSection,
+    x: &crate::roster::Exit,
+    tick: i64,
+    (svc, roster): (&RunServices, &mut Roster),
+    sink: &mut Sink,
+    control: &mut RunControl,
+) -> anyhow::Result<OnExit> {
+    let planned = sink.inject.planned_death(x);
+    let left = planned || roster.controller_restarts < cfg.max_controller_restarts;
+    let run = RunSection {
+        restart_controller: cfg.restart_controller || planned,
+        ..cfg.clone()
+    };
+    let on = sink.watch.process_ended(&run, x, tick, left);
+    if on == OnExit::Restart && !(planned && sink.inject.restarts_later()) {
+        let pid = roster.restart_controller(svc)?;
+        sink.watch.restarted(tick, pid);
+        sink.timing.watch("controller", pid);
+    }
+    // The plant applies only the run's controller's commands (0: none now).
+    control.controller_pid = roster.controller_pid();
+    svc.set_controller_pid(control.controller_pid);
+    svc.publish_control(*control)?;
+    Ok(on)
+}
+
 /// The recording loop: assemble rows, steer the lockstep window, watch the processes,
 /// until the run ends or is cut short.
 fn supervise(
@@ -513,7 +542,9 @@ fn supervise(
             sink.take(r);
         }
         control.recorded_seq = asm.recorded_seq();
-        inject_due(svc, roster, asm, sink, control)?;
+        let (watch, timing) = (&mut sink.watch, &sink.timing);
+        sink.inject
+            .act_noted(asm, (roster, svc), control, watch, timing)?;
         sink.live_status(svc, roster, LivePhase::Run);
         if asm.done() || sink.watch.cut_short.is_some() {
             break;
@@ -524,28 +555,9 @@ fn supervise(
         }
         if let Some(x) = roster.reap_any() {
             let tick = control.recorded_seq.max(asm.max_tele());
-            // The controller an injected fault killed is replaced (in lockstep at the
-            // fault's boundary, by the injector).
-            let planned = sink.inject.planned_death(&x);
-            let left = planned || roster.controller_restarts < cfg.max_controller_restarts;
-            let run = RunSection {
-                restart_controller: cfg.restart_controller || planned,
-                ..cfg.clone()
-            };
-            match sink.watch.process_ended(&run, &x, tick, left) {
-                OnExit::Restart if planned && sink.inject.restarts_later() => {}
-                OnExit::Restart => {
-                    let pid = roster.restart_controller(svc)?;
-                    sink.watch.restarted(tick, pid);
-                    sink.timing.watch("controller", pid);
-                }
-                OnExit::Continue => {}
-                OnExit::Stop => break,
+            if member_ended(cfg, &x, tick, (svc, roster), sink, control)? == OnExit::Stop {
+                break;
             }
-            // The plant applies only the run's controller's commands (0: none now).
-            control.controller_pid = roster.controller_pid();
-            svc.set_controller_pid(control.controller_pid);
-            svc.publish_control(*control)?;
         }
         if stop_requested() {
             sink.watch.signal(stop_signal());
@@ -580,62 +592,6 @@ fn supervise(
         while let Some(r) = asm.flush_row() {
             sink.take(r);
         }
-    }
-    Ok(())
-}
-
-/// The injected faults' actions that are due (`crate::inject`), the control published
-/// when one was done.
-fn inject_due(
-    svc: &RunServices,
-    roster: &mut Roster,
-    asm: &mut Assembler,
-    sink: &mut Sink,
-    control: &mut RunControl,
-) -> anyhow::Result<()> {
-    let done = sink.inject.act(asm, roster, svc, control)?;
-    if done.is_empty() {
-        return Ok(());
-    }
-    for d in done {
-        sink.watch.faults.push(d.line);
-        if let Some(pid) = d.restarted {
-            sink.watch.restarted(control.recorded_seq, pid);
-            sink.timing.watch("controller", pid);
-        }
-    }
-    svc.publish_control(*control)
-}
-
-fn write_latency_files(dir: &Path, hists: &Hists) -> anyhow::Result<()> {
-    let present: Vec<(&str, &LatencyHist)> = hists
-        .iter()
-        .filter(|(_, h)| h.count() > 0)
-        .map(|(n, h)| (*n, h))
-        .collect();
-    let hlog = dir.join("latency.hlog");
-    write_interval_log(&hlog, &present, 0.0)
-        .map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", hlog.display()))?;
-    let plotted: Vec<(&str, &LatencyHist)> = present
-        .iter()
-        .copied()
-        .filter(|(n, _)| {
-            matches!(
-                *n,
-                "sensor_to_command"
-                    | "tick_lateness"
-                    | "host_probe_lateness"
-                    | "controller_wakeup"
-                    | "sensor_publish_after_deadline"
-            )
-        })
-        .collect();
-    if !plotted.is_empty() {
-        percentile_svg(
-            dir.join("latency.svg"),
-            "Latency percentile spectrum",
-            &plotted,
-        )?;
     }
     Ok(())
 }

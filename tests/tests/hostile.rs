@@ -35,7 +35,7 @@ fn bridge(s: &Scratch, out: &str, extra: &[&str]) -> Output {
     c.args(["run", "--quiet", "--run", &s.run, "--out"])
         .arg(s.path(out))
         .args(extra);
-    run_bounded(&mut c, Duration::from_secs(60))
+    run_bounded(&mut c, PATIENCE)
 }
 
 /// The entries of the scratch folder other than the inputs the test wrote.
@@ -220,20 +220,20 @@ fn replay_files_and_hand_started_members_are_checked() {
             .current_dir("/")
             .args(["--run", &s.run, "--config"])
             .arg(&rig),
-        Duration::from_secs(20),
+        PATIENCE,
     );
     assert_refused(&s, &o, &["plant: error:", &want, "needs 2001"], &inputs);
     for role in ["plant", "controller", "excitation"] {
         let o = run_bounded(
             Command::new(bin(role)).args(["--run", &s.run, "--cpu", "99"]),
-            Duration::from_secs(20),
+            PATIENCE,
         );
         assert_refused(&s, &o, &[role, "--cpu 99", "CPUs of this host"], &inputs);
         let o = run_bounded(
             Command::new(bin(role))
                 .args(["--run", &s.run, "--connect-timeout-s", "NaN", "--config"])
                 .arg(&rig),
-            Duration::from_secs(20),
+            PATIENCE,
         );
         assert_refused(&s, &o, &[role, "--connect-timeout-s NaN"], &inputs);
     }
@@ -285,7 +285,7 @@ fn one_folder_one_run() {
                 "--out",
             ])
             .arg(&out),
-        Duration::from_secs(20),
+        PATIENCE,
     );
     let e = stderr(&o);
     assert_eq!(o.status.code(), Some(2), "{e}");
@@ -311,7 +311,7 @@ fn one_folder_one_run() {
         Command::new(bin("seat"))
             .args(["simulate", "--duration", "1", "--out"])
             .arg(&out),
-        Duration::from_secs(20),
+        PATIENCE,
     );
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     // --force: the new run, whole, nothing of the old one, nothing beside it.
@@ -440,7 +440,7 @@ fn disk_full_stops_the_run_with_whole_lines() {
     );
     let o = run_bounded(
         Command::new("unshare").args(["-m", "--propagation", "private", "sh", "-c", &script]),
-        Duration::from_secs(60),
+        PATIENCE,
     );
     let e = stderr(&o);
     let rc = std::fs::read_to_string(copy.with_extension("rc")).unwrap_or_default();

@@ -60,10 +60,7 @@ fn assert_same_samples(a: &Path, b: &Path, what: &str) {
 fn wait_for_go(dir: &Path) {
     let start = Instant::now();
     while !live(dir).join("processes.json").exists() {
-        assert!(
-            start.elapsed() < Duration::from_secs(30),
-            "run did not start"
-        );
+        assert!(start.elapsed() < PATIENCE, "run did not start");
         std::thread::sleep(Duration::from_millis(10));
     }
 }

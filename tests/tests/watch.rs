@@ -8,7 +8,7 @@
 //! Skipped (with a line saying so) when tmux is not installed, except on CI (`CI` set),
 //! where `.ci/run` installs it and a missing tmux fails.
 
-use seat_systests::{Scratch, bin, samples, serial, spawn_bridge};
+use seat_systests::{PATIENCE, Scratch, bin, samples, serial, spawn_bridge};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -126,7 +126,7 @@ fn watch_in_tmux_shows_ticks_seat_and_counters_and_never_disturbs_the_run() {
     let socket = format!("seat-hil-{}", s.run);
     let watch_cmd = format!("{} watch {}", bin("bridge").display(), s.run);
     let early = Tmux::start(&socket, &format!("{}-a", s.run), &watch_cmd);
-    let (ok, screen) = early.wait_for(Duration::from_secs(10), |t| {
+    let (ok, screen) = early.wait_for(PATIENCE, |t| {
         t.contains(&format!("waiting for run {}", s.run))
     });
     assert!(ok, "a viewer started first waits for the run:\n{screen}");
@@ -135,14 +135,14 @@ fn watch_in_tmux_shows_ticks_seat_and_counters_and_never_disturbs_the_run() {
     let mut bridge = Bridge(spawn_bridge(
         &s,
         "out",
-        &["--mode", "realtime", "--duration", "15", "--seed", "7"],
+        &["--mode", "realtime", "--duration", "30", "--seed", "7"],
     ));
     let live = |t: &str| {
         number_after(t, "tick ").is_some_and(|k| k > 0.0)
             && number_after(t, "SEAT win").is_some_and(f64::is_finite)
             && number_after(t, "misses").is_some()
     };
-    let (ok, first) = early.wait_for(Duration::from_secs(20), live);
+    let (ok, first) = early.wait_for(PATIENCE, live);
     assert!(ok, "live values: tick, SEAT, misses:\n{first}");
     eprintln!(
         "first live screen {:.2} s after `bridge run` was started (connect included)",
@@ -153,22 +153,22 @@ fn watch_in_tmux_shows_ticks_seat_and_counters_and_never_disturbs_the_run() {
         "{first}"
     );
     let k1 = number_after(&first, "tick ").unwrap();
-    std::thread::sleep(Duration::from_millis(1500));
-    let second = early.capture();
-    let k2 = number_after(&second, "tick ").expect("tick count");
-    assert!(k2 > k1, "the tick count grows: {k1} then {k2}\n{second}");
+    let (ok, second) = early.wait_for(PATIENCE, |t| {
+        number_after(t, "tick ").is_some_and(|k2| k2 > k1)
+    });
+    assert!(ok, "the tick count grows from {k1}:\n{second}");
     let seat = number_after(&second, "SEAT win").expect("SEAT");
     assert!(seat.is_finite() && seat > 0.0 && seat < 10.0, "SEAT {seat}");
 
     // A gain changed from the TUI: in effect at a stamped tick, shown, in events.csv.
     early.keys(&["t"]);
-    let (ok, screen) = early.wait_for(Duration::from_secs(5), |t| t.contains("tune>"));
+    let (ok, screen) = early.wait_for(PATIENCE, |t| t.contains("tune>"));
     assert!(ok, "t opens the tuning line:\n{screen}");
     early.keys(&["K1=0.6", "Enter"]);
-    let (ok, screen) = early.wait_for(Duration::from_secs(10), |t| t.contains("at tick"));
+    let (ok, screen) = early.wait_for(PATIENCE, |t| t.contains("at tick"));
     assert!(ok, "the reply names the tick:\n{screen}");
     let stamped = number_after(&screen, "at tick").expect("stamped tick") as u64;
-    let (ok, screen) = early.wait_for(Duration::from_secs(5), |t| {
+    let (ok, screen) = early.wait_for(PATIENCE, |t| {
         t.contains("K1 0.600") && t.contains(&format!("chg @ tick {stamped}"))
     });
     assert!(
@@ -178,17 +178,17 @@ fn watch_in_tmux_shows_ticks_seat_and_counters_and_never_disturbs_the_run() {
 
     // A second viewer attaches mid-run, pauses, switches views, quits: the run goes on.
     let late = Tmux::start(&socket, &format!("{}-b", s.run), &watch_cmd);
-    let (ok, screen) = late.wait_for(Duration::from_secs(10), live);
+    let (ok, screen) = late.wait_for(PATIENCE, live);
     assert!(ok, "a viewer attached mid-run shows live values:\n{screen}");
     late.keys(&["p"]);
-    let (ok, screen) = late.wait_for(Duration::from_secs(5), |t| t.contains("PAUSED"));
+    let (ok, screen) = late.wait_for(PATIENCE, |t| t.contains("PAUSED"));
     assert!(ok, "p pauses the charts:\n{screen}");
     late.keys(&["Tab"]);
-    let (ok, screen) = late.wait_for(Duration::from_secs(5), |t| t.contains("p99.9"));
+    let (ok, screen) = late.wait_for(PATIENCE, |t| t.contains("p99.9"));
     assert!(ok, "Tab shows the timing view:\n{screen}");
     late.keys(&["q"]);
     let start = Instant::now();
-    while late.alive() && start.elapsed() < Duration::from_secs(5) {
+    while late.alive() && start.elapsed() < PATIENCE {
         std::thread::sleep(Duration::from_millis(50));
     }
     assert!(!late.alive(), "q quits the viewer");
@@ -197,8 +197,8 @@ fn watch_in_tmux_shows_ticks_seat_and_counters_and_never_disturbs_the_run() {
     // Undisturbed: complete; exit 4 only for safe-state ticks of this shared host.
     seat_systests::assert_ran_to_its_end(status.code(), "the run is undisturbed", &s.path("out"));
     let rows = samples(&s.path("out")).len() - 1;
-    assert_eq!(rows, 15_001, "every tick recorded");
-    let (ok, screen) = early.wait_for(Duration::from_secs(5), |t| t.contains("ENDED"));
+    assert_eq!(rows, 30_001, "every tick recorded");
+    let (ok, screen) = early.wait_for(PATIENCE, |t| t.contains("ENDED"));
     assert!(ok, "the viewer says the run ended:\n{screen}");
     assert!(
         number_after(&screen, "tick ").is_some(),

@@ -8,7 +8,7 @@ use seat_bridge::inputs::CommonArgs;
 use seat_bridge::record::write_samples_csv;
 use seat_bridge::report::{FS_HZ, Report, write_run_folder};
 use seat_bridge::tune::RunTuning;
-use seat_protocol::fault::FaultKind;
+use seat_protocol::fault::{Fault, FaultKind, FaultPlan};
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -29,17 +29,7 @@ pub struct SimulateArgs {
 /// Runs `seat simulate`.
 pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
     let inputs = a.common.resolve()?;
-    if let Some(f) = inputs.cfg.faults.iter().find(|f| {
-        !matches!(
-            f.kind,
-            FaultKind::ControllerKill | FaultKind::ControllerStop
-        )
-    }) {
-        anyhow::bail!(
-            "--fault {}: seat simulate runs the controller's faults only (controller-kill, controller-stop)",
-            f.label()
-        );
-    }
+    let plan = in_process_plan(&inputs.cfg)?;
     let floor = inputs.floor()?;
     // The run folder of `bridge run`: locked, staged, moved into place.
     let folder = RunFolder::claim(&a.out, a.force)?;
@@ -47,7 +37,6 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
     let t0 = std::time::Instant::now();
     let cfg = &inputs.cfg;
     let rules = seat_plant::tick::TickRules::of_run(&cfg.run);
-    let plan = cfg.plan();
     let (rows, changes, fault) = sim::simulate_tuned(
         &cfg.plant,
         cfg.tuned_law(),
@@ -61,23 +50,8 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
     let metrics = analysis.metrics.finish();
     let mut extra = base_extra(inputs.n_ticks() + 1, rows.len(), elapsed, fault.as_ref());
     // The same outcome keys as a bridge run's report (issue 15, item 5).
-    let last = rows.len().saturating_sub(1);
-    let reason = fault
-        .as_ref()
-        .map(|_| format!("numerical fault in the plant at tick {last}"));
-    let faults: Vec<String> = fault
-        .iter()
-        .map(|f| format!("tick {last}: numerical fault in the plant: {f}; integration stopped"))
-        .collect();
-    extra.insert("faults".into(), json!(faults));
+    outcome_keys(&mut extra, rows.len(), fault.as_ref());
     extra.insert("faults_injected".into(), json!({"faults": plan.faults}));
-    extra.insert("cut_short_reason".into(), json!(reason));
-    extra.insert("degraded".into(), json!(false));
-    extra.insert("degraded_reasons".into(), json!(Vec::<String>::new()));
-    extra.insert(
-        "exit_code".into(),
-        json!(if fault.is_some() { 3 } else { 0 }),
-    );
     let mut tune = RunTuning::new(dir, cfg.tuned_law(), cfg.run.settle_s)?;
     for (k, done) in &changes {
         tune.record(*k, done, "schedule")?;
@@ -151,4 +125,46 @@ fn base_extra(
             .unwrap_or(serde_json::Value::Null),
     );
     extra
+}
+
+/// The faults of the run's plan that run in process (the controller's); any other is
+/// refused.
+fn in_process_plan(cfg: &seat_bridge::inputs::RunConfig) -> anyhow::Result<FaultPlan> {
+    let plan = cfg.plan();
+    let not_in_process = |f: &&Fault| {
+        !matches!(
+            f.kind,
+            FaultKind::ControllerKill | FaultKind::ControllerStop
+        )
+    };
+    if let Some(f) = plan.faults.iter().find(not_in_process) {
+        anyhow::bail!(
+            "--fault {}: seat simulate runs the controller's faults only (controller-kill, controller-stop)",
+            f.label()
+        );
+    }
+    Ok(plan)
+}
+
+/// report.json's outcome keys of an in-process run of `n_rows` rows (a numerical fault is
+/// its only way to end early).
+fn outcome_keys(
+    extra: &mut serde_json::Map<String, serde_json::Value>,
+    n_rows: usize,
+    fault: Option<&seat_plant::seat::NumericFault>,
+) {
+    let last = n_rows.saturating_sub(1);
+    let reason = fault.map(|_| format!("numerical fault in the plant at tick {last}"));
+    let faults: Vec<String> = fault
+        .iter()
+        .map(|f| format!("tick {last}: numerical fault in the plant: {f}; integration stopped"))
+        .collect();
+    extra.insert("faults".into(), json!(faults));
+    extra.insert("cut_short_reason".into(), json!(reason));
+    extra.insert("degraded".into(), json!(false));
+    extra.insert("degraded_reasons".into(), json!(Vec::<String>::new()));
+    extra.insert(
+        "exit_code".into(),
+        json!(if fault.is_some() { 3 } else { 0 }),
+    );
 }

@@ -114,7 +114,7 @@ pub fn run_loop_faulted(
         .filter(|f| f.kind == FaultKind::ControllerKill)
         .map(|f| f.end())
         .collect();
-    let fresh = tuned.clone();
+    let fresh = tuned;
     let mut seat = Seat::new(*plant);
     let initial = tuned.effective();
     // The plant's limits are the run's [controller] u_min / u_max, as the plant reads them.
@@ -133,7 +133,7 @@ pub fn run_loop_faulted(
         }
         if restarts.contains(&k) {
             // A new controller process: the initial law, the schedule from its start.
-            tuned = fresh.clone();
+            tuned = fresh;
             law = ControlLaw::new(tuned.effective());
             cursor = 0;
         }

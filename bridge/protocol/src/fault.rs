@@ -139,14 +139,9 @@ impl Fault {
     pub fn resolved(mut self) -> Result<Fault, String> {
         let label = self.label();
         match self.kind {
-            FaultKind::ControllerKill | FaultKind::ControllerStop => {
-                if self.ticks == 0 {
-                    self.ticks = match self.kind {
-                        FaultKind::ControllerKill => DEFAULT_RESTART_TICKS,
-                        _ => DEFAULT_STOP_TICKS,
-                    };
-                }
-            }
+            FaultKind::ControllerKill if self.ticks == 0 => self.ticks = DEFAULT_RESTART_TICKS,
+            FaultKind::ControllerStop if self.ticks == 0 => self.ticks = DEFAULT_STOP_TICKS,
+            FaultKind::ControllerKill | FaultKind::ControllerStop => {}
             _ if self.ticks != 0 => {
                 return Err(format!(
                     "fault {label}: +TICKS is for the controller's faults"
