@@ -95,6 +95,39 @@ fn safe_state_after_exactly_w_misses_and_ends_with_the_first_fresh() {
     assert_eq!((c.seq, c.flags), (8, STATUS_DEADLINE_MISS));
 }
 
+/// A controller absent for the samples K … K+N−1 (lockstep fault injection): its answers
+/// to them are not taken (even when they come), so steps K+1 … K+N miss holding u_{K−1},
+/// the (W+1)-th of them is safe, and u_{K+N} drives step K+N+1 fresh.
+#[test]
+fn answers_to_absent_samples_are_not_taken() {
+    let (k, n, w) = (10u64, 8u64, 3u32);
+    let plan = seat_protocol::fault::FaultPlan::new(
+        vec![seat_protocol::fault::Fault::parse(&format!("controller-stop@{k}+{n}")).unwrap()],
+        100,
+    )
+    .unwrap();
+    let mut p = TickPolicy::new(rules(0, w, 100)).absent(plan.loop_faults());
+    for step in 0..=30u64 {
+        let c = p.choose(Step::into_tick(step));
+        let miss = c.flags & STATUS_DEADLINE_MISS != 0;
+        let safe = c.flags & STATUS_SAFE_STATE != 0;
+        assert_eq!(miss, (k + 1..=k + n).contains(&step), "step {step}");
+        assert_eq!(
+            safe,
+            (k + 1 + w as u64..=k + n).contains(&step),
+            "step {step}"
+        );
+        if miss {
+            assert_eq!(c.seq, k as i64 - 1, "step {step} holds u_(K-1)");
+        }
+        p.put(cmd(step), 0); // the controller answers every sample, absent or not
+        assert_eq!(
+            p.commands().get(step).is_some(),
+            !(k..k + n).contains(&step)
+        );
+    }
+}
+
 #[test]
 fn safe_state_closes_the_valves_but_reports_the_held_seq() {
     let mut p = TickPolicy::new(rules(0, 1, 100));

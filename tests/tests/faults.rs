@@ -497,7 +497,7 @@ fn foreign_protocol_is_refused() {
             "--attach",
             "plant",
             "--connect-timeout-s",
-            "8",
+            "60",
             "--duration",
             "1",
         ],

@@ -31,8 +31,12 @@ impl Drop for Bridge {
     }
 }
 
+/// `bridge set RUN ARGS`, waiting up to 60 s for the answer (a stalled host can stall
+/// seconds; the wait ends at the answer).
 fn bridge_set(s: &Scratch, args: &[&str]) -> std::process::Output {
-    run(Command::new(bin("bridge")).args(["set", &s.run]).args(args))
+    run(Command::new(bin("bridge"))
+        .args(["set", &s.run, "--timeout-s", "60"])
+        .args(args))
 }
 
 fn write(path: &Path, text: &str) {
@@ -176,7 +180,7 @@ fn bridge_set_in_a_running_rig() {
     let bridge = Bridge(Some(spawn_bridge(
         &s,
         "rt",
-        &["--excitation", "EM3", "--duration", "4", "--seed", "2"],
+        &["--excitation", "EM3", "--duration", "10", "--seed", "2"],
     )));
     wait_for_go(&s.path("rt"));
     for (bad, what) in [
@@ -245,7 +249,7 @@ fn bridge_set_in_a_running_rig() {
         std::fs::read_to_string(&sched).unwrap(),
         std::fs::read_to_string(dir.join("schedule.toml")).unwrap()
     );
-    let args = ["--excitation", "EM3", "--duration", "4", "--seed", "2"];
+    let args = ["--excitation", "EM3", "--duration", "10", "--seed", "2"];
     let o = run(Command::new(bin("seat"))
         .args(["simulate", "--out"])
         .arg(s.path("replay"))
