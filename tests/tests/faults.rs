@@ -219,9 +219,9 @@ fn controller_stopped_misses_exactly_its_ticks() {
 
 /// The same kill in real time (`--fault controller-kill@1500`): what the host cannot
 /// move — the run ends by the exit-code table, every tick is recorded and every miss and
-/// safe tick attributed, the fault and the death are in the report with their cause, a
-/// safe episode begins after the kill (the replacement takes far longer than the
-/// watchdog's 5 ms to start), the controller was replaced once. How long the episode
+/// safe tick attributed, the fault and the death are in the report with their cause, the
+/// valves are safe after the kill (the replacement takes far longer than the watchdog's
+/// 5 ms to start), the controller was replaced once. How long the episode
 /// lasts and how the rest of the run went are the host's and are not judged.
 #[test]
 fn controller_killed_in_real_time_is_found_and_replaced() {
@@ -248,11 +248,14 @@ fn controller_killed_in_real_time_is_found_and_replaced() {
         "{faults}"
     );
     assert_eq!(r["controller_restarts"], 1);
+    // Safe after the kill (an episode of a host stall may have begun before it and
+    // merged with it: only its end is judged).
     let eps = r["safe_state"]["episodes"].as_array().unwrap();
+    let end =
+        |e: &serde_json::Value| e["start_tick"].as_u64().unwrap() + e["ticks"].as_u64().unwrap();
     assert!(
-        eps.iter()
-            .any(|e| e["start_tick"].as_u64().unwrap() >= 1500),
-        "no safe episode after the kill: {eps:?}"
+        eps.iter().any(|e| end(e) > 1500 + 5 + 1),
+        "no safe tick after the kill and the watchdog: {eps:?}"
     );
     assert_all_gone(&s, &r);
 }
