@@ -17,7 +17,7 @@ use crate::timing::{Timing, TimingOut};
 use crate::watch::{FaultWatch, OnExit};
 use anyhow::bail;
 use crossbeam::channel::{Sender, bounded};
-use seat_protocol::config::{Backend, Mode, RawRunSection, Wake};
+use seat_protocol::config::{Backend, Mode, RawRunSection, RunSection, Wake};
 use seat_protocol::live::LivePhase;
 use seat_protocol::ports::Role;
 use seat_protocol::signals::{install_stop_handler, stop_requested, stop_signal};
@@ -187,6 +187,8 @@ struct Sink {
     rec_failed: Arc<OnceLock<String>>,
     /// samples.parquet, on its own thread.
     parquet: crate::record_parquet::ParquetThread,
+    /// The faults to inject (`--fault`).
+    inject: crate::inject::Injector,
 }
 
 impl Sink {
@@ -301,6 +303,9 @@ fn run_staged(
     let timing = crate::remote::start_timing(cfg, control.t0_ns, &roster, &remote, &a.out)?;
     let (mut sink, rec) = open_sink(a, inputs, &control, timing)?;
     let mut asm = Assembler::new(cfg.n_ticks());
+    if cfg.mode == Mode::Lockstep {
+        asm = asm.absent(sink.inject.loop_faults());
+    }
     supervise(
         a,
         inputs,
@@ -346,6 +351,7 @@ fn run_staged(
         link: sink.link,
         remote,
         tune: sink.tune,
+        injected: sink.inject.to_json(),
     };
     report(a, inputs, run, ended)
 }
@@ -381,6 +387,7 @@ fn open_sink(
         tune: crate::tune::RunTuning::new(&a.out, inputs.cfg.tuned_law(), cfg.settle_s)?,
         rec_failed,
         parquet,
+        inject: crate::inject::Injector::new(inputs.cfg.plan(), cfg.mode),
     };
     Ok((sink, rec))
 }
@@ -438,6 +445,7 @@ struct Ended {
     link: crate::remote::LinkClock,
     remote: Vec<crate::remote::RemoteMember>,
     tune: crate::tune::RunTuning,
+    injected: serde_json::Value,
 }
 
 /// Writes the run's folder (report, plots, latency files, the final processes.json);
@@ -477,6 +485,9 @@ fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Resul
     out.report
         .extra
         .insert("samples_csv_rows".into(), serde_json::json!(e.csv_rows));
+    out.report
+        .extra
+        .insert("faults_injected".into(), e.injected);
     RunFolder::release_reserve(&a.out);
     write_latency_files(&a.out, &out.hists)?;
     let procs = roster.summary_json(e.t0_ns, bridge_peak_rss_mb);
@@ -504,6 +515,35 @@ fn command_limits(inputs: &RunInputs) -> seat_plant::tick::CommandLimits {
     }
 }
 
+/// A member ended (`x`, seen after `tick`): restart, carry on or stop, as the watch says.
+/// The controller an injected fault killed is replaced (in lockstep at the fault's
+/// boundary, by the injector).
+fn member_ended(
+    cfg: &RunSection,
+    x: &crate::roster::Exit,
+    tick: i64,
+    (svc, roster): (&RunServices, &mut Roster),
+    sink: &mut Sink,
+    control: &mut RunControl,
+) -> anyhow::Result<OnExit> {
+    let planned = sink.inject.planned_death(x);
+    let left = planned || roster.controller_restarts < cfg.max_controller_restarts;
+    let run = RunSection {
+        restart_controller: cfg.restart_controller || planned,
+        ..cfg.clone()
+    };
+    let on = sink.watch.process_ended(&run, x, tick, left);
+    if on == OnExit::Restart && !(planned && sink.inject.restarts_later()) {
+        let pid = roster.restart_controller(svc)?;
+        sink.watch.restarted(tick, pid);
+        sink.timing.watch("controller", pid);
+    }
+    // The plant applies only the run's controller's commands (0: none now).
+    roster.set_rightful(svc, control);
+    svc.publish_control(*control)?;
+    Ok(on)
+}
+
 /// The recording loop: assemble rows, steer the lockstep window, watch the processes,
 /// until the run ends or is cut short.
 fn supervise(
@@ -526,6 +566,9 @@ fn supervise(
             sink.take(r);
         }
         control.recorded_seq = asm.recorded_seq();
+        let (watch, timing) = (&mut sink.watch, &sink.timing);
+        sink.inject
+            .act_noted(asm, (roster, svc), control, watch, timing)?;
         sink.live_status(svc, roster, LivePhase::Run);
         if asm.done() || sink.watch.cut_short.is_some() {
             break;
@@ -536,19 +579,9 @@ fn supervise(
         }
         if let Some(x) = roster.reap_any() {
             let tick = control.recorded_seq.max(asm.max_tele());
-            let left = roster.controller_restarts < cfg.max_controller_restarts;
-            match sink.watch.process_ended(cfg, &x, tick, left) {
-                OnExit::Restart => {
-                    let pid = roster.restart_controller(svc)?;
-                    sink.watch.restarted(tick, pid);
-                    sink.timing.watch("controller", pid);
-                }
-                OnExit::Continue => {}
-                OnExit::Stop => break,
+            if member_ended(cfg, &x, tick, (svc, roster), sink, control)? == OnExit::Stop {
+                break;
             }
-            // The plant applies only the run's controller's commands (0: none now).
-            roster.set_rightful(svc, control);
-            svc.publish_control(*control)?;
         }
         if stop_requested() {
             sink.watch.signal(stop_signal());

@@ -200,7 +200,8 @@ pub enum RunPhase {
 
 /// bridge → all: run control (start time, stop, who the run's members are).
 /// v2 (protocol 3): `controller_pid` replaces a reserved field; v3 (protocol 4):
-/// `excitation_pid` and `plant_pid` (issue 21: one rightful publisher per stream).
+/// `excitation_pid` and `plant_pid` (issue 21: one rightful publisher per stream),
+/// `faults_done` (issue 20: fault injection in loop time).
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("seat-hil/RunControl/v3")]
 #[repr(C)]
@@ -230,6 +231,12 @@ pub struct RunControl {
     pub excitation_pid: u32,
     /// Process id of the run's plant: the bridge records only its telemetry.
     pub plant_pid: u32,
+    /// Fault injection: how many of the plan's actions the bridge has done
+    /// (`seat_protocol::fault`); in lockstep the plant holds before y_b until every
+    /// action at a boundary ≤ b is done.
+    pub faults_done: u32,
+    /// Zero (explicit padding).
+    pub reserved: u32,
 }
 
 /// How the processes keep time.
