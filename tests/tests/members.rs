@@ -97,8 +97,10 @@ fn attached_sim_daq_plant_is_what_the_report_says() {
     let r = report(&out);
     assert_eq!(r["header"]["backend"], "sim-daq", "{}", r["header"]);
     assert_eq!(r["warnings"], serde_json::json!([]));
-    // The plant read run.toml through the live link; the run's folder holds the same file.
+    // The plant read run.toml through the live link, which is gone once the run folder is
+    // in place: the report names the run folder's run.toml, the same file (issue 20).
     let want_hash = hash_of(&out.join("run.toml"));
+    let shown = out.join("run.toml").display().to_string();
     for procs in [
         &r["header"]["processes"],
         &json_of(&out.join("processes.json"))["processes"],
@@ -107,7 +109,7 @@ fn attached_sim_daq_plant_is_what_the_report_says() {
         assert_eq!(p["started_by"], "hand");
         assert_eq!(p["backend"], "sim-daq");
         assert_eq!(p["device"], "simulated DAQ ([daq.sim])");
-        assert_eq!(p["config_path"], run_toml.display().to_string());
+        assert_eq!(p["config_path"], shown.as_str());
         assert_eq!(p["config_hash"], want_hash);
         assert_eq!(p["version"], env!("CARGO_PKG_VERSION"));
         let c = process(procs, "controller");
@@ -124,7 +126,8 @@ fn attached_sim_daq_plant_is_what_the_report_says() {
         .unwrap_or_default();
     assert!(
         line.starts_with("Run header: backend sim-daq (device simulated DAQ")
-            && line.contains(&run_toml.display().to_string())
+            && line.contains(&shown)
+            && !line.contains(".live")
             && line.contains(&want_hash)
             && line.contains("started by hand"),
         "{line}"
