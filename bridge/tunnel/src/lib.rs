@@ -135,18 +135,41 @@ fn serde_list(v: &[String]) -> String {
     format!("[{}]", items.join(","))
 }
 
-/// An endpoint as zenoh writes them, `PROTO/ADDRESS` (e.g. `tcp/10.77.0.1:7447`).
+/// An endpoint as zenoh writes them, `PROTO/ADDRESS` (e.g. `tcp/10.77.0.1:7447`); for
+/// tcp, udp, tls and quic a HOST:PORT with a port in 1..=65535 (IPv6 as `[ADDRESS]:PORT`).
 pub fn check_endpoint(flag: &str, e: &str) -> Result<(), String> {
-    let ok = e
-        .split_once('/')
-        .is_some_and(|(p, a)| !p.is_empty() && !a.is_empty())
-        && !e.contains(['"', '\\', ' ']);
-    if ok {
-        Ok(())
-    } else {
+    let bad = |why: &str| {
         Err(format!(
-            "{flag} '{e}': allowed: PROTO/ADDRESS, e.g. tcp/10.77.0.1:7447"
+            "{flag} '{}': {why}; allowed: PROTO/HOST:PORT with PORT in 1..=65535, e.g. tcp/10.77.0.1:7447 or tcp/[::1]:7447",
+            seat_protocol::cli::echo(e)
         ))
+    };
+    let Some((proto, addr)) = e.split_once('/') else {
+        return bad("no PROTO/");
+    };
+    if proto.is_empty() || addr.is_empty() || e.contains(['"', '\\', ' ']) {
+        return bad("not PROTO/ADDRESS");
+    }
+    if !matches!(proto, "tcp" | "udp" | "tls" | "quic") {
+        // Another zenoh locator (e.g. unixsock-stream/PATH): zenoh checks it.
+        return Ok(());
+    }
+    let (host, port) = match addr.strip_prefix('[') {
+        Some(rest) => match rest.split_once("]:") {
+            Some(hp) => hp,
+            None => return bad("an IPv6 address is [ADDRESS]:PORT"),
+        },
+        None => match addr.rsplit_once(':') {
+            Some(hp) => hp,
+            None => return bad("no :PORT"),
+        },
+    };
+    if host.is_empty() {
+        return bad("no host");
+    }
+    match port.parse::<u16>() {
+        Ok(p) if p > 0 => Ok(()),
+        _ => bad(&format!("port {}", seat_protocol::cli::echo(port))),
     }
 }
 
@@ -178,6 +201,14 @@ mod tests {
         assert!(check_endpoint("--listen", "tcp/10.77.0.1:7447").is_ok());
         assert!(check_endpoint("--listen", "10.77.0.1").is_err());
         assert!(check_endpoint("--connect", "tcp/\"x").is_err());
+        // Issue 21, item 4: a port out of range and an open IPv6 bracket are flag errors
+        // (exit 2), not a zenoh failure (exit 1) or a wait.
+        let e = check_endpoint("--listen", "tcp/127.0.0.1:99999").unwrap_err();
+        assert!(e.contains("port 99999") && e.contains("1..=65535"), "{e}");
+        let e = check_endpoint("--connect", "tcp/[::1").unwrap_err();
+        assert!(e.contains("[ADDRESS]:PORT"), "{e}");
+        assert!(check_endpoint("--connect", "tcp/[::1]:7447").is_ok());
+        assert!(check_endpoint("--connect", "tcp/host").is_err());
     }
 
     #[cfg(feature = "zenoh")]

@@ -245,6 +245,9 @@ fn open_link(a: &TunnelArgs) -> Result<Link<ipc::Service, Tunnel<ZenohCarrier>>,
             run: a.run.clone(),
             source,
         })?;
+    // iceoryx2 makes the management segment 0666 and its folders 0750: owner-only now,
+    // as `names::run_node` does for every other member.
+    seat_protocol::owner::seal_shm(&a.run);
     let zenoh = zenoh_config(&a.listen, &a.connect).map_err(TunnelError::Flag)?;
     let carrier = ZenohCarrier::create(zenoh).map_err(|e| TunnelError::Zenoh {
         listen: a.listen.clone(),
