@@ -16,8 +16,11 @@ use std::cell::{Cell, RefCell};
 use std::time::Duration;
 
 /// Shared memory one run maps, bytes: measured as the apparent size of the run's files
-/// in /dev/shm during a run (15.9 MB with the buffer sizes of `seat_protocol::ports`).
-pub const RUN_SHM_BYTES: u64 = 16 << 20;
+/// in /dev/shm during a run (15.9 MB with the buffer sizes of `seat_protocol::ports`
+/// until issue 21; 20.99 MB, 38 files, since the law-event buffer is 8192 deep and the
+/// bridge subscribes to the floor: measured 2026-12-21 on a lockstep run, `ls -la
+/// /dev/shm`).
+pub const RUN_SHM_BYTES: u64 = 21 << 20;
 
 /// Refuses to start when /dev/shm cannot hold a run (twice [`RUN_SHM_BYTES`]): iceoryx2
 /// maps sparse files, and writing into a full tmpfs kills the writer with SIGBUS.
