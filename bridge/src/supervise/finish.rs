@@ -1,0 +1,87 @@
+//! The end of `bridge run`: the run's report, plots, latency files and the final
+//! processes.json, and the exit code.
+
+use super::RunArgs;
+use crate::analysis::RunAnalysis;
+use crate::folder::{RunFolder, write_file};
+use crate::inputs::RunInputs;
+use crate::report::{write_latency_files, write_run_folder};
+use crate::roster::Roster;
+use crate::summary::{ReportInputs, RunStats, build_report};
+use crate::timing::TimingOut;
+use crate::watch::FaultWatch;
+
+/// A run that has ended: its processes reaped, its rows written.
+pub(super) struct Ended {
+    pub(super) roster: Roster,
+    pub(super) analysis: RunAnalysis,
+    pub(super) stats: RunStats,
+    pub(super) watch: FaultWatch,
+    pub(super) wall_s: f64,
+    pub(super) bridge_cpu_s: f64,
+    pub(super) t0_ns: u64,
+    pub(super) csv_rows: u64,
+    pub(super) timing: TimingOut,
+    pub(super) link: crate::remote::LinkClock,
+    pub(super) remote: Vec<crate::remote::RemoteMember>,
+    pub(super) tune: crate::tune::RunTuning,
+    pub(super) injected: serde_json::Value,
+}
+
+/// Writes the run's folder (report, plots, latency files, the final processes.json);
+/// returns the exit code ([`crate::watch::EXIT_CODES`]).
+pub(super) fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Result<i32> {
+    let bridge_peak_rss_mb = crate::sys::own_peak_rss_mb();
+    let mut watch = e.watch;
+    let cut_short = watch.cut_short.clone();
+    let mut roster = e.roster;
+    if let Some(fin) = &a.final_out {
+        roster.show_configs_in(&a.out, fin);
+    }
+    watch.machine_share(e.timing.attribution.as_ref());
+    let (degraded_reasons, code) = (watch.degraded_reasons(), watch.exit_code());
+    let notices = watch.notices();
+    let outcome = watch.outcome_lines();
+    let mut out = build_report(ReportInputs {
+        inputs,
+        run,
+        roster: &roster,
+        stats: e.stats,
+        analysis: &e.analysis,
+        wall_s: e.wall_s,
+        bridge_cpu_s: e.bridge_cpu_s,
+        bridge_peak_rss_mb,
+        cut_short,
+        faults: watch.faults,
+        degraded_reasons,
+        notices,
+        exit_code: code,
+        t0_ns: e.t0_ns,
+        timing: e.timing,
+    })?;
+    crate::remote::annotate(&mut out, &e.remote, &e.link);
+    e.tune.into_report(&mut out.report, &a.out)?;
+    // The rows in samples.csv (fewer than recorded when a write failed).
+    out.report
+        .extra
+        .insert("samples_csv_rows".into(), serde_json::json!(e.csv_rows));
+    out.report
+        .extra
+        .insert("faults_injected".into(), e.injected);
+    RunFolder::release_reserve(&a.out);
+    write_latency_files(&a.out, &out.hists)?;
+    let procs = roster.summary_json(e.t0_ns, bridge_peak_rss_mb);
+    write_file(
+        &a.out.join("processes.json"),
+        serde_json::to_string_pretty(&procs)? + "\n",
+    )?;
+    write_run_folder(&a.out, &out.report, e.analysis.spectra.finish().as_ref())?;
+    for line in outcome {
+        eprintln!("bridge: {line}");
+    }
+    if !a.quiet {
+        eprintln!("{}", out.summary);
+        eprintln!("bridge: {} rows recorded", e.csv_rows);
+    }
+    Ok(code)
+}
