@@ -37,11 +37,11 @@ fn no_endpoint_is_refused_with_the_allowed_form() {
 fn an_endpoint_without_protocol_is_refused() {
     assert_refused(
         &["--run", "t1", "--connect", "10.77.0.1:7447"],
-        &["--connect", "10.77.0.1:7447", "PROTO/ADDRESS"],
+        &["--connect", "10.77.0.1:7447", "PROTO/HOST:PORT"],
     );
     assert_refused(
         &["--run", "t1", "--listen", "tcp/"],
-        &["--listen", "'tcp/'", "PROTO/ADDRESS"],
+        &["--listen", "'tcp/'", "PROTO/HOST:PORT"],
     );
 }
 
