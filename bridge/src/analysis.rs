@@ -9,9 +9,40 @@
 //! record shorter than two segments is kept (at most 16 384 samples) and analysed in one
 //! call at the end, with the shorter segment the batch rule picks.
 
+use crate::record::FS_HZ;
 use crate::record::Row;
-use crate::report::{FS_HZ, VibrationMetrics};
 use seat_metrics::{Complex64, Spectrum, WkFilter};
+use serde::Serialize;
+
+/// The ISO measures of a run (paper Section 2.4; standards.md §3).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct VibrationMetrics {
+    /// SEAT = a_wS / a_wP with ISO 2631-1 Wk (ISO 7096 / ISO 10326-1).
+    pub seat: f64,
+    /// Peak-to-peak relative displacement (x − x_s)_max over the analysed part, mm.
+    pub max_rel_disp_mm: f64,
+    /// Unweighted rms of the seat (suspended-mass) acceleration, m/s².
+    pub rms_seat_acc_m_s2: f64,
+    /// Unweighted rms of the floor acceleration, m/s².
+    pub rms_floor_acc_m_s2: f64,
+    /// Wk-weighted rms of the seat acceleration a_wS, m/s².
+    pub wk_rms_seat_acc_m_s2: f64,
+    /// Wk-weighted rms of the floor acceleration a_wP, m/s².
+    pub wk_rms_floor_acc_m_s2: f64,
+    /// Compressed-air consumption, normal litres per minute (inflow mass / ρ_norm).
+    pub air_consumption_nl_min: f64,
+    /// Time dropped at the start, s.
+    pub settle_s: f64,
+    /// Time analysed, s.
+    pub analysed_s: f64,
+}
+
+/// Computes the metrics of a recording held in memory, dropping `settle_s` at the start
+/// (the same accumulator the bridge feeds row by row). `rho_n` is ρ_norm, kg/m³, for the
+/// normal-litre conversion.
+pub fn vibration_metrics(rows: &[Row], settle_s: f64, rho_n: f64) -> VibrationMetrics {
+    RunAnalysis::of_rows(rows, settle_s, rho_n).metrics.finish()
+}
 
 /// Welch segment for the plotted spectra: 8 s (0.125 Hz resolution).
 pub const PLOT_SEGMENT: usize = 8192;

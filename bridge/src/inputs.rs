@@ -302,7 +302,7 @@ impl CommonArgs {
             self.mass,
         )?;
         if let Some(p) = &self.schedule {
-            cfg.schedule = crate::tune::read_schedule(p, cfg.run.n_ticks())?;
+            cfg.schedule = crate::law_events::read_schedule(p, cfg.run.n_ticks())?;
         }
         if !self.fault.is_empty() {
             let faults = self

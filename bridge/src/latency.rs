@@ -43,6 +43,9 @@ fn new_histogram() -> Histogram<u64> {
         .expect("constant histogram bounds are valid")
 }
 
+/// The latency histograms of a run, by name.
+pub type Hists = Vec<(&'static str, LatencyHist)>;
+
 /// A latency histogram in ns that can also hold negative values (see the module docs).
 #[derive(Debug, Clone)]
 pub struct LatencyHist {

@@ -10,6 +10,7 @@ pub mod inputs;
 pub mod lab;
 pub mod lab_rig;
 pub mod latency;
+pub mod law_events;
 pub mod live;
 pub mod multicall;
 pub mod plot;

@@ -4,7 +4,7 @@
 //! [`LiveStatus`] from what the run already accumulates — the flag counts and latency
 //! histograms of [`RunStats`], the since-start measures of [`RunAnalysis`], the
 //! attribution of [`Timing`], the roster — and publishes it on the run's
-//! [`Stream::Status`] service ([`StatusPort`]). Nothing here blocks: the service keeps
+//! [`seat_protocol::Stream::Status`] service ([`crate::services::StatusPort`]). Nothing here blocks: the service keeps
 //! iceoryx2's safe overflow, so a slow or stopped viewer loses old statuses, never the
 //! bridge's time.
 
@@ -16,72 +16,20 @@ use crate::latency::LatencyHist;
 use crate::record::Row;
 use crate::report::FS_HZ;
 use crate::roster::Roster;
+use crate::services::StatusPort;
 use crate::summary::RunStats;
 use crate::timing::Timing;
 use hdrhistogram::Histogram;
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::prelude::*;
 use seat_controller::LawParams;
 use seat_protocol::config::{Control, Mode};
 use seat_protocol::live::*;
-use seat_protocol::ports::{CreateError, PubSub, publish};
-use seat_protocol::{Stream, put_text, service_name};
+use seat_protocol::put_text;
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 use window::SlidingWindow;
 
-/// Viewers one run admits at once (`bridge watch` and `bridge run --tui`).
-pub const MAX_VIEWERS: usize = 8;
 /// Length of the sliding window of SEAT and travel, s.
 pub const WINDOW_S: f64 = 10.0;
-/// Statuses a viewer that attaches late receives at once (the newest).
-const HISTORY: usize = 1;
-
-/// The run's status service and the bridge's publisher on it.
-pub struct StatusPort {
-    publisher: Publisher<ipc::Service, LiveStatus, ()>,
-    _service: PubSub<LiveStatus>,
-}
-
-impl StatusPort {
-    /// Creates run `run`'s status service (safe overflow, [`MAX_VIEWERS`] subscribers,
-    /// the newest status kept for a late viewer) and its publisher.
-    pub fn create(node: &Node<ipc::Service>, run: &str) -> anyhow::Result<StatusPort> {
-        let name = service_name(run, Stream::Status);
-        let sname = ServiceName::new(&name)
-            .map_err(|source| anyhow::anyhow!("service name '{name}': {source}"))?;
-        let service = node
-            .service_builder(&sname)
-            .publish_subscribe::<LiveStatus>()
-            .subscriber_max_buffer_size(seat_protocol::ports::max_buffer(Stream::Status))
-            .enable_safe_overflow(true)
-            .history_size(HISTORY)
-            .max_publishers(2)
-            .max_subscribers(MAX_VIEWERS)
-            .subscriber_max_borrowed_samples(2)
-            .create()
-            .map_err(|source| CreateError::PubSub {
-                service: name.clone(),
-                run: run.to_string(),
-                source,
-            })?;
-        let publisher = service
-            .publisher_builder()
-            .create()
-            .map_err(|e| anyhow::anyhow!("{name}: publisher: {e:?}"))?;
-        Ok(StatusPort {
-            publisher,
-            _service: service,
-        })
-    }
-
-    /// Publishes one status (by copy into shared memory).
-    pub fn publish(&self, s: &LiveStatus) -> anyhow::Result<()> {
-        publish(&self.publisher, *s)?;
-        Ok(())
-    }
-}
-
 /// What a status is assembled from, borrowed from the supervisor.
 pub struct LiveSources<'a> {
     /// Flag counts and latency histograms.
@@ -95,7 +43,7 @@ pub struct LiveSources<'a> {
     /// Why the run was cut short, if it was.
     pub cut_short: Option<&'a str>,
     /// The law in effect and its changes (live tuning, schedules).
-    pub tuning: &'a crate::tune::LawEvents,
+    pub tuning: &'a crate::law_events::LawEvents,
 }
 
 /// The percentiles of the last complete second of one histogram: the difference of the
@@ -382,7 +330,7 @@ impl LiveBuilder {
     }
 }
 
-fn put_gains(s: &mut LiveStatus, t: &crate::tune::LawEvents) {
+fn put_gains(s: &mut LiveStatus, t: &crate::law_events::LawEvents) {
     let law = t.state();
     let events = t.events();
     s.gains = LiveGains {

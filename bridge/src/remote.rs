@@ -23,9 +23,10 @@
 //! `command_return`) are dropped from a remote run's report and given corrected by θ
 //! (± the bound) under `link`.
 
+use crate::latency::Hists;
 use crate::latency::{LatencyHist, LatencySummary};
 use crate::record::Row;
-use crate::summary::RunReport;
+use crate::report::Report;
 use anyhow::bail;
 use seat_protocol::ports::Role;
 use serde_json::{Value, json};
@@ -86,21 +87,19 @@ pub fn header_line(remote: &[RemoteMember]) -> String {
         .join("; ")
 }
 
-/// Starts the run's timing (host probe, attribution) watching the members on this host
-/// only (a remote member's pid is another host's); a remote controller's lateness is
+/// Starts the run's timing (host probe, attribution) watching the members (`procs`: the
+/// roster's roles and pids) on this host only (a remote member's pid is another host's); a remote controller's lateness is
 /// attributed with cause `link`.
 pub fn start_timing(
     cfg: &seat_protocol::config::RunSection,
     t0_ns: u64,
-    roster: &crate::roster::Roster,
+    procs: impl Iterator<Item = (Role, u32)>,
     remote: &[RemoteMember],
     out: &std::path::Path,
 ) -> anyhow::Result<crate::timing::Timing> {
-    let pids: Vec<(String, u32)> = roster
-        .procs
-        .iter()
-        .filter(|p| !remote.iter().any(|m| m.role == p.role))
-        .map(|p| (p.role.as_str().to_string(), p.pid))
+    let pids: Vec<(String, u32)> = procs
+        .filter(|(role, _)| !remote.iter().any(|m| m.role == *role))
+        .map(|(role, pid)| (role.as_str().to_string(), pid))
         .collect();
     let mut t = crate::timing::Timing::start(cfg, t0_ns, &pids, out)?;
     t.remote_controller(remote.iter().any(|m| m.role == Role::Controller));
@@ -197,9 +196,19 @@ fn summary(h: &LatencyHist) -> Value {
     serde_json::to_value(s).unwrap_or(Value::Null)
 }
 
+/// What [`annotate`] changes of a run's report (the parts of `summary::RunReport`).
+pub struct Annotated<'a> {
+    /// report.json / report.md contents.
+    pub report: &'a mut Report,
+    /// The latency histograms (latency.hlog, latency.svg).
+    pub hists: &'a mut Hists,
+    /// The console summary.
+    pub summary: &'a mut String,
+}
+
 /// Makes a remote run's report say so: the `link` section, the cross-host histograms
 /// dropped (report.json, latency files, console table), one Markdown paragraph.
-pub fn annotate(out: &mut RunReport, remote: &[RemoteMember], clock: &LinkClock) {
+pub fn annotate(out: Annotated<'_>, remote: &[RemoteMember], clock: &LinkClock) {
     if remote.is_empty() {
         return;
     }

@@ -1,52 +1,19 @@
 //! A run's folder: `report.json`, `report.md`, `samples.csv` and SVG plots, written the
 //! same way by `seat simulate` and `bridge run` (DESIGN.md, "A run's folder").
 
-use crate::analysis::{RunAnalysis, Spectra};
+use crate::analysis::Spectra;
 use crate::folder::write_file;
 use crate::plot::{Series, line_plot_svg};
-use crate::record::Row;
-use seat_protocol::TICK_NS;
-use serde::Serialize;
 use serde_json::{Map, Value, json};
 use std::fmt::Write as _;
 use std::path::Path;
 
-/// Sample rate of every run, Hz.
-pub const FS_HZ: f64 = 1e9 / TICK_NS as f64;
+pub use crate::analysis::{VibrationMetrics, vibration_metrics};
+pub use crate::record::FS_HZ;
 
 /// Default time dropped at the start of a run before the metrics (the seat starts at
 /// rest while the floor is already moving), s.
 pub const DEFAULT_SETTLE_S: f64 = 5.0;
-
-/// The ISO measures of a run (paper Section 2.4; standards.md §3).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
-pub struct VibrationMetrics {
-    /// SEAT = a_wS / a_wP with ISO 2631-1 Wk (ISO 7096 / ISO 10326-1).
-    pub seat: f64,
-    /// Peak-to-peak relative displacement (x − x_s)_max over the analysed part, mm.
-    pub max_rel_disp_mm: f64,
-    /// Unweighted rms of the seat (suspended-mass) acceleration, m/s².
-    pub rms_seat_acc_m_s2: f64,
-    /// Unweighted rms of the floor acceleration, m/s².
-    pub rms_floor_acc_m_s2: f64,
-    /// Wk-weighted rms of the seat acceleration a_wS, m/s².
-    pub wk_rms_seat_acc_m_s2: f64,
-    /// Wk-weighted rms of the floor acceleration a_wP, m/s².
-    pub wk_rms_floor_acc_m_s2: f64,
-    /// Compressed-air consumption, normal litres per minute (inflow mass / ρ_norm).
-    pub air_consumption_nl_min: f64,
-    /// Time dropped at the start, s.
-    pub settle_s: f64,
-    /// Time analysed, s.
-    pub analysed_s: f64,
-}
-
-/// Computes the metrics of a recording held in memory, dropping `settle_s` at the start
-/// (the same accumulator the bridge feeds row by row). `rho_n` is ρ_norm, kg/m³, for the
-/// normal-litre conversion.
-pub fn vibration_metrics(rows: &[Row], settle_s: f64, rho_n: f64) -> VibrationMetrics {
-    RunAnalysis::of_rows(rows, settle_s, rho_n).metrics.finish()
-}
 
 /// What a run's folder says.
 #[derive(Debug, Clone)]
@@ -277,7 +244,7 @@ pub fn write_spectrum_plots(dir: &Path, sp: &Spectra) -> anyhow::Result<()> {
 
 /// Writes the run's latency.hlog (every histogram with samples) and latency.svg (the
 /// percentile spectra of the main ones).
-pub fn write_latency_files(dir: &Path, hists: &crate::summary::Hists) -> anyhow::Result<()> {
+pub fn write_latency_files(dir: &Path, hists: &crate::latency::Hists) -> anyhow::Result<()> {
     let present: Vec<(&str, &crate::latency::LatencyHist)> = hists
         .iter()
         .filter(|(_, h)| h.count() > 0)

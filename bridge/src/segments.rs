@@ -11,7 +11,7 @@
 
 use crate::record::Row;
 use crate::report::FS_HZ;
-use crate::tune::TunedLaw;
+use seat_controller::tuning::TunedLaw;
 use seat_metrics::WkFilter;
 use serde_json::{Value, json};
 use std::collections::VecDeque;

@@ -8,8 +8,9 @@ use anyhow::bail;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use seat_protocol::live::LiveStatus;
 use seat_protocol::ports::{
-    Origins, PubSub, create_event, create_pubsub, drain, drain_with_origin, publish,
+    CreateError, Origins, PubSub, create_event, create_pubsub, drain, drain_with_origin, publish,
 };
 use seat_protocol::*;
 use std::cell::{Cell, RefCell};
@@ -75,7 +76,7 @@ pub struct RunServices {
     law_sub: Subscriber<ipc::Service, seat_protocol::tuning::LawEvent, ()>,
     floor_sub: Subscriber<ipc::Service, FloorSample, ()>,
     ctl_pub: Publisher<ipc::Service, RunControl, ()>,
-    status: crate::live::StatusPort,
+    status: StatusPort,
     _held: Held,
     _node: Node<ipc::Service>,
     run: String,
@@ -196,7 +197,7 @@ impl RunServices {
                 .publisher_builder()
                 .create()
                 .map_err(|e| port("control publisher", &e))?,
-            status: crate::live::StatusPort::create(&node, run)?,
+            status: StatusPort::create(&node, run)?,
             _held: held,
             _node: node,
             run: run.to_string(),
@@ -212,7 +213,7 @@ impl RunServices {
     }
 
     /// The live status service's port (`bridge watch`).
-    pub fn status(&self) -> &crate::live::StatusPort {
+    pub fn status(&self) -> &StatusPort {
         &self.status
     }
 
@@ -337,5 +338,55 @@ impl RunServices {
         if let Err(n) = clean_up_namespace(&run, Duration::from_secs(3)) {
             eprintln!("bridge: namespace not removed: {n}");
         }
+    }
+}
+
+/// Viewers one run admits at once (`bridge watch` and `bridge run --tui`).
+pub const MAX_VIEWERS: usize = 8;
+/// Statuses a viewer that attaches late receives at once (the newest).
+const HISTORY: usize = 1;
+
+/// The run's status service and the bridge's publisher on it.
+pub struct StatusPort {
+    publisher: Publisher<ipc::Service, LiveStatus, ()>,
+    _service: PubSub<LiveStatus>,
+}
+
+impl StatusPort {
+    /// Creates run `run`'s status service (safe overflow, [`MAX_VIEWERS`] subscribers,
+    /// the newest status kept for a late viewer) and its publisher.
+    pub fn create(node: &Node<ipc::Service>, run: &str) -> anyhow::Result<StatusPort> {
+        let name = service_name(run, Stream::Status);
+        let sname = ServiceName::new(&name)
+            .map_err(|source| anyhow::anyhow!("service name '{name}': {source}"))?;
+        let service = node
+            .service_builder(&sname)
+            .publish_subscribe::<LiveStatus>()
+            .subscriber_max_buffer_size(seat_protocol::ports::max_buffer(Stream::Status))
+            .enable_safe_overflow(true)
+            .history_size(HISTORY)
+            .max_publishers(2)
+            .max_subscribers(MAX_VIEWERS)
+            .subscriber_max_borrowed_samples(2)
+            .create()
+            .map_err(|source| CreateError::PubSub {
+                service: name.clone(),
+                run: run.to_string(),
+                source,
+            })?;
+        let publisher = service
+            .publisher_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("{name}: publisher: {e:?}"))?;
+        Ok(StatusPort {
+            publisher,
+            _service: service,
+        })
+    }
+
+    /// Publishes one status (by copy into shared memory).
+    pub fn publish(&self, s: &LiveStatus) -> anyhow::Result<()> {
+        publish(&self.publisher, *s)?;
+        Ok(())
     }
 }

@@ -23,8 +23,7 @@ pub struct Episode {
     pub ticks: u64,
 }
 
-/// The latency histograms of a run, by name.
-pub type Hists = Vec<(&'static str, LatencyHist)>;
+pub use crate::latency::Hists;
 
 /// Tick counts, flags and latencies, accumulated as rows are recorded.
 pub struct RunStats {

@@ -184,7 +184,7 @@ struct Sink {
     timing: Timing,
     live: LiveBuilder,
     link: crate::remote::LinkClock,
-    tune: crate::tune::RunTuning,
+    tune: crate::law_events::RunTuning,
     /// Why the recorder stopped (a write error, with its path).
     rec_failed: Arc<OnceLock<String>>,
     /// samples.parquet, on its own thread.
@@ -289,7 +289,7 @@ fn run_staged(
     let run_toml = a.out.join("run.toml");
     inputs.cfg.write(&run_toml)?;
     let cfg = &inputs.cfg.run;
-    let tui = crate::tui::InsideView::spawn_if(a.tui, run)?;
+    let tui = crate::tui::InsideView::spawn_if(a.tui, run, crate::tune::tune_line)?;
     let mut roster = Roster::start(run, &run_toml, attach)?;
     roster.set_remote(&remote);
     let mut control = RunControl {
@@ -302,7 +302,7 @@ fn run_staged(
         ..RunControl::default()
     };
     let (wall_start, cpu_start) = go(a, inputs, run, &svc, &mut roster, &mut control)?;
-    let timing = crate::remote::start_timing(cfg, control.t0_ns, &roster, &remote, &a.out)?;
+    let timing = crate::remote::start_timing(cfg, control.t0_ns, roster.pids(), &remote, &a.out)?;
     let (mut sink, rec) = open_sink(a, inputs, &control, timing)?;
     let mut asm = Assembler::new(cfg.n_ticks());
     if cfg.mode == Mode::Lockstep {
@@ -386,7 +386,7 @@ fn open_sink(
         timing,
         live: LiveBuilder::of_run(&inputs.cfg),
         link: crate::remote::LinkClock::default(),
-        tune: crate::tune::RunTuning::new(&a.out, inputs.cfg.tuned_law(), cfg.settle_s)?,
+        tune: crate::law_events::RunTuning::new(&a.out, inputs.cfg.tuned_law(), cfg.settle_s)?,
         rec_failed,
         parquet,
         inject: crate::inject::Injector::new(inputs.cfg.plan(), cfg.mode),
@@ -487,7 +487,7 @@ fn supervise(
     let (mut last_ctl, mut last_progress) = (Instant::now(), Instant::now());
     loop {
         let (got_t, _) = asm.poll(svc)?;
-        sink.tune.poll(svc)?;
+        crate::tune::poll(&mut sink.tune, svc)?;
         roster.watch_strays(svc)?;
         while let Some(r) = asm.next_row() {
             sink.take(r);
@@ -539,7 +539,7 @@ fn supervise(
     // Rows still in the buffers after a cut.
     if sink.watch.cut_short.is_some() {
         asm.poll(svc)?;
-        sink.tune.poll(svc)?;
+        crate::tune::poll(&mut sink.tune, svc)?;
         while let Some(r) = asm.flush_row() {
             sink.take(r);
         }

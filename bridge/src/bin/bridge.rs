@@ -50,10 +50,12 @@ fn main() {
                 2
             }
         },
-        Cmd::Watch(a) => seat_bridge::tui::watch(&a).unwrap_or_else(|e| {
-            eprintln!("bridge watch: error: {e:#}");
-            2
-        }),
+        Cmd::Watch(a) => {
+            seat_bridge::tui::watch(&a, seat_bridge::tune::tune_line).unwrap_or_else(|e| {
+                eprintln!("bridge watch: error: {e:#}");
+                2
+            })
+        }
         Cmd::Set(a) => seat_bridge::tune::set(&a),
         Cmd::Schedule(a) => match seat_bridge::tune::schedule(&a) {
             Ok(()) => 0,

@@ -10,6 +10,11 @@ use serde_json::{Value, json};
 use std::path::Path;
 
 impl Roster {
+    /// Each member's role and pid (a remote member's pid is another host's).
+    pub fn pids(&self) -> impl Iterator<Item = (Role, u32)> + '_ {
+        self.procs.iter().map(|p| (p.role, p.pid))
+    }
+
     /// The plant's backend as the plant announced it ("?" before its hello).
     pub fn plant_backend(&self) -> String {
         self.hellos

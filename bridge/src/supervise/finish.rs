@@ -24,7 +24,7 @@ pub(super) struct Ended {
     pub(super) timing: TimingOut,
     pub(super) link: crate::remote::LinkClock,
     pub(super) remote: Vec<crate::remote::RemoteMember>,
-    pub(super) tune: crate::tune::RunTuning,
+    pub(super) tune: crate::law_events::RunTuning,
     pub(super) injected: serde_json::Value,
 }
 
@@ -59,7 +59,15 @@ pub(super) fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> an
         t0_ns: e.t0_ns,
         timing: e.timing,
     })?;
-    crate::remote::annotate(&mut out, &e.remote, &e.link);
+    crate::remote::annotate(
+        crate::remote::Annotated {
+            report: &mut out.report,
+            hists: &mut out.hists,
+            summary: &mut out.summary,
+        },
+        &e.remote,
+        &e.link,
+    );
     e.tune.into_report(&mut out.report, &a.out)?;
     // The rows in samples.csv (fewer than recorded when a write failed).
     out.report

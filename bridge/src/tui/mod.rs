@@ -1,6 +1,6 @@
 //! The live view (issue 11, item 1): `bridge watch RUN` from any terminal, and the same
 //! view inside `bridge run --tui` on a thread of its own. Both read the run's status
-//! service ([`crate::live`]) as a subscriber only ([`source`]), keep their own 10 s strip
+//! service (`seat_protocol::live`) as a subscriber only ([`source`]), keep their own 10 s strip
 //! ([`app`]) and draw with ratatui on crossterm ([`draw`]) at the status rate (10 Hz),
 //! polling keys every 50 ms. Quitting the viewer closes its subscriber and nothing else.
 
@@ -30,6 +30,11 @@ pub struct WatchArgs {
     /// started.
     pub run: String,
 }
+
+/// Sends one tuning line (`K1=0.6 K3=5`, all or nothing) of run `run` to its controller
+/// and says what became of it, in one line (the view knows no tuning client; whoever opens
+/// the view gives it one).
+pub type Tune = fn(run: &str, line: &str) -> String;
 
 /// Where the viewer runs.
 #[derive(Debug, Clone)]
@@ -98,14 +103,14 @@ fn defer_to_the_rig() -> bool {
 }
 
 /// `bridge watch RUN`: returns the exit code (0: quit by key; 2: bad input).
-pub fn watch(a: &WatchArgs) -> anyhow::Result<i32> {
+pub fn watch(a: &WatchArgs, tune: Tune) -> anyhow::Result<i32> {
     seat_protocol::check_run_name(&a.run).context("bridge watch RUN")?;
     seat_protocol::signals::install_stop_handler();
     let source = StatusSource::new(&a.run)?;
     defer_to_the_rig();
     let mut screen = Screen::open()?;
     let mut app = App::new(&a.run, true);
-    view_loop(&mut screen, &mut app, source, Host::Watch)?;
+    view_loop(&mut screen, &mut app, source, Host::Watch, tune)?;
     Ok(0)
 }
 
@@ -120,7 +125,7 @@ pub struct InsideView {
 
 impl InsideView {
     /// Starts the view of run `run` (stdout must be a terminal).
-    pub fn spawn(run: &str) -> anyhow::Result<InsideView> {
+    pub fn spawn(run: &str, tune: Tune) -> anyhow::Result<InsideView> {
         if !std::io::stdout().is_terminal() {
             anyhow::bail!("--tui: stdout is not a terminal (allowed: a terminal; drop --tui)");
         }
@@ -135,7 +140,7 @@ impl InsideView {
                 defer_to_the_rig();
                 let mut screen = Screen::open()?;
                 let mut app = App::new(&run, true);
-                view_loop(&mut screen, &mut app, source, Host::InsideRun(flag))
+                view_loop(&mut screen, &mut app, source, Host::InsideRun(flag), tune)
             })?;
         Ok(InsideView {
             handle: Some(handle),
@@ -144,8 +149,8 @@ impl InsideView {
     }
 
     /// [`InsideView::spawn`] when `tui` (`bridge run --tui`), else nothing.
-    pub fn spawn_if(tui: bool, run: &str) -> anyhow::Result<Option<InsideView>> {
-        tui.then(|| InsideView::spawn(run)).transpose()
+    pub fn spawn_if(tui: bool, run: &str, tune: Tune) -> anyhow::Result<Option<InsideView>> {
+        tui.then(|| InsideView::spawn(run, tune)).transpose()
     }
 
     /// Waits for the user to quit the view (after the run has ended); a failure of the
@@ -178,6 +183,7 @@ fn view_loop(
     app: &mut App,
     mut source: StatusSource,
     host: Host,
+    tune: Tune,
 ) -> anyhow::Result<()> {
     let mut last_draw: Option<Instant> = None;
     loop {
@@ -211,7 +217,7 @@ fn view_loop(
                 }
                 Action::Tune(line) => {
                     screen.term.draw(|f| draw::draw(f, app))?;
-                    app.message = Some(tune_line(&app.run, &line));
+                    app.message = Some(tune(&app.run, &line));
                 }
                 Action::None => {}
             },
@@ -221,29 +227,6 @@ fn view_loop(
         last_draw = None;
     }
 }
-
-/// Sends one tuning line (`K1=0.6 K3=5`, all or nothing) to the run's controller
-/// through `crate::tune::request` (source "tui") and says what became of it, in one
-/// line: each change applied at its stamped tick, or refused with the reason.
-pub fn tune_line(run: &str, line: &str) -> String {
-    let args: Vec<String> = line.split_whitespace().map(str::to_string).collect();
-    let changes = match crate::tune::parse_changes(&args) {
-        Ok(c) => c,
-        Err(e) => return format!("not sent: {e}"),
-    };
-    match crate::tune::request(run, &changes, "tui", TUNE_TIMEOUT) {
-        Ok(outcomes) => outcomes
-            .iter()
-            .map(ToString::to_string)
-            .collect::<Vec<_>>()
-            .join("; "),
-        Err(e) => format!("not applied: {e}"),
-    }
-}
-
-/// How long the view waits for the controller's answer to a tuning line (the view is
-/// frozen meanwhile; the answer normally takes a few ticks).
-const TUNE_TIMEOUT: Duration = Duration::from_secs(2);
 
 /// Moves the app's feed state along; true when it changed.
 fn note_feed(app: &mut App, polled: Polled, host: &Host) -> bool {
