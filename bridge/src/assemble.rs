@@ -10,9 +10,9 @@
 //! tick the controller is absent for has no command by the plan: it is emitted without
 //! waiting, and a late answer to it (a stopped controller's backlog) is dropped.
 
-use crate::record::Row;
 use crate::services::RunServices;
 use seat_protocol::{CommandSample, STATUS_LAST, Telemetry};
+use seat_run::record::Row;
 use std::time::{Duration, Instant};
 
 /// Ticks the assembler holds (a power of two, far above the plant's lead over the

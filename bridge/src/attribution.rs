@@ -1,6 +1,6 @@
 //! Every deadline miss, budget violation and safe-state episode attributed to a cause
 //! (issue 10, item 2), from the per-tick timestamps the processes already record and
-//! the host probe's lateness at the same tick ([`crate::host`]). Pure: no I/O, no clock.
+//! the host probe's lateness at the same tick ([`seat_run::host`]). Pure: no I/O, no clock.
 //!
 //! # What is classified
 //!
@@ -66,7 +66,7 @@
 //! # Use
 //!
 //! [`Attribution::push`] every recorded row in tick order (gaps allowed) with the probe's
-//! ring ([`crate::host::ProbeLookup`]); a tick is classified [`DEFER_TICKS`] ticks after it
+//! ring ([`seat_run::host::ProbeLookup`]); a tick is classified [`DEFER_TICKS`] ticks after it
 //! was pushed, so the probe has long passed it even when it was itself delayed;
 //! [`Attribution::finish`] classifies the rest and returns the [`AttributionReport`]
 //! (report.json's keys; [`AttributionReport::markdown`] the report.md paragraph).
@@ -74,12 +74,12 @@
 //! [`Event`] with its evidence; [`Attribution::take_events`] drains them (misses.csv).
 //! Memory is a fixed ring of `d + DEFER_TICKS + 2` ticks plus one entry per episode.
 
-use crate::host::ProbeLookup;
-use crate::record::Row;
 use seat_protocol::{
     CommandSample, STATUS_BUDGET_VIOLATION, STATUS_DEADLINE_MISS, STATUS_SAFE_STATE, TICK_NS,
     Telemetry,
 };
+use seat_run::host::ProbeLookup;
+use seat_run::record::Row;
 use serde::Serialize;
 
 /// A tick is classified when the tick this many ticks later is pushed (or at `finish`).

@@ -1,13 +1,13 @@
-//! `bridge test`: the lab procedure ([`crate::lab`]) through the rig. Every run is a real
+//! `bridge test`: the lab procedure ([`seat_lab`]) through the rig. Every run is a real
 //! `bridge run` ([`crate::supervise::run`]: the plant, controller and excitation processes,
 //! any plant backend, lockstep or real time) into `OUT/runs/NN/`, read back from its
 //! `samples.csv`. In lockstep the figures equal `seat test`'s for the same seeds.
 
-use crate::lab::args::{LabArgs, run_and_write};
-use crate::lab::{RunSeat, RunSpec, RunTraces};
 use crate::supervise::RunArgs;
 use anyhow::{Context, bail};
 use clap::Parser;
+use seat_lab::args::{LabArgs, run_and_write};
+use seat_lab::{RunSeat, RunSpec, RunTraces};
 use std::path::{Path, PathBuf};
 
 /// `bridge test`.
@@ -81,7 +81,7 @@ impl RigSeat {
         put("--excitation", spec.excitation.clone());
         put(
             "--control",
-            crate::lab::seat_test::control_name(spec.control).into(),
+            seat_lab::seat_test::control_name(spec.control).into(),
         );
         put("--mass", format!("{}", spec.mass_kg));
         put("--duration", format!("{}", spec.duration_s));

@@ -10,11 +10,7 @@
 
 pub mod window;
 
-use crate::analysis::RunAnalysis;
 use crate::attribution::{AttributionReport, ByCause, Cause};
-use crate::latency::LatencyHist;
-use crate::record::Row;
-use crate::report::FS_HZ;
 use crate::roster::Roster;
 use crate::services::StatusPort;
 use crate::summary::RunStats;
@@ -24,6 +20,10 @@ use seat_controller::LawParams;
 use seat_protocol::config::{Control, Mode};
 use seat_protocol::live::*;
 use seat_protocol::put_text;
+use seat_run::analysis::RunAnalysis;
+use seat_run::latency::LatencyHist;
+use seat_run::record::Row;
+use seat_run::report::FS_HZ;
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 use window::SlidingWindow;
@@ -43,7 +43,7 @@ pub struct LiveSources<'a> {
     /// Why the run was cut short, if it was.
     pub cut_short: Option<&'a str>,
     /// The law in effect and its changes (live tuning, schedules).
-    pub tuning: &'a crate::law_events::LawEvents,
+    pub tuning: &'a seat_run::law_events::LawEvents,
 }
 
 /// The percentiles of the last complete second of one histogram: the difference of the
@@ -241,7 +241,7 @@ impl LiveBuilder {
     }
 
     /// The builder of a run resolved as `cfg` (the go is now).
-    pub fn of_run(cfg: &crate::inputs::RunConfig) -> Self {
+    pub fn of_run(cfg: &seat_run::inputs::RunConfig) -> Self {
         let r = &cfg.run;
         LiveBuilder::new(
             r.n_ticks() + 1,
@@ -330,7 +330,7 @@ impl LiveBuilder {
     }
 }
 
-fn put_gains(s: &mut LiveStatus, t: &crate::law_events::LawEvents) {
+fn put_gains(s: &mut LiveStatus, t: &seat_run::law_events::LawEvents) {
     let law = t.state();
     let events = t.events();
     s.gains = LiveGains {

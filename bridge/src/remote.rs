@@ -23,12 +23,12 @@
 //! `command_return`) are dropped from a remote run's report and given corrected by θ
 //! (± the bound) under `link`.
 
-use crate::latency::Hists;
-use crate::latency::{LatencyHist, LatencySummary};
-use crate::record::Row;
-use crate::report::Report;
 use anyhow::bail;
 use seat_protocol::ports::Role;
+use seat_run::latency::Hists;
+use seat_run::latency::{LatencyHist, LatencySummary};
+use seat_run::record::Row;
+use seat_run::report::Report;
 use serde_json::{Value, json};
 
 /// What a remote member is reached over when `--remote ROLE` names no carrier.

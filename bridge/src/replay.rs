@@ -311,7 +311,7 @@ fn recording_file(a: &ReplayArgs) -> anyhow::Result<PathBuf> {
     }
     let (csv, pq) = (
         dir.join("samples.csv"),
-        dir.join(crate::record_parquet::FILE_NAME),
+        dir.join(seat_run::record_parquet::FILE_NAME),
     );
     let file = match a.format {
         Some(Format::Csv) => csv,
@@ -498,16 +498,16 @@ fn plot_around(
         format!("replayed {}", CHANNELS[c]),
     );
     let series = [
-        crate::plot::Series {
+        seat_run::plot::Series {
             name: &recorded,
             points: (from..to).map(|k| (t(k), rec[k].u[c])).collect(),
         },
-        crate::plot::Series {
+        seat_run::plot::Series {
             name: &replay,
             points: (from..to).map(|k| (t(k), replayed[k][c])).collect(),
         },
     ];
-    crate::plot::line_plot_svg(
+    seat_run::plot::line_plot_svg(
         svg,
         &format!("Controller command around the first difference (tick {first})"),
         "t, s",

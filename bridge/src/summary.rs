@@ -2,16 +2,16 @@
 //! ([`RunStats`]), then one [`RunReport`] — report.json/report.md contents, the latency
 //! histograms and the console summary — from named inputs ([`ReportInputs`]).
 
-use crate::analysis::RunAnalysis;
-use crate::inputs::RunInputs;
-use crate::latency::{LatencyHist, LatencySummary, format_table};
-use crate::record::Row;
-use crate::report::{FS_HZ, Report};
 use crate::roster::Roster;
 use seat_protocol::config::Mode;
 use seat_protocol::ports::Role;
 use seat_protocol::process::describe_rt;
 use seat_protocol::*;
+use seat_run::analysis::RunAnalysis;
+use seat_run::inputs::RunInputs;
+use seat_run::latency::{LatencyHist, LatencySummary, format_table};
+use seat_run::record::Row;
+use seat_run::report::{FS_HZ, Report};
 use serde_json::{Map, Value, json};
 
 /// A contiguous stretch of ticks in the safe state.
@@ -23,7 +23,7 @@ pub struct Episode {
     pub ticks: u64,
 }
 
-pub use crate::latency::Hists;
+pub use seat_run::latency::Hists;
 
 /// Tick counts, flags and latencies, accumulated as rows are recorded.
 pub struct RunStats {

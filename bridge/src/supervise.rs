@@ -5,12 +5,8 @@
 
 mod finish;
 
-use crate::analysis::RunAnalysis;
 use crate::assemble::Assembler;
-use crate::folder::{RunFolder, spawn_recorder};
-use crate::inputs::{CommonArgs, RunInputs};
 use crate::live::{LiveBuilder, LiveSources};
-use crate::record::{COLUMNS, Row};
 use crate::roster::Roster;
 use crate::services::RunServices;
 use crate::summary::RunStats;
@@ -24,6 +20,10 @@ use seat_protocol::live::LivePhase;
 use seat_protocol::ports::Role;
 use seat_protocol::signals::{install_stop_handler, stop_requested, stop_signal};
 use seat_protocol::*;
+use seat_run::analysis::RunAnalysis;
+use seat_run::folder::{RunFolder, spawn_recorder};
+use seat_run::inputs::{CommonArgs, RunInputs};
+use seat_run::record::{COLUMNS, Row};
 use std::path::PathBuf;
 use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
@@ -184,11 +184,11 @@ struct Sink {
     timing: Timing,
     live: LiveBuilder,
     link: crate::remote::LinkClock,
-    tune: crate::law_events::RunTuning,
+    tune: seat_run::law_events::RunTuning,
     /// Why the recorder stopped (a write error, with its path).
     rec_failed: Arc<OnceLock<String>>,
     /// samples.parquet, on its own thread.
-    parquet: crate::record_parquet::ParquetThread,
+    parquet: seat_run::record_parquet::ParquetThread,
     /// The faults to inject (`--fault`).
     inject: crate::inject::Injector,
 }
@@ -235,7 +235,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     let inputs = a
         .common
         .resolve_with(a.raw_run(), a.inject_excitation_stall_after)?;
-    crate::record_parquet::wanted(a.parquet.map(OnOff::is_on))?;
+    seat_run::record_parquet::wanted(a.parquet.map(OnOff::is_on))?;
     let (attach, remote) = a.members()?;
     let run = a
         .run
@@ -244,7 +244,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     check_run_name(&run)?;
     seat_protocol::owner::check_namespace(&run).map_err(|e| anyhow::anyhow!("run '{run}': {e}"))?;
     if !attach.contains(&Role::Plant) {
-        crate::inputs::check_plant_build(inputs.cfg.run.plant_backend)?;
+        seat_run::inputs::check_plant_build(inputs.cfg.run.plant_backend)?;
     }
     let svc = RunServices::create(&run)?;
     let folder = RunFolder::claim(&a.out, a.force)?;
@@ -254,7 +254,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
         ..a.clone()
     };
     if !attach.is_empty() && !a.quiet {
-        let toml = crate::folder::live_dir(&a.out).join("run.toml");
+        let toml = seat_run::folder::live_dir(&a.out).join("run.toml");
         eprintln!(
             "bridge: start the attached members with --config {}",
             toml.display()
@@ -263,7 +263,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     let code = run_staged(&staged, &inputs, &run, svc, (&attach, remote))?;
     let out = match folder.commit() {
         Ok(out) => out,
-        Err(e @ crate::folder::FolderError::NotMoved { .. }) => {
+        Err(e @ seat_run::folder::FolderError::NotMoved { .. }) => {
             eprintln!(
                 "bridge: error: {}",
                 seat_protocol::cli::line(&e.to_string())
@@ -289,7 +289,7 @@ fn run_staged(
     let run_toml = a.out.join("run.toml");
     inputs.cfg.write(&run_toml)?;
     let cfg = &inputs.cfg.run;
-    let tui = crate::tui::InsideView::spawn_if(a.tui, run, crate::tune::tune_line)?;
+    let tui = seat_view::InsideView::spawn_if(a.tui, run, crate::tune::tune_line)?;
     let mut roster = Roster::start(run, &run_toml, attach)?;
     roster.set_remote(&remote);
     let mut control = RunControl {
@@ -339,7 +339,7 @@ fn run_staged(
         sink.watch.faults.push(format!("recording stopped: {why}"));
         sink.watch.cut_short = Some(format!("recording stopped: {why}"));
     }
-    crate::tui::InsideView::wait_for_quit(tui);
+    seat_view::InsideView::wait_for_quit(tui);
     let ended = Ended {
         roster,
         analysis: sink.analysis,
@@ -376,8 +376,9 @@ fn open_sink(
         rx,
         rec_failed.clone(),
     );
-    let parquet = crate::record_parquet::wanted(a.parquet.map(OnOff::is_on))?;
-    let parquet = crate::record_parquet::ParquetThread::start(&a.out.join("samples.csv"), parquet);
+    let parquet = seat_run::record_parquet::wanted(a.parquet.map(OnOff::is_on))?;
+    let parquet =
+        seat_run::record_parquet::ParquetThread::start(&a.out.join("samples.csv"), parquet);
     let sink = Sink {
         tx,
         analysis: RunAnalysis::new(cfg.settle_s, inputs.cfg.plant.valve.norm_density_kg_m3),
@@ -386,7 +387,7 @@ fn open_sink(
         timing,
         live: LiveBuilder::of_run(&inputs.cfg),
         link: crate::remote::LinkClock::default(),
-        tune: crate::law_events::RunTuning::new(&a.out, inputs.cfg.tuned_law(), cfg.settle_s)?,
+        tune: seat_run::law_events::RunTuning::new(&a.out, inputs.cfg.tuned_law(), cfg.settle_s)?,
         rec_failed,
         parquet,
         inject: crate::inject::Injector::new(inputs.cfg.plan(), cfg.mode),

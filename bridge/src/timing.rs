@@ -1,5 +1,5 @@
 //! The run's timing evidence wired into `bridge run` (issue 10, items 1–2): the host
-//! probe ([`crate::host`]) started at the go with the plant's wake settings, every
+//! probe ([`seat_run::host`]) started at the go with the plant's wake settings, every
 //! recorded row attributed ([`crate::attribution`]) in tick order, and `misses.csv`, one
 //! line per attributed event ([`MISSES_COLUMNS`]).
 //!
@@ -7,11 +7,11 @@
 //! report says "lockstep: no deadlines").
 
 use crate::attribution::{Attribution, AttributionReport, Event};
-use crate::host::{HostProbe, HostRun, LatenessRing, NoProbe, ProbeSettings};
-use crate::record::Row;
 use anyhow::Context;
 use seat_protocol::config::{Mode, RunSection};
 use seat_protocol::process::rt_request;
+use seat_run::host::{HostProbe, HostRun, LatenessRing, NoProbe, ProbeSettings};
+use seat_run::record::Row;
 use serde_json::{Map, Value, json};
 use std::io::Write;
 use std::path::Path;

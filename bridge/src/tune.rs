@@ -1,12 +1,11 @@
 //! Live tuning from the bridge's side (issue 11, items 2–3): the client that asks a
 //! running controller for a change ([`request`], `bridge set`, the TUI's [`tune_line`]),
 //! the run's law events taken from their service ([`poll`]) and `bridge schedule`. What
-//! the law did in a run (events.csv, the segments, schedules) is [`crate::law_events`].
+//! the law did in a run (events.csv, the segments, schedules) is [`seat_run::law_events`].
 //!
 //! The rules of a change (names, ranges, all or nothing) are `seat_controller::tuning`'s;
 //! the wire is `seat_protocol::tuning`'s.
 
-use crate::law_events::{RunTuning, schedule_of_events};
 use seat_controller::LawParams;
 use seat_controller::tuning::wire::{decode_request, encode_request, response_state};
 pub use seat_controller::tuning::{
@@ -14,6 +13,7 @@ pub use seat_controller::tuning::{
 };
 use seat_protocol::names::{BadRunName, check_run_name, run_node, run_root_path};
 use seat_protocol::tuning::{TUNE_REFUSED, TuneResponse, get_text, open_tune};
+use seat_run::law_events::{RunTuning, schedule_of_events};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 

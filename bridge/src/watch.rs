@@ -3,12 +3,12 @@
 //! excitation, a process that ended, a signal, a silence), whether it is degraded, and
 //! the exit code ([`EXIT_CODES`], the table README and `bridge --help` show).
 
-use crate::record::Row;
 use crate::roster::Exit;
 use seat_plant::tick::CommandLimits;
 use seat_protocol::config::{Mode, RunSection};
 use seat_protocol::ports::Role;
 use seat_protocol::*;
+use seat_run::record::Row;
 use std::time::Duration;
 
 /// Exit code: the run went to its end and nothing is degraded.

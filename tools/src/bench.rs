@@ -14,7 +14,7 @@
 //! Interleaved ([`slices`]): every case × variant runs in short slices (`--slice-s`),
 //! round-robin (round 1: every pair once, round 2: every pair again, …), so that the
 //! host's drift over the run hits all of them alike; each slice in its own namespace
-//! (`bench<pid>x<n>`). The host probe ([`seat_bridge::host`]) runs during every slice
+//! (`bench<pid>x<n>`). The host probe ([`seat_run::host`]) runs during every slice
 //! with the plant's wake settings, so each row carries the host's floor measured
 //! during that case's own slices; the table is also written as `bench.md` ([`md`]).
 //!
@@ -38,8 +38,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow, bail};
 use clap::Args;
-use seat_bridge::latency::LatencyHist;
 use seat_protocol::sys::{Who, apply_rt, describe_rt, rt_request};
+use seat_run::latency::LatencyHist;
 use serde::{Deserialize, Serialize};
 
 use link::{Direct, Link, Sock};

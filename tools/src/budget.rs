@@ -6,11 +6,11 @@
 use crate::sim::{seat_and_travel, simulate_traces};
 use anyhow::bail;
 use rayon::prelude::*;
-use seat_bridge::plot::{Series, line_plot_svg};
-use seat_bridge::report::FS_HZ;
 use seat_controller::LawParams;
 use seat_plant::excitation::{Excitation, SignalSpec};
 use seat_plant::params::PlantParams;
+use seat_run::plot::{Series, line_plot_svg};
+use seat_run::report::FS_HZ;
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -273,7 +273,7 @@ fn plot(a: &BudgetArgs, points: &[Point]) -> anyhow::Result<()> {
 /// Runs `seat budget`.
 pub fn run(a: &BudgetArgs) -> anyhow::Result<()> {
     check_args(a)?;
-    let (plant0, law) = seat_bridge::inputs::load_config(a.config.as_deref())?;
+    let (plant0, law) = seat_run::inputs::load_config(a.config.as_deref())?;
     let n = (a.duration * FS_HZ) as usize;
     let settle = (5.0 * FS_HZ) as usize;
     let floors = floors(a, n)?;

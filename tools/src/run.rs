@@ -2,13 +2,13 @@
 
 use crate::sim;
 use anyhow::Context;
-use seat_bridge::analysis::RunAnalysis;
-use seat_bridge::folder::RunFolder;
-use seat_bridge::inputs::CommonArgs;
-use seat_bridge::law_events::RunTuning;
-use seat_bridge::record::write_samples_csv;
-use seat_bridge::report::{FS_HZ, Report, write_run_folder};
 use seat_protocol::fault::{Fault, FaultKind, FaultPlan};
+use seat_run::analysis::RunAnalysis;
+use seat_run::folder::RunFolder;
+use seat_run::inputs::CommonArgs;
+use seat_run::law_events::RunTuning;
+use seat_run::record::write_samples_csv;
+use seat_run::report::{FS_HZ, Report, write_run_folder};
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -71,7 +71,7 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
     cfg.write(&dir.join("run.toml"))?;
     let csv = dir.join("samples.csv");
     write_samples_csv(&csv, &rows).with_context(|| format!("{}: cannot write", csv.display()))?;
-    seat_bridge::record_parquet::write_samples_parquet(&csv, &rows)?;
+    seat_run::record_parquet::write_samples_parquet(&csv, &rows)?;
     RunFolder::release_reserve(dir);
     write_run_folder(dir, &report, analysis.spectra.finish().as_ref())?;
     folder.commit()?;
@@ -130,7 +130,7 @@ fn base_extra(
 
 /// The faults of the run's plan that run in process (the controller's); any other is
 /// refused.
-fn in_process_plan(cfg: &seat_bridge::inputs::RunConfig) -> anyhow::Result<FaultPlan> {
+fn in_process_plan(cfg: &seat_run::inputs::RunConfig) -> anyhow::Result<FaultPlan> {
     let plan = cfg.plan();
     let not_in_process = |f: &&Fault| {
         !matches!(

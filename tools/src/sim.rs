@@ -8,7 +8,6 @@
 //! u_k = g(y_k)
 //! ```
 
-use seat_bridge::record::Row;
 use seat_controller::tuning::{Applied, Schedule, TunedLaw};
 use seat_controller::{Command, ControlLaw, LawParams, Measurement};
 use seat_plant::params::PlantParams;
@@ -17,6 +16,7 @@ use seat_plant::tick::{Choice, CommandLimits, Step, TickPolicy, TickRules};
 use seat_protocol::config::Control;
 use seat_protocol::fault::{FaultKind, FaultPlan};
 use seat_protocol::{CommandSample, PROTOCOL_VERSION};
+use seat_run::record::Row;
 
 /// What the law reads from the sensors.
 pub fn measurement(y: &Sensors) -> Measurement {
@@ -258,7 +258,7 @@ pub fn simulate_traces(
 
 /// SEAT and peak-to-peak travel (mm) of traces, dropping `settle` samples.
 pub fn seat_and_travel(t: &Traces, settle: usize) -> (f64, f64) {
-    let fs = seat_bridge::report::FS_HZ;
+    let fs = seat_run::report::FS_HZ;
     let s = seat_metrics::seat_factor(&t.seat_acc_m_s2, &t.floor_acc_m_s2, fs, settle);
     let d = seat_metrics::peak_to_peak(&t.rel_disp_m[settle.min(t.rel_disp_m.len())..]) * 1e3;
     (s, d)

@@ -2,9 +2,9 @@
 //! injected through the `RunSeat` trait (repeated and reported, or failing after the
 //! extra runs), the report files, pass/fail, and the command end to end with `--quick`.
 
-use seat_bridge::lab::args::run_and_write;
-use seat_bridge::lab::seat_test::RunStatus;
-use seat_bridge::lab::{LabSetup, RunSeat, RunSpec, RunTraces, run_procedure};
+use seat_lab::args::run_and_write;
+use seat_lab::seat_test::RunStatus;
+use seat_lab::{LabSetup, RunSeat, RunSpec, RunTraces, run_procedure};
 use seat_tools::lab::InProcessSeat;
 use std::path::PathBuf;
 use std::process::Command;

@@ -159,7 +159,7 @@ fn written_configs_reproduce_the_reported_figures() {
         } else {
             Some(out.join("designs").join(format!("{law}-{id}.toml")))
         };
-        let (plant, params) = seat_bridge::inputs::load_config(cfg.as_deref()).unwrap();
+        let (plant, params) = seat_run::inputs::load_config(cfg.as_deref()).unwrap();
         assert_eq!(plant.mass_kg, 100.0);
         extended += usize::from(params.is_extended());
         let e = train.evaluate(&params);
@@ -213,7 +213,7 @@ fn written_configs_reproduce_the_reported_figures() {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let rep: serde_json::Value = serde_json::from_str(&read(&sim.join("report.json"))).unwrap();
-    let (_, params) = seat_bridge::inputs::load_config(Some(&cfg)).unwrap();
+    let (_, params) = seat_run::inputs::load_config(Some(&cfg)).unwrap();
     let e = train.run(0, &params); // EM3, 50 kg, seed 2001
     let s = rep["seat"].as_f64().unwrap();
     assert!(

@@ -1,7 +1,7 @@
 //! Each cause faked with synthetic ticks, and the edge cases of the rules.
 
 use super::*;
-use crate::host::{LatenessRing, NoProbe};
+use seat_run::host::{LatenessRing, NoProbe};
 
 const T0: u64 = 1_000_000_000;
 const US: u64 = 1_000;
@@ -163,12 +163,12 @@ fn a_command_of_an_older_seq_is_no_answer() {
     tele.seq = 10;
     let ok = CommandSample { seq: 10, ..old };
     let t10 = TickTimes::from_wire(&tele, Some(&ok));
-    let row = crate::record::Row {
+    let row = seat_run::record::Row {
         telemetry: tele,
         command: CommandSample::default(),
     };
     assert_eq!(TickTimes::from_row(&row).command, None);
-    let row = crate::record::Row { command: ok, ..row };
+    let row = seat_run::record::Row { command: ok, ..row };
     assert_eq!(TickTimes::from_row(&row), t10);
     assert_eq!(t10.command.map(|c| c.publish_ns), Some(ok.publish_ns));
     // In a run: the row of tick 10 carries u_9 → tick 11's miss is the controller's.

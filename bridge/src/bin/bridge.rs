@@ -22,7 +22,7 @@ enum Cmd {
     #[command(after_help = seat_bridge::watch::EXIT_CODES)]
     Run(seat_bridge::supervise::RunArgs),
     /// Watch a run live (read-only): strip charts, SEAT, latency, counters, processes.
-    Watch(seat_bridge::tui::WatchArgs),
+    Watch(seat_view::WatchArgs),
     /// Change the law of a running run: `bridge set RUN K1=0.6 control=passive`.
     Set(seat_bridge::tune::SetArgs),
     /// Print a run's events.csv as a schedule file (`--schedule` replays it).
@@ -50,12 +50,10 @@ fn main() {
                 2
             }
         },
-        Cmd::Watch(a) => {
-            seat_bridge::tui::watch(&a, seat_bridge::tune::tune_line).unwrap_or_else(|e| {
-                eprintln!("bridge watch: error: {e:#}");
-                2
-            })
-        }
+        Cmd::Watch(a) => seat_view::watch(&a, seat_bridge::tune::tune_line).unwrap_or_else(|e| {
+            eprintln!("bridge watch: error: {e:#}");
+            2
+        }),
         Cmd::Set(a) => seat_bridge::tune::set(&a),
         Cmd::Schedule(a) => match seat_bridge::tune::schedule(&a) {
             Ok(()) => 0,

@@ -3,7 +3,7 @@
 //! peak-to-peak relative displacement over the last `window` rows.
 //!
 //! The Wk filters run over every row from row 0 (the same causal filter and zero start
-//! state as [`crate::analysis::MetricsAccumulator`]), so a window's weighted samples are
+//! state as [`seat_run::analysis::MetricsAccumulator`]), so a window's weighted samples are
 //! exactly the batch filter's samples at those rows; the window keeps them in a ring and
 //! sums them when asked (about ten times a second), so no running sum drifts. Memory is
 //! three rings of `window` values.

@@ -65,7 +65,7 @@ impl Roster {
     /// run folder `fin` is in place.
     pub fn show_configs_in(&mut self, staging: &Path, fin: &Path) {
         let shown = fin.join("run.toml").display().to_string();
-        for told in [staging.to_path_buf(), crate::folder::live_dir(fin)] {
+        for told in [staging.to_path_buf(), seat_run::folder::live_dir(fin)] {
             let told = told.join("run.toml").display().to_string();
             self.config_shown.push((told, shown.clone()));
         }

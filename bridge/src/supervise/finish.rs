@@ -2,14 +2,14 @@
 //! processes.json, and the exit code.
 
 use super::RunArgs;
-use crate::analysis::RunAnalysis;
-use crate::folder::{RunFolder, write_file};
-use crate::inputs::RunInputs;
-use crate::report::{write_latency_files, write_run_folder};
 use crate::roster::Roster;
 use crate::summary::{ReportInputs, RunStats, build_report};
 use crate::timing::TimingOut;
 use crate::watch::FaultWatch;
+use seat_run::analysis::RunAnalysis;
+use seat_run::folder::{RunFolder, write_file};
+use seat_run::inputs::RunInputs;
+use seat_run::report::{write_latency_files, write_run_folder};
 
 /// A run that has ended: its processes reaped, its rows written.
 pub(super) struct Ended {
@@ -24,7 +24,7 @@ pub(super) struct Ended {
     pub(super) timing: TimingOut,
     pub(super) link: crate::remote::LinkClock,
     pub(super) remote: Vec<crate::remote::RemoteMember>,
-    pub(super) tune: crate::law_events::RunTuning,
+    pub(super) tune: seat_run::law_events::RunTuning,
     pub(super) injected: serde_json::Value,
 }
 

@@ -15,13 +15,13 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use crossbeam::channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
-use seat_bridge::latency::LatencyHist;
 use seat_controller::{ControlLaw, LawParams, Measurement};
 use seat_protocol::sys::{Who, rusage};
 use seat_protocol::{
     CommandSample, PROTOCOL_VERSION, STATUS_LAST, SensorSample, TICK_NS, now_ns, tick_time_ns,
     wait_until_ns,
 };
+use seat_run::latency::LatencyHist;
 
 /// Seq of the HELLO marker (data ticks use 0‥n−1).
 pub const SEQ_HELLO: u64 = u64::MAX;

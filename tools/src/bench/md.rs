@@ -1,7 +1,7 @@
 //! The bench's table (one implementation, rendered as text on stdout and as Markdown in
 //! `bench.md`), the host-floor lines and the date.
 
-use seat_bridge::latency::{LatencySummary, fmt_us};
+use seat_run::latency::{LatencySummary, fmt_us};
 
 use super::slices::{HostFloor, Outcome};
 use super::variant_name;

@@ -4,7 +4,7 @@
 //! `bench-percentiles.svg`.
 
 use anyhow::{Context, Result, bail};
-use seat_bridge::latency::{self, LatencyHist, LatencySummary};
+use seat_run::latency::{self, LatencyHist, LatencySummary};
 use serde::Serialize;
 
 use super::md;

@@ -13,7 +13,7 @@ use anyhow::{Context, Result, anyhow, bail};
 use base64::Engine;
 use hdrhistogram::serialization::Deserializer;
 use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
-use seat_bridge::latency::LatencyHist;
+use seat_run::latency::LatencyHist;
 use serde_json::Value;
 
 use super::{CaseResult, Side, child_failure, collect_stderr};
@@ -185,7 +185,7 @@ fn rig_host(report: &Value, hists: &[(String, LatencyHist)]) -> Option<RigHost> 
 }
 
 /// Reads the positive histograms of an interval log written by
-/// `seat_bridge::latency::write_interval_log`, by tag.
+/// `seat_run::latency::write_interval_log`, by tag.
 fn read_hlog(path: &Path) -> Result<Vec<(String, LatencyHist)>> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     let mut de = Deserializer::new();
@@ -226,7 +226,7 @@ mod tests {
             a.record(v);
         }
         let path = dir.join("latency.hlog");
-        seat_bridge::latency::write_interval_log(&path, &[("sensor_to_command", &a)], 0.0).unwrap();
+        seat_run::latency::write_interval_log(&path, &[("sensor_to_command", &a)], 0.0).unwrap();
         let got = read_hlog(&path).unwrap();
         let _ = std::fs::remove_dir_all(&dir);
         assert_eq!(got.len(), 1);

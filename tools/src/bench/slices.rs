@@ -1,6 +1,6 @@
 //! The interleaved schedule: every case × variant runs `rounds` slices of `slice_s`
 //! seconds, round-robin (round 1: every pair once, round 2: every pair again, …), with
-//! the host probe ([`seat_bridge::host`]) running during each slice under the plant
+//! the host probe ([`seat_run::host`]) running during each slice under the plant
 //! side's wake settings (the same 1 ms grid, spin tail and policy: plain = timer slack
 //! 1 ns; rt = SCHED_FIFO 80 on the plant's CPU 0, as `--rt` gives the plant). A case's
 //! histograms, misses, CPU and host floor accumulate over its own slices ([`Outcome`]).
@@ -19,10 +19,10 @@ use std::collections::BTreeSet;
 use std::time::Instant;
 
 use anyhow::{Context, Result, anyhow};
-use seat_bridge::host::{HostProbe, HostRun, LatenessRing, ProbeSettings};
-use seat_bridge::latency::{LatencyHist, fmt_us};
 use seat_protocol::clock::{TICK_NS, now_ns};
 use seat_protocol::sys::rt_request;
+use seat_run::host::{HostProbe, HostRun, LatenessRing, ProbeSettings};
+use seat_run::latency::{LatencyHist, fmt_us};
 
 use super::{Case, CaseResult, Plan, Side, run_case, variant_name};
 

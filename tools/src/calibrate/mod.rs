@@ -22,10 +22,10 @@
 
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
-use seat_bridge::report::FS_HZ;
 use seat_controller::LawParams;
 use seat_plant::excitation::{Excitation, SignalSpec};
 use seat_plant::params::{PassiveParams, PlantParams};
+use seat_run::report::FS_HZ;
 use serde::Serialize;
 use std::path::PathBuf;
 

@@ -1,10 +1,10 @@
-//! `seat test`: the lab procedure of `seat_bridge::lab` on the in-process simulated seat
+//! `seat test`: the lab procedure of `seat_lab` on the in-process simulated seat
 //! ([`InProcessSeat`]: the reference loop of [`crate::sim`], resolved exactly as `seat
 //! simulate` resolves its flags, so a lockstep `bridge test` gives the same figures).
 
 use crate::sim;
-use seat_bridge::lab::args::{LabArgs, run_and_write};
-use seat_bridge::lab::{RunSeat, RunSpec, RunTraces};
+use seat_lab::args::{LabArgs, run_and_write};
+use seat_lab::{RunSeat, RunSpec, RunTraces};
 use std::path::PathBuf;
 
 /// `seat test`.

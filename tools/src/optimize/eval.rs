@@ -6,11 +6,11 @@
 
 use crate::calibrate::RunSpec;
 use rayon::prelude::*;
-use seat_bridge::report::FS_HZ;
 use seat_controller::LawParams;
 use seat_plant::excitation::{Excitation, SignalSpec};
 use seat_plant::model::SeatModel;
 use seat_plant::params::PlantParams;
+use seat_run::report::FS_HZ;
 use serde::Serialize;
 
 /// One scenario: a signal at a mass with a seed, under given plant and tick conditions.

@@ -172,7 +172,7 @@ fn check_args(a: &OptimizeArgs) -> anyhow::Result<()> {
 /// Checks the flags and reads --config.
 pub fn resolve(a: &OptimizeArgs) -> anyhow::Result<Settings> {
     check_args(a)?;
-    let (plant, reference) = seat_bridge::inputs::load_config(a.config.as_deref())?;
+    let (plant, reference) = seat_run::inputs::load_config(a.config.as_deref())?;
     if reference.is_passive() {
         bail!("--config: the [controller] gains are all zero; the reference needs a law");
     }

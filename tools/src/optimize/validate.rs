@@ -179,7 +179,7 @@ fn lockstep_checks(s: &Settings, config: &Path, name: &str, sc: &Scenarios) -> V
             // In-process figure of this exact scenario (first seed, not the seed mean).
             let idx = (si * a.masses.len() + mi) * sc.seeds.len();
             // The law as the bridge reads it from the written config.
-            let law = seat_bridge::inputs::load_config(Some(config)).map(|c| c.1);
+            let law = seat_run::inputs::load_config(Some(config)).map(|c| c.1);
             let o = law.map(|l| sc.run(idx, &l));
             let in_process = o
                 .as_ref()

@@ -10,9 +10,9 @@ use super::{
 use crate::calibrate::{CellStats, RunMetrics, RunSpec, Stat, progress};
 use crate::sim::Traces;
 use rayon::prelude::*;
-use seat_bridge::report::FS_HZ;
 use seat_controller::LawParams;
 use seat_plant::params::PlantParams;
+use seat_run::report::FS_HZ;
 
 /// One job: a run, and what to extract beyond the metrics.
 #[derive(Debug, Clone)]

@@ -4,7 +4,7 @@ use super::{
     Cell, FIG3_K2_K3, FIG7_AMP_M, Mode, NOMINAL_MASS_KG, PaperResults, SIGNALS, TABLE3, TABLE4,
     delta, err_pct,
 };
-use seat_bridge::plot::{Series, line_plot_svg};
+use seat_run::plot::{Series, line_plot_svg};
 use std::fmt::Write as _;
 use std::path::Path;
 

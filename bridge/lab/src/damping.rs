@@ -14,8 +14,8 @@
 
 use super::seat_test::control_name;
 use super::{FS_HZ, LabSetup, RunSpec, Runner};
-use crate::inputs::Control;
 use seat_metrics::{Complex64, peak_to_peak};
+use seat_run::inputs::Control;
 use serde::Serialize;
 use std::f64::consts::PI;
 

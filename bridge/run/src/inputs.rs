@@ -74,7 +74,7 @@ pub struct RunConfig {
     pub controller: LawParams,
     /// `[daq]`: channel map and calibration of a DAQ-backed plant.
     pub daq: DaqConfig,
-    /// `[schedule]`: changes of the law at stamped ticks (`--schedule`, `crate::tune`).
+    /// `[schedule]`: changes of the law at stamped ticks (`--schedule`, [`crate::law_events::read_schedule`]).
     #[serde(skip_serializing_if = "Schedule::is_empty")]
     pub schedule: Schedule,
     /// `[[fault]]`: faults injected at stamped ticks (`seat_protocol::fault`).
@@ -166,7 +166,7 @@ fn check_valve_range(run: &RunSection, daq: &DaqConfig, law: &LawParams) -> anyh
     Ok(())
 }
 
-/// The plant this bridge starts (itself, [`crate::multicall`]) can run `backend`: a
+/// The plant this bridge starts (itself, `seat_bridge::multicall`) can run `backend`: a
 /// comedi plant needs a build with the `comedi` feature. Asked before a run starts a
 /// plant of that backend itself.
 pub fn check_plant_build(backend: seat_protocol::config::Backend) -> anyhow::Result<()> {

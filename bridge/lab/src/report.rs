@@ -7,7 +7,7 @@ use super::config::{Acceptance, LabConfig};
 use super::damping::DampingResult;
 use super::seat_test::{SeatValue, control_name};
 use super::spectra::{InputCheck, Transmissibility};
-use crate::inputs::Control;
+use seat_run::inputs::Control;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 

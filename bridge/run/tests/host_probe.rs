@@ -2,12 +2,12 @@
 //! last, its ring answers by tick, its report has the keys report.json needs, and the
 //! /proc parsers read fixture text. No timing is asserted (the machine is shared).
 
-use seat_bridge::host::procfs::{
-    CpuJiffies, Switches, parse_proc_stat, parse_status_switches, read_switches, steal_pct,
-};
-use seat_bridge::host::{HostProbe, LatenessRing, ProbeLookup, ProbeSettings};
 use seat_protocol::clock::{TICK_NS, now_ns};
 use seat_protocol::process::rt_request;
+use seat_run::host::procfs::{
+    CpuJiffies, Switches, parse_proc_stat, parse_status_switches, read_switches, steal_pct,
+};
+use seat_run::host::{HostProbe, LatenessRing, ProbeLookup, ProbeSettings};
 
 #[test]
 fn probe_wakes_once_per_tick_and_reports() {
@@ -152,7 +152,7 @@ fn proc_stat_fixture() {
     assert!(parse_proc_stat("cpu0 1 2 3 4 5 6 7 8\n").is_err());
     // This machine's file parses.
     assert!(
-        seat_bridge::host::procfs::read_proc_stat()
+        seat_run::host::procfs::read_proc_stat()
             .unwrap()
             .contains_key("cpu")
     );

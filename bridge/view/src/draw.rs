@@ -4,7 +4,6 @@
 //! then the side panels, then shows one line; nothing here panics on any size.
 
 use super::app::{App, Feed, STRIP_S, StripRow, View};
-use crate::latency::fmt_us;
 use ratatui::Frame;
 use ratatui::layout::{Constraint, Layout, Rect};
 use ratatui::style::{Color, Modifier, Style};
@@ -13,6 +12,7 @@ use ratatui::text::{Line, Span};
 use ratatui::widgets::{Axis, Block, Borders, Chart, Dataset, GraphType, Paragraph};
 use seat_protocol::live::{LIVE_CAUSES, LiveLatency, LiveStatus, PROC_RUNNING};
 use seat_protocol::{TICK_NS, get_text};
+use seat_run::latency::fmt_us;
 
 /// Smallest area that gets the strip charts.
 const CHARTS_MIN: (u16, u16) = (60, 16);

@@ -1,6 +1,6 @@
 //! The seat lab's procedure: ISO 7096 by the method of ISO 10326-1, as one call, on any
 //! seat that can make a run ([`RunSeat`]): the in-process simulated seat (`seat test`,
-//! crate `seat-tools`) or the rig (`bridge test`, [`crate::lab_rig`]: every run a real
+//! crate `seat-tools`) or the rig (`bridge test`, `seat_bridge::lab_rig`: every run a real
 //! `bridge run`, any plant backend, lockstep or real time).
 //!
 //! What it does ([`run_procedure`]):
@@ -33,14 +33,14 @@ pub mod report;
 pub mod seat_test;
 pub mod spectra;
 
-use crate::inputs::{CommonArgs, Control};
 use config::{Acceptance, LabConfig};
 use seat_plant::excitation::SignalSpec;
+use seat_run::inputs::{CommonArgs, Control};
 use serde::Serialize;
 use std::path::PathBuf;
 
 /// The sampling rate of every run, Hz.
-pub const FS_HZ: f64 = crate::report::FS_HZ;
+pub const FS_HZ: f64 = seat_run::report::FS_HZ;
 
 /// One run the procedure asks for.
 #[derive(Debug, Clone, PartialEq, Serialize)]

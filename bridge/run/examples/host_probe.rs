@@ -6,10 +6,10 @@
 //! cargo run --release -p seat-bridge --example host_probe -- --duration-s 20 --spin-us 0 --fifo
 //! ```
 
-use seat_bridge::host::{HostProbe, LATE_COUNT_NS, LatenessRing, ProbeSettings};
-use seat_bridge::latency::{LatencyHist, fmt_us};
 use seat_protocol::clock::{TICK_NS, now_ns};
 use seat_protocol::process::RtRequest;
+use seat_run::host::{HostProbe, LATE_COUNT_NS, LatenessRing, ProbeSettings};
+use seat_run::latency::{LatencyHist, fmt_us};
 
 /// Host probe, standalone.
 #[derive(clap::Parser)]

@@ -3,7 +3,7 @@
 
 use super::report::LabReport;
 use super::seat_test::control_name;
-use crate::plot::{Series, line_plot_svg};
+use seat_run::plot::{Series, line_plot_svg};
 use std::path::Path;
 
 impl LabReport {

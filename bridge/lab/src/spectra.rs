@@ -5,9 +5,9 @@
 
 use super::LabSetup;
 use super::seat_test::{RunStatus, SeatValue};
-use crate::inputs::Control;
 use seat_metrics::{Complex64, CrossSpectra, Spectrum};
 use seat_plant::excitation::reference_band_rms;
+use seat_run::inputs::Control;
 use serde::Serialize;
 
 /// Frequencies reported and plotted, Hz (the paper plots 0.5–20 Hz).

@@ -3,8 +3,8 @@
 //! ±`agreement_pct` of their mean, with the repetition rule of `[procedure]`.
 
 use super::{FS_HZ, LabSetup, RunSpec, RunTraces, Runner};
-use crate::inputs::Control;
 use seat_metrics::{CrossSpectra, peak_to_peak, seat_factor, welch_cross};
+use seat_run::inputs::Control;
 use serde::Serialize;
 
 /// Whether a run counts in its value's mean.

@@ -103,7 +103,7 @@ impl LatenessRing {
     }
 }
 
-/// "How late was the host at tick k", ns — what [`crate::attribution`] asks.
+/// "How late was the host at tick k", ns — what the attribution (`seat_bridge::attribution`) asks.
 pub trait ProbeLookup {
     /// The probe's lateness at tick `k`, ns (None: not recorded, or no probe).
     fn lateness_ns(&self, k: u64) -> Option<u64>;
