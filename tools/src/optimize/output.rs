@@ -4,44 +4,12 @@
 //! `chosen/*.toml`, `report.md`, `optimize.json`.
 
 use super::eval::{Evaluation, Objectives, Scenarios};
+use super::space::write_config;
 use super::validate::{ValidatedDesign, Validation};
 use super::{LawRun, Settings};
 use anyhow::Context;
 use seat_controller::LawParams;
-use seat_plant::params::PlantParams;
 use std::fmt::Write as _;
-use std::path::Path;
-
-/// Writes a config file with `[plant]` and `[controller]` for `law`.
-pub fn write_config(
-    path: &Path,
-    plant: &PlantParams,
-    law: &LawParams,
-    name: &str,
-) -> anyhow::Result<()> {
-    #[derive(serde::Serialize)]
-    struct Doc<'a> {
-        plant: &'a PlantParams,
-        controller: &'a LawParams,
-    }
-    let body = toml::to_string(&Doc {
-        plant,
-        controller: law,
-    })
-    .with_context(|| format!("{}: serialising", path.display()))?;
-    let text = format!(
-        "# seat optimize design `{name}`: `seat simulate --config THIS`, `seat paper --config THIS`,\n# `bridge run --config THIS` run it ({}).\n{body}",
-        if law.is_extended() {
-            "extensions beyond the paper switched on"
-        } else {
-            "the paper's law"
-        }
-    );
-    if let Some(d) = path.parent() {
-        std::fs::create_dir_all(d).with_context(|| format!("{}", d.display()))?;
-    }
-    std::fs::write(path, text).with_context(|| format!("{}: cannot write", path.display()))
-}
 
 /// The columns of the front after `law,id`.
 fn header(signals: &[String]) -> String {

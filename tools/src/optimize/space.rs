@@ -1,11 +1,14 @@
 //! The decision variables: genes in [0, 1] mapped to a [`LawParams`]. K1–K3 (the paper's
 //! law) always; with `--law extended` also the extensions beyond the paper
 //! ([`seat_controller::ext`]): the six schedule factors on the load, the integral gain
-//! and its anti-windup limit, and the dead band.
+//! and its anti-windup limit, and the dead band. A design as a config file:
+//! [`write_config`].
 
+use anyhow::Context;
 use seat_controller::LawParams;
 use seat_controller::ext::{Integral, Schedule};
 use seat_plant::params::PlantParams;
+use std::path::Path;
 
 /// Which law the search designs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
@@ -194,4 +197,35 @@ impl Space {
             .map(|(v, x)| inv(v.1, x))
             .collect()
     }
+}
+
+/// Writes a config file with `[plant]` and `[controller]` for `law`.
+pub fn write_config(
+    path: &Path,
+    plant: &PlantParams,
+    law: &LawParams,
+    name: &str,
+) -> anyhow::Result<()> {
+    #[derive(serde::Serialize)]
+    struct Doc<'a> {
+        plant: &'a PlantParams,
+        controller: &'a LawParams,
+    }
+    let body = toml::to_string(&Doc {
+        plant,
+        controller: law,
+    })
+    .with_context(|| format!("{}: serialising", path.display()))?;
+    let text = format!(
+        "# seat optimize design `{name}`: `seat simulate --config THIS`, `seat paper --config THIS`,\n# `bridge run --config THIS` run it ({}).\n{body}",
+        if law.is_extended() {
+            "extensions beyond the paper switched on"
+        } else {
+            "the paper's law"
+        }
+    );
+    if let Some(d) = path.parent() {
+        std::fs::create_dir_all(d).with_context(|| format!("{}", d.display()))?;
+    }
+    std::fs::write(path, text).with_context(|| format!("{}: cannot write", path.display()))
 }

@@ -123,7 +123,7 @@ pub fn validate(s: &Settings, runs: &[LawRun]) -> anyhow::Result<Validation> {
     let mut designs = Vec::new();
     for (name, law) in named {
         let rel = PathBuf::from("chosen").join(format!("{name}.toml"));
-        super::output::write_config(&a.out.join(&rel), &s.plant, &law, &name)?;
+        super::space::write_config(&a.out.join(&rel), &s.plant, &law, &name)?;
         let heldout_e = heldout.evaluate(&law);
         let lockstep = if a.no_bridge {
             Vec::new()
