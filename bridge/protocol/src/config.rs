@@ -478,7 +478,8 @@ pub struct MemberConfig {
     pub text: String,
     /// `[run]`, resolved and validated.
     pub run: RunSection,
-    from_file: bool,
+    /// Whether `[run]` came from a file (else from the defaults and the flags).
+    pub(crate) from_file: bool,
 }
 
 impl MemberConfig {
@@ -497,36 +498,6 @@ impl MemberConfig {
             run,
             from_file: path.is_some(),
         })
-    }
-
-    /// The connect timeout: `[run] connect_timeout_s` of the file, else the
-    /// `--connect-timeout-s` flag of a process started by hand without a file. Every
-    /// member calls it before it joins: it checks all of the member's shared flags first
-    /// ([`crate::process::ProcessArgs::check`]), file or not.
-    pub fn timeout(&self, p: &crate::process::ProcessArgs) -> Result<std::time::Duration, String> {
-        p.check().map_err(|e| e.to_string())?;
-        if self.from_file {
-            Ok(std::time::Duration::from_secs_f64(
-                self.run.connect_timeout_s,
-            ))
-        } else {
-            p.timeout().map_err(|e| e.to_string())
-        }
-    }
-
-    /// Applies the real-time settings — `--rt`/`--cpu` of a process started by hand, or
-    /// `[run] rt` with the member's CPU (`cpu_when_rt`) — printing each refusal under
-    /// `name`; returns the `RT_*` bits that took effect.
-    pub fn apply_rt(&self, name: &str, cpu_when_rt: usize, p: &crate::process::ProcessArgs) -> u32 {
-        let rt = p.rt || self.run.rt;
-        let cpu = p
-            .cpu
-            .or((self.run.rt && self.run.pin).then_some(cpu_when_rt));
-        let (bits, refused) = crate::process::apply_rt(&crate::process::rt_request(rt, cpu));
-        for r in &refused {
-            eprintln!("{name}: refused: {r}");
-        }
-        bits
     }
 }
 

@@ -11,6 +11,9 @@ use iceoryx2::prelude::*;
 use iceoryx2_bb_system_types::file_name::FileName;
 use iceoryx2_bb_system_types::path::Path;
 
+/// Where a run's namespace lives (`owner`, which checks it there), under their old paths.
+pub use crate::owner::{run_root_path, shm_prefix};
+
 /// The streams of a run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Stream {
@@ -114,12 +117,6 @@ pub fn service_name(run: &str, stream: Stream) -> String {
     format!("seat-hil/{run}/{}", stream.as_str())
 }
 
-/// Root directory for a run's iceoryx2 files (below [`crate::owner::ipc_base`],
-/// `/tmp/iceoryx2` by default).
-pub fn run_root_path(run: &str) -> String {
-    format!("{}/seat-hil/{run}/", crate::owner::ipc_base().display())
-}
-
 /// The iceoryx2 config of a run: its own root path and shared-memory prefix.
 pub fn run_config(run: &str) -> Result<Config, BadRunName> {
     check_run_name(run)?;
@@ -131,11 +128,6 @@ pub fn run_config(run: &str) -> Result<Config, BadRunName> {
         &Path::new(run_root_path(run).as_bytes()).map_err(|_| BadRunName(run.to_string()))?,
     );
     Ok(config)
-}
-
-/// Shared-memory file prefix of a run (in /dev/shm).
-pub fn shm_prefix(run: &str) -> String {
-    format!("sh_{run}_")
 }
 
 /// What a run left behind: files in /dev/shm with its prefix and its root path.
@@ -200,6 +192,21 @@ pub fn clean_up_namespace(run: &str, wait: std::time::Duration) -> std::io::Resu
     }
 }
 
+/// A member that gives up (no bridge, no go) removes the namespace it created, when
+/// nothing else uses it: no node registered and no service created.
+/// Never touches a namespace that fails [`crate::owner::check_namespace`].
+pub fn leave_if_unused(run: &str) {
+    if crate::owner::check_namespace(run).is_err() {
+        return;
+    }
+    let root = std::path::PathBuf::from(run_root_path(run));
+    let empty =
+        |p: std::path::PathBuf| std::fs::read_dir(p).map_or(true, |mut rd| rd.next().is_none());
+    if empty(root.join("nodes")) && empty(root.join("services")) {
+        let _ = remove_namespace(run);
+    }
+}
+
 /// Creates the node of one process of a run, in the run's namespace: refused when the
 /// namespace is not this user's alone ([`crate::owner::check_namespace`]); the files the
 /// node made are owner-only after it ([`crate::owner::seal_shm`]).
@@ -226,4 +233,18 @@ pub fn run_node(run: &str, role: &str) -> Result<Node<ipc::Service>, NodeError> 
         .inspect(|_| {
             crate::owner::seal_shm(run);
         })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn random_names_are_valid_and_differ() {
+        let a = crate::owner::random_run_name();
+        let b = crate::owner::random_run_name();
+        assert_ne!(a, b);
+        check_run_name(&a).unwrap();
+        assert_eq!(a.len(), 17);
+    }
 }

@@ -172,9 +172,20 @@ fn ensure_dir(dir: &Path) -> Result<(), OwnerError> {
     check_path(dir, true)
 }
 
+/// Root directory for a run's iceoryx2 files (below [`ipc_base`],
+/// `/tmp/iceoryx2` by default).
+pub fn run_root_path(run: &str) -> String {
+    format!("{}/seat-hil/{run}/", ipc_base().display())
+}
+
+/// Shared-memory file prefix of a run (in /dev/shm).
+pub fn shm_prefix(run: &str) -> String {
+    format!("sh_{run}_")
+}
+
 /// The run's files in /dev/shm (prefix `sh_<run>_`).
 fn shm_files(run: &str) -> Vec<PathBuf> {
-    let prefix = crate::names::shm_prefix(run);
+    let prefix = shm_prefix(run);
     std::fs::read_dir("/dev/shm")
         .map(|rd| {
             rd.flatten()
@@ -190,8 +201,8 @@ fn shm_files(run: &str) -> Vec<PathBuf> {
 pub fn check_namespace(run: &str) -> Result<(), OwnerError> {
     // iceoryx2's event sockets: <root><prefix><30 digits>.event (as measured: the ids
     // seen had 29–30 digits); a longer path fails later as ResourceCreationFailed.
-    let root_path = crate::names::run_root_path(run);
-    let len = root_path.len() + crate::names::shm_prefix(run).len() + 36;
+    let root_path = run_root_path(run);
+    let len = root_path.len() + shm_prefix(run).len() + 36;
     if len > 107 {
         return Err(OwnerError::PathTooLong {
             root: root_path,
@@ -229,7 +240,7 @@ pub fn check_namespace(run: &str) -> Result<(), OwnerError> {
 pub fn seal_shm(run: &str) -> Vec<PathBuf> {
     let me = euid();
     let mut sealed = Vec::new();
-    let mut dirs = vec![PathBuf::from(crate::names::run_root_path(run))];
+    let mut dirs = vec![PathBuf::from(run_root_path(run))];
     while let Some(d) = dirs.pop() {
         let Ok(m) = std::fs::symlink_metadata(&d) else {
             continue;
@@ -277,32 +288,9 @@ pub fn random_run_name() -> String {
     format!("r{:016x}", u64::from_le_bytes(b))
 }
 
-/// A member that gives up (no bridge, no go) removes the namespace it created, when
-/// nothing else uses it: no node registered and no service created.
-/// Never touches a namespace that fails [`check_namespace`].
-pub fn leave_if_unused(run: &str) {
-    if check_namespace(run).is_err() {
-        return;
-    }
-    let root = PathBuf::from(crate::names::run_root_path(run));
-    let empty = |p: PathBuf| std::fs::read_dir(p).map_or(true, |mut rd| rd.next().is_none());
-    if empty(root.join("nodes")) && empty(root.join("services")) {
-        let _ = crate::names::remove_namespace(run);
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn random_names_are_valid_and_differ() {
-        let a = random_run_name();
-        let b = random_run_name();
-        assert_ne!(a, b);
-        crate::names::check_run_name(&a).unwrap();
-        assert_eq!(a.len(), 17);
-    }
 
     #[test]
     fn a_folder_writable_by_others_is_refused() {

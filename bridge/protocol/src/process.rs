@@ -143,12 +143,12 @@ pub struct Member {
 }
 
 /// Cleans a namespace nobody else uses when a member ends (see
-/// [`crate::owner::leave_if_unused`]).
+/// [`crate::names::leave_if_unused`]).
 struct Leave(String);
 
 impl Drop for Leave {
     fn drop(&mut self) {
-        crate::owner::leave_if_unused(&self.0);
+        crate::names::leave_if_unused(&self.0);
     }
 }
 
@@ -286,6 +286,40 @@ impl ProcessArgs {
     /// Applies the real-time settings asked for; prints each refusal under `name`.
     pub fn apply_rt(&self, name: &str) -> u32 {
         let (bits, refused) = apply_rt(&rt_request(self.rt, self.cpu));
+        for r in &refused {
+            eprintln!("{name}: refused: {r}");
+        }
+        bits
+    }
+}
+
+/// What a member makes of its run configuration with its own flags (here, not in
+/// `config`: the flags are this module's).
+impl crate::config::MemberConfig {
+    /// The connect timeout: `[run] connect_timeout_s` of the file, else the
+    /// `--connect-timeout-s` flag of a process started by hand without a file. Every
+    /// member calls it before it joins: it checks all of the member's shared flags first
+    /// ([`ProcessArgs::check`]), file or not.
+    pub fn timeout(&self, p: &ProcessArgs) -> Result<std::time::Duration, String> {
+        p.check().map_err(|e| e.to_string())?;
+        if self.from_file {
+            Ok(std::time::Duration::from_secs_f64(
+                self.run.connect_timeout_s,
+            ))
+        } else {
+            p.timeout().map_err(|e| e.to_string())
+        }
+    }
+
+    /// Applies the real-time settings — `--rt`/`--cpu` of a process started by hand, or
+    /// `[run] rt` with the member's CPU (`cpu_when_rt`) — printing each refusal under
+    /// `name`; returns the `RT_*` bits that took effect.
+    pub fn apply_rt(&self, name: &str, cpu_when_rt: usize, p: &ProcessArgs) -> u32 {
+        let rt = p.rt || self.run.rt;
+        let cpu = p
+            .cpu
+            .or((self.run.rt && self.run.pin).then_some(cpu_when_rt));
+        let (bits, refused) = apply_rt(&rt_request(rt, cpu));
         for r in &refused {
             eprintln!("{name}: refused: {r}");
         }
