@@ -3,7 +3,8 @@
 
 usage: python3 tools/scripts/import-circles.py [ROOT]   (ROOT: the workspace, default .)
 
-Each crate (a folder with Cargo.toml and src/) is read on its own. A module is a file:
+Each crate (a folder with Cargo.toml and src/, not in the root's `[workspace] exclude`)
+is read on its own. A module is a file:
 src/a.rs and src/a/mod.rs are `a`, src/a/b.rs is `a::b`; src/lib.rs, src/main.rs and
 src/bin/* are the root. An arrow runs from a module to every module it names in code
 (not in comments) by `crate::a::b…` (in a `use` line, a `use crate::{…}` group or inline)
@@ -19,6 +20,7 @@ each is printed with one arrow that closes it. Exit status 1 when any crate has 
 import os
 import re
 import sys
+import tomllib
 from collections import defaultdict
 
 CRATE_PATH = re.compile(r"\bcrate::((?:[a-z_][a-z0-9_]*::)*[a-z_][a-z0-9_]*)")
@@ -149,8 +151,14 @@ def main():
     root = sys.argv[1] if len(sys.argv) > 1 else "."
     found = 0
     crates = []
+    with open(os.path.join(root, "Cargo.toml"), "rb") as f:
+        excluded = tomllib.load(f).get("workspace", {}).get("exclude", [])
+    excluded = {os.path.normpath(os.path.join(root, e)) for e in excluded}
     for d, dirs, files in os.walk(root):
         dirs[:] = [x for x in dirs if x not in ("target", ".git", "node_modules")]
+        if os.path.normpath(d) in excluded:
+            dirs[:] = []
+            continue
         if "Cargo.toml" in files and os.path.isdir(os.path.join(d, "src")):
             crates.append(d)
     for d in sorted(crates):
