@@ -63,6 +63,10 @@ impl RigSeat {
         if a.rt {
             extra.push("--rt".into());
         }
+        // The flags passed through are checked before the first run (one line, exit 2).
+        let mut probe = vec!["bridge-run".to_string(), "--out".into(), ".".into()];
+        probe.extend(extra.iter().cloned());
+        parse_run(&probe).map_err(|e| anyhow::anyhow!("{}: {e}", extra.join(" ")))?;
         Ok(RigSeat {
             out: a.lab.out.clone(),
             prefix,
@@ -99,15 +103,8 @@ impl RunSeat for RigSeat {
     fn run(&mut self, index: usize, spec: &RunSpec) -> anyhow::Result<RunTraces> {
         let dir = self.out.join("runs").join(format!("{index:02}"));
         let words = self.words(index, spec, &dir);
-        let a = RunCli::try_parse_from(&words)
-            .map_err(|e| {
-                anyhow::anyhow!(
-                    "bridge run {}: {}",
-                    words[1..].join(" "),
-                    e.to_string().trim()
-                )
-            })?
-            .a;
+        let a = parse_run(&words)
+            .map_err(|e| anyhow::anyhow!("bridge run {}: {e}", words[1..].join(" ")))?;
         let code = crate::supervise::run(&a)?;
         if code != 0 {
             bail!(
@@ -131,6 +128,14 @@ impl RunSeat for RigSeat {
             self.out.display()
         )
     }
+}
+
+/// `bridge run` parsed from `words`; clap's refusal as one line (no "error: ").
+fn parse_run(words: &[String]) -> Result<RunArgs, String> {
+    RunCli::try_parse_from(words).map(|c| c.a).map_err(|e| {
+        let l = seat_protocol::cli::clap_line(&e.render().to_string());
+        l.strip_prefix("error: ").unwrap_or(&l).to_string()
+    })
 }
 
 /// The three columns the procedure reads, from a run's `samples.csv`.
@@ -195,8 +200,8 @@ pub fn run_notes(path: &Path) -> anyhow::Result<Vec<String>> {
 
 /// Runs `bridge test`; returns the exit code (0 pass, 1 a criterion failed).
 pub fn run(a: &TestArgs) -> anyhow::Result<i32> {
-    let setup = a.lab.setup()?;
     let mut seat = RigSeat::new(a)?;
+    let setup = a.lab.setup()?;
     run_and_write(&setup, &a.lab.out, &mut seat)
 }
 

@@ -368,18 +368,19 @@ pub fn replay(a: &ReplayArgs) -> anyhow::Result<i32> {
     let section = RunSection::from_toml_str(&text)
         .with_context(|| format!("--config {}", config.display()))?;
     let timeout_s = section.connect_timeout_s;
-    let law = seat_controller::LawParams::from_toml_str(&text)
-        .with_context(|| format!("--config {}", config.display()))?;
+    // Everything the controller will check, checked before anything is made or started.
+    let (law, _) = seat_controller::member::law_of(&text, &section)
+        .map_err(|e| anyhow::anyhow!("--config {}: {e}", config.display()))?;
     let rec = read_recording(&file, law.schedule.enabled)?;
     check_whole(&a.run_dir, &file, rec.len() as u64, section.n_ticks() + 1)?;
-    let out = a.out.clone().unwrap_or_else(|| a.run_dir.join("replay"));
-    std::fs::create_dir_all(&out)
-        .with_context(|| format!("--out {}: cannot create", out.display()))?;
     let run = a
         .run
         .clone()
         .unwrap_or_else(|| format!("p{}", std::process::id()));
     check_run_name(&run)?;
+    let out = a.out.clone().unwrap_or_else(|| a.run_dir.join("replay"));
+    std::fs::create_dir_all(&out)
+        .with_context(|| format!("--out {}: cannot create", out.display()))?;
     let started = Instant::now();
     let replayed = run_controller(&run, &config, &rec, timeout_s)?;
     let wall_s = started.elapsed().as_secs_f64();

@@ -145,8 +145,10 @@ impl RunServices {
     /// Checks /dev/shm, then creates every service of run `run` and the bridge's ports.
     pub fn create(run: &str) -> anyhow::Result<RunServices> {
         check_shm_space()?;
+        seat_protocol::names::sweep_dead_runs();
         let namespace = NamespaceGuard(run.to_string());
         let node = run_node(run, "bridge").map_err(|e| anyhow::anyhow!("run '{run}': {e}"))?;
+        seat_protocol::owner::mark_owner_pid(run);
         let held = Held {
             floor: create_pubsub::<FloorSample>(&node, run, Stream::Floor)?,
             sensors: create_pubsub::<SensorSample>(&node, run, Stream::Sensors)?,

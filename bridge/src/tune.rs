@@ -82,6 +82,12 @@ pub enum TuneError {
         /// Run name.
         run: String,
     },
+    /// The run's namespace is another account's (`seat_protocol::owner::not_yours`).
+    #[error(transparent)]
+    NotYours(#[from] seat_protocol::owner::NotYours),
+    /// A flag's value is not allowed (the line names it, the value and what is).
+    #[error("{0}")]
+    Input(String),
     /// The controller did not answer in time (not started yet, stopped, or stalled).
     #[error("run '{run}': the controller did not answer within {waited_s:.1} s ({what})")]
     Timeout {
@@ -165,6 +171,7 @@ fn exchange(
     let req = encode_request(changes, source)?;
     // The controller checks again; this fails the same way before anything is sent.
     decode_request(&req).map_err(|(_, e)| e)?;
+    not_yours(run)?;
     // No namespace: no run. Checked first so that asking leaves nothing behind.
     if !Path::new(&run_root_path(run)).exists() {
         return Err(TuneError::NoRun { run: run.into() });
@@ -276,6 +283,10 @@ pub fn tune_line(run: &str, line: &str) -> String {
 /// frozen meanwhile; the answer normally takes a few ticks).
 const TUNE_TIMEOUT: Duration = Duration::from_secs(2);
 
+mod checks;
+use checks::check_source;
+pub use checks::not_yours;
+
 /// `bridge set RUN NAME=VALUE…`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct SetArgs {
@@ -303,7 +314,7 @@ pub fn set(a: &SetArgs) -> i32 {
             return 2;
         }
     };
-    let changes = match parse_changes(&a.changes) {
+    let changes = match check_source(&a.source).and_then(|()| parse_changes(&a.changes)) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("bridge: error: {e}");

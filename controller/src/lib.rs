@@ -163,17 +163,17 @@ impl LawParams {
             #[serde(default)]
             controller: Option<toml::Value>,
         }
-        let fold = |s: String| s.split_whitespace().collect::<Vec<_>>().join(" ");
+        let fold = |e: toml::de::Error| seat_protocol::cli::toml_line(&e, text);
         let doc: Doc = toml::from_str(text).map_err(|e| ControllerConfigError::Toml {
             table: "",
-            message: fold(e.to_string()),
+            message: fold(e),
         })?;
         let params: LawParams = match doc.controller {
             Some(v) => v
                 .try_into()
                 .map_err(|e: toml::de::Error| ControllerConfigError::Toml {
                     table: " [controller]",
-                    message: fold(e.to_string()),
+                    message: fold(e),
                 })?,
             None => LawParams::default(),
         };

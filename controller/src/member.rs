@@ -98,10 +98,20 @@ fn load_law(args: &Args) -> anyhow::Result<(TunedLaw, Schedule, MemberConfig)> {
         Some(p) => anyhow::anyhow!("--config {}: {e}", p.display()),
         None => anyhow::anyhow!("{e}"),
     };
-    let params = LawParams::from_toml_str(&cfg.text).map_err(|e| in_file(&e))?;
-    let schedule =
-        Schedule::from_run_toml(&cfg.text, cfg.run.n_ticks()).map_err(|e| in_file(&e))?;
+    let (params, schedule) = law_of(&cfg.text, &cfg.run).map_err(|e| in_file(&e))?;
     Ok((TunedLaw::new(params, cfg.run.control), schedule, cfg))
+}
+
+/// What the controller reads of a run's configuration `text` beyond `[run]`: its
+/// `[controller]` law and `[schedule]`, each checked. `bridge replay` calls it before
+/// any process starts, so a config the controller would refuse is refused first.
+pub fn law_of(
+    text: &str,
+    run: &seat_protocol::config::RunSection,
+) -> Result<(LawParams, Schedule), String> {
+    let params = LawParams::from_toml_str(text).map_err(|e| e.to_string())?;
+    let schedule = Schedule::from_run_toml(text, run.n_ticks()).map_err(|e| e.to_string())?;
+    Ok((params, schedule))
 }
 
 /// u_k = g(y_k) (Eqs 10–11), published with its time stamps, and the plant notified.

@@ -442,11 +442,7 @@ impl Schedule {
     ) -> Result<Schedule, ScheduleError> {
         let doc: ScheduleDoc = toml::from_str(text).map_err(|e| ScheduleError {
             origin: origin.to_string(),
-            message: e
-                .to_string()
-                .split_whitespace()
-                .collect::<Vec<_>>()
-                .join(" "),
+            message: seat_protocol::cli::toml_line(&e, text),
         })?;
         Schedule::from_doc(&doc, n_ticks, origin)
     }
@@ -461,11 +457,7 @@ impl Schedule {
         let origin = "run configuration [schedule]";
         let doc: Doc = toml::from_str(text).map_err(|e| ScheduleError {
             origin: origin.into(),
-            message: e
-                .to_string()
-                .split_whitespace()
-                .collect::<Vec<_>>()
-                .join(" "),
+            message: seat_protocol::cli::toml_line(&e, text),
         })?;
         match doc.schedule {
             Some(d) => Schedule::from_doc(&d, n_ticks, origin),

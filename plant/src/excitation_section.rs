@@ -53,7 +53,7 @@ impl RawExcitationSection {
     /// Reads `[excitation]` from a whole configuration file (absent: nothing set).
     pub fn from_toml_str(text: &str) -> Result<Self, ExcitationConfigError> {
         let fold = |e: toml::de::Error| {
-            ExcitationConfigError::Toml(crate::params::one_line(&e.to_string()))
+            ExcitationConfigError::Toml(seat_protocol::cli::toml_line(&e, text))
         };
         let doc: toml::Table = toml::from_str(text).map_err(fold)?;
         match doc.get("excitation") {

@@ -466,7 +466,7 @@ impl PlantParams {
         }
         let doc: Doc = toml::from_str(text).map_err(|e| PlantConfigError::Toml {
             table: "",
-            message: one_line(&e.to_string()),
+            message: seat_protocol::cli::toml_line(&e, text),
         })?;
         if let Some(k) = doc
             .rest
@@ -480,17 +480,11 @@ impl PlantParams {
                 .try_into()
                 .map_err(|e: toml::de::Error| PlantConfigError::Toml {
                     table: " [plant]",
-                    message: one_line(&e.to_string()),
+                    message: seat_protocol::cli::toml_line(&e, text),
                 })?,
             None => PlantParams::default(),
         };
         params.validate()?;
         Ok(params)
     }
-}
-
-/// Folds a multi-line parser message into one line, bounded in length
-/// ([`seat_protocol::cli::line`]: a parser echoes the input).
-pub fn one_line(s: &str) -> String {
-    seat_protocol::cli::line(&s.split_whitespace().collect::<Vec<_>>().join(" "))
 }

@@ -547,7 +547,7 @@ fn start_checks_and_messages_name_the_field_and_the_value() {
         (
             "bridge",
             vec!["run", "--seed", "-5"],
-            vec!["'-5'", "--seed"],
+            vec!["--seed -5: must be a whole number in [0, 18446744073709551615]"],
         ),
         (
             "bridge",

@@ -170,11 +170,7 @@ impl LabConfig {
         };
         let cfg: LabConfig = toml::from_str(&text).map_err(|e| LabConfigError::Toml {
             source_name: source_name.clone(),
-            message: e
-                .to_string()
-                .split_whitespace()
-                .collect::<Vec<_>>()
-                .join(" "),
+            message: seat_protocol::cli::toml_line(&e, &text),
         })?;
         cfg.validate()
             .map_err(|error| LabConfigError::Range { source_name, error })?;

@@ -26,10 +26,63 @@ pub fn parse<T: clap::Parser>() -> T {
                 .next()
                 .map(|a| a.rsplit('/').next().unwrap_or("").to_string())
                 .unwrap_or_default();
-            eprintln!("{bin}: {} (see --help)", clap_line(&e.render().to_string()));
+            match value_line(&e) {
+                Some(l) => eprintln!("{bin}: error: {l}"),
+                None => eprintln!("{bin}: {} (see --help)", clap_line(&e.render().to_string())),
+            }
             std::process::exit(2);
         }
     }
+}
+
+/// A value its parser refused as the range checks say it: `--seed -5: must be a whole
+/// number in [0, 18446744073709551615]` (flag, value cut by [`echo`], what is allowed).
+fn value_line(e: &clap::Error) -> Option<String> {
+    use clap::error::{ContextKind, ContextValue, ErrorKind};
+    if e.kind() != ErrorKind::ValueValidation {
+        return None;
+    }
+    let (Some(ContextValue::String(arg)), Some(ContextValue::String(value))) = (
+        e.get(ContextKind::InvalidArg),
+        e.get(ContextKind::InvalidValue),
+    ) else {
+        return None;
+    };
+    let why = std::error::Error::source(e)?.to_string();
+    let flag = arg.split_whitespace().next().unwrap_or(arg);
+    Some(line(&format!("{flag} {}: {why}", echo(value))))
+}
+
+/// A whole-number flag: `--seed`, `--delay-ticks` (`value_parser = cli::whole::<u64>`);
+/// anything else (`-5`, `1.5`, `1e3`) is refused with the range allowed.
+pub fn whole<T>(s: &str) -> Result<T, String>
+where
+    T: std::str::FromStr + TryFrom<u128> + Into<u128> + WholeMax,
+{
+    match s
+        .trim()
+        .parse::<u128>()
+        .ok()
+        .and_then(|v| T::try_from(v).ok())
+    {
+        Some(v) => Ok(v),
+        None => Err(format!(
+            "must be a whole number in [0, {}]",
+            T::MAX_WHOLE.into()
+        )),
+    }
+}
+
+/// The largest value of a [`whole`] flag's type.
+pub trait WholeMax: Sized {
+    /// `Self::MAX`.
+    const MAX_WHOLE: Self;
+}
+impl WholeMax for u64 {
+    const MAX_WHOLE: u64 = u64::MAX;
+}
+impl WholeMax for u32 {
+    const MAX_WHOLE: u32 = u32::MAX;
 }
 
 /// Every option of `cmd` and its subcommands that takes a value accepts one that looks
@@ -138,6 +191,35 @@ pub fn line(s: &str) -> String {
     bounded(s, LINE_MAX_CHARS)
 }
 
+/// A TOML error as one bounded line: the parser's message folded (serde names the field,
+/// the value and what is expected), with `line L, column C (`that line`)` where the error
+/// has a place in `text` (the document parsed; a table's `try_into` has none). Every
+/// reader of a TOML file folds its errors here, so no message carries the parser's
+/// multi-line snippet.
+pub fn toml_line(e: &toml::de::Error, text: &str) -> String {
+    let fold = |s: &str| s.split_whitespace().collect::<Vec<_>>().join(" ");
+    let place = e
+        .span()
+        .filter(|s| s.start <= text.len() && !text.is_empty());
+    let Some(span) = place else {
+        // No place: the message with the keys it was found under (`… in `a.b``).
+        return line(&fold(&e.to_string()));
+    };
+    let message = fold(e.message());
+    let place = Some(span).and_then(|s| {
+        let before = text.get(..s.start)?;
+        let line_no = before.matches('\n').count() + 1;
+        let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+        let column = before[line_start..].chars().count() + 1;
+        let this_line = text[line_start..].lines().next().unwrap_or("").trim();
+        Some(format!(
+            "line {line_no}, column {column} (`{}`): ",
+            echo(this_line)
+        ))
+    });
+    line(&format!("{}{message}", place.unwrap_or_default()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -159,11 +241,53 @@ mod tests {
     }
 
     #[test]
+    fn a_whole_number_flag_names_its_range() {
+        assert_eq!(whole::<u64>("5"), Ok(5));
+        let range = "must be a whole number in [0, 4294967295]";
+        for bad in ["-5", "1.5", "4294967296", "x"] {
+            assert_eq!(whole::<u32>(bad), Err(range.to_string()), "{bad}");
+        }
+        #[derive(clap::Parser, Debug)]
+        struct A {
+            #[arg(long, value_parser = whole::<u64>)]
+            seed: u64,
+        }
+        use clap::CommandFactory;
+        let e = negative_numbers(A::command())
+            .try_get_matches_from(["a", "--seed", "-5"])
+            .unwrap_err();
+        assert_eq!(
+            value_line(&e).as_deref(),
+            Some("--seed -5: must be a whole number in [0, 18446744073709551615]")
+        );
+    }
+
+    #[test]
     fn bounded_cuts_and_escapes() {
         assert_eq!(bounded("abc", 3), "abc");
         assert_eq!(bounded("abcd", 3), "abc… (4 bytes in all)");
         assert_eq!(bounded("a\nb", 10), "a\\nb");
         let big = "k".repeat(10 << 20);
         assert!(line(&big).len() < LINE_MAX_CHARS + 40);
+    }
+
+    #[test]
+    fn a_toml_error_is_one_line_with_its_place() {
+        let text = "[plant]\nmass_kg = 80\n[plant]\n";
+        let e = toml::from_str::<toml::Table>(text).unwrap_err();
+        assert_eq!(
+            toml_line(&e, text),
+            "line 3, column 2 (`[plant]`): duplicate key"
+        );
+        #[derive(Debug, serde::Deserialize)]
+        #[allow(dead_code)]
+        struct T {
+            mode: u32,
+        }
+        let v: toml::Value = toml::from_str("mode = \"x\"").unwrap();
+        let e = v.try_into::<T>().unwrap_err();
+        let l = toml_line(&e, "");
+        assert!(!l.contains('\n') && !l.contains("\\n"), "{l}");
+        assert!(l.contains("`mode`") && l.contains("\"x\""), "{l}");
     }
 }

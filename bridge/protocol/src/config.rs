@@ -195,19 +195,10 @@ pub enum ConfigError {
     /// Two settings that do not go together.
     #[error("{0}")]
     Conflict(String),
-    /// The TOML does not parse or has unknown keys (one bounded line: the parser echoes
-    /// the input).
-    #[error("[run]: {}", toml_line(.0))]
-    Toml(#[from] toml::de::Error),
-}
-
-fn toml_line(e: &toml::de::Error) -> String {
-    crate::cli::line(
-        &e.to_string()
-            .split_whitespace()
-            .collect::<Vec<_>>()
-            .join(" "),
-    )
+    /// The TOML does not parse (the file, no table named) or `[run]` has unknown keys or
+    /// bad values: one line by [`crate::cli::toml_line`].
+    #[error("{0}")]
+    Toml(String),
 }
 
 /// The shortest run, s: 100 ticks (a run of one tick is "complete" and measures nothing).
@@ -353,9 +344,12 @@ impl RawRunSection {
 
     /// Reads `[run]` as written in a whole configuration file (absent: nothing set).
     pub fn from_toml_str(text: &str) -> Result<RawRunSection, ConfigError> {
-        let file: toml::Table = toml::from_str(text)?;
+        let file: toml::Table =
+            toml::from_str(text).map_err(|e| ConfigError::Toml(crate::cli::toml_line(&e, text)))?;
         Ok(match file.get("run") {
-            Some(v) => toml::Value::try_into::<RawRunSection>(v.clone())?,
+            Some(v) => toml::Value::try_into::<RawRunSection>(v.clone()).map_err(|e| {
+                ConfigError::Toml(format!("[run]: {}", crate::cli::toml_line(&e, text)))
+            })?,
             None => RawRunSection::default(),
         })
     }

@@ -231,7 +231,8 @@ impl FaultPlan {
             #[serde(default)]
             fault: Vec<Fault>,
         }
-        let f: File = toml::from_str(text).map_err(|e| format!("[[fault]]: {e}"))?;
+        let f: File = toml::from_str(text)
+            .map_err(|e| format!("[[fault]]: {}", crate::cli::toml_line(&e, text)))?;
         FaultPlan::new(f.fault, n_ticks).map_err(|e| format!("[[fault]]: {e}"))
     }
 

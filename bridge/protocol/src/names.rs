@@ -207,6 +207,18 @@ pub fn leave_if_unused(run: &str) {
     }
 }
 
+/// Removes the namespaces of this user's dead runs (`owner::dead_runs`: the bridge that
+/// made one is gone; another account's are never looked at), as a run of the same name
+/// would: dead nodes cleaned, nothing removed while a node lives. Returns the runs
+/// removed. Called at every bridge start, so a `kill -9` leaves nothing for long.
+pub fn sweep_dead_runs() -> Vec<String> {
+    crate::owner::dead_runs()
+        .into_iter()
+        .filter(|(run, _)| clean_up_namespace(run, std::time::Duration::from_millis(300)).is_ok())
+        .map(|(run, _)| run)
+        .collect()
+}
+
 /// Creates the node of one process of a run, in the run's namespace: refused when the
 /// namespace is not this user's alone ([`crate::owner::check_namespace`]); the files the
 /// node made are owner-only after it ([`crate::owner::seal_shm`]).

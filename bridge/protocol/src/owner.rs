@@ -275,6 +275,108 @@ pub fn seal_shm(run: &str) -> Vec<PathBuf> {
     sealed
 }
 
+/// Another account's live run: "not yours", not "no run" (`bridge set`, `bridge watch`).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "run '{run}' is not yours: its namespace belongs to uid {uid}, not to this user (uid {me}); only its owner can set or watch it"
+)]
+pub struct NotYours {
+    /// Run name.
+    pub run: String,
+    /// The namespace's owner.
+    pub uid: u32,
+    /// This user.
+    pub me: u32,
+}
+
+/// Refuses `run` when its namespace is another account's ([`run_owner`]).
+pub fn not_yours(run: &str) -> Result<(), NotYours> {
+    match run_owner(run) {
+        RunOwner::Other(uid) => Err(NotYours {
+            run: run.into(),
+            uid,
+            me: euid(),
+        }),
+        _ => Ok(()),
+    }
+}
+
+/// Whose run `run` is, as this user can tell without joining it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RunOwner {
+    /// No namespace of that name this user can see (no run, or only this user's leftovers).
+    Absent,
+    /// The namespace is this user's.
+    Mine,
+    /// The namespace exists and another account owns it: its root folder, a folder above
+    /// it this user may not enter, or its /dev/shm files are that uid's.
+    Other(u32),
+}
+
+/// The owner of run `run`'s namespace ([`RunOwner`]): `bridge set` and `bridge watch`
+/// say "not yours" rather than "no run" for another account's live run.
+pub fn run_owner(run: &str) -> RunOwner {
+    owner_of(
+        Path::new(&crate::names::run_root_path(run)),
+        &shm_files(run),
+        euid(),
+    )
+}
+
+/// [`run_owner`] for a root path, the run's /dev/shm files and the effective uid. A live
+/// run always has files in /dev/shm (its management segment at least), which every
+/// account can see: where the root folder is closed to us (another account's base
+/// folder), those files say whose the run is.
+fn owner_of(root: &Path, shm: &[PathBuf], me: u32) -> RunOwner {
+    let uid = |p: &Path| std::fs::symlink_metadata(p).ok().map(|m| m.uid());
+    let foreign_shm = shm.iter().filter_map(|f| uid(f)).find(|&u| u != me);
+    match std::fs::symlink_metadata(root) {
+        Ok(m) if m.uid() != me => RunOwner::Other(m.uid()),
+        Ok(_) => RunOwner::Mine,
+        Err(_) => foreign_shm.map_or(RunOwner::Absent, RunOwner::Other),
+    }
+}
+
+/// The file in a run's root folder holding the pid of the bridge that made it
+/// ([`mark_owner_pid`]): a later start sweeps the namespace once that process is dead
+/// (`names::sweep_dead_runs`).
+pub const OWNER_PID_FILE: &str = "bridge.pid";
+
+/// Writes this process's pid into the run's root folder (the bridge, once its node
+/// exists). Best effort: without it the namespace is only never swept.
+pub fn mark_owner_pid(run: &str) {
+    let p = Path::new(&crate::names::run_root_path(run)).join(OWNER_PID_FILE);
+    let _ = std::fs::write(p, format!("{}\n", std::process::id()));
+}
+
+/// The pid in a root folder's [`OWNER_PID_FILE`] when that process is gone (ESRCH);
+/// None while it lives, or when there is no readable pid (nothing is known: keep it).
+pub fn dead_owner_pid(root: &Path) -> Option<i32> {
+    let text = std::fs::read_to_string(root.join(OWNER_PID_FILE)).ok()?;
+    let pid: i32 = text.trim().parse().ok().filter(|&p| p > 0)?;
+    // SAFETY: kill with signal 0 only checks that the process exists.
+    let gone = unsafe { libc::kill(pid, 0) } != 0
+        && std::io::Error::last_os_error().raw_os_error() == Some(libc::ESRCH);
+    gone.then_some(pid)
+}
+
+/// The runs under this user's `seat-hil/` folder whose root folder is this user's (never
+/// another account's) and whose bridge is dead ([`dead_owner_pid`]).
+pub fn dead_runs() -> Vec<(String, i32)> {
+    let me = euid();
+    let Ok(rd) = std::fs::read_dir(ipc_base().join("seat-hil")) else {
+        return Vec::new();
+    };
+    rd.flatten()
+        .filter(|e| std::fs::symlink_metadata(e.path()).is_ok_and(|m| m.is_dir() && m.uid() == me))
+        .filter_map(|e| {
+            let run = e.file_name().to_str()?.to_string();
+            crate::names::check_run_name(&run).ok()?;
+            Some((run, dead_owner_pid(&e.path())?))
+        })
+        .collect()
+}
+
 /// A run name nobody can guess: `r` and 16 hex digits from getrandom(2) (valid for
 /// `check_run_name`).
 pub fn random_run_name() -> String {
@@ -291,6 +393,47 @@ pub fn random_run_name() -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_namespace_of_another_uid_is_not_ours() {
+        let dir = std::env::temp_dir().join(format!("owner-of-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let me = euid();
+        let other = me.wrapping_add(1);
+        assert_eq!(owner_of(&dir.join("none"), &[], me), RunOwner::Absent);
+        assert_eq!(owner_of(&dir, &[], me), RunOwner::Mine);
+        assert_eq!(owner_of(&dir, &[], other), RunOwner::Other(me));
+        let shm = dir.join("seg");
+        std::fs::write(&shm, b"").unwrap();
+        assert_eq!(
+            owner_of(&dir.join("none"), std::slice::from_ref(&shm), other),
+            RunOwner::Other(me)
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn only_a_dead_owner_pid_is_dead() {
+        let dir = std::env::temp_dir().join(format!("owner-pid-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        assert_eq!(dead_owner_pid(&dir), None, "no file: nothing known");
+        std::fs::write(
+            dir.join(OWNER_PID_FILE),
+            format!("{}\n", std::process::id()),
+        )
+        .unwrap();
+        assert_eq!(dead_owner_pid(&dir), None, "this process lives");
+        let mut child = std::process::Command::new("true").spawn().unwrap();
+        let pid = child.id() as i32;
+        child.wait().unwrap();
+        std::fs::write(dir.join(OWNER_PID_FILE), format!("{pid}\n")).unwrap();
+        assert_eq!(dead_owner_pid(&dir), Some(pid), "reaped");
+        std::fs::write(dir.join(OWNER_PID_FILE), "x").unwrap();
+        assert_eq!(dead_owner_pid(&dir), None);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     #[test]
     fn a_folder_writable_by_others_is_refused() {

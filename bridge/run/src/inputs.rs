@@ -36,14 +36,14 @@ pub struct CommonArgs {
     #[arg(long, allow_negative_numbers = true)]
     pub duration: Option<f64>,
     /// Seed of the excitation noise [default: 1].
-    #[arg(long)]
+    #[arg(long, value_parser = seat_protocol::cli::whole::<u64>)]
     pub seed: Option<u64>,
     /// TOML config with [run], [plant], [controller], [daq] and [excitation] tables
     /// (each optional; defaults: Table A1 + calibration). A run's `run.toml` repeats it.
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Extra transport delay d, ticks (u_{k−1−d} drives step k) [default: 0].
-    #[arg(long, allow_hyphen_values = true)]
+    #[arg(long, allow_hyphen_values = true, value_parser = seat_protocol::cli::whole::<u32>)]
     pub delay_ticks: Option<u32>,
     /// Time dropped before the metrics, s [default: 5 s, or a quarter of runs shorter
     /// than 20 s].

@@ -17,6 +17,22 @@ use serde_json::{Value, json};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+/// A source as it reached the recorder (the wire's bytes, from any client): control
+/// characters, `|` and `,` replaced by a space, so one change stays one row of
+/// events.csv and of report.md's table (`bridge set` refuses such a `--source` first).
+pub fn recorded_source(source: &str) -> String {
+    source
+        .chars()
+        .map(|c| {
+            if c.is_control() || c == '|' || c == ',' {
+                ' '
+            } else {
+                c
+            }
+        })
+        .collect()
+}
+
 /// One recorded change (a line of events.csv).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Event {
@@ -75,6 +91,7 @@ impl LawEvents {
 
     /// Records changes made at `tick`.
     pub fn record(&mut self, tick: u64, done: &[Applied], source: &str) -> anyhow::Result<()> {
+        let source = recorded_source(source);
         for a in done {
             let change = ParamChange {
                 param: a.param,
@@ -89,13 +106,13 @@ impl LawEvents {
                 a.param.field(),
                 a.old.text(),
                 a.new.text(),
-                source.replace([',', '\n'], " ")
+                source
             )
             .with_context(|| format!("{}: cannot write", self.path.display()))?;
             self.events.push(Event {
                 tick,
                 applied: *a,
-                source: source.to_string(),
+                source: source.clone(),
             });
         }
         self.out.flush()?;

@@ -42,35 +42,27 @@ fn main() {
     let code = match cli.cmd {
         Cmd::Run(a) => match seat_bridge::supervise::run(&a) {
             Ok(code) => code,
-            Err(e) => {
-                eprintln!(
-                    "bridge: error: {}",
-                    seat_protocol::cli::line(&format!("{e:#}"))
-                );
-                2
-            }
+            Err(e) => fail("bridge", &e),
         },
-        Cmd::Watch(a) => seat_view::watch(&a, seat_bridge::tune::tune_line).unwrap_or_else(|e| {
-            eprintln!("bridge watch: error: {e:#}");
-            2
-        }),
+        Cmd::Watch(a) => seat_view::watch(&a, seat_bridge::tune::tune_line)
+            .unwrap_or_else(|e| fail("bridge watch", &e)),
         Cmd::Set(a) => seat_bridge::tune::set(&a),
         Cmd::Schedule(a) => match seat_bridge::tune::schedule(&a) {
             Ok(()) => 0,
-            Err(e) => {
-                eprintln!("bridge: error: {e:#}");
-                2
-            }
+            Err(e) => fail("bridge", &e),
         },
-        Cmd::Test(a) => seat_bridge::lab_rig::run(&a).unwrap_or_else(|e| {
-            let e = seat_protocol::cli::line(&format!("{e:#}"));
-            eprintln!("bridge: error: {e}");
-            2
-        }),
-        Cmd::Replay(a) => seat_bridge::replay::replay(&a).unwrap_or_else(|e| {
-            eprintln!("bridge: error: {e:#}");
-            2
-        }),
+        Cmd::Test(a) => seat_bridge::lab_rig::run(&a).unwrap_or_else(|e| fail("bridge", &e)),
+        Cmd::Replay(a) => seat_bridge::replay::replay(&a).unwrap_or_else(|e| fail("bridge", &e)),
     };
     std::process::exit(code);
+}
+
+/// A subcommand's error as one bounded line (its causes joined, control characters
+/// escaped by [`seat_protocol::cli::line`]); exit 2.
+fn fail(who: &str, e: &anyhow::Error) -> i32 {
+    eprintln!(
+        "{who}: error: {}",
+        seat_protocol::cli::line(&format!("{e:#}"))
+    );
+    2
 }

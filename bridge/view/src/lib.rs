@@ -105,6 +105,7 @@ fn defer_to_the_rig() -> bool {
 /// `bridge watch RUN`: returns the exit code (0: quit by key; 2: bad input).
 pub fn watch(a: &WatchArgs, tune: Tune) -> anyhow::Result<i32> {
     seat_protocol::check_run_name(&a.run).context("bridge watch RUN")?;
+    seat_protocol::owner::not_yours(&a.run)?;
     seat_protocol::signals::install_stop_handler();
     let source = StatusSource::new(&a.run)?;
     defer_to_the_rig();

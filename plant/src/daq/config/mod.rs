@@ -60,7 +60,8 @@
 //! ```
 
 use super::filter::DEFAULT_REL_VEL_TAU_S;
-use crate::params::{ParamError, one_line};
+use crate::params::ParamError;
+use seat_protocol::cli::toml_line;
 use serde::{Deserialize, Serialize};
 
 /// Largest |volts| a channel range may reach.
@@ -362,7 +363,7 @@ impl DaqConfig {
     /// validates it; defaults when the table is absent. Errors name the dotted field.
     pub fn from_toml_str(text: &str) -> Result<DaqConfig, ParamError> {
         let doc: toml::Table = toml::from_str(text)
-            .map_err(|e| err("daq", "(TOML syntax)".into(), one_line(&e.to_string())))?;
+            .map_err(|e| err("daq", "(TOML syntax)".into(), toml_line(&e, text)))?;
         let cfg: DaqConfig = match doc.get("daq") {
             Some(v) => {
                 // Over the defaults, key by key: a table that names only some fields
@@ -374,7 +375,7 @@ impl DaqConfig {
                 merged
                     .clone()
                     .try_into()
-                    .map_err(|e: toml::de::Error| serde_error(&merged, &one_line(&e.to_string())))?
+                    .map_err(|e: toml::de::Error| serde_error(&merged, &toml_line(&e, "")))?
             }
             None => DaqConfig::default(),
         };
