@@ -83,6 +83,8 @@ pub struct FaultWatch {
     pub foreign_ticks: u64,
     /// Ticks the plant flagged with floor samples refused from a foreign publisher.
     pub foreign_floor_ticks: u64,
+    /// Commands the controller flagged: sensor samples refused from a foreign publisher.
+    pub foreign_sensors_ticks: u64,
     /// Samples from publishers that are not their stream's rightful one (the bridge's
     /// count) and their pids.
     pub foreign: crate::services::ForeignSamples,
@@ -173,6 +175,9 @@ impl FaultWatch {
         if t.flags & STATUS_FOREIGN_FLOOR != 0 {
             self.foreign_floor_ticks += 1;
         }
+        if r.command.flags & STATUS_FOREIGN_SENSORS != 0 {
+            self.foreign_sensors_ticks += 1;
+        }
         let Some(limits) = self.limits else { return };
         if let Err(why) = limits.check(&r.command) {
             self.commands_refused += 1;
@@ -243,6 +248,12 @@ impl FaultWatch {
             ));
         }
         self.faults.extend(out);
+        if self.foreign_sensors_ticks > 0 {
+            self.faults.push(format!(
+                "foreign_sensors: the controller refused sensor samples from publishers that are not the run's plant (not answered; pids on its stderr) before {} commands",
+                self.foreign_sensors_ticks
+            ));
+        }
         if events_lost > 0 {
             self.faults.push(format!(
                 "events_lost: {events_lost} law events announced by the controller never reached the bridge; events.csv, segments and schedule.toml miss them"
@@ -287,6 +298,12 @@ impl FaultWatch {
             r.push(format!(
                 "foreign_floor: {} floor samples from another publisher than the run's excitation (refused)",
                 f.floor.0
+            ));
+        }
+        if self.foreign_sensors_ticks > 0 {
+            r.push(format!(
+                "foreign_sensors: the controller flagged {} commands after refusing sensor samples from another publisher than the run's plant",
+                self.foreign_sensors_ticks
             ));
         }
         if f.telemetry.0 > 0 || f.law.0 > 0 {

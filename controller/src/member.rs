@@ -17,6 +17,7 @@ use seat_protocol::signals::{install_stop_handler, stop_requested};
 use seat_protocol::*;
 use std::time::Duration;
 
+mod gate;
 mod tune;
 
 #[derive(Parser, Debug)]
@@ -53,6 +54,7 @@ pub fn main() -> ! {
 
 /// The controller's ports of a run.
 struct Ports {
+    sensors_svc: seat_protocol::ports::PubSub<SensorSample>,
     sensors: Subscriber<ipc::Service, SensorSample, ()>,
     commands: Publisher<ipc::Service, CommandSample, ()>,
     sensors_evt: Listener<ipc::Service>,
@@ -62,12 +64,14 @@ struct Ports {
 fn open_ports(member: &Member, timeout: Duration) -> anyhow::Result<Ports> {
     let stop = || stop_requested();
     let (node, run) = (&member.node, member.run.as_str());
+    let sensors_svc = open_pubsub::<SensorSample>(node, run, Stream::Sensors, timeout, &stop)?;
     Ok(Ports {
-        sensors: open_pubsub::<SensorSample>(node, run, Stream::Sensors, timeout, &stop)?
+        sensors: sensors_svc
             .subscriber_builder()
             .buffer_size(64)
             .create()
             .map_err(|e| anyhow::anyhow!("sensors subscriber: {e:?}"))?,
+        sensors_svc,
         commands: open_pubsub::<CommandSample>(node, run, Stream::Command, timeout, &stop)?
             .publisher_builder()
             .create()
@@ -119,7 +123,7 @@ fn answer(
     law: &mut ControlLaw,
     ports: &Ports,
     y: &SensorSample,
-    wake_ns: u64,
+    (wake_ns, flags): (u64, u32),
 ) -> anyhow::Result<()> {
     let receive_ns = now_ns();
     let c = law.compute(&Measurement::from(y));
@@ -137,7 +141,7 @@ fn answer(
             u_v: c.u_v,
             u_i_v: c.u_i_v,
             u_e_v: c.u_e_v,
-            flags: 0,
+            flags,
             protocol_version: PROTOCOL_VERSION,
         },
     )?;
@@ -152,10 +156,10 @@ fn tick(
     tuning: &mut tune::Tuning,
     ports: &Ports,
     y: &SensorSample,
-    wake_ns: u64,
+    wake: (u64, u32),
 ) -> anyhow::Result<()> {
     tuning.before(y.seq)?;
-    answer(&mut tuning.control, ports, y, wake_ns)?;
+    answer(&mut tuning.control, ports, y, wake)?;
     tuning.after(y.seq);
     Ok(())
 }
@@ -207,7 +211,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let (n, t0) = (go.n_ticks, go.t0_ns);
     let spin_ns = cfg.run.spin_us * 1000;
     let mut next_k: u64 = 0;
-    let mut polls: u64 = 0;
+    let (mut polls, mut gate): (u64, _) = (0, gate::SensorGate::default());
 
     loop {
         // 1. Wake for tick next_k.
@@ -217,8 +221,8 @@ fn run(args: &Args) -> anyhow::Result<()> {
         let mut newest: Option<SensorSample> = None;
         let give_up = tick_time_ns(t0, next_k) + 900_000;
         loop {
-            while let Ok(Some(s)) = sensors.receive() {
-                newest = Some(*s);
+            while let Some(s) = gate.receive(&ports.sensors_svc, sensors, &member.last_control) {
+                newest = Some(s);
                 if mode == RunMode::Lockstep {
                     break;
                 }
@@ -260,7 +264,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             continue;
         };
         // 3. The law (Eqs 10–11), tuned at the tick boundary.
-        tick(&mut tuning, &ports, &y, wake_ns)?;
+        tick(&mut tuning, &ports, &y, (wake_ns, gate.take_flag()))?;
         next_k = y.seq + 1;
         if y.flags & STATUS_LAST != 0 || y.seq >= n {
             break;

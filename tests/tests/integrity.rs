@@ -292,3 +292,57 @@ fn a_dead_runs_namespace_is_swept_at_the_next_start() {
     unsafe { libc::kill(alive.pid(), libc::SIGTERM) };
     alive.finish();
 }
+
+/// The controller answers only the run's plant: a stray publishing sensor samples of
+/// every tick (50 m/s² seat acceleration) while the plant is SIGSTOPped is not answered;
+/// the commands recorded equal those of the same lockstep run without it, bit for bit,
+/// and the report says the controller refused samples.
+#[test]
+fn a_stray_sensor_publisher_is_not_answered() {
+    let _serial = serial();
+    let s = Scratch::new("isens");
+    let out = s.path("out");
+    let args = ["--mode", "lockstep", "--duration", "5"];
+    let b = Guard(Some(spawn_bridge(&s, "out", &args)));
+    let (_, plant) = go_of(&out, "plant");
+    // SAFETY: kill(2) of the run's plant, a process this test's bridge started.
+    assert_eq!(unsafe { libc::kill(plant, libc::SIGSTOP) }, 0);
+    let o = run_bounded(
+        Command::new(bin("fake_peer")).args([s.run.as_str(), "sensors-stray"]),
+        PATIENCE,
+    );
+    // SAFETY: as above.
+    assert_eq!(unsafe { libc::kill(plant, libc::SIGCONT) }, 0);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let (code, err) = b.finish();
+    let r = report(&out);
+    assert!(
+        err.contains("controller: refused sensor samples from pid"),
+        "{err}"
+    );
+    let reasons = r["degraded_reasons"].to_string();
+    assert!(reasons.contains("foreign_sensors"), "{code:?} {r}");
+    let o = lockstep_bridge(&s, "ref", &args[2..]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let cmds = |d: &Path| -> Vec<String> {
+        let lines = samples(d);
+        let h: Vec<&str> = lines[0].split(',').collect();
+        let idx: Vec<usize> = ["u_v", "u_i_v", "u_e_v", "seat_acc_m_s2"]
+            .iter()
+            .map(|c| h.iter().position(|x| x == c).expect("column"))
+            .collect();
+        lines[1..]
+            .iter()
+            .map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                idx.iter().map(|&i| f[i]).collect::<Vec<_>>().join(",")
+            })
+            .collect()
+    };
+    let (got, want) = (cmds(&out), cmds(&s.path("ref")));
+    assert_eq!(got.len(), 5001);
+    assert!(
+        got == want,
+        "the commands differ from the run without the stray"
+    );
+}

@@ -26,6 +26,10 @@ pub const STATUS_FOREIGN_COMMAND: u32 = 1 << 7;
 /// Status flag: since the previous tick the plant refused floor samples from a publisher
 /// that is not the run's excitation ([`RunControl::excitation_pid`]): not applied.
 pub const STATUS_FOREIGN_FLOOR: u32 = 1 << 8;
+/// Status flag (on a command): since its previous command the controller refused sensor
+/// samples from a publisher that is not the run's plant ([`sensors_rightful`]): not
+/// answered.
+pub const STATUS_FOREIGN_SENSORS: u32 = 1 << 9;
 
 /// excitation → plant, bridge: the floor (cabin platform) motion of one tick.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
@@ -184,6 +188,18 @@ pub const REMOTE_CONTROLLER_PID: u32 = u32::MAX;
 /// The one rule for the plant and the bridge's recorder.
 pub fn is_rightful_publisher(rightful: u32, pid: Option<u32>) -> bool {
     rightful == REMOTE_CONTROLLER_PID || (rightful != 0 && pid == Some(rightful))
+}
+
+/// The rightful publisher of the sensors stream as the controller sees it: the run's
+/// plant (`plant_pid`); where the sensors cross hosts — the controller or the plant is
+/// remote ([`REMOTE_CONTROLLER_PID`]) — this host's tunnel relays them, whose pid no
+/// member knows, so its relay publisher is accepted as the floor's and the commands' are.
+pub fn sensors_rightful(c: &RunControl) -> u32 {
+    if c.controller_pid == REMOTE_CONTROLLER_PID || c.plant_pid == REMOTE_CONTROLLER_PID {
+        REMOTE_CONTROLLER_PID
+    } else {
+        c.plant_pid
+    }
 }
 
 /// Phase of a run, carried by [`RunControl`].

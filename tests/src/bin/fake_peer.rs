@@ -1,6 +1,9 @@
 //! A peer built "from another protocol version", for the isolation tests: it joins a
 //! run as the plant and either says hello with protocol v99, or opens the sensors
-//! service with a payload of the same type name but another layout.
+//! service with a payload of the same type name but another layout; or, for the
+//! rightful-publisher tests, publishes sensor samples of every tick of a 5 s run with a
+//! 50 m/s² seat acceleration (`sensors-stray`: a stray plant the controller must not
+//! answer).
 
 use iceoryx2::prelude::*;
 use seat_protocol::ports::{Role, open_pubsub, publish};
@@ -66,6 +69,29 @@ fn main() {
                     std::process::exit(2);
                 }
             }
+        }
+        "sensors-stray" => {
+            let p = open_pubsub::<SensorSample>(
+                &member.node,
+                run,
+                Stream::Sensors,
+                Duration::from_secs(5),
+                &|| false,
+            )
+            .expect("sensors service")
+            .publisher_builder()
+            .create()
+            .expect("sensors publisher");
+            for seq in 0..=5000 {
+                let y = SensorSample {
+                    seq,
+                    seat_acc_m_s2: 50.0,
+                    protocol_version: PROTOCOL_VERSION,
+                    ..SensorSample::default()
+                };
+                publish(&p, y).expect("publish");
+            }
+            std::thread::sleep(Duration::from_millis(200));
         }
         other => panic!("mode {other}"),
     }
