@@ -259,9 +259,23 @@ fn open_link(a: &TunnelArgs) -> Result<Link<ipc::Service, Tunnel<ZenohCarrier>>,
         .with_filter(move |n| names.iter().any(|x| x == n.as_str())))
 }
 
+/// What the tunnel made in the run's namespace on this host, removed when it ends by any
+/// path — the run stopped, a signal, an error after its node exists (a refused zenoh
+/// endpoint): dropped after the link (declared before it), it leaves the namespace
+/// as `owner::leave_if_unused` does — removed when no node and no service of the run is
+/// left, so a namespace the bridge or a member still uses stays.
+struct LeaveOnDrop<'a>(&'a str);
+
+impl Drop for LeaveOnDrop<'_> {
+    fn drop(&mut self) {
+        seat_protocol::owner::leave_if_unused(self.0);
+    }
+}
+
 /// Runs the tunnel until the bridge says stop (plus `--linger-ms`) or a signal.
 pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
     check(a)?;
+    let _leave = LeaveOnDrop(&a.run);
     let mut link = open_link(a)?;
     let wake = link.listener().map_err(|e| TunnelError::Wake {
         run: a.run.clone(),
@@ -278,6 +292,7 @@ pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
         ),
         false => None,
     };
+    seat_protocol::owner::seal_shm(&a.run);
     let mut local = Local {
         run: a.run.clone(),
         events: Vec::new(),
@@ -346,6 +361,8 @@ fn discover(
     out.discoveries += 1;
     out.longest_discovery = out.longest_discovery.max(t.elapsed());
     local.open_missing(link.node(), remote);
+    // The mirrors this cycle made (iceoryx2 makes their folders 0750): owner-only too.
+    seat_protocol::owner::seal_shm(&local.run);
 }
 
 /// The tunnel's last status line.
