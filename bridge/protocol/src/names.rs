@@ -214,6 +214,7 @@ pub fn leave_if_unused(run: &str) {
 pub fn sweep_dead_runs() -> Vec<String> {
     crate::owner::dead_runs()
         .into_iter()
+        .filter(|(run, _)| check_run_name(run).is_ok())
         .filter(|(run, _)| clean_up_namespace(run, std::time::Duration::from_millis(300)).is_ok())
         .map(|(run, _)| run)
         .collect()

@@ -316,11 +316,7 @@ pub enum RunOwner {
 /// The owner of run `run`'s namespace ([`RunOwner`]): `bridge set` and `bridge watch`
 /// say "not yours" rather than "no run" for another account's live run.
 pub fn run_owner(run: &str) -> RunOwner {
-    owner_of(
-        Path::new(&crate::names::run_root_path(run)),
-        &shm_files(run),
-        euid(),
-    )
+    owner_of(Path::new(&run_root_path(run)), &shm_files(run), euid())
 }
 
 /// [`run_owner`] for a root path, the run's /dev/shm files and the effective uid. A live
@@ -345,7 +341,7 @@ pub const OWNER_PID_FILE: &str = "bridge.pid";
 /// Writes this process's pid into the run's root folder (the bridge, once its node
 /// exists). Best effort: without it the namespace is only never swept.
 pub fn mark_owner_pid(run: &str) {
-    let p = Path::new(&crate::names::run_root_path(run)).join(OWNER_PID_FILE);
+    let p = Path::new(&run_root_path(run)).join(OWNER_PID_FILE);
     let _ = std::fs::write(p, format!("{}\n", std::process::id()));
 }
 
@@ -371,7 +367,6 @@ pub fn dead_runs() -> Vec<(String, i32)> {
         .filter(|e| std::fs::symlink_metadata(e.path()).is_ok_and(|m| m.is_dir() && m.uid() == me))
         .filter_map(|e| {
             let run = e.file_name().to_str()?.to_string();
-            crate::names::check_run_name(&run).ok()?;
             Some((run, dead_owner_pid(&e.path())?))
         })
         .collect()
