@@ -128,15 +128,30 @@ fn as_nobody(args: &[&str], env: &[(&str, &Path)]) -> Option<Output> {
         eprintln!("SKIPPED: needs root and setpriv to act as a second account");
         return None;
     }
+    // The second account runs a copy of the bridge from a folder it may enter: the
+    // checkout can sit under a folder only root may (mktemp's 0700), and the bridge starts
+    // its members as its own executable, as that account.
+    static CALLS: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+    let n = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let dir = std::env::temp_dir().join(format!("seat-hil-nobody-{}-{n}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir(&dir).unwrap();
+    let exe = dir.join("bridge");
+    std::fs::copy(bin("bridge"), &exe).unwrap();
+    for (p, m) in [(&dir, 0o755), (&exe, 0o755)] {
+        std::fs::set_permissions(p, std::os::unix::fs::PermissionsExt::from_mode(m)).unwrap();
+    }
     let mut c = Command::new("/usr/bin/setpriv");
     c.args(["--reuid=65534", "--regid=65534", "--clear-groups"])
-        .arg(bin("bridge"))
+        .arg(&exe)
         .args(args)
         .current_dir("/");
     for (k, v) in env {
         c.env(k, v);
     }
-    Some(run_bounded(&mut c, PATIENCE))
+    let o = run_bounded(&mut c, PATIENCE);
+    let _ = std::fs::remove_dir_all(&dir);
+    Some(o)
 }
 
 /// `bridge set` / `bridge watch` by a second account during this account's live run:
