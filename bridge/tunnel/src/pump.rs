@@ -262,13 +262,13 @@ fn open_link(a: &TunnelArgs) -> Result<Link<ipc::Service, Tunnel<ZenohCarrier>>,
 /// What the tunnel made in the run's namespace on this host, removed when it ends by any
 /// path — the run stopped, a signal, an error after its node exists (a refused zenoh
 /// endpoint): dropped after the link (declared before it), it leaves the namespace
-/// as `owner::leave_if_unused` does — removed when no node and no service of the run is
+/// as `names::leave_if_unused` does — removed when no node and no service of the run is
 /// left, so a namespace the bridge or a member still uses stays.
 struct LeaveOnDrop<'a>(&'a str);
 
 impl Drop for LeaveOnDrop<'_> {
     fn drop(&mut self) {
-        seat_protocol::owner::leave_if_unused(self.0);
+        seat_protocol::names::leave_if_unused(self.0);
     }
 }
 
