@@ -23,14 +23,15 @@ use std::path::{Path, PathBuf};
 pub fn recorded_source(source: &str) -> String {
     source
         .chars()
-        .map(|c| {
-            if c.is_control() || c == '|' || c == ',' {
-                ' '
-            } else {
-                c
-            }
-        })
+        .map(|c| if breaks_a_row(c) { ' ' } else { c })
         .collect()
+}
+
+/// A character that would end or split a row of events.csv or of report.md's table: a
+/// control character (a newline ends the row), `|` or `,` (the separators). The one rule
+/// behind `bridge set`'s refusal of such a `--source` and [`recorded_source`].
+pub fn breaks_a_row(c: char) -> bool {
+    c.is_control() || c == '|' || c == ','
 }
 
 /// One recorded change (a line of events.csv).

@@ -18,9 +18,7 @@ pub(super) fn check_source(source: &str) -> Result<(), TuneError> {
     let max = seat_protocol::tuning::SOURCE_LEN;
     let ok = !source.is_empty()
         && source.len() <= max
-        && !source
-            .chars()
-            .any(|c| c.is_control() || c == '|' || c == ',');
+        && !source.chars().any(seat_run::law_events::breaks_a_row);
     if ok {
         return Ok(());
     }
