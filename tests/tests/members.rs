@@ -330,3 +330,36 @@ fn attached_plant_death_detection_times() {
         kill_ms[9]
     );
 }
+
+/// A controller started by hand whose bridge is killed mid-run (SIGKILL: no stop is ever
+/// published) ends on its own once the run's control has had no publisher for
+/// `CONTROL_LOST`, saying why, instead of waiting for a stop that cannot come (issue 23:
+/// a remote controller whose stop sample was lost on the link waited forever).
+#[test]
+fn an_attached_controller_ends_when_its_bridge_is_gone() {
+    let _serial = serial();
+    let s = Scratch::new("gone");
+    let out = s.path("out");
+    let b = bridge(&s, "controller", &["--duration", "60"]);
+    let run_toml = wait_for(&live(&out).join("run.toml"));
+    let mut ctl = member(&s, "controller", &run_toml);
+    let (_, kill_ns) = kill_at_tick(&out, b.pid(), 1000);
+    let lost = seat_protocol::process::CONTROL_LOST;
+    let limit = lost + std::time::Duration::from_secs(10);
+    let start = std::time::Instant::now();
+    let child = ctl.0.as_mut().expect("child");
+    while child.try_wait().expect("try_wait").is_none() && start.elapsed() < limit {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let ended_s = (seat_protocol::now_ns() - kill_ns) as f64 * 1e-9;
+    if child.try_wait().expect("try_wait").is_none() {
+        let _ = child.kill(); // still waiting: the assertions below say so
+    }
+    let (code, err) = ctl.finish();
+    let _ = b.finish();
+    assert_eq!(code, Some(0), "{err}");
+    assert!(err.contains("has had no publisher"), "{err}");
+    // Not before its grace: a tunnel restarting in between must not end it.
+    assert!(ended_s >= lost.as_secs_f64(), "{ended_s} s");
+    eprintln!("controller ended {ended_s:.2} s after its bridge was killed");
+}

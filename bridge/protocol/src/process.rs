@@ -15,6 +15,12 @@ pub use crate::sys::{
     RT_FIFO, RT_MLOCK, RT_PINNED, RT_SLACK, RtRequest, apply_rt, describe_rt, rt_request,
 };
 
+/// How long a member waits, mid-run, for the run's control to have a publisher again
+/// before it stops on its own ([`Member::should_stop`]).
+pub const CONTROL_LOST: Duration = Duration::from_secs(10);
+/// How often a member reads the control service's publisher count.
+const CONTROL_CHECK: Duration = Duration::from_millis(100);
+
 /// Joining a run failed.
 #[derive(Debug, thiserror::Error)]
 pub enum JoinError {
@@ -133,6 +139,11 @@ pub struct Member {
     /// The run's name.
     pub run: String,
     control: Subscriber<ipc::Service, RunControl, ()>,
+    /// The control service, for its publisher count ([`Member::bridge_gone`]).
+    control_service: crate::ports::PubSub<RunControl>,
+    /// Since when the control service has had no publisher (checked at most every
+    /// [`CONTROL_CHECK`]), and when it was last checked.
+    control_lost: (Option<std::time::Instant>, Option<std::time::Instant>),
     hello: Publisher<ipc::Service, Hello, ()>,
     /// The newest run control received.
     pub last_control: RunControl,
@@ -158,7 +169,9 @@ impl Member {
         let leave = Leave(run.to_string());
         let node = run_node(run, role.as_str())?;
         let stop = || stop_requested();
-        let control = open_pubsub::<RunControl>(&node, run, Stream::Control, timeout, &stop)?
+        let control_service =
+            open_pubsub::<RunControl>(&node, run, Stream::Control, timeout, &stop)?;
+        let control = control_service
             .subscriber_builder()
             .create()
             .map_err(|source| JoinError::Control {
@@ -176,6 +189,8 @@ impl Member {
             node,
             run: run.to_string(),
             control,
+            control_service,
+            control_lost: (None, None),
             hello,
             last_control: RunControl::default(),
             role,
@@ -201,17 +216,54 @@ impl Member {
     }
 
     /// Keeps the process (and its ports) alive until the bridge says stop, a signal
-    /// arrives or `max` passes: the bridge may still be draining what we published.
+    /// arrives, the run's control has no publisher left (the bridge, or on a remote host
+    /// the tunnel that relayed it, is gone: nobody is left to drain what we published) or
+    /// `max` passes: the bridge may still be draining what we published.
     pub fn linger(&mut self, max: Duration) {
         let start = std::time::Instant::now();
         while !self.should_stop() && start.elapsed() < max {
+            if self.bridge_gone(Duration::ZERO) {
+                return;
+            }
             std::thread::sleep(Duration::from_millis(2));
         }
     }
 
-    /// True when the bridge said stop or a signal arrived.
+    /// True when the bridge said stop, a signal arrived, or the run's control has had no
+    /// publisher for [`CONTROL_LOST`] (the bridge is gone, or a remote member's link to it
+    /// for longer than a tunnel takes to restart; a lost stop sample then cannot leave
+    /// a member waiting forever).
     pub fn should_stop(&mut self) -> bool {
-        stop_requested() || self.poll() == RunPhase::Stop
+        if stop_requested() || self.poll() == RunPhase::Stop {
+            return true;
+        }
+        if self.bridge_gone(CONTROL_LOST) {
+            eprintln!(
+                "{}: run '{}': the run's control has had no publisher for {} s (the bridge, or the link to it, is gone): stopping",
+                self.role.as_str(),
+                self.run,
+                CONTROL_LOST.as_secs()
+            );
+            return true;
+        }
+        false
+    }
+
+    /// True when the control service has had no publisher for at least `grace` (its
+    /// publisher count is read at most every [`CONTROL_CHECK`]).
+    pub fn bridge_gone(&mut self, grace: Duration) -> bool {
+        let now = std::time::Instant::now();
+        let (since, checked) = &mut self.control_lost;
+        if checked.is_none_or(|c| now.duration_since(c) >= CONTROL_CHECK) {
+            *checked = Some(now);
+            let none = self.control_service.dynamic_config().number_of_publishers() == 0;
+            *since = match (none, *since) {
+                (true, Some(s)) => Some(s),
+                (true, None) => Some(now),
+                (false, _) => None,
+            };
+        }
+        since.is_some_and(|s| now.duration_since(s) >= grace)
     }
 
     /// Re-sends hello every 50 ms until the bridge says run (then returns the control)
