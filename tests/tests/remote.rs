@@ -159,13 +159,14 @@ impl Drop for Group {
     }
 }
 
-/// The plant host's tunnel, in namespace A.
-fn plant_tunnel(h: &Hosts, run: &str) -> Group {
+/// The plant host's tunnel, in namespace A (its status lines on stderr), with `extra` flags.
+fn plant_tunnel(h: &Hosts, run: &str, extra: &[&str]) -> Group {
     Group::spawn(
         Command::new("nsenter")
             .arg(format!("--net=/run/netns/{}", h.a))
             .arg(bin("seat-tunnel"))
-            .args(["--quiet", "--run", run, "--listen", &h.endpoint()])
+            .args(["--run", run, "--listen", &h.endpoint()])
+            .args(extra)
             .stdout(Stdio::null())
             .stderr(Stdio::piped()),
     )
@@ -249,10 +250,13 @@ fn local_node_names(run: &str) -> Vec<String> {
     names
 }
 
-fn field<'a>(out: &'a str, key: &str) -> &'a str {
+/// The value of `key` in the remote host's output (`err`: its stderr, shown when missing).
+fn field<'a>(out: &'a str, err: &str, key: &str) -> &'a str {
     out.lines()
         .find_map(|l| l.strip_prefix(key).map(str::trim))
-        .unwrap_or_else(|| panic!("no '{key}' in the remote host's output:\n{out}"))
+        .unwrap_or_else(|| {
+            panic!("no '{key}' in the remote host's output:\n{out}\nits stderr:\n{err}")
+        })
 }
 
 /// t_0 of the run from processes.json (written at the go).
@@ -266,6 +270,10 @@ fn t0_ns(out: &Path) -> u64 {
 
 struct Remote {
     report: serde_json::Value,
+    /// The run's misses.csv (its folder goes with the scratch).
+    misses_csv: String,
+    /// The plant host's tunnel's last status line.
+    tunnel_ended: String,
     t0: u64,
     /// When `ip link set … down` was started and when it returned, ns.
     down_ns: Option<(u64, u64)>,
@@ -294,7 +302,9 @@ fn remote_run(n: u32, tag: &str, cut: bool) -> Option<Remote> {
             "40",
         ],
     )));
-    let tunnel_a = plant_tunnel(&h, &s.run);
+    // The plant host's watcher slowed down by 500 ms a look: the loop must not notice
+    // (discovery is off the data path, issue 23).
+    let tunnel_a = plant_tunnel(&h, &s.run, &["--watch-stall-ms", "500"]);
     wait_for(&live(&out).join("run.toml"));
     let remote = remote_host(&h, &s.run, &live(&out).join("run.toml"));
     let t0 = t0_ns(&out);
@@ -316,24 +326,49 @@ fn remote_run(n: u32, tag: &str, cut: bool) -> Option<Remote> {
     // Complete; exit 4 only for safe-state ticks (the pulled cable's, or this shared
     // host's stalls) — the exit-code table of issue 15.
     assert_ran_to_its_end(code, &format!("bridge: {err}"), &out);
-    let (_, remote_out, remote_err) = remote.finish(Duration::from_secs(10));
+    let (_, remote_out, remote_err) = remote.finish(Duration::from_secs(20));
     let (tcode, _, terr) = tunnel_a.finish(Duration::from_secs(5));
     assert_eq!(tcode, Some(0), "plant-side tunnel: {terr}");
-    assert_eq!(field(&remote_out, "controller-exit"), "0", "{remote_err}");
-    assert_eq!(field(&remote_out, "tunnel-exit"), "0", "{remote_err}");
+    let tunnel_ended = terr
+        .lines()
+        .find(|l| l.contains("ended ("))
+        .unwrap_or_else(|| panic!("no last status line from the plant-side tunnel: {terr}"))
+        .to_string();
+    assert_eq!(
+        field(&remote_out, &remote_err, "controller-exit"),
+        "0",
+        "{remote_err}"
+    );
+    assert_eq!(
+        field(&remote_out, &remote_err, "tunnel-exit"),
+        "0",
+        "{remote_err}"
+    );
     // The remote /dev/shm was a fresh one, not this host's, and held the run's mirrors.
     let here = Command::new("stat")
         .args(["-c", "%d", "/dev/shm"])
         .output()
         .expect("stat");
     let here = String::from_utf8_lossy(&here.stdout).trim().to_string();
-    assert_eq!(field(&remote_out, "shm-before"), "0", "{remote_out}");
-    assert_ne!(field(&remote_out, "shm-dev"), here, "{remote_out}");
-    let during: u32 = field(&remote_out, "shm-during").parse().expect("count");
+    assert_eq!(
+        field(&remote_out, &remote_err, "shm-before"),
+        "0",
+        "{remote_out}"
+    );
+    assert_ne!(
+        field(&remote_out, &remote_err, "shm-dev"),
+        here,
+        "{remote_out}"
+    );
+    let during: u32 = field(&remote_out, &remote_err, "shm-during")
+        .parse()
+        .expect("count");
     assert!(during > 0, "{remote_out}");
     let report = report(&out);
     Some(Remote {
         report,
+        misses_csv: std::fs::read_to_string(out.join("misses.csv")).expect("misses.csv"),
+        tunnel_ended,
         t0,
         down_ns,
     })
@@ -382,6 +417,23 @@ fn controller_across_the_link_runs_without_gaps() {
         return;
     };
     check_link_figures(&r.report);
+    // Nobody joined or left after the go, and the loop's thread ran at most one discovery
+    // cycle in 20 s, though its watcher looked every 520 ms: the one its first look after
+    // the go may ask for, having last looked before the members' final joins (which the
+    // connect phase's own cycles had already handled). On a timer it would be ~20.
+    let after_go = r
+        .tunnel_ended
+        .split_once(" after the go")
+        .and_then(|(head, _)| head.rsplit_once('(')?.1.parse::<u64>().ok())
+        .unwrap_or_else(|| panic!("no count after the go: {}", r.tunnel_ended));
+    assert!(after_go <= 1, "{}", r.tunnel_ended);
+    eprintln!(
+        "tunnel: {}; safe-state episodes {}",
+        r.tunnel_ended,
+        r.report["safe_state_episodes"]
+            .as_array()
+            .map_or(0, Vec::len)
+    );
 }
 
 /// The cable pulled for 200 ms: the plant's watchdog makes the valves safe within its
@@ -397,19 +449,27 @@ fn cable_pulled_for_200_ms_goes_safe_and_resumes() {
     // The cable is down from some time inside `ip link set down`; the command in hand
     // then drove its step, W more steps are misses, the next is safe.
     let down_done_tick = (after - r.t0) / seat_protocol::TICK_NS;
+    // The valves are safe, at the latest, W + 2 ticks after the cable was down: the
+    // episode that holds that tick. On a loaded host it may have begun before the pull
+    // (a stall's episode the cut then prolonged), so it is found by the tick it holds,
+    // not by its start.
+    let must_be_safe = down_done_tick + WATCHDOG_TICKS + 2;
     let eps = r.report["safe_state_episodes"]
         .as_array()
         .expect("episodes");
     let ep = eps
         .iter()
-        .find(|e| e["start_tick"].as_u64().is_some_and(|s| s >= down_tick))
-        .unwrap_or_else(|| panic!("never safe after the cut at tick {down_tick}: {eps:?}"));
+        .find(|e| {
+            let (s, n) = (e["start_tick"].as_u64().unwrap(), e["ticks"].as_u64().unwrap());
+            s <= must_be_safe && must_be_safe < s + n
+        })
+        .unwrap_or_else(|| {
+            panic!(
+                "not safe at tick {must_be_safe}: cable pulled at tick {down_tick}..{down_done_tick} (watchdog {WATCHDOG_TICKS}): {eps:?}"
+            )
+        });
     let start = ep["start_tick"].as_u64().unwrap();
-    assert!(
-        start <= down_done_tick + WATCHDOG_TICKS + 2,
-        "safe from tick {start}, cable pulled at tick {down_tick}..{down_done_tick} (watchdog {WATCHDOG_TICKS})"
-    );
-    assert_eq!(ep["cause"], "link", "{ep}");
+    let (link, others) = cut_misses(&r.misses_csv, down_done_tick);
     let end = start + ep["ticks"].as_u64().unwrap();
     let last = r.report["ticks"]["recorded"].as_u64().unwrap();
     assert!(
@@ -417,9 +477,43 @@ fn cable_pulled_for_200_ms_goes_safe_and_resumes() {
         "never resumed: safe from {start} to {end} of {last}"
     );
     eprintln!(
-        "cable: pulled at tick {down_tick}..{down_done_tick}, safe {start}..{end} ({} ticks), cause link",
-        end - start
+        "cable: pulled at tick {down_tick}..{down_done_tick}, safe {start}..{end} ({} ticks), episode cause {}; misses in the cut with the plant on time: {link} the link's, others: {others:?}",
+        end - start,
+        ep["cause"]
     );
+}
+
+/// The misses of the cable's first 180 ms down (after `down_done_tick`) whose plant
+/// published on time (within half the loop's window, 500 µs at `--delay-ticks 0`; 0.1 µs
+/// short of it, for misses.csv's rounding): each
+/// must be the link's — the attribution's rule for a remote controller's missing
+/// command (`seat_bridge::attribution`), whatever the host did to the other ticks (a
+/// late plant's miss is the host's or the plant's, and an episode takes the cause of the
+/// streak it starts in, which on a loaded host may have begun before the pull). Returns
+/// (the link's count, the other causes found, which must be none).
+fn cut_misses(misses_csv: &str, down_done_tick: u64) -> (usize, Vec<String>) {
+    let mut lines = misses_csv.lines();
+    let head: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).expect(name);
+    let (tick, kind, cause, late) = (col("tick"), col("kind"), col("cause"), col("plant_late_us"));
+    let (mut link, mut others) = (0, Vec::new());
+    for l in lines {
+        let f: Vec<&str> = l.split(',').collect();
+        let t: u64 = f[tick].parse().expect("tick");
+        let on_time = f[late].parse::<f64>().is_ok_and(|us| us < 499.9);
+        if f[kind] != "miss" || !on_time || t <= down_done_tick || t > down_done_tick + 180 {
+            continue;
+        }
+        match f[cause] {
+            "link" => link += 1,
+            c => others.push(format!("tick {t}: {c}")),
+        }
+    }
+    assert!(
+        others.is_empty(),
+        "misses in the cut not the link's: {others:?}"
+    );
+    (link, others)
 }
 
 /// The protocol refusal holds across the link: on the remote host a peer with another
@@ -448,7 +542,7 @@ fn foreign_protocol_is_refused_across_the_link() {
             "20",
         ],
     )));
-    let tunnel_a = plant_tunnel(&h, &s.run);
+    let tunnel_a = plant_tunnel(&h, &s.run, &["--quiet"]);
     wait_for(&live(&out).join("run.toml"));
     let member = format!(
         "/tmp/fake_peer {run} payload-layout; echo \"layout-exit $?\"
@@ -459,7 +553,11 @@ fn foreign_protocol_is_refused_across_the_link() {
     let (code, _, err) = bridge.finish(Duration::from_secs(40));
     let (_, remote_out, remote_err) = remote.finish(Duration::from_secs(15));
     let _ = tunnel_a.finish(Duration::from_secs(5));
-    assert_eq!(field(&remote_out, "layout-exit"), "2", "{remote_err}");
+    assert_eq!(
+        field(&remote_out, &remote_err, "layout-exit"),
+        "2",
+        "{remote_err}"
+    );
     assert!(
         remote_err.contains("another payload")
             && remote_err.contains(&format!("protocol v{}", seat_protocol::PROTOCOL_VERSION)),

@@ -31,6 +31,8 @@
 
 #[cfg(feature = "zenoh")]
 pub mod pump;
+#[cfg(feature = "zenoh")]
+pub mod watch;
 
 use iceoryx2::config::Config;
 use seat_protocol::names::{BadRunName, Stream, run_config, service_name};

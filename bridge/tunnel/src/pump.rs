@@ -1,6 +1,7 @@
 //! The tunnel's loop: discover what both sides offer, move every pending sample and
 //! notification, sleep until either side has something new.
 
+use crate::watch::{Findings, Watcher};
 use crate::{Remote, check_endpoint, crossing, tunnel_config, zenoh_config};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::subscriber::Subscriber;
@@ -45,6 +46,10 @@ pub struct TunnelArgs {
     /// here, which the link cannot carry (request-response), so the member opens it.
     #[arg(long)]
     pub member_host: bool,
+    /// Test only: the discovery watcher sleeps this much longer in every look, ms (a
+    /// watcher this slow must not slow the loop down: discovery is off the data path).
+    #[arg(long, default_value_t = 0, hide = true)]
+    pub watch_stall_ms: u64,
 }
 
 /// The tunnel could not start or run.
@@ -105,10 +110,16 @@ pub struct Outcome {
     pub failed_discoveries: u64,
     /// Discovery cycles run.
     pub discoveries: u64,
+    /// Of them, after the run went (each one asked for by the watcher: a member or the
+    /// other host's tunnel came, went or restarted).
+    pub discoveries_running: u64,
     /// The longest discovery cycle (the loop moves no sample while it runs).
     pub longest_discovery: Duration,
     /// True when it ended because the bridge said stop (false: a signal).
     pub run_stopped: bool,
+    /// True when it ended because the other host's tunnel left after the run went (the
+    /// member's host only: its run is over).
+    pub peer_left: bool,
 }
 
 /// Checks the flags: a run name, at least one endpoint, each `PROTO/ADDRESS`.
@@ -124,6 +135,12 @@ pub fn check(a: &TunnelArgs) -> Result<(), TunnelError> {
     }
     for e in &a.connect {
         check_endpoint("--connect", e).map_err(TunnelError::Flag)?;
+    }
+    if a.watch_stall_ms > 60_000 {
+        return Err(TunnelError::Flag(format!(
+            "--watch-stall-ms {}: allowed: 0 to 60000",
+            a.watch_stall_ms
+        )));
     }
     if a.linger_ms > 60_000 {
         return Err(TunnelError::Flag(format!(
@@ -221,20 +238,25 @@ fn wait_any(fds: &[RawFd], timeout: Duration) {
     };
 }
 
-/// How often the tunnel looks for services and ports appearing or going on either side
-/// while the run connects.
+/// How often the tunnel runs a discovery cycle while the run connects (nothing moves on
+/// the loop yet). Once the run goes, a cycle runs only when the watcher
+/// ([`crate::watch`]) saw a change: a cycle holds the loop for milliseconds (it lists
+/// the namespace), which on a timer recurred as short safe-state episodes (issue 23).
 const DISCOVERY_PERIOD: Duration = Duration::from_millis(50);
-/// The same once the run goes: every member is connected by then, and a discovery cycle
-/// holds the loop for milliseconds (it lists the namespace and the other side), which at
-/// 50 ms recurred as short safe-state episodes about every 50 ticks; once a second still
-/// finds a restarted member's ports.
-const RUNNING_DISCOVERY_PERIOD: Duration = Duration::from_millis(1000);
+/// The soonest a failed discovery cycle is tried again.
+const DISCOVERY_RETRY: Duration = Duration::from_millis(50);
+/// On the member's host: how long the other host's tunnel may offer nothing, after the
+/// run went, before this one ends (its run is over; the lease of a pulled cable is
+/// zenoh's and longer, so a pulled cable does not end it).
+const PEER_GONE: Duration = Duration::from_millis(1000);
 /// The longest sleep without a wake-up (the run control and the hellos have no event).
 const IDLE_WAIT: Duration = Duration::from_millis(1);
 
 /// The link of run `a.run`: a node in the run's namespace, the zenoh carrier, the
 /// filter admitting only the remote member's services.
-fn open_link(a: &TunnelArgs) -> Result<Link<ipc::Service, Tunnel<ZenohCarrier>>, TunnelError> {
+fn open_link(
+    a: &TunnelArgs,
+) -> Result<(Link<ipc::Service, Tunnel<ZenohCarrier>>, Watcher), TunnelError> {
     let config = tunnel_config(&a.run)?;
     let node = NodeBuilder::new()
         .name(&NodeName::new("tunnel").expect("a valid node name"))
@@ -255,8 +277,21 @@ fn open_link(a: &TunnelArgs) -> Result<Link<ipc::Service, Tunnel<ZenohCarrier>>,
         reason: e.to_string(),
     })?;
     let names = crossing(&a.run, a.remote);
-    Ok(Link::new(node, Tunnel::new(carrier, &config))
-        .with_filter(move |n| names.iter().any(|x| x == n.as_str())))
+    let own = *node.id();
+    let watcher = Watcher::start(
+        config.clone(),
+        names.clone(),
+        own,
+        carrier.offers_handle(),
+        Duration::from_millis(a.watch_stall_ms),
+    )
+    .map_err(|e| TunnelError::Wake {
+        run: a.run.clone(),
+        reason: format!("the discovery watcher's thread: {e}"),
+    })?;
+    let link = Link::new(node, Tunnel::new(carrier, &config))
+        .with_filter(move |n| names.iter().any(|x| x == n.as_str()));
+    Ok((link, watcher))
 }
 
 /// What the tunnel made in the run's namespace on this host, removed when it ends by any
@@ -276,7 +311,7 @@ impl Drop for LeaveOnDrop<'_> {
 pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
     check(a)?;
     let _leave = LeaveOnDrop(&a.run);
-    let mut link = open_link(a)?;
+    let (mut link, watcher) = open_link(a)?;
     let wake = link.listener().map_err(|e| TunnelError::Wake {
         run: a.run.clone(),
         reason: e.to_string(),
@@ -299,8 +334,8 @@ pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
         control: None,
     };
     let mut out = Outcome::default();
-    let (mut next_discovery, mut stop_at, mut bridged) = (Instant::now(), None, false);
-    let mut period = DISCOVERY_PERIOD;
+    let (mut stop_at, mut bridged) = (None, false);
+    let mut due = Due::new();
     let say = |m: String| {
         if !a.quiet {
             eprintln!("seat-tunnel: run '{}': {m}", a.run);
@@ -313,9 +348,9 @@ pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
         a.connect
     ));
     while !stop_requested() {
-        if Instant::now() >= next_discovery {
-            discover(&mut link, &mut local, a.remote, &mut out);
-            next_discovery = Instant::now() + period;
+        if due.now(watcher.findings()) {
+            let ok = discover(&mut link, &mut local, a.remote, &mut out);
+            due.done(ok, watcher.findings(), &mut out);
             if bridged == link.bridges().empty() {
                 bridged = !bridged;
                 say(if bridged {
@@ -331,11 +366,15 @@ pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
             Some(p) if p == RunPhase::Stop as u32 && stop_at.is_none() => {
                 stop_at = Some(Instant::now() + Duration::from_millis(a.linger_ms));
             }
-            Some(p) if p == RunPhase::Run as u32 => period = RUNNING_DISCOVERY_PERIOD,
+            Some(p) if p == RunPhase::Run as u32 => due.running = true,
             _ => {}
         }
         if stop_at.is_some_and(|t| Instant::now() >= t) {
             out.run_stopped = true;
+            break;
+        }
+        if a.member_host && due.peer_gone(watcher.findings()) {
+            out.peer_left = true;
             break;
         }
         let mut fds = local.fds();
@@ -349,20 +388,71 @@ pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
     Ok(out)
 }
 
-/// One discovery cycle of the link and of this side's own ports, timed into `out`.
+/// When the loop's thread runs a discovery cycle: on a timer while the run connects;
+/// once it goes, only when the watcher saw a change (or to retry a failed cycle).
+struct Due {
+    running: bool,
+    next: Instant,
+    peer_gone_since: Option<Instant>,
+}
+
+impl Due {
+    fn new() -> Due {
+        Due {
+            running: false,
+            next: Instant::now(),
+            peer_gone_since: None,
+        }
+    }
+
+    /// Whether a cycle is due now.
+    fn now(&mut self, f: &Findings) -> bool {
+        let changed = f.take_due();
+        changed || (!self.running && Instant::now() >= self.next)
+    }
+
+    /// After a cycle: schedules the next one (a failed one is retried).
+    fn done(&mut self, ok: bool, f: &Findings, out: &mut Outcome) {
+        out.discoveries_running += self.running as u64;
+        if ok {
+            self.next = Instant::now() + DISCOVERY_PERIOD;
+        } else {
+            self.next = Instant::now() + DISCOVERY_RETRY;
+            if self.running {
+                f.retry();
+            }
+        }
+    }
+
+    /// True once the other host's tunnel has offered nothing for [`PEER_GONE`] after the
+    /// run went.
+    fn peer_gone(&mut self, f: &Findings) -> bool {
+        if !self.running || f.peers() > 0 {
+            self.peer_gone_since = None;
+            return false;
+        }
+        let since = *self.peer_gone_since.get_or_insert_with(Instant::now);
+        since.elapsed() >= PEER_GONE
+    }
+}
+
+/// One discovery cycle of the link and of this side's own ports, timed into `out`;
+/// false when it failed.
 fn discover(
     link: &mut Link<ipc::Service, Tunnel<ZenohCarrier>>,
     local: &mut Local,
     remote: Remote,
     out: &mut Outcome,
-) {
+) -> bool {
     let t = Instant::now();
-    out.failed_discoveries += link.discover().is_err() as u64;
+    let ok = link.discover().is_ok();
+    out.failed_discoveries += !ok as u64;
     out.discoveries += 1;
     out.longest_discovery = out.longest_discovery.max(t.elapsed());
     local.open_missing(link.node(), remote);
     // The mirrors this cycle made (iceoryx2 makes their folders 0750): owner-only too.
     seat_protocol::owner::seal_shm(&local.run);
+    ok
 }
 
 /// The tunnel's last status line.
@@ -370,17 +460,64 @@ impl std::fmt::Display for Outcome {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "ended ({}): {} cycles, {} with a failed bridge, {} discoveries ({} failed, longest {:.2} ms)",
+            "ended ({}): {} cycles, {} with a failed bridge, {} discoveries ({} after the go, {} failed, longest {:.2} ms)",
             if self.run_stopped {
                 "the run stopped"
+            } else if self.peer_left {
+                "the other host's tunnel left"
             } else {
                 "signal"
             },
             self.cycles,
             self.failed_cycles,
             self.discoveries,
+            self.discoveries_running,
             self.failed_discoveries,
             self.longest_discovery.as_secs_f64() * 1e3
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn once_the_run_goes_a_cycle_runs_only_when_the_watcher_asks() {
+        let f = Findings::default();
+        let mut out = Outcome::default();
+        let mut due = Due::new();
+        // Connecting: on the timer.
+        assert!(due.now(&f));
+        due.done(true, &f, &mut out);
+        assert!(!due.now(&f));
+        std::thread::sleep(DISCOVERY_PERIOD + Duration::from_millis(5));
+        assert!(due.now(&f));
+        due.done(true, &f, &mut out);
+        // Running: the timer no longer counts, a change does, once.
+        due.running = true;
+        std::thread::sleep(DISCOVERY_PERIOD + Duration::from_millis(5));
+        assert!(!due.now(&f));
+        f.retry();
+        assert!(due.now(&f));
+        assert!(!due.now(&f));
+        // A failed cycle is asked for again.
+        due.done(false, &f, &mut out);
+        assert!(due.now(&f));
+        due.done(true, &f, &mut out);
+        assert!(!due.now(&f));
+        assert_eq!(out.discoveries_running, 2);
+    }
+
+    #[test]
+    fn the_members_host_ends_only_after_its_peer_left_a_running_run() {
+        let f = Findings::default();
+        let mut due = Due::new();
+        // No peer yet while connecting: not gone.
+        assert!(!due.peer_gone(&f));
+        due.running = true;
+        assert!(!due.peer_gone(&f));
+        due.peer_gone_since = Some(Instant::now() - PEER_GONE);
+        assert!(due.peer_gone(&f));
     }
 }

@@ -127,6 +127,30 @@ impl ZenohCarrier {
     }
 }
 
+/// The peers' offers read from another thread than the one driving the carrier
+/// (seat-hil: the tunnel's discovery watcher decides when a discovery cycle is due).
+#[derive(Clone)]
+pub struct OffersHandle(Arc<OfferTracker>);
+
+impl OffersHandle {
+    /// Moves whenever the peers' offers change.
+    pub fn generation(&self) -> Generation {
+        self.0.generation()
+    }
+
+    /// How many peers offer anything.
+    pub fn peers(&self) -> usize {
+        self.0.table().peers()
+    }
+}
+
+impl ZenohCarrier {
+    /// A handle on the peers' offers for another thread.
+    pub fn offers_handle(&self) -> OffersHandle {
+        OffersHandle(self.tracker.clone())
+    }
+}
+
 impl Carrier for ZenohCarrier {
     type AnnouncementError = AnnouncementError;
     type ListError = core::convert::Infallible;

@@ -42,5 +42,5 @@ mod inbox;
 mod keys;
 mod offers;
 
-pub use carrier::{AnnouncementError, CreationError, ZenohCarrier};
+pub use carrier::{AnnouncementError, CreationError, OffersHandle, ZenohCarrier};
 pub use channel::{ChannelError, Error as ChannelSendError, ZenohChannel};

@@ -116,6 +116,16 @@ impl OfferTable {
             .is_some_and(|offered| offered.descriptor.is_none())
     }
 
+    /// The peers offering anything, described or not (seat-hil: whether the other host's
+    /// tunnel is still there).
+    pub(crate) fn peers(&self) -> usize {
+        let mut peers = BTreeSet::new();
+        for offered in self.offered.values() {
+            peers.extend(offered.peers.iter().copied());
+        }
+        peers.len()
+    }
+
     /// Every offer with a known descriptor.
     pub(crate) fn each(&self, callback: &mut dyn FnMut(Offer)) {
         for offered in self.offered.values() {
