@@ -9,6 +9,10 @@
 # With --local instead of OUT_DIR's first extra flag it runs the same run with every
 # member on this host, for the figures beside it:
 #   bridge/tunnel/scripts/two-hosts.sh OUT_DIR --local [flags…]
+# With --ping it measures the link's own floor instead (issue 23): `seat-link-ping`, the
+# echo on the remote "host", the pinger on the plant's, over the same veth pair and a
+# zenoh session configured as the tunnel's; its summary line goes to OUT_DIR/ping.txt:
+#   bridge/tunnel/scripts/two-hosts.sh OUT_DIR --ping [seat-link-ping flags…]
 set -euo pipefail
 out=$1; shift
 bin=${SEAT_HIL_BIN_DIR:-$(cd "$(dirname "$0")/../../.." && pwd)/target/release}
@@ -33,6 +37,18 @@ ip -n "$a" addr add 169.254.77.1/30 dev "$va"; ip -n "$b" addr add 169.254.77.2/
 for n in "$a:$va" "$b:$vb"; do ip -n "${n%%:*}" link set "${n#*:}" up; ip -n "${n%%:*}" link set lo up; done
 
 mkdir -p "$out"
+if [ "${1:-}" = "--ping" ]; then
+  shift
+  # The listening side first (as the plant's tunnel is), then the connecting one.
+  nsenter --net="/run/netns/$a" "$bin/seat-link-ping" --run "$run" --listen "$ep" "$@" > "$out/ping.txt" &
+  pinger=$!
+  sleep 0.5
+  setsid nsenter --net="/run/netns/$b" "$bin/seat-link-ping" --run "$run" --echo --connect "$ep" "$@" &
+  pids+=($!)
+  rc=0; wait "$pinger" || rc=$?
+  cat "$out/ping.txt"
+  exit "$rc"
+fi
 setsid "$bin/bridge" run --quiet --run "$run" --out "$out" --remote "controller=seat-tunnel zenoh $ep" "$@" &
 bridge=$!; pids+=("$bridge")
 setsid nsenter --net="/run/netns/$a" "$bin/seat-tunnel" --quiet --run "$run" --listen "$ep" &

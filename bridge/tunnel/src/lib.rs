@@ -30,6 +30,8 @@
 //! so a sample crosses as soon as it is published, not on a polling period.
 
 #[cfg(feature = "zenoh")]
+pub mod ping;
+#[cfg(feature = "zenoh")]
 pub mod pump;
 #[cfg(feature = "zenoh")]
 pub mod watch;
