@@ -344,6 +344,8 @@ fn an_attached_controller_ends_when_its_bridge_is_gone() {
     let run_toml = wait_for(&live(&out).join("run.toml"));
     let mut ctl = member(&s, "controller", &run_toml);
     let (_, kill_ns) = kill_at_tick(&out, b.pid(), 1000);
+    // Reaped at once, as a shell would (a zombie's pid still answers kill(2)).
+    let _ = b.finish();
     let lost = seat_protocol::process::CONTROL_LOST;
     let limit = lost + std::time::Duration::from_secs(10);
     let start = std::time::Instant::now();
@@ -356,7 +358,6 @@ fn an_attached_controller_ends_when_its_bridge_is_gone() {
         let _ = child.kill(); // still waiting: the assertions below say so
     }
     let (code, err) = ctl.finish();
-    let _ = b.finish();
     assert_eq!(code, Some(0), "{err}");
     assert!(err.contains("has had no publisher"), "{err}");
     // Not before its grace: a tunnel restarting in between must not end it.

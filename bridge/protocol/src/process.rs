@@ -15,6 +15,30 @@ pub use crate::sys::{
     RT_FIFO, RT_MLOCK, RT_PINNED, RT_SLACK, RtRequest, apply_rt, describe_rt, rt_request,
 };
 
+/// The control service's publishers whose process is alive: a SIGKILLed bridge's port
+/// stays registered until someone cleans up its dead node, so the count alone would
+/// never drop (seen: an attached controller waited 20 s and was killed).
+fn live_publishers(svc: &crate::ports::PubSub<RunControl>) -> usize {
+    let mut live = 0;
+    svc.dynamic_config().list_publishers(|d| {
+        let alive = d
+            .node_id
+            .pid::<ipc::Service>()
+            .map_or(true, |p| pid_exists(p.value()));
+        live += alive as usize;
+        CallbackProgression::Continue
+    });
+    live
+}
+
+/// True when a process with this pid exists (kill(2) with signal 0; EPERM: it exists; a
+/// zombie not reaped yet still does).
+fn pid_exists(pid: i32) -> bool {
+    // SAFETY: signal 0 checks existence only.
+    let r = unsafe { libc::kill(pid, 0) };
+    r == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
+}
+
 /// How long a member waits, mid-run, for the run's control to have a publisher again
 /// before it stops on its own ([`Member::should_stop`]).
 pub const CONTROL_LOST: Duration = Duration::from_secs(10);
@@ -256,7 +280,7 @@ impl Member {
         let (since, checked) = &mut self.control_lost;
         if checked.is_none_or(|c| now.duration_since(c) >= CONTROL_CHECK) {
             *checked = Some(now);
-            let none = self.control_service.dynamic_config().number_of_publishers() == 0;
+            let none = live_publishers(&self.control_service) == 0;
             *since = match (none, *since) {
                 (true, Some(s)) => Some(s),
                 (true, None) => Some(now),
