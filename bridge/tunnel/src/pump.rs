@@ -117,6 +117,8 @@ pub struct Outcome {
     pub longest_discovery: Duration,
     /// True when it ended because the bridge said stop (false: a signal).
     pub run_stopped: bool,
+    /// The watcher's changes seen and its looks that listed the local services.
+    pub watcher: (usize, usize),
     /// True when it ended because the other host's tunnel left after the run went (the
     /// member's host only: its run is over).
     pub peer_left: bool,
@@ -384,6 +386,7 @@ pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
         let _ = wake.try_wait(|_| {});
         local.drain();
     }
+    out.watcher = (watcher.findings().changes(), watcher.findings().listings());
     say(out.to_string());
     Ok(out)
 }
@@ -474,6 +477,11 @@ impl std::fmt::Display for Outcome {
             self.discoveries_running,
             self.failed_discoveries,
             self.longest_discovery.as_secs_f64() * 1e3
+        )?;
+        write!(
+            f,
+            "; watcher: {} changes, {} listings",
+            self.watcher.0, self.watcher.1
         )
     }
 }

@@ -8,7 +8,13 @@
 //!
 //! What the watcher reads is what iceoryx2-link 0.10's `Link::discover` reads: the local
 //! listing (`Service::list`, a service counts when a node other than the tunnel's is
-//! alive on it) and the carrier's generation of the peers' offers.
+//! alive on it) and the carrier's generation of the peers' offers. The generation is an
+//! atomic, read every look; the listing maps every service's dynamic segment in and out,
+//! whose unmapping interrupts the process's other threads — the loop's among them (listed
+//! every 20 ms it doubled a remote run's misses and quintupled its safe-state episodes,
+//! interleaved against the old tunnel). So the listing runs only while the namespace's
+//! node or service folder changed in the last [`BURST`] (inotify: a member's node or a
+//! service appearing or going), and every look while those folders cannot be watched yet.
 
 use iceoryx2::config::Config;
 use iceoryx2::identifiers::UniqueNodeId;
@@ -23,6 +29,9 @@ use std::time::Duration;
 
 /// How often the watcher looks (its own thread: the loop is not held meanwhile).
 pub const WATCH_PERIOD: Duration = Duration::from_millis(20);
+/// How long after a change of the namespace's folders the watcher keeps listing the
+/// services every look (a new member's ports follow its node by milliseconds).
+pub const BURST: Duration = Duration::from_secs(2);
 
 /// The local services a discovery cycle acts on: (service hash, creation id) of each
 /// crossing service another node than `own` holds a port on, sorted.
@@ -37,6 +46,8 @@ pub struct Findings {
     peers: AtomicUsize,
     /// Cycles in which the watcher saw a change.
     changes: AtomicUsize,
+    /// Looks that listed the local services (the costly part).
+    listings: AtomicUsize,
     stop: AtomicBool,
 }
 
@@ -59,6 +70,11 @@ impl Findings {
     /// How many changes the watcher saw.
     pub fn changes(&self) -> usize {
         self.changes.load(Ordering::Acquire)
+    }
+
+    /// How many of its looks listed the local services.
+    pub fn listings(&self) -> usize {
+        self.listings.load(Ordering::Acquire)
     }
 }
 
@@ -114,19 +130,79 @@ fn watch(
     offers: &OffersHandle,
     stall: Duration,
 ) {
-    let mut last: Option<(LocalView, _)> = None;
+    let mut folders = Folders::new(config);
+    let (mut local, mut generation) = (None, None);
     while !f.stop.load(Ordering::Acquire) {
         std::thread::sleep(WATCH_PERIOD + stall);
-        let Some(local) = local_view(config, names, own) else {
-            continue;
-        };
-        let now = (local, offers.generation());
+        let mut changed = false;
+        if folders.changed_lately() {
+            f.listings.fetch_add(1, Ordering::AcqRel);
+            let now = local_view(config, names, own);
+            changed |= now.is_some() && now != local;
+            local = now.or(local);
+        }
+        let g = Some(offers.generation());
+        changed |= g != generation;
+        generation = g;
         f.peers.store(offers.peers(), Ordering::Release);
-        if last.as_ref() != Some(&now) {
+        if changed {
             f.due.store(true, Ordering::Release);
             f.changes.fetch_add(1, Ordering::AcqRel);
-            last = Some(now);
         }
+    }
+}
+
+/// The namespace's node and service folders under inotify.
+struct Folders {
+    fd: Option<std::os::fd::OwnedFd>,
+    dirs: Vec<(std::ffi::CString, bool)>,
+    burst_until: Option<std::time::Instant>,
+}
+
+impl Folders {
+    fn new(config: &Config) -> Folders {
+        let dir = |p: iceoryx2::prelude::Path| {
+            std::ffi::CString::new(p.to_string()).expect("an iceoryx2 path has no NUL")
+        };
+        // SAFETY: inotify_init1 takes flags only; the descriptor is owned from here on.
+        let fd = unsafe { libc::inotify_init1(libc::IN_NONBLOCK | libc::IN_CLOEXEC) };
+        Folders {
+            // SAFETY: fd is a new descriptor nobody else owns.
+            fd: (fd >= 0).then(|| unsafe { std::os::fd::FromRawFd::from_raw_fd(fd) }),
+            dirs: vec![
+                (dir(config.global.node_dir()), false),
+                (dir(config.global.service_dir()), false),
+            ],
+            burst_until: None,
+        }
+    }
+
+    /// True while the folders changed in the last [`BURST`], or cannot all be watched.
+    fn changed_lately(&mut self) -> bool {
+        use std::os::fd::AsRawFd;
+        let Some(fd) = self.fd.as_ref().map(|f| f.as_raw_fd()) else {
+            return true;
+        };
+        let mask = libc::IN_CREATE | libc::IN_DELETE | libc::IN_MOVED_TO | libc::IN_MOVED_FROM;
+        let mut all = true;
+        for (path, watched) in &mut self.dirs {
+            if !*watched {
+                // SAFETY: a valid descriptor and a NUL-terminated path.
+                *watched = unsafe { libc::inotify_add_watch(fd, path.as_ptr(), mask) } >= 0;
+                all &= *watched;
+            }
+        }
+        let mut buf = [0u8; 4096];
+        let mut events = false;
+        // SAFETY: reads into a buffer of its length from the non-blocking descriptor.
+        while unsafe { libc::read(fd, buf.as_mut_ptr().cast(), buf.len()) } > 0 {
+            events = true;
+        }
+        let now = std::time::Instant::now();
+        if events || !all || self.burst_until.is_none() {
+            self.burst_until = Some(now + BURST);
+        }
+        self.burst_until.is_some_and(|t| now < t)
     }
 }
 
