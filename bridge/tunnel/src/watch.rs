@@ -11,8 +11,8 @@
 //! alive on it) and the carrier's generation of the peers' offers. The generation is an
 //! atomic, read every look; the listing maps every service's dynamic segment in and out,
 //! whose unmapping interrupts the process's other threads — the loop's among them (listed
-//! every 20 ms it doubled a remote run's misses and quintupled its safe-state episodes,
-//! interleaved against the old tunnel). So the listing runs only while the namespace's
+//! every 20 ms: 1.4–1.9× a remote run's misses and 3–6× its safe-state episodes in two
+//! pairs interleaved against the old tunnel). So the listing runs only while the namespace's
 //! node or service folder changed in the last [`BURST`] (inotify: a member's node or a
 //! service appearing or going), and every look while those folders cannot be watched yet.
 
