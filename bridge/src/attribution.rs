@@ -74,6 +74,7 @@
 //! [`Event`] with its evidence; [`Attribution::take_events`] drains them (misses.csv).
 //! Memory is a fixed ring of `d + DEFER_TICKS + 2` ticks plus one entry per episode.
 
+use schemars::JsonSchema;
 use seat_protocol::{
     CommandSample, STATUS_BUDGET_VIOLATION, STATUS_DEADLINE_MISS, STATUS_SAFE_STATE, TICK_NS,
     Telemetry,
@@ -86,7 +87,7 @@ use serde::Serialize;
 pub const DEFER_TICKS: u64 = 32;
 
 /// Who made a tick late (see the module docs for the thresholds).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Cause {
     /// The plant was late while the host probe was late in the same tick: the machine.
@@ -180,7 +181,7 @@ impl TickTimes {
 }
 
 /// Counts per cause; serialises as `{host, plant, controller, loop, unattributed}`.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, JsonSchema)]
 pub struct ByCause {
     /// The machine's.
     pub host: u64,
@@ -194,7 +195,7 @@ pub struct ByCause {
     /// Not attributable.
     pub unattributed: u64,
     /// The link's (remote controller only; absent from the JSON when 0).
-    #[serde(skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "is_zero")]
     pub link: u64,
 }
 
@@ -243,7 +244,7 @@ impl ByCause {
 }
 
 /// A safe-state episode with its cause.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, JsonSchema)]
 pub struct CausedEpisode {
     /// First tick in the safe state.
     pub start_tick: u64,
@@ -253,10 +254,12 @@ pub struct CausedEpisode {
     pub cause: Cause,
 }
 
-/// The attribution of a run; its fields are report.json's keys.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+/// The attribution of a run; its fields are report.json's keys (`ticks` under
+/// `attribution`, `crate::timing::TimingSection`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, JsonSchema)]
 pub struct AttributionReport {
     /// Ticks classified (recorded ticks).
+    #[serde(skip)]
     pub ticks: u64,
     /// Deadline misses per cause.
     pub deadline_misses_by_cause: ByCause,

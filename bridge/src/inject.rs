@@ -14,7 +14,7 @@ use seat_protocol::config::Mode;
 use seat_protocol::fault::{Action, FaultPlan, LoopFaults};
 use seat_protocol::ports::Role;
 use seat_protocol::{REMOTE_CONTROLLER_PID, RunControl};
-use serde_json::{Value, json};
+use seat_run::report::{FaultAction, FaultsInjected, InjectedFault};
 use std::time::{Duration, Instant};
 
 /// How long a restarted controller may take to say hello before the run is cut short (a
@@ -39,7 +39,7 @@ pub struct Injector {
     killed: Option<(u32, bool)>,
     /// Real time: ticks the last action came after its boundary.
     late: u64,
-    log: Vec<Value>,
+    log: Vec<FaultAction>,
 }
 
 impl Injector {
@@ -123,13 +123,13 @@ impl Injector {
             let Some(d) = self.one(b, action, roster, svc, control)? else {
                 break; // the killed controller is not reaped yet
             };
-            self.log.push(json!({
-                "action": format!("{action:?}"),
-                "boundary_tick": b,
-                "after_recorded_tick": asm.recorded_seq(),
-                "telemetry_seen_tick": asm.max_tele(),
-                "line": d.line,
-            }));
+            self.log.push(FaultAction {
+                action: format!("{action:?}"),
+                boundary_tick: b,
+                after_recorded_tick: asm.recorded_seq(),
+                telemetry_seen_tick: asm.max_tele(),
+                line: d.line.clone(),
+            });
             if !self.lockstep {
                 let seen = (asm.max_tele() + 1).max(0) as u64;
                 self.late = seen.saturating_sub(b);
@@ -201,16 +201,16 @@ impl Injector {
     }
 
     /// report.json's `faults_injected`: each fault as asked and the actions done.
-    pub fn to_json(&self) -> Value {
-        json!({
-            "faults": self.plan.faults.iter().map(|f| json!({
-                "fault": f.label(),
-                "kind": f.kind,
-                "tick": f.tick,
-                "ticks": f.ticks,
-            })).collect::<Vec<_>>(),
-            "actions": self.log,
-        })
+    pub fn section(&self) -> FaultsInjected {
+        FaultsInjected {
+            faults: self
+                .plan
+                .faults
+                .iter()
+                .map(|f| InjectedFault::of(f, true))
+                .collect(),
+            actions: Some(self.log.clone()),
+        }
     }
 }
 

@@ -21,7 +21,7 @@ use seat_protocol::config::{Control, Mode};
 use seat_protocol::live::*;
 use seat_protocol::put_text;
 use seat_run::analysis::RunAnalysis;
-use seat_run::latency::LatencyHist;
+use seat_run::latency::{Hist, LatencyHist};
 use seat_run::record::Row;
 use seat_run::report::FS_HZ;
 use std::collections::VecDeque;
@@ -51,13 +51,13 @@ pub struct LiveSources<'a> {
 /// values are the ones [`RunStats`] records).
 #[derive(Debug)]
 struct LastSecond {
-    name: &'static str,
+    name: Hist,
     prev: Option<Histogram<u64>>,
     last: LivePercentiles,
 }
 
 impl LastSecond {
-    fn new(name: &'static str) -> LastSecond {
+    fn new(name: Hist) -> LastSecond {
         LastSecond {
             name,
             prev: None,
@@ -233,8 +233,8 @@ impl LiveBuilder {
             go: now,
             last_publish: now,
             last_roll: now,
-            s2c: LastSecond::new("sensor_to_command"),
-            lateness: LastSecond::new("tick_lateness"),
+            s2c: LastSecond::new(Hist::SensorToCommand),
+            lateness: LastSecond::new(Hist::TickLateness),
             cpu: CpuMeter::default(),
             failed: false,
         }

@@ -25,21 +25,12 @@
 
 use anyhow::bail;
 use seat_protocol::ports::Role;
-use seat_run::latency::Hists;
-use seat_run::latency::{LatencyHist, LatencySummary};
+use seat_run::latency::{Hist, LatencyHist, LatencySummary};
 use seat_run::record::Row;
-use seat_run::report::Report;
-use serde_json::{Value, json};
+use seat_run::report::{Corrected, Link, RemoteEntry, Shifted, us};
 
 /// What a remote member is reached over when `--remote ROLE` names no carrier.
 pub const DEFAULT_VIA: &str = "iceoryx2 link tunnel over zenoh (seat-tunnel)";
-
-/// The histograms that compare a plant stamp with a controller stamp.
-pub const CROSS_HOST: [&str; 3] = [
-    "controller_wakeup",
-    "controller_tick_lateness",
-    "command_return",
-];
 
 /// One member on another host.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -156,105 +147,65 @@ impl LinkClock {
         self.best.map(|(d, t)| (t, d.max(0) / 2))
     }
 
-    /// The `link` section of report.json.
-    pub fn json(&self, remote: &[RemoteMember], round_trip: &Value) -> Value {
-        let shifted = |h: &LatencyHist, by: i64| -> Value {
+    /// The `link` section of report.json; `round_trip`: the run's sensor_to_command.
+    pub fn section(&self, remote: &[RemoteMember], round_trip: Option<LatencySummary>) -> Link {
+        let shifted = |h: &LatencyHist, by: i64| -> Option<Shifted> {
             if h.count() == 0 {
-                return Value::Null;
+                return None;
             }
             let s = h.summary();
             let f = |v: i64| v - by;
-            json!({"count": s.count, "p50": f(s.p50), "p99": f(s.p99), "p999": f(s.p999),
-                   "min": f(s.min), "max": f(s.max)})
+            Some(Shifted {
+                count: s.count,
+                p50: f(s.p50),
+                p99: f(s.p99),
+                p999: f(s.p999),
+                min: f(s.min),
+                max: f(s.max),
+            })
         };
         let (theta, err) = self.offset().unzip();
         let th = theta.unwrap_or(0);
-        json!({
-            "remote_members": remote.iter().map(|m| json!({"role": m.role.as_str(), "via": m.via})).collect::<Vec<_>>(),
-            "round_trip_ns": round_trip,
-            "round_trip_note": "sensors published → command arrived, both stamped on the plant's host (the report's sensor_to_command)",
-            "controller_own_ns": summary(&self.remote),
-            "link_both_ways_ns": summary(&self.link),
-            "clock_offset_ns": theta,
-            "clock_offset_error_ns": err,
-            "clock_offset_samples": self.samples,
-            "clock_offset_method": "NTP clock filter: theta = ((t2-t1)+(t3-t4))/2 of the tick with the smallest delta = (t4-t1)-(t3-t2); error bound delta_min/2",
-            "corrected_ns": {
-                "controller_wakeup": theta.map(|_| shifted(&self.wakeup_raw, th)),
-                "command_return": theta.map(|_| shifted(&self.return_raw, -th)),
+        Link {
+            remote_members: remote
+                .iter()
+                .map(|m| RemoteEntry {
+                    role: m.role.as_str().into(),
+                    via: m.via.clone(),
+                })
+                .collect(),
+            round_trip_ns: round_trip,
+            round_trip_note: "sensors published → command arrived, both stamped on the plant's host (the report's sensor_to_command)".into(),
+            controller_own_ns: summary(&self.remote),
+            link_both_ways_ns: summary(&self.link),
+            clock_offset_ns: theta,
+            clock_offset_error_ns: err,
+            clock_offset_samples: self.samples,
+            clock_offset_method: "NTP clock filter: theta = ((t2-t1)+(t3-t4))/2 of the tick with the smallest delta = (t4-t1)-(t3-t2); error bound delta_min/2".into(),
+            corrected_ns: Corrected {
+                controller_wakeup: theta.and_then(|_| shifted(&self.wakeup_raw, th)),
+                command_return: theta.and_then(|_| shifted(&self.return_raw, -th)),
             },
-            "not_reported": CROSS_HOST,
-        })
-    }
-}
-
-fn summary(h: &LatencyHist) -> Value {
-    if h.count() == 0 {
-        return Value::Null;
-    }
-    let s: LatencySummary = h.summary();
-    serde_json::to_value(s).unwrap_or(Value::Null)
-}
-
-/// What [`annotate`] changes of a run's report (the parts of `summary::RunReport`).
-pub struct Annotated<'a> {
-    /// report.json / report.md contents.
-    pub report: &'a mut Report,
-    /// The latency histograms (latency.hlog, latency.svg).
-    pub hists: &'a mut Hists,
-    /// The console summary.
-    pub summary: &'a mut String,
-}
-
-/// Makes a remote run's report say so: the `link` section, the cross-host histograms
-/// dropped (report.json, latency files, console table), one Markdown paragraph.
-pub fn annotate(out: Annotated<'_>, remote: &[RemoteMember], clock: &LinkClock) {
-    if remote.is_empty() {
-        return;
-    }
-    let extra = &mut out.report.extra;
-    let rt = extra
-        .get("latency_ns")
-        .and_then(|l| l.get("sensor_to_command"))
-        .cloned()
-        .unwrap_or(Value::Null);
-    if let Some(Value::Object(lat)) = extra.get_mut("latency_ns") {
-        for k in CROSS_HOST {
-            lat.remove(k);
+            not_reported: Hist::FROM_ROWS.into_iter().filter(|h| h.cross_host()).collect(),
         }
     }
-    if let Some(Value::Object(h)) = extra.get_mut("header") {
-        h.insert("remote_members".into(), json!(header_line(remote)));
-    }
-    out.hists.retain(|(n, _)| !CROSS_HOST.contains(n));
-    let link = clock.json(remote, &rt);
-    let us = |v: &Value| {
-        v.as_i64()
-            .map_or("?".into(), |n| format!("{:.1}", n as f64 / 1e3))
-    };
-    out.report.md_sections.push(format!(
-        "## Link\n\nRemote: {}. Round trip on the plant's host (sensors → command): p50 {} µs, p99 {} µs, p99.9 {} µs; of it on the link (both ways, offset-free): p50 {} µs, p99 {} µs. Clock offset {} µs ± {} µs ({} round trips). Not reported (plant stamp minus controller stamp): {}.\n",
-        header_line(remote),
-        us(&rt["p50"]),
-        us(&rt["p99"]),
-        us(&rt["p999"]),
-        us(&link["link_both_ways_ns"]["p50"]),
-        us(&link["link_both_ways_ns"]["p99"]),
-        us(&link["clock_offset_ns"]),
-        us(&link["clock_offset_error_ns"]),
-        clock.samples,
-        CROSS_HOST.join(", "),
-    ));
-    out.summary.push_str(&format!(
-        "bridge: link ({}): round trip p50 {} µs, p99 {} µs, p99.9 {} µs; clock offset {} ± {} µs\n",
-        header_line(remote),
-        us(&rt["p50"]),
-        us(&rt["p99"]),
-        us(&rt["p999"]),
-        us(&link["clock_offset_ns"]),
-        us(&link["clock_offset_error_ns"]),
-    ));
-    extra.insert("link".into(), link);
+}
+
+fn summary(h: &LatencyHist) -> Option<LatencySummary> {
+    (h.count() > 0).then(|| h.summary())
+}
+
+/// The console's line of a remote run's link.
+pub fn console_line(l: &Link, header_line: &str) -> String {
+    let rt = l.round_trip_ns.as_ref();
+    format!(
+        "bridge: link ({header_line}): round trip p50 {} µs, p99 {} µs, p99.9 {} µs; clock offset {} ± {} µs\n",
+        us(rt.map(|s| s.p50)),
+        us(rt.map(|s| s.p99)),
+        us(rt.map(|s| s.p999)),
+        us(l.clock_offset_ns),
+        us(l.clock_offset_error_ns),
+    )
 }
 
 #[cfg(test)]

@@ -353,7 +353,7 @@ fn run_staged(
         link: sink.link,
         remote,
         tune: sink.tune,
-        injected: sink.inject.to_json(),
+        injected: sink.inject.section(),
     };
     report(a, inputs, run, ended)
 }

@@ -8,11 +8,14 @@
 
 use crate::attribution::{Attribution, AttributionReport, Event};
 use anyhow::Context;
+use schemars::JsonSchema;
 use seat_protocol::config::{Mode, RunSection};
 use seat_protocol::process::rt_request;
-use seat_run::host::{HostProbe, HostRun, LatenessRing, NoProbe, ProbeSettings};
+pub use seat_run::host::ProbeState;
+use seat_run::host::{HostProbe, HostRun, LOCKSTEP, LatenessRing, NoProbe, ProbeSettings};
 use seat_run::record::Row;
-use serde_json::{Map, Value, json};
+use seat_run::report::AttributionMarkdown;
+use serde::Serialize;
 use std::io::Write;
 use std::path::Path;
 use std::sync::Arc;
@@ -30,17 +33,6 @@ pub const MISSES_COLUMNS: [&str; 7] = [
     "probe_late_us",
     "controller_us",
 ];
-
-/// Why a run has no probe, or that it has one.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ProbeState {
-    /// The probe ran.
-    On,
-    /// `[run] host_probe = false`.
-    Off,
-    /// Lockstep: no deadlines.
-    Lockstep,
-}
 
 /// What the timing evidence of a run came to.
 pub struct TimingOut {
@@ -196,109 +188,135 @@ impl Timing {
 }
 
 impl TimingOut {
-    /// report.json's timing keys: `host_probe`, `host`, `attribution`, and (real time)
+    /// report.json's attribution keys: `attribution`, and (real time)
     /// `deadline_misses_by_cause`, `budget_violations_by_cause`,
     /// `safe_state_ticks_by_cause`, `safe_state_episodes`, `misses_without_probe`,
     /// `timing_verdict`.
-    pub fn json_into(&self, extra: &mut Map<String, Value>, budget_ticks: u32) {
-        extra.insert("host_probe".into(), json!(self.probe.as_str()));
-        extra.insert(
-            "host".into(),
-            self.host.as_ref().map_or(Value::Null, |h| json!(h.report)),
-        );
+    pub fn section(&self, budget_ticks: u32) -> TimingSection {
         let Some(a) = &self.attribution else {
-            extra.insert("attribution".into(), json!(LOCKSTEP));
-            return;
+            return TimingSection {
+                attribution: AttributionHead::Lockstep(NoDeadlines::Lockstep),
+                figures: None,
+            };
         };
-        extra.insert(
-            "attribution".into(),
-            json!({"ticks": a.ticks, "rules": "seat_bridge::attribution"}),
-        );
-        for (k, v) in [
-            (
-                "deadline_misses_by_cause",
-                json!(a.deadline_misses_by_cause),
-            ),
-            (
-                "budget_violations_by_cause",
-                json!(a.budget_violations_by_cause),
-            ),
-            (
-                "safe_state_ticks_by_cause",
-                json!(a.safe_state_ticks_by_cause),
-            ),
-            ("safe_state_episodes", json!(a.safe_state_episodes)),
-            ("misses_without_probe", json!(a.misses_without_probe)),
-        ] {
-            extra.insert(k.into(), v);
-        }
         let (m, b) = (&a.deadline_misses_by_cause, &a.budget_violations_by_cause);
-        extra.insert(
-            "timing_verdict".into(),
-            json!({
-                "judged_by": "the rig's own share (plant + controller + loop)",
-                "rig_deadline_misses": m.rig(),
-                "rig_misses_per_10k_ticks": 1e4 * m.rig() as f64 / a.ticks.max(1) as f64,
-                "loop_misses_per_10k_ticks": 1e4 * m.loop_ as f64 / a.ticks.max(1) as f64,
-                "rig_budget_violations": b.rig(),
-                "rig_safe_state_ticks": a.safe_state_ticks_by_cause.rig(),
-                "budget_ticks": budget_ticks,
-                "budget_kept_by_rig": b.rig() == 0,
+        TimingSection {
+            attribution: AttributionHead::Ran {
+                ticks: a.ticks,
+                rules: "seat_bridge::attribution".into(),
+            },
+            figures: Some(AttributionFigures {
+                report: a.clone(),
+                timing_verdict: Verdict {
+                    judged_by: "the rig's own share (plant + controller + loop)".into(),
+                    rig_deadline_misses: m.rig(),
+                    rig_misses_per_10k_ticks: 1e4 * m.rig() as f64 / a.ticks.max(1) as f64,
+                    loop_misses_per_10k_ticks: 1e4 * m.loop_ as f64 / a.ticks.max(1) as f64,
+                    rig_budget_violations: b.rig(),
+                    rig_safe_state_ticks: a.safe_state_ticks_by_cause.rig(),
+                    budget_ticks,
+                    budget_kept_by_rig: b.rig() == 0,
+                },
             }),
-        );
+        }
     }
+}
 
-    /// The lines that open report.md's timing section: the host floor, the verdict on
-    /// the rig's own share, the attribution paragraph.
-    pub fn markdown(&self, budget_ticks: u32) -> String {
-        let floor = match (&self.host, self.probe) {
-            (Some(h), _) => h.summary_line(),
-            (None, ProbeState::Off) => {
-                "Host floor: not measured (`[run] host_probe = false`); misses the plant \
-                 made late cannot be told from the machine's and count as the plant's."
-                    .into()
-            }
-            (None, _) => format!("Host floor: {LOCKSTEP}."),
+/// The attribution of a real-time run's late ticks in report.json (none in lockstep).
+#[derive(Debug, Clone, Serialize, JsonSchema)]
+pub struct TimingSection {
+    /// What was attributed (a lockstep run: "lockstep: no deadlines").
+    pub attribution: AttributionHead,
+    /// The counts by cause and the verdict (real time only).
+    #[serde(flatten)]
+    pub figures: Option<AttributionFigures>,
+}
+
+/// report.json's `attribution`.
+#[derive(Debug, Clone, Serialize, JsonSchema)]
+#[serde(untagged)]
+pub enum AttributionHead {
+    /// A lockstep run.
+    Lockstep(NoDeadlines),
+    /// A real-time run.
+    Ran {
+        /// Ticks classified.
+        ticks: u64,
+        /// Where the rules are.
+        rules: String,
+    },
+}
+
+/// A lockstep run has no deadlines.
+#[derive(Debug, Clone, Copy, Serialize, JsonSchema)]
+pub enum NoDeadlines {
+    /// "lockstep: no deadlines".
+    #[serde(rename = "lockstep: no deadlines")]
+    Lockstep,
+}
+
+/// The attribution's counts and the verdict on the rig's own share.
+#[derive(Debug, Clone, Serialize, JsonSchema)]
+pub struct AttributionFigures {
+    /// The counts by cause.
+    #[serde(flatten)]
+    pub report: AttributionReport,
+    /// The verdict on the rig's own share.
+    pub timing_verdict: Verdict,
+}
+
+/// The timing verdict: the rig judged by its own share of the late ticks.
+#[derive(Debug, Clone, Serialize, JsonSchema)]
+pub struct Verdict {
+    /// What it is judged by.
+    pub judged_by: String,
+    /// Deadline misses the rig caused.
+    pub rig_deadline_misses: u64,
+    /// The same per 10,000 ticks.
+    pub rig_misses_per_10k_ticks: f64,
+    /// Misses of the loop itself per 10,000 ticks.
+    pub loop_misses_per_10k_ticks: f64,
+    /// Budget violations the rig caused.
+    pub rig_budget_violations: u64,
+    /// Safe-state ticks the rig caused.
+    pub rig_safe_state_ticks: u64,
+    /// The actuation budget, ticks (ms).
+    pub budget_ticks: u32,
+    /// True when the rig caused no budget violation.
+    pub budget_kept_by_rig: bool,
+}
+
+impl AttributionMarkdown for TimingSection {
+    /// The lines after the host floor in report.md's timing section: the verdict on the
+    /// rig's own share, the attribution paragraph.
+    fn markdown(&self) -> String {
+        let Some(f) = &self.figures else {
+            return format!("Attribution: {LOCKSTEP}.\n\n");
         };
-        let Some(a) = &self.attribution else {
-            return format!("{floor}\n\nAttribution: {LOCKSTEP}.\n\n");
-        };
+        let (a, v) = (&f.report, &f.timing_verdict);
         let (m, b) = (&a.deadline_misses_by_cause, &a.budget_violations_by_cause);
         let verdict = format!(
             "**Timing verdict (the rig's own share):** {} budget violations and {} deadline \
              misses ({:.2} per 10,000 ticks; the loop itself {}) caused by the rig — {}. The \
              machine's share: {} misses, {} budget violations.",
-            b.rig(),
-            m.rig(),
-            1e4 * m.rig() as f64 / a.ticks.max(1) as f64,
+            v.rig_budget_violations,
+            v.rig_deadline_misses,
+            v.rig_misses_per_10k_ticks,
             m.loop_,
-            if b.rig() == 0 {
-                format!("the rig kept the {budget_ticks} ms actuation budget")
+            if v.budget_kept_by_rig {
+                format!("the rig kept the {} ms actuation budget", v.budget_ticks)
             } else {
-                format!("the rig violated the {budget_ticks} ms actuation budget")
+                format!(
+                    "the rig violated the {} ms actuation budget",
+                    v.budget_ticks
+                )
             },
             m.host,
             b.host,
         );
-        format!(
-            "{floor}\n\n{verdict}\n\n{} Each event: misses.csv.\n\n",
-            a.markdown()
-        )
+        format!("{verdict}\n\n{} Each event: misses.csv.\n\n", a.markdown())
     }
 }
-
-impl ProbeState {
-    /// "on", "off", "lockstep: no deadlines".
-    pub fn as_str(self) -> &'static str {
-        match self {
-            ProbeState::On => "on",
-            ProbeState::Off => "off",
-            ProbeState::Lockstep => LOCKSTEP,
-        }
-    }
-}
-
-const LOCKSTEP: &str = "lockstep: no deadlines";
 
 fn us(ns: Option<u64>) -> String {
     ns.map(|v| format!("{:.1}", v as f64 / 1000.0))

@@ -8,8 +8,9 @@ use seat_run::folder::RunFolder;
 use seat_run::inputs::CommonArgs;
 use seat_run::law_events::RunTuning;
 use seat_run::record::write_samples_csv;
-use seat_run::report::{FS_HZ, Report, write_run_folder};
-use serde_json::json;
+use seat_run::report::{
+    FS_HZ, FaultsInjected, InProcess, InjectedFault, Report, ReportMode, Ticks, write_run_folder,
+};
 use std::path::PathBuf;
 
 /// `seat simulate`.
@@ -48,26 +49,31 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
     let analysis =
         RunAnalysis::of_rows(&rows, cfg.run.settle_s, cfg.plant.valve.norm_density_kg_m3);
     let metrics = analysis.metrics.finish();
-    let mut extra = base_extra(inputs.n_ticks() + 1, rows.len(), elapsed, fault.as_ref());
-    // The same outcome keys as a bridge run's report (issue 15, item 5).
-    outcome_keys(&mut extra, rows.len(), fault.as_ref());
-    extra.insert("faults_injected".into(), json!({"faults": plan.faults}));
     let mut tune = RunTuning::new(dir, cfg.tuned_law(), cfg.run.settle_s)?;
     for (k, done) in &changes {
         tune.record(*k, done, "schedule")?;
     }
     rows.iter().for_each(|r| tune.row(r));
-    let mut report = Report {
+    let (events, segments) = tune.finish(dir)?;
+    let report = Report {
         title: inputs.title("seat simulate"),
         inputs: inputs.to_json(),
         metrics,
-        extra,
-        md_sections: fault.iter().map(|f| format!("## Fault\n\n{f}")).collect(),
-        cut_short: fault.is_some(),
         warnings: Vec::new(),
         notices: Vec::new(),
+        events,
+        segments,
+        faults_injected: FaultsInjected {
+            faults: plan
+                .faults
+                .iter()
+                .map(|f| InjectedFault::of(f, false))
+                .collect(),
+            actions: None,
+        },
+        wall_time_s: elapsed,
+        ..outcome(inputs.n_ticks() + 1, rows.len(), fault.as_ref())
     };
-    tune.into_report(&mut report, dir)?;
     cfg.write(&dir.join("run.toml"))?;
     let csv = dir.join("samples.csv");
     write_samples_csv(&csv, &rows).with_context(|| format!("{}: cannot write", csv.display()))?;
@@ -104,30 +110,6 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
 #[error("{0}")]
 pub struct NumericFaultExit(pub String);
 
-/// report.json's run keys of an in-process run: mode, ticks (no gaps in one process), wall
-/// time and the numerical fault, if any.
-fn base_extra(
-    expected: usize,
-    recorded: usize,
-    wall_time_s: f64,
-    fault: Option<&impl std::fmt::Display>,
-) -> serde_json::Map<String, serde_json::Value> {
-    let mut extra = serde_json::Map::new();
-    extra.insert("mode".into(), json!("in-process"));
-    extra.insert(
-        "ticks".into(),
-        json!({"expected": expected, "recorded": recorded, "gaps": 0}),
-    );
-    extra.insert("wall_time_s".into(), json!(wall_time_s));
-    extra.insert(
-        "fault".into(),
-        fault
-            .map(|f| json!(f.to_string()))
-            .unwrap_or(serde_json::Value::Null),
-    );
-    extra
-}
-
 /// The faults of the run's plan that run in process (the controller's); any other is
 /// refused.
 fn in_process_plan(cfg: &seat_run::inputs::RunConfig) -> anyhow::Result<FaultPlan> {
@@ -147,25 +129,47 @@ fn in_process_plan(cfg: &seat_run::inputs::RunConfig) -> anyhow::Result<FaultPla
     Ok(plan)
 }
 
-/// report.json's outcome keys of an in-process run of `n_rows` rows (a numerical fault is
-/// its only way to end early).
-fn outcome_keys(
-    extra: &mut serde_json::Map<String, serde_json::Value>,
+/// The report of an in-process run of `n_rows` rows out of `expected` (a numerical fault
+/// is its only way to end early; no gaps in one process), the figures still to be filled
+/// in: the same outcome keys as a bridge run's report (issue 15, item 5).
+fn outcome(
+    expected: usize,
     n_rows: usize,
     fault: Option<&seat_plant::seat::NumericFault>,
-) {
+) -> Report {
     let last = n_rows.saturating_sub(1);
-    let reason = fault.map(|_| format!("numerical fault in the plant at tick {last}"));
-    let faults: Vec<String> = fault
-        .iter()
-        .map(|f| format!("tick {last}: numerical fault in the plant: {f}; integration stopped"))
-        .collect();
-    extra.insert("faults".into(), json!(faults));
-    extra.insert("cut_short_reason".into(), json!(reason));
-    extra.insert("degraded".into(), json!(false));
-    extra.insert("degraded_reasons".into(), json!(Vec::<String>::new()));
-    extra.insert(
-        "exit_code".into(),
-        json!(if fault.is_some() { 3 } else { 0 }),
-    );
+    Report {
+        title: String::new(),
+        metrics: Default::default(),
+        cut_short: fault.is_some(),
+        warnings: Vec::new(),
+        notices: Vec::new(),
+        inputs: serde_json::Value::Null,
+        mode: ReportMode::InProcess,
+        ticks: Ticks {
+            expected: expected as u64,
+            recorded: n_rows as u64,
+            gaps: 0,
+            unrecorded_tail: None,
+        },
+        faults: fault
+            .iter()
+            .map(|f| format!("tick {last}: numerical fault in the plant: {f}; integration stopped"))
+            .collect(),
+        cut_short_reason: fault.map(|_| format!("numerical fault in the plant at tick {last}")),
+        degraded: false,
+        degraded_reasons: Vec::new(),
+        exit_code: if fault.is_some() { 3 } else { 0 },
+        wall_time_s: 0.0,
+        faults_injected: FaultsInjected {
+            faults: Vec::new(),
+            actions: None,
+        },
+        events: Vec::new(),
+        segments: Vec::new(),
+        in_process: Some(InProcess {
+            fault: fault.map(|f| f.to_string()),
+        }),
+        supervised: None,
+    }
 }

@@ -105,7 +105,7 @@ fn main() {
     if let Some(ring) = ring {
         print_cyclictest_view(&ring, ticks);
     }
-    println!("  report line: {}", run.summary_line());
+    println!("  report line: {}", run.report.summary_line());
     if a.json {
         println!(
             "{}",

@@ -14,22 +14,30 @@ use crate::record::Row;
 use seat_metrics::{Complex64, Spectrum, WkFilter};
 use serde::Serialize;
 
-/// The ISO measures of a run (paper Section 2.4; standards.md §3).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+/// The ISO measures of a run (paper Section 2.4; standards.md §3). A measure that is not
+/// defined (nothing analysed, a floor at rest) is NaN, `null` in report.json.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct VibrationMetrics {
     /// SEAT = a_wS / a_wP with ISO 2631-1 Wk (ISO 7096 / ISO 10326-1).
+    #[schemars(with = "Option<f64>")]
     pub seat: f64,
     /// Peak-to-peak relative displacement (x − x_s)_max over the analysed part, mm.
+    #[schemars(with = "Option<f64>")]
     pub max_rel_disp_mm: f64,
     /// Unweighted rms of the seat (suspended-mass) acceleration, m/s².
+    #[schemars(with = "Option<f64>")]
     pub rms_seat_acc_m_s2: f64,
     /// Unweighted rms of the floor acceleration, m/s².
+    #[schemars(with = "Option<f64>")]
     pub rms_floor_acc_m_s2: f64,
     /// Wk-weighted rms of the seat acceleration a_wS, m/s².
+    #[schemars(with = "Option<f64>")]
     pub wk_rms_seat_acc_m_s2: f64,
     /// Wk-weighted rms of the floor acceleration a_wP, m/s².
+    #[schemars(with = "Option<f64>")]
     pub wk_rms_floor_acc_m_s2: f64,
     /// Compressed-air consumption, normal litres per minute (inflow mass / ρ_norm).
+    #[schemars(with = "Option<f64>")]
     pub air_consumption_nl_min: f64,
     /// Time dropped at the start, s.
     pub settle_s: f64,

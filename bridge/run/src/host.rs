@@ -24,7 +24,7 @@
 //!
 //! Use: [`HostProbe::start`] before t_0 (after the processes are spawned), hand
 //! [`HostProbe::ring`] to the assembler, [`HostProbe::stop`] after the last tick →
-//! [`HostRun`] (its `report` is report.json's `host` object, `summary_line` the top line
+//! [`HostRun`] (its `report` is report.json's `host` object, `HostReport::summary_line` the top line
 //! of the report's timing section, `hist` the histogram for latency.hlog).
 
 pub mod procfs;
@@ -180,7 +180,7 @@ pub enum HostError {
 }
 
 /// What the probe thread itself cost and got.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct ProbeCost {
     /// Scheduling that took effect (`SCHED_FIFO+pinned+timerslack=1ns`, …).
     pub sched: String,
@@ -197,7 +197,7 @@ pub struct ProbeCost {
 }
 
 /// report.json's `host` object.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct HostReport {
     /// The probe's wake-up lateness, ns (count, p50 … p9999, max, …).
     pub lateness_ns: LatencySummary,
@@ -226,10 +226,39 @@ pub struct HostRun {
     pub hist: LatencyHist,
 }
 
-impl HostRun {
+/// Why a run has no probe, or that it has one (report.json `host_probe`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, schemars::JsonSchema)]
+pub enum ProbeState {
+    /// The probe ran.
+    #[serde(rename = "on")]
+    On,
+    /// `[run] host_probe = false`.
+    #[serde(rename = "off")]
+    Off,
+    /// Lockstep: no deadlines.
+    #[serde(rename = "lockstep: no deadlines")]
+    Lockstep,
+}
+
+/// What a lockstep run's timing sections say.
+pub const LOCKSTEP: &str = "lockstep: no deadlines";
+
+/// The line that opens report.md's timing section: the host's floor, or why there is none.
+pub fn floor_line(host: Option<&HostReport>, probe: ProbeState) -> String {
+    match (host, probe) {
+        (Some(h), _) => h.summary_line(),
+        (None, ProbeState::Off) => "Host floor: not measured (`[run] host_probe = false`); \
+             misses the plant made late cannot be told from the machine's and count as the \
+             plant's."
+            .into(),
+        (None, _) => format!("Host floor: {LOCKSTEP}."),
+    }
+}
+
+impl HostReport {
     /// One line for the top of the report's timing section.
     pub fn summary_line(&self) -> String {
-        let r = &self.report;
+        let r = self;
         let l = &r.lateness_ns;
         let pct = 100.0 * r.wakes_over_900us as f64 / l.count.max(1) as f64;
         format!(

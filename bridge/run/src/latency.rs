@@ -38,13 +38,17 @@ pub const SIGFIG: u8 = 3;
 /// is written (as magnitudes): tag `rtt` → `rtt.neg`.
 pub const NEGATIVE_TAG_SUFFIX: &str = ".neg";
 
+mod hist;
+
+pub use hist::Hist;
+
 fn new_histogram() -> Histogram<u64> {
     Histogram::new_with_bounds(LOWEST_NS, HIGHEST_NS, SIGFIG)
         .expect("constant histogram bounds are valid")
 }
 
-/// The latency histograms of a run, by name.
-pub type Hists = Vec<(&'static str, LatencyHist)>;
+/// The latency histograms of a run.
+pub type Hists = Vec<(Hist, LatencyHist)>;
 
 /// A latency histogram in ns that can also hold negative values (see the module docs).
 #[derive(Debug, Clone)]
@@ -296,7 +300,7 @@ fn value_at_rank(h: &Histogram<u64>, rank: u64) -> u64 {
 
 /// Percentiles of a [`LatencyHist`], ns. Percentiles, `min` and `max` are signed:
 /// negative means before the reference ("early by"), positive after it ("late by").
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, schemars::JsonSchema)]
 pub struct LatencySummary {
     /// Number of values.
     pub count: u64,

@@ -7,13 +7,13 @@
 //! The rules of a change (names, ranges, all or nothing) are `seat_controller::tuning`'s;
 //! the wire is `seat_protocol::tuning`'s.
 
+use crate::report::{LawEventEntry, SegmentEntry};
 use crate::segments::{Segment, Segments};
 use anyhow::Context;
 use seat_controller::LawParams;
 use seat_controller::tuning::wire::applied_of;
 use seat_controller::tuning::{Applied, ParamChange, Schedule, TunedLaw};
 use seat_protocol::tuning::{LawEvent, get_text};
-use serde_json::{Value, json};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -187,67 +187,30 @@ impl RunTuning {
         self.segments.push(r);
     }
 
-    /// Adds the events and the segments to the report (report.json `events`, `segments`;
-    /// report.md a section) and writes `dir/schedule.toml` when anything changed.
-    pub fn into_report(self, report: &mut crate::report::Report, dir: &Path) -> anyhow::Result<()> {
+    /// The events and the segments (report.json `events`, `segments`, and report.md's
+    /// section of them); writes `dir/schedule.toml` when anything changed.
+    pub fn finish(self, dir: &Path) -> anyhow::Result<(Vec<LawEventEntry>, Vec<SegmentEntry>)> {
         let segs = self.segments.finish();
         let evs = self.events.events().to_vec();
-        report.extra.insert("events".into(), events_json(&evs));
-        report.extra.insert(
-            "segments".into(),
-            Value::Array(segs.iter().map(Segment::to_json).collect()),
-        );
-        report.md_sections.push(markdown(&evs, &segs));
         if !evs.is_empty() {
             let path = dir.join("schedule.toml");
             std::fs::write(&path, schedule_toml(&evs)?)
                 .with_context(|| format!("{}: cannot write", path.display()))?;
         }
-        Ok(())
-    }
-}
-
-fn events_json(evs: &[Event]) -> Value {
-    Value::Array(
-        evs.iter()
-            .map(|e| {
-                json!({
-                    "tick": e.tick,
-                    "t_s": e.tick as f64 / 1000.0,
-                    "param": e.applied.param.field(),
-                    "old": e.applied.old.text(),
-                    "new": e.applied.new.text(),
-                    "source": e.source,
-                })
+        let events = evs
+            .iter()
+            .map(|e| LawEventEntry {
+                tick: e.tick,
+                t_s: e.tick as f64 / 1000.0,
+                param: e.applied.param.field().to_string(),
+                old: e.applied.old.text(),
+                new: e.applied.new.text(),
+                source: e.source.clone(),
+                param_short: e.applied.param.short().to_string(),
             })
-            .collect(),
-    )
-}
-
-fn markdown(evs: &[Event], segs: &[Segment]) -> String {
-    let mut s = String::from("## Changes of the law (events.csv)\n\n");
-    if evs.is_empty() {
-        s.push_str("None: the law ran with its configured parameters throughout.\n");
-    } else {
-        s.push_str(
-            "| tick | t (s) | parameter | old | new | source |\n|---|---|---|---|---|---|\n",
-        );
-        for e in evs {
-            s.push_str(&format!(
-                "| {} | {:.3} | {} | {} | {} | {} |\n",
-                e.tick,
-                e.tick as f64 / 1000.0,
-                e.applied.param.short(),
-                e.applied.old.text(),
-                e.applied.new.text(),
-                e.source
-            ));
-        }
-        s.push_str("\nThe session as a schedule: `schedule.toml` (replay with `--schedule`).\n");
+            .collect();
+        Ok((events, segs.iter().map(Segment::to_entry).collect()))
     }
-    s.push_str("\n### Per segment (split at the changes)\n\n");
-    s.push_str(&crate::segments::markdown_table(segs));
-    s
 }
 
 /// The changes as a schedule file (`[[change]]` per tick; replays with `--schedule`).

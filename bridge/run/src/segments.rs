@@ -11,9 +11,9 @@
 
 use crate::record::Row;
 use crate::report::FS_HZ;
+use crate::report::SegmentEntry;
 use seat_controller::tuning::TunedLaw;
 use seat_metrics::WkFilter;
-use serde_json::{Value, json};
 use std::collections::VecDeque;
 
 /// Running sums of one segment over its analysed rows.
@@ -61,25 +61,25 @@ pub struct Segment {
 
 impl Segment {
     /// As report.json lists it.
-    pub fn to_json(&self) -> Value {
+    pub fn to_entry(&self) -> SegmentEntry {
         let p = &self.law.params;
-        json!({
-            "start_tick": self.start_tick,
-            "end_tick": self.end_tick,
-            "start_t_s": self.start_tick as f64 / FS_HZ,
-            "end_t_s": self.end_tick as f64 / FS_HZ,
-            "change_tick": self.change_tick,
-            "control": self.law.control,
-            "k1_v_s2_m": p.k1_v_s2_m,
-            "k2_v_s_m": p.k2_v_s_m,
-            "k3_v_m": p.k3_v_m,
-            "acc_set_m_s2": p.acc_set_m_s2,
-            "rel_vel_set_m_s": p.rel_vel_set_m_s,
-            "rel_disp_set_m": p.rel_disp_set_m,
-            "analysed_s": self.analysed_rows as f64 / FS_HZ,
-            "seat": self.seat,
-            "max_rel_disp_mm": self.travel_mm,
-        })
+        SegmentEntry {
+            start_tick: self.start_tick,
+            end_tick: self.end_tick,
+            start_t_s: self.start_tick as f64 / FS_HZ,
+            end_t_s: self.end_tick as f64 / FS_HZ,
+            change_tick: self.change_tick,
+            control: self.law.control,
+            k1_v_s2_m: p.k1_v_s2_m,
+            k2_v_s_m: p.k2_v_s_m,
+            k3_v_m: p.k3_v_m,
+            acc_set_m_s2: p.acc_set_m_s2,
+            rel_vel_set_m_s: p.rel_vel_set_m_s,
+            rel_disp_set_m: p.rel_disp_set_m,
+            analysed_s: self.analysed_rows as f64 / FS_HZ,
+            seat: self.seat,
+            max_rel_disp_mm: self.travel_mm,
+        }
     }
 }
 
@@ -183,34 +183,6 @@ impl Segments {
     }
 }
 
-/// The Markdown table of the segments.
-pub fn markdown_table(segs: &[Segment]) -> String {
-    let mut s = String::from(
-        "| from t (s) | to t (s) | control | K1 | K2 | K3 | analysed (s) | SEAT | travel (mm) |\n|---|---|---|---|---|---|---|---|---|\n",
-    );
-    let opt = |v: Option<f64>, p: usize| v.map(|x| format!("{x:.p$}")).unwrap_or("–".into());
-    for g in segs {
-        let p = &g.law.params;
-        let late = match g.change_tick {
-            Some(c) if c != g.start_tick => format!(" (change stamped {c})"),
-            _ => String::new(),
-        };
-        s.push_str(&format!(
-            "| {:.3}{late} | {:.3} | {:?} | {} | {} | {} | {:.1} | {} | {} |\n",
-            g.start_tick as f64 / FS_HZ,
-            g.end_tick as f64 / FS_HZ,
-            g.law.control,
-            p.k1_v_s2_m,
-            p.k2_v_s_m,
-            p.k3_v_m,
-            g.analysed_rows as f64 / FS_HZ,
-            opt(g.seat, 3),
-            opt(g.travel_mm, 1),
-        ));
-    }
-    s
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -251,6 +223,7 @@ mod tests {
         assert_eq!(g[1].law.control, Control::Passive);
         assert_eq!(g[1].analysed_rows, 1500);
         assert_eq!((g[2].start_tick, g[2].change_tick), (2500, Some(2500)));
-        assert!(markdown_table(&g).contains("| 2.500 |"));
+        let entries: Vec<SegmentEntry> = g.iter().map(Segment::to_entry).collect();
+        assert!(crate::report::segments_table(&entries).contains("| 2.500 |"));
     }
 }

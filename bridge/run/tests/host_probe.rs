@@ -62,7 +62,7 @@ fn probe_wakes_once_per_tick_and_reports() {
     assert!(v["steal_pct"].is_number());
     assert!(v["context_switches"][0]["voluntary"].is_u64());
     assert!(v["probe"]["cpu_pct_of_core"].is_number());
-    let line = run.summary_line();
+    let line = run.report.summary_line();
     assert!(line.starts_with("Host floor (SCHED_OTHER"), "{line}");
     assert!(line.contains("over 200 ticks"), "{line}");
 }

@@ -25,7 +25,7 @@ pub(super) struct Ended {
     pub(super) link: crate::remote::LinkClock,
     pub(super) remote: Vec<crate::remote::RemoteMember>,
     pub(super) tune: seat_run::law_events::RunTuning,
-    pub(super) injected: serde_json::Value,
+    pub(super) injected: seat_run::report::FaultsInjected,
 }
 
 /// Writes the run's folder (report, plots, latency files, the final processes.json);
@@ -42,7 +42,8 @@ pub(super) fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> an
     let (degraded_reasons, code) = (watch.degraded_reasons(), watch.exit_code());
     let notices = watch.notices();
     let outcome = watch.outcome_lines();
-    let mut out = build_report(ReportInputs {
+    let tuning = e.tune.finish(&a.out)?;
+    let out = build_report(ReportInputs {
         inputs,
         run,
         roster: &roster,
@@ -58,24 +59,12 @@ pub(super) fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> an
         exit_code: code,
         t0_ns: e.t0_ns,
         timing: e.timing,
+        link: &e.link,
+        remote: &e.remote,
+        tuning,
+        csv_rows: e.csv_rows,
+        injected: e.injected,
     })?;
-    crate::remote::annotate(
-        crate::remote::Annotated {
-            report: &mut out.report,
-            hists: &mut out.hists,
-            summary: &mut out.summary,
-        },
-        &e.remote,
-        &e.link,
-    );
-    e.tune.into_report(&mut out.report, &a.out)?;
-    // The rows in samples.csv (fewer than recorded when a write failed).
-    out.report
-        .extra
-        .insert("samples_csv_rows".into(), serde_json::json!(e.csv_rows));
-    out.report
-        .extra
-        .insert("faults_injected".into(), e.injected);
     RunFolder::release_reserve(&a.out);
     write_latency_files(&a.out, &out.hists)?;
     let procs = roster.summary_json(e.t0_ns, bridge_peak_rss_mb);

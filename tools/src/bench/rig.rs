@@ -3,7 +3,7 @@
 //! control law. The numbers come from the run's `report.json` (`latency_ns.*`,
 //! `deadline_misses`, `cpu`, `header.*_sched`) and `latency.hlog`. When the bridge runs
 //! the host probe itself (report.json `host`, its histogram in latency.hlog under one of
-//! [`HOST_TAG`]), that is read too ([`RigHost`]).
+//! [`HOST_HIST`]), that is read too ([`RigHost`]).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -13,20 +13,20 @@ use anyhow::{Context, Result, anyhow, bail};
 use base64::Engine;
 use hdrhistogram::serialization::Deserializer;
 use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
-use seat_run::latency::LatencyHist;
+use seat_run::latency::{Hist, LatencyHist};
 use serde_json::Value;
 
 use super::{CaseResult, Side, child_failure, collect_stderr};
 
 /// The report.json histograms the bench reads, with the bench's name for each.
-const HISTS: [(&str, &str); 3] = [
-    ("sensor_to_command", "round trip"),
-    ("tick_lateness", "tick lateness"),
-    ("controller_wakeup", "one way"),
+const HISTS: [(Hist, &str); 3] = [
+    (Hist::SensorToCommand, "round trip"),
+    (Hist::TickLateness, "tick lateness"),
+    (Hist::ControllerWakeup, "one way"),
 ];
 
-/// The tag of the bridge's host-probe histogram in latency.hlog (`bridge/src/summary.rs`).
-pub const HOST_TAG: &str = "host_probe_lateness";
+/// The bridge's host-probe histogram in latency.hlog.
+pub const HOST_HIST: Hist = Hist::HostProbeLateness;
 
 /// The host floor a rig run measured itself.
 #[derive(Debug, Clone)]
@@ -127,7 +127,8 @@ pub fn read_run(out: &Path) -> Result<CaseResult> {
             .map(|(_, h)| h.clone())
             .unwrap_or_default()
     };
-    for (tag, name) in HISTS {
+    for (h, name) in HISTS {
+        let tag = h.name();
         let want = report["latency_ns"][tag]["count"].as_u64().unwrap_or(0);
         let got = hist(tag).count();
         if want != got {
@@ -158,9 +159,9 @@ pub fn read_run(out: &Path) -> Result<CaseResult> {
             .as_u64()
             .ok_or_else(|| anyhow!("{}: report.json has no t0_ns", out.display()))?,
         ticks: report["ticks"]["recorded"].as_u64().unwrap_or(0),
-        rtt: hist("sensor_to_command"),
-        late: hist("tick_lateness"),
-        oneway: hist("controller_wakeup"),
+        rtt: hist(Hist::SensorToCommand.name()),
+        late: hist(Hist::TickLateness.name()),
+        oneway: hist(Hist::ControllerWakeup.name()),
         misses: num(&report["deadline_misses"], "deadline_misses")? as u64,
         plant: side("plant")?,
         controller: Some(side("controller")?),
@@ -174,7 +175,7 @@ fn rig_host(report: &Value, hists: &[(String, LatencyHist)]) -> Option<RigHost> 
     let count = host["lateness_ns"]["count"].as_u64()?;
     let hist = hists
         .iter()
-        .find(|(t, h)| t == HOST_TAG && h.count() == count)?
+        .find(|(t, h)| t == HOST_HIST.name() && h.count() == count)?
         .1
         .clone();
     Some(RigHost {
@@ -246,13 +247,13 @@ mod tests {
         }
         let report = serde_json::json!({"host": {"lateness_ns": {"count": 3, "p99": 900_000},
             "steal_pct": 1.5, "probe": {"sched": "SCHED_OTHER+timerslack=1ns"}}});
-        let hists = vec![(HOST_TAG.to_string(), h.clone())];
+        let hists = vec![(HOST_HIST.name().to_string(), h.clone())];
         let got = rig_host(&report, &hists).expect("report + histogram");
         assert_eq!((got.hist.count(), got.steal_pct), (3, 1.5));
         assert_eq!(got.sched, "SCHED_OTHER+timerslack=1ns");
         // a summary without its histogram (or with another count) cannot be accumulated
         assert!(rig_host(&report, &[]).is_none());
-        let other = vec![(HOST_TAG.to_string(), LatencyHist::new())];
+        let other = vec![(HOST_HIST.name().to_string(), LatencyHist::new())];
         assert!(rig_host(&report, &other).is_none());
         // no host object: the bench's own probe is the floor
         assert!(rig_host(&serde_json::json!({}), &hists).is_none());

@@ -118,7 +118,7 @@ pub fn steal_pct(
 
 /// Context switches: voluntary (the task blocked or slept) and involuntary (the
 /// scheduler took the CPU away).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, schemars::JsonSchema)]
 pub struct Switches {
     /// `voluntary_ctxt_switches` / `ru_nvcsw`.
     pub voluntary: u64,
@@ -178,7 +178,7 @@ pub fn thread_usage() -> (f64, Switches) {
 }
 
 /// The context switches of one watched process over the run.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct ProcessSwitches {
     /// Its role or name ("plant", "controller", …).
     pub name: String,
