@@ -93,7 +93,7 @@ impl Injector {
             return Ok(());
         }
         for d in done {
-            watch.faults.push(d.line);
+            watch.note(d.line);
             if let Some(pid) = d.restarted {
                 watch.restarted(control.recorded_seq, pid);
                 timing.watch("controller", pid);

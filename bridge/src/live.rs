@@ -108,15 +108,7 @@ fn percentiles(h: &Histogram<u64>) -> LivePercentiles {
 
 /// CPU time of a process, s (utime + stime of /proc/PID/stat); None: not readable.
 pub fn process_cpu_s(pid: u32) -> Option<f64> {
-    let text = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    // Fields after the command name (which may hold spaces) start at field 3 (state).
-    let rest = &text[text.rfind(')')? + 2..];
-    let f: Vec<&str> = rest.split_whitespace().collect();
-    let utime: f64 = f.get(11)?.parse().ok()?;
-    let stime: f64 = f.get(12)?.parse().ok()?;
-    // SAFETY: sysconf has no preconditions.
-    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
-    (hz > 0).then(|| (utime + stime) / hz as f64)
+    seat_run::host::procfs::read_pid_stat(pid)?.cpu_s()
 }
 
 /// CPU % of one core of each watched process over the last second: /proc counts in

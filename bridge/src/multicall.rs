@@ -19,9 +19,7 @@ use std::process::Command;
 /// The member `argv[0]` names (its file name: `plant`, `controller`, `excitation`).
 fn member_of(argv0: &OsStr) -> Option<Role> {
     let name = Path::new(argv0).file_name()?.to_str()?;
-    [Role::Plant, Role::Controller, Role::Excitation]
-        .into_iter()
-        .find(|r| r.as_str() == name)
+    Role::from_name(name)
 }
 
 /// Runs the member's `main` (it does not return) when this process was started as one;

@@ -18,7 +18,9 @@
 use crate::services::RunServices;
 mod describe;
 
-use crate::sys::{Reaped, die_with_parent, exit_of_non_child, pidfd_open, try_reap, wait_readable};
+use crate::sys::{
+    MemberExit, Reaped, die_with_parent, exit_of_non_child, pidfd_open, try_reap, wait_readable,
+};
 use anyhow::{Context, bail};
 use seat_protocol::config::{Backend, RunSection};
 use seat_protocol::ports::Role;
@@ -61,23 +63,23 @@ pub struct Exit {
     pub pid: u32,
     /// True when it was started by hand (the bridge attached to it).
     pub attached: bool,
-    /// "exit N", "killed by signal N", or why it is not known.
-    pub status: String,
+    /// How it ended.
+    pub status: MemberExit,
     /// When the bridge saw it end, CLOCK_MONOTONIC ns.
     pub seen_ns: u64,
 }
 
 impl Proc {
-    fn take(&mut self, r: Reaped) -> String {
-        self.exit = Some(r.status.clone());
+    fn take(&mut self, r: Reaped) -> MemberExit {
+        self.exit = Some(r.exit.to_string());
         self.cpu_s += r.usage.cpu_s;
         let peak_mb = r.usage.max_rss_kib as f64 * 1024.0 / 1e6;
         self.peak_rss_mb = Some(self.peak_rss_mb.unwrap_or(0.0).max(peak_mb));
-        r.status
+        r.exit
     }
 
     /// Reaps it if the bridge started it and it has ended; returns how it ended.
-    fn reap(&mut self) -> Option<String> {
+    fn reap(&mut self) -> Option<MemberExit> {
         if self.exit.is_some() {
             return None;
         }
@@ -87,16 +89,14 @@ impl Proc {
 
     /// A process started by hand whose pidfd says it ended: how (from /proc while it is a
     /// zombie of its own parent).
-    fn reap_attached(&mut self) -> Option<String> {
+    fn reap_attached(&mut self) -> Option<MemberExit> {
         if self.exit.is_some() || self.child.is_some() {
             return None;
         }
         let fd = self.pidfd.as_ref()?;
         wait_readable(&[fd.as_fd()], Duration::ZERO).first()?;
-        let status = exit_of_non_child(self.pid).unwrap_or_else(|| {
-            "exit status unknown: not the bridge's child, already reaped by its parent".into()
-        });
-        self.exit = Some(status.clone());
+        let status = exit_of_non_child(self.pid).unwrap_or(MemberExit::Unknown);
+        self.exit = Some(status.to_string());
         Some(status)
     }
 

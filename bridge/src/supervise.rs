@@ -15,6 +15,7 @@ use crate::watch::{FaultWatch, OnExit};
 use anyhow::bail;
 use crossbeam::channel::{Sender, bounded};
 use finish::{Ended, report};
+use seat_protocol::cli::RunExit;
 use seat_protocol::config::{Backend, Mode, RawRunSection, RunSection, Wake};
 use seat_protocol::live::LivePhase;
 use seat_protocol::ports::Role;
@@ -164,11 +165,9 @@ impl RunArgs {
     fn attach(&self) -> anyhow::Result<Vec<Role>> {
         self.attach
             .iter()
-            .map(|r| match r.as_str() {
-                "plant" => Ok(Role::Plant),
-                "controller" => Ok(Role::Controller),
-                "excitation" => Ok(Role::Excitation),
-                other => bail!("--attach {other}: allowed: plant, controller, excitation"),
+            .map(|r| match Role::from_name(r) {
+                Some(role) => Ok(role),
+                None => bail!("--attach {r}: allowed: plant, controller, excitation"),
             })
             .collect()
     }
@@ -204,12 +203,9 @@ impl Sink {
         self.tune.row(&r);
         self.parquet.send(&r);
         let seq = r.telemetry.seq;
-        if self.tx.send(r).is_err() && self.watch.cut_short.is_none() {
+        if self.tx.send(r).is_err() {
             let why = self.rec_failed.get().cloned().unwrap_or_default();
-            self.watch
-                .faults
-                .push(format!("tick {seq}: recording stopped: {why}"));
-            self.watch.cut_short = Some(format!("recording stopped: {why}"));
+            self.watch.recording_stopped(Some(seq), &why);
         }
     }
 
@@ -220,7 +216,7 @@ impl Sink {
             analysis: &self.analysis,
             timing: &self.timing,
             roster,
-            cut_short: self.watch.cut_short.as_deref(),
+            cut_short: self.watch.cut_short(),
             tuning: &self.tune.events,
         };
         self.live.publish_at(svc.status(), &src, phase);
@@ -268,7 +264,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
                 "bridge: error: {}",
                 seat_protocol::cli::line(&e.to_string())
             );
-            return Ok(crate::watch::EXIT_NOT_MOVED);
+            return Ok(RunExit::NotMoved.code());
         }
         Err(e) => return Err(e.into()),
     };
@@ -328,16 +324,11 @@ fn run_staged(
         .join()
         .map_err(|_| anyhow::anyhow!("recorder thread panicked"))?;
     if let Err(e) = sink.parquet.finish(&a.out, csv_rows) {
-        sink.watch
-            .faults
-            .push(format!("samples.parquet not written: {e}"));
+        sink.watch.note(format!("samples.parquet not written: {e}"));
     }
-    if let Some(why) = sink.rec_failed.get()
-        && sink.watch.cut_short.is_none()
-    {
+    if let Some(why) = sink.rec_failed.get() {
         // The last rows' write failed after the run had ended.
-        sink.watch.faults.push(format!("recording stopped: {why}"));
-        sink.watch.cut_short = Some(format!("recording stopped: {why}"));
+        sink.watch.recording_stopped(None, why);
     }
     seat_view::InsideView::wait_for_quit(tui);
     let ended = Ended {
@@ -498,7 +489,7 @@ fn supervise(
         sink.inject
             .act_noted(asm, (roster, svc), control, watch, timing)?;
         sink.live_status(svc, roster, LivePhase::Run);
-        if asm.done() || sink.watch.cut_short.is_some() {
+        if asm.done() || sink.watch.is_cut_short() {
             break;
         }
         if last_ctl.elapsed() > Duration::from_micros(500) || got_t > 256 {
@@ -516,7 +507,7 @@ fn supervise(
             break;
         }
         sink.watch.silence(cfg.mode, asm.silence(), asm.max_tele());
-        if sink.watch.cut_short.is_some() {
+        if sink.watch.is_cut_short() {
             break;
         }
         if !a.quiet && !a.tui && last_progress.elapsed() > Duration::from_secs(1) {
@@ -538,7 +529,7 @@ fn supervise(
         });
     }
     // Rows still in the buffers after a cut.
-    if sink.watch.cut_short.is_some() {
+    if sink.watch.is_cut_short() {
         asm.poll(svc)?;
         crate::tune::poll(&mut sink.tune, svc)?;
         while let Some(r) = asm.flush_row() {

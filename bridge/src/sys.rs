@@ -2,7 +2,7 @@
 //! wait4/rusage, getrusage and uname are `seat_protocol::sys`'s ([`try_reap`],
 //! [`own_cpu_s`], [`own_peak_rss_mb`], [`kernel`] are thin uses of it).
 
-pub use seat_protocol::sys::{Reaped, kernel, try_reap};
+pub use seat_protocol::sys::{MemberExit, Reaped, kernel, try_reap};
 use seat_protocol::sys::{Who, rusage};
 
 /// CPU time (user + system) of this process so far, s.
@@ -104,20 +104,10 @@ pub fn wait_readable(fds: &[std::os::fd::BorrowedFd], timeout: std::time::Durati
 
 /// How a process that is not the bridge's child ended, from /proc/PID/stat while it is a
 /// zombie (field 52, exit_code, in wait(2) encoding); None once its parent reaped it.
-pub fn exit_of_non_child(pid: u32) -> Option<String> {
-    let s = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    let after = &s[s.rfind(')')? + 1..];
-    let f: Vec<&str> = after.split_whitespace().collect();
-    // f[0] is field 3 (state); field 52 is f[49].
-    if f.first() != Some(&"Z") {
+pub fn exit_of_non_child(pid: u32) -> Option<MemberExit> {
+    let s = seat_run::host::procfs::read_pid_stat(pid)?;
+    if s.state != 'Z' {
         return None;
     }
-    let status: libc::c_int = f.get(49)?.parse().ok()?;
-    Some(if libc::WIFEXITED(status) {
-        format!("exit {}", libc::WEXITSTATUS(status))
-    } else if libc::WIFSIGNALED(status) {
-        format!("killed by signal {}", libc::WTERMSIG(status))
-    } else {
-        format!("status {status}")
-    })
+    Some(MemberExit::of_wait_status(s.exit_code?))
 }

@@ -5,26 +5,12 @@
 
 use crate::roster::Exit;
 use seat_plant::tick::CommandLimits;
+use seat_protocol::cli::RunExit;
 use seat_protocol::config::{Mode, RunSection};
 use seat_protocol::ports::Role;
 use seat_protocol::*;
 use seat_run::record::Row;
 use std::time::Duration;
-
-/// Exit code: the run went to its end and nothing is degraded.
-pub const EXIT_CLEAN: i32 = 0;
-/// Exit code: cut short (a signal, a member that ended, a stalled excitation, silence).
-pub const EXIT_CUT_SHORT: i32 = 1;
-/// Exit code: bad input, or the run could not start (nothing was run).
-pub const EXIT_BAD_INPUT: i32 = 2;
-/// Exit code: a numerical fault in the plant (integration stopped, valves safe).
-pub const EXIT_NUMERIC_FAULT: i32 = 3;
-/// Exit code: degraded (see [`FaultWatch::degraded_reasons`]).
-pub const EXIT_DEGRADED: i32 = 4;
-/// Exit code: the run was recorded but its folder could not be renamed into place as
-/// --out (the message names the staging folder that holds it; its report has the run's
-/// own code).
-pub const EXIT_NOT_MOVED: i32 = 5;
 
 /// The exit-code table (`bridge --help`, README "Safety: who may command the valves").
 pub const EXIT_CODES: &str = "Exit codes of `bridge run` (report.json says the same in cut_short_reason, degraded_reasons and faults):
@@ -59,10 +45,10 @@ pub enum OnExit {
 /// The fault watch of a run.
 #[derive(Debug, Clone, Default)]
 pub struct FaultWatch {
-    /// Faults, one line each, in the order seen (`tick K: …`).
-    pub faults: Vec<String>,
-    /// Why the run ended early (None: it ran to its end).
-    pub cut_short: Option<String>,
+    /// Faults, one line each, in the order seen (`tick K: …`); written here only.
+    faults: Vec<String>,
+    /// Why the run ended early (None: it ran to its end); the first reason wins.
+    cut_short: Option<String>,
     numeric_seen: bool,
     underrun_run: u64,
     underrun_start: u64,
@@ -124,6 +110,45 @@ impl FaultWatch {
         if self.cut_short.is_none() {
             self.cut_short = Some(reason);
         }
+    }
+
+    /// Why the run ended early (None: not cut short).
+    pub fn cut_short(&self) -> Option<&str> {
+        self.cut_short.as_deref()
+    }
+
+    /// True when the run has been cut short.
+    pub fn is_cut_short(&self) -> bool {
+        self.cut_short.is_some()
+    }
+
+    /// The faults so far, one line each.
+    pub fn faults(&self) -> &[String] {
+        &self.faults
+    }
+
+    /// A line for the fault list that does not end the run (an injected fault's action,
+    /// samples.parquet not written).
+    pub fn note(&mut self, line: String) {
+        self.faults.push(line);
+    }
+
+    /// samples.csv's recorder stopped (`why`: the write error with its path), after the
+    /// row of tick `seq` (None: after the run): the run is cut short, unless it already was.
+    pub fn recording_stopped(&mut self, seq: Option<u64>, why: &str) {
+        if self.cut_short.is_some() {
+            return;
+        }
+        self.faults.push(match seq {
+            Some(k) => format!("tick {k}: recording stopped: {why}"),
+            None => format!("recording stopped: {why}"),
+        });
+        self.cut(format!("recording stopped: {why}"));
+    }
+
+    /// The fault list and the reason the run was cut short, for the report.
+    pub fn into_outcome(self) -> (Vec<String>, Option<String>) {
+        (self.faults, self.cut_short)
     }
 
     /// Reads one recorded row.
@@ -370,15 +395,15 @@ impl FaultWatch {
     }
 
     /// The exit code of the run (the table of [`EXIT_CODES`]).
-    pub fn exit_code(&self) -> i32 {
+    pub fn exit_code(&self) -> RunExit {
         if self.numeric_seen {
-            EXIT_NUMERIC_FAULT
+            RunExit::NumericFault
         } else if self.cut_short.is_some() && self.end_of_data.is_none() {
-            EXIT_CUT_SHORT
+            RunExit::CutShort
         } else if !self.degraded_reasons().is_empty() {
-            EXIT_DEGRADED
+            RunExit::Degraded
         } else {
-            EXIT_CLEAN
+            RunExit::Clean
         }
     }
 
@@ -405,11 +430,8 @@ impl FaultWatch {
             format!("the {role} process ended ({})", x.status)
         };
         self.faults.push(format!("tick {tick}: {what}"));
-        let code = x
-            .status
-            .strip_prefix("exit ")
-            .and_then(|c| c.parse::<i32>().ok());
-        if x.role == Role::Plant && code == Some(seat_plant::rig::EXIT_END_OF_DATA) {
+        let end_of_data = crate::sys::MemberExit::Exited(seat_plant::rig::EXIT_END_OF_DATA);
+        if x.role == Role::Plant && x.status == end_of_data {
             self.end_of_data = Some(tick);
             self.faults.push(format!(
                 "tick {tick}: end of the replay data: the plant's recording is shorter than the run"
@@ -488,7 +510,7 @@ mod tests {
     #[test]
     fn the_machines_safe_state_is_a_note_not_a_failure() {
         let w = watch(3, 3, false);
-        assert_eq!(w.exit_code(), EXIT_CLEAN);
+        assert_eq!(w.exit_code(), RunExit::Clean);
         assert!(w.degraded_reasons().is_empty());
         let n = w.notices();
         assert_eq!(n.len(), 1);
@@ -498,20 +520,20 @@ mod tests {
     #[test]
     fn the_rigs_safe_state_degrades() {
         let w = watch(5, 2, false);
-        assert_eq!(w.exit_code(), EXIT_DEGRADED);
+        assert_eq!(w.exit_code(), RunExit::Degraded);
         let r = w.degraded_reasons();
         assert!(
             r[0].contains("3 ticks") && r[0].contains("caused by the rig"),
             "{r:?}"
         );
-        assert_eq!(watch(4, 0, false).exit_code(), EXIT_DEGRADED);
-        assert_eq!(watch(0, 0, false).exit_code(), EXIT_CLEAN);
+        assert_eq!(watch(4, 0, false).exit_code(), RunExit::Degraded);
+        assert_eq!(watch(0, 0, false).exit_code(), RunExit::Clean);
     }
 
     #[test]
     fn strict_counts_every_safe_tick() {
         let w = watch(3, 3, true);
-        assert_eq!(w.exit_code(), EXIT_DEGRADED);
+        assert_eq!(w.exit_code(), RunExit::Degraded);
         assert!(w.notices().is_empty());
         let r = w.degraded_reasons();
         assert!(r[0].contains("3 of them the machine's"), "{r:?}");

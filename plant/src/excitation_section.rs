@@ -4,8 +4,7 @@
 use crate::excitation::{SignalSpec, load_floor_csv};
 use serde::{Deserialize, Serialize};
 
-/// The rate of every run's floor samples, Hz.
-const FS_HZ: f64 = 1e9 / seat_protocol::TICK_NS as f64;
+use seat_protocol::clock::FS_HZ;
 
 /// `[excitation]`, resolved: every field explicit.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]

@@ -1,6 +1,7 @@
 //! `seat`: in-process simulation, paper reproduction, calibration and benchmarks.
 
 use clap::{Parser, Subcommand};
+use seat_protocol::cli::RunExit;
 
 #[derive(Parser)]
 #[command(name = "seat", version, about = "seat-hil offline tools")]
@@ -51,6 +52,10 @@ fn main() {
         let numeric = e
             .downcast_ref::<seat_tools::run::NumericFaultExit>()
             .is_some();
-        std::process::exit(if numeric { 3 } else { 2 });
+        let code = match numeric {
+            true => RunExit::NumericFault,
+            false => RunExit::BadInput,
+        };
+        std::process::exit(code.code());
     }
 }

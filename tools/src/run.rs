@@ -2,6 +2,7 @@
 
 use crate::sim;
 use anyhow::Context;
+use seat_protocol::cli::RunExit;
 use seat_protocol::fault::{Fault, FaultKind, FaultPlan};
 use seat_run::analysis::RunAnalysis;
 use seat_run::folder::RunFolder;
@@ -159,7 +160,11 @@ fn outcome(
         cut_short_reason: fault.map(|_| format!("numerical fault in the plant at tick {last}")),
         degraded: false,
         degraded_reasons: Vec::new(),
-        exit_code: if fault.is_some() { 3 } else { 0 },
+        exit_code: match fault {
+            Some(_) => RunExit::NumericFault,
+            None => RunExit::Clean,
+        }
+        .code(),
         wall_time_s: 0.0,
         faults_injected: FaultsInjected {
             faults: Vec::new(),

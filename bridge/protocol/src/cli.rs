@@ -1,4 +1,32 @@
-//! Command-line parsing with one-line errors for every seat-hil binary.
+//! Command-line parsing with one-line errors for every seat-hil binary, and the exit codes
+//! they share ([`RunExit`]).
+
+/// The exit code of a seat-hil run, the same for every binary (`bridge run` and `bridge
+/// test`'s runs, `seat simulate`, the bench's runs; the table `bridge --help` shows,
+/// `seat_bridge::watch::EXIT_CODES`). When several apply: 5, then 2, then 3, then 1, then 4.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RunExit {
+    /// The run went to its end and nothing is degraded.
+    Clean = 0,
+    /// Cut short (a signal, a member that ended, a stalled excitation, silence).
+    CutShort = 1,
+    /// Bad input, or the run could not start (nothing was run).
+    BadInput = 2,
+    /// A numerical fault in the plant (integration stopped, valves safe).
+    NumericFault = 3,
+    /// Degraded (`FaultWatch::degraded_reasons`).
+    Degraded = 4,
+    /// Recorded, but the run folder could not be renamed into place as --out (the message
+    /// names the staging folder that holds it; its report has the run's own code).
+    NotMoved = 5,
+}
+
+impl RunExit {
+    /// The process exit code.
+    pub const fn code(self) -> i32 {
+        self as i32
+    }
+}
 
 /// Parses the command line; on a bad flag prints clap's message as one line (which names
 /// the flag and the value, and for a missing argument its name; every quoted value cut by
@@ -30,7 +58,7 @@ pub fn parse<T: clap::Parser>() -> T {
                 Some(l) => eprintln!("{bin}: error: {l}"),
                 None => eprintln!("{bin}: {} (see --help)", clap_line(&e.render().to_string())),
             }
-            std::process::exit(2);
+            std::process::exit(RunExit::BadInput.code());
         }
     }
 }

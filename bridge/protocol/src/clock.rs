@@ -4,6 +4,13 @@
 /// Tick period T of every run, ns (1 kHz).
 pub const TICK_NS: u64 = 1_000_000;
 
+/// The sample rate of every run, Hz: one sample per tick (1 / [`TICK_NS`]).
+pub const FS_HZ: f64 = 1e9 / TICK_NS as f64;
+
+/// Time dropped at the start of a run before the metrics by default (the seat starts at
+/// rest while the floor is already moving), s.
+pub const DEFAULT_SETTLE_S: f64 = 5.0;
+
 /// CLOCK_MONOTONIC now, ns.
 #[inline]
 pub fn now_ns() -> u64 {

@@ -308,8 +308,7 @@ pub struct RunSection {
     pub strict_safe_state: bool,
 }
 
-/// Default settle time, s.
-pub const DEFAULT_SETTLE_S: f64 = 5.0;
+pub use crate::clock::DEFAULT_SETTLE_S;
 
 impl RawRunSection {
     /// `self` where set, else `other` (flags over the file).
@@ -454,7 +453,7 @@ impl RunSection {
 
     /// Number of ticks after tick 0 (the run has `n_ticks() + 1`).
     pub fn n_ticks(&self) -> u64 {
-        (self.duration_s * (1e9 / crate::TICK_NS as f64)).round() as u64
+        (self.duration_s * crate::clock::FS_HZ).round() as u64
     }
 
     /// Reads `[run]` from a whole configuration file (absent: all defaults) and validates.

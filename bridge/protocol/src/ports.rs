@@ -427,6 +427,14 @@ pub enum Role {
 }
 
 impl Role {
+    /// Every role, in the wire's order.
+    pub const ALL: [Role; 3] = [Role::Plant, Role::Controller, Role::Excitation];
+
+    /// The role of a lower-case name ([`Role::as_str`]).
+    pub fn from_name(name: &str) -> Option<Role> {
+        Role::ALL.into_iter().find(|r| r.as_str() == name)
+    }
+
     /// From the wire value.
     pub fn from_u32(v: u32) -> Option<Role> {
         match v {

@@ -154,13 +154,51 @@ pub fn rusage(who: Who) -> Usage {
     usage_of(&ru)
 }
 
+/// How a member process ended (wait(2)'s status, decoded once).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MemberExit {
+    /// It exited with this code.
+    Exited(i32),
+    /// A signal ended it.
+    Signalled(i32),
+    /// Neither (the raw wait status).
+    Status(i32),
+    /// Not known: not the bridge's child, and already reaped by its parent.
+    Unknown,
+}
+
+impl MemberExit {
+    /// From a wait(2) status.
+    pub fn of_wait_status(status: libc::c_int) -> MemberExit {
+        if libc::WIFEXITED(status) {
+            MemberExit::Exited(libc::WEXITSTATUS(status))
+        } else if libc::WIFSIGNALED(status) {
+            MemberExit::Signalled(libc::WTERMSIG(status))
+        } else {
+            MemberExit::Status(status)
+        }
+    }
+}
+
+impl std::fmt::Display for MemberExit {
+    /// "exit N", "killed by signal N", "status N" (report.json, processes.json, faults).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            MemberExit::Exited(c) => write!(f, "exit {c}"),
+            MemberExit::Signalled(s) => write!(f, "killed by signal {s}"),
+            MemberExit::Status(s) => write!(f, "status {s}"),
+            MemberExit::Unknown => f.write_str(
+                "exit status unknown: not the bridge's child, already reaped by its parent",
+            ),
+        }
+    }
+}
+
 /// A reaped child: how it ended and what it used.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Reaped {
-    /// "exit N", "killed by signal N" or "status N".
-    pub status: String,
-    /// Exit code when it exited normally.
-    pub code: Option<i32>,
+    /// How it ended.
+    pub exit: MemberExit,
     /// CPU time and peak resident size of the child.
     pub usage: Usage,
 }
@@ -176,17 +214,8 @@ pub fn try_reap(child: &std::process::Child) -> Option<Reaped> {
     if unsafe { libc::wait4(pid, &mut status, libc::WNOHANG, &mut ru) } != pid {
         return None;
     }
-    let (text, code) = if libc::WIFEXITED(status) {
-        let c = libc::WEXITSTATUS(status);
-        (format!("exit {c}"), Some(c))
-    } else if libc::WIFSIGNALED(status) {
-        (format!("killed by signal {}", libc::WTERMSIG(status)), None)
-    } else {
-        (format!("status {status}"), None)
-    };
     Some(Reaped {
-        status: text,
-        code,
+        exit: MemberExit::of_wait_status(status),
         usage: usage_of(&ru),
     })
 }
@@ -277,8 +306,8 @@ mod tests {
             }
             std::thread::sleep(std::time::Duration::from_millis(2));
         };
-        assert_eq!(r.status, "exit 3");
-        assert_eq!(r.code, Some(3));
+        assert_eq!(r.exit, MemberExit::Exited(3));
+        assert_eq!(r.exit.to_string(), "exit 3");
         assert!(r.usage.max_rss_kib > 0, "{r:?}");
     }
 }

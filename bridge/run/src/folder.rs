@@ -60,7 +60,7 @@ pub enum FolderError {
         path: String,
     },
     /// The run was recorded whole but its staging folder could not be renamed into place
-    /// (exit `seat_bridge::watch::EXIT_NOT_MOVED`).
+    /// (exit `seat_protocol::cli::RunExit::NotMoved`).
     #[error(
         "the run was recorded, but its folder could not be moved into place as --out {out} ({source}); the complete run is in {staging}"
     )]

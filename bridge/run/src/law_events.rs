@@ -201,7 +201,7 @@ impl RunTuning {
             .iter()
             .map(|e| LawEventEntry {
                 tick: e.tick,
-                t_s: e.tick as f64 / 1000.0,
+                t_s: e.tick as f64 / crate::record::FS_HZ,
                 param: e.applied.param.field().to_string(),
                 old: e.applied.old.text(),
                 new: e.applied.new.text(),

@@ -7,7 +7,7 @@ use std::io::Write;
 use std::path::Path;
 
 /// Sample rate of every run (one row per tick), Hz.
-pub const FS_HZ: f64 = 1e9 / TICK_NS as f64;
+pub use seat_protocol::clock::FS_HZ;
 
 /// Column names of `samples.csv`, SI units in the names.
 pub const COLUMNS: &[&str] = &[

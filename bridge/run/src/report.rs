@@ -18,9 +18,7 @@ pub use crate::analysis::{VibrationMetrics, vibration_metrics};
 pub use crate::latency::Hist;
 pub use crate::record::FS_HZ;
 
-/// Default time dropped at the start of a run before the metrics (the seat starts at
-/// rest while the floor is already moving), s.
-pub const DEFAULT_SETTLE_S: f64 = 5.0;
+pub use seat_protocol::clock::DEFAULT_SETTLE_S;
 
 /// Writes report.json, report.md, psd.svg and transmissibility.svg into `dir` (created if
 /// needed); no plots when `spectra` is None (too short a record). report.md links only

@@ -48,7 +48,7 @@ fn main() {
             .unwrap_or_else(|e| fail("bridge watch", &e)),
         Cmd::Set(a) => seat_bridge::tune::set(&a),
         Cmd::Schedule(a) => match seat_bridge::tune::schedule(&a) {
-            Ok(()) => 0,
+            Ok(()) => seat_protocol::cli::RunExit::Clean.code(),
             Err(e) => fail("bridge", &e),
         },
         Cmd::Test(a) => seat_bridge::lab_rig::run(&a).unwrap_or_else(|e| fail("bridge", &e)),
@@ -58,11 +58,11 @@ fn main() {
 }
 
 /// A subcommand's error as one bounded line (its causes joined, control characters
-/// escaped by [`seat_protocol::cli::line`]); exit 2.
+/// escaped by [`seat_protocol::cli::line`]); exit 2 (bad input or could not start).
 fn fail(who: &str, e: &anyhow::Error) -> i32 {
     eprintln!(
         "{who}: error: {}",
         seat_protocol::cli::line(&format!("{e:#}"))
     );
-    2
+    seat_protocol::cli::RunExit::BadInput.code()
 }

@@ -33,15 +33,15 @@ pub(super) struct Ended {
 pub(super) fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> anyhow::Result<i32> {
     let bridge_peak_rss_mb = crate::sys::own_peak_rss_mb();
     let mut watch = e.watch;
-    let cut_short = watch.cut_short.clone();
     let mut roster = e.roster;
     if let Some(fin) = &a.final_out {
         roster.show_configs_in(&a.out, fin);
     }
     watch.machine_share(e.timing.attribution.as_ref());
-    let (degraded_reasons, code) = (watch.degraded_reasons(), watch.exit_code());
+    let (degraded_reasons, code) = (watch.degraded_reasons(), watch.exit_code().code());
     let notices = watch.notices();
     let outcome = watch.outcome_lines();
+    let (faults, cut_short) = watch.into_outcome();
     let tuning = e.tune.finish(&a.out)?;
     let out = build_report(ReportInputs {
         inputs,
@@ -53,7 +53,7 @@ pub(super) fn report(a: &RunArgs, inputs: &RunInputs, run: &str, e: Ended) -> an
         bridge_cpu_s: e.bridge_cpu_s,
         bridge_peak_rss_mb,
         cut_short,
-        faults: watch.faults,
+        faults,
         degraded_reasons,
         notices,
         exit_code: code,

@@ -27,7 +27,7 @@ use std::io::Read;
 use std::path::Path;
 
 /// Sampling rate of a replay file, Hz (one row per tick).
-pub const REPLAY_FS_HZ: f64 = 1000.0;
+pub const REPLAY_FS_HZ: f64 = seat_protocol::clock::FS_HZ;
 /// Tolerance on each time step against 1/[`REPLAY_FS_HZ`], s.
 pub const REPLAY_STEP_TOL_S: f64 = 1e-6;
 /// Largest number of data rows (one hour at 1 kHz).

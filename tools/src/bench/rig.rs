@@ -13,6 +13,7 @@ use anyhow::{Context, Result, anyhow, bail};
 use base64::Engine;
 use hdrhistogram::serialization::Deserializer;
 use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
+use seat_protocol::cli::RunExit;
 use seat_run::latency::{Hist, LatencyHist};
 use serde_json::Value;
 
@@ -106,7 +107,7 @@ pub fn run_rig(s: &RigSlice) -> Result<CaseResult> {
     let err = stderr.join().unwrap_or_default();
     // Exit 4 is a complete run the report marks degraded (safe-state ticks): a measured
     // outcome of the case, counted in its misses, not a failure of the bench.
-    if !status.success() && status.code() != Some(4) {
+    if !status.success() && status.code() != Some(RunExit::Degraded.code()) {
         return Err(child_failure("bridge run", status, &err));
     }
     read_run(out)

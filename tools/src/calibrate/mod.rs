@@ -55,7 +55,7 @@ pub const TRAVEL_WINDOW_S: f64 = 120.0;
 
 /// Time dropped at the start of each run (the seat starts at rest, the Wk filter from
 /// zero state), s.
-pub const DEFAULT_SETTLE_S: f64 = 5.0;
+pub use seat_protocol::clock::DEFAULT_SETTLE_S;
 
 /// The point the search starts from and the values of the parameters it does not fit —
 /// the placeholders the model was written with. A constant, not `PassiveParams::default()`,

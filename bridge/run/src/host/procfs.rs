@@ -232,3 +232,60 @@ impl SwitchWatch {
             .collect()
     }
 }
+/// The fields of `/proc/PID/stat` the rig reads (proc(5)): the state (field 3), utime and
+/// stime (fields 14, 15, clock ticks) and exit_code (field 52, wait(2) encoding; 0 while
+/// the process lives).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PidStat {
+    /// `R`, `S`, `Z`, …
+    pub state: char,
+    /// User CPU time, clock ticks.
+    pub utime_ticks: u64,
+    /// System CPU time, clock ticks.
+    pub stime_ticks: u64,
+    /// The exit status a zombie leaves for its parent (None: the kernel has no field 52).
+    pub exit_code: Option<i32>,
+}
+
+impl PidStat {
+    /// utime + stime, s.
+    pub fn cpu_s(&self) -> Option<f64> {
+        // SAFETY: sysconf has no preconditions.
+        let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+        (hz > 0).then(|| (self.utime_ticks + self.stime_ticks) as f64 / hz as f64)
+    }
+}
+
+/// Parses one `/proc/PID/stat` line (the command name in parentheses may hold spaces and
+/// parentheses; the fields after its last `)` start at field 3).
+pub fn parse_pid_stat(text: &str) -> Option<PidStat> {
+    let after = &text[text.rfind(')')? + 1..];
+    let f: Vec<&str> = after.split_whitespace().collect();
+    Some(PidStat {
+        state: f.first()?.chars().next()?,
+        utime_ticks: f.get(11)?.parse().ok()?,
+        stime_ticks: f.get(12)?.parse().ok()?,
+        exit_code: f.get(49).and_then(|v| v.parse().ok()),
+    })
+}
+
+/// `/proc/PID/stat` of `pid` (None: gone or not readable).
+pub fn read_pid_stat(pid: u32) -> Option<PidStat> {
+    parse_pid_stat(&std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_pid_stat_line_is_read_past_the_command_name() {
+        let mut line = String::from("42 (a (b) c) Z 1 42 42 0 -1 4194560 0 0 0 0 7 3");
+        line.push_str(&" 0".repeat(36));
+        line.push_str(" 256\n");
+        let s = parse_pid_stat(&line).unwrap();
+        assert_eq!((s.state, s.utime_ticks, s.stime_ticks), ('Z', 7, 3));
+        assert_eq!(s.exit_code, Some(256));
+        assert!(read_pid_stat(std::process::id()).unwrap().cpu_s().is_some());
+    }
+}
