@@ -194,29 +194,6 @@ pub fn simulate(
     (rows, r.err())
 }
 
-/// The changes of the law made at one tick: (tick, changes).
-pub type Changes = (u64, Vec<Applied>);
-
-/// [`simulate`] with the law's tunable state and a schedule; also returns the changes made
-/// (tick, changes).
-pub fn simulate_tuned(
-    plant: &PlantParams,
-    law: TunedLaw,
-    schedule: &Schedule,
-    floor: &[f64],
-    rules: (TickRules, &FaultPlan),
-) -> (Vec<Row>, Vec<Changes>, Option<NumericFault>) {
-    let mut rows = Vec::with_capacity(floor.len());
-    let mut changes = Vec::new();
-    let r = run_loop_faulted(plant, law, schedule, floor, rules, |v| {
-        rows.push(row_of(v));
-        if !v.changes.is_empty() {
-            changes.push((v.k, v.changes.to_vec()));
-        }
-    });
-    (rows, changes, r.err())
-}
-
 /// Only the three columns the metrics need (fast path for sweeps and calibration).
 #[derive(Debug, Clone, Default)]
 pub struct Traces {

@@ -4,7 +4,6 @@
 
 use seat_protocol::{CommandSample, TICK_NS, Telemetry};
 use std::io::Write;
-use std::path::Path;
 
 /// Sample rate of every run (one row per tick), Hz.
 pub use seat_protocol::clock::FS_HZ;
@@ -149,17 +148,6 @@ pub fn unit_of(column: &str) -> &'static str {
         .find(|(suffix, _)| column.ends_with(suffix))
         .map(|(_, unit)| *unit)
         .unwrap_or("1")
-}
-
-/// Writes `samples.csv`.
-pub fn write_samples_csv(path: &Path, rows: &[Row]) -> std::io::Result<()> {
-    let f = std::fs::File::create(path)?;
-    let mut w = std::io::BufWriter::with_capacity(1 << 20, f);
-    writeln!(w, "{}", COLUMNS.join(","))?;
-    for r in rows {
-        r.write_csv(&mut w)?;
-    }
-    w.flush()
 }
 
 #[cfg(test)]
