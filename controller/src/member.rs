@@ -13,6 +13,7 @@ use iceoryx2::prelude::*;
 use seat_protocol::config::{Control, MemberConfig, Wake};
 use seat_protocol::ports::{Role, open_event, open_pubsub, publish, wait_event_until};
 use seat_protocol::process::{Identity, Member, ProcessArgs};
+use seat_protocol::sched::SchedStamp;
 use seat_protocol::signals::{install_stop_handler, stop_requested};
 use seat_protocol::*;
 use std::time::Duration;
@@ -124,10 +125,13 @@ fn answer(
     ports: &Ports,
     y: &SensorSample,
     (wake_ns, flags): (u64, u32),
+    sched: &mut SchedStamp,
 ) -> anyhow::Result<()> {
     let receive_ns = now_ns();
     let c = law.compute(&Measurement::from(y));
     let compute_ns = now_ns() - receive_ns;
+    // One pread: the wait for a CPU up to the publish (issue 24).
+    let stamp = sched.read();
     let publish_ns = now_ns();
     publish(
         &ports.commands,
@@ -138,11 +142,14 @@ fn answer(
             wake_ns,
             publish_ns,
             compute_ns,
+            run_delay_ns: stamp.run_delay_ns,
             u_v: c.u_v,
             u_i_v: c.u_i_v,
             u_e_v: c.u_e_v,
             flags,
             protocol_version: PROTOCOL_VERSION,
+            cpu: stamp.cpu,
+            reserved: 0,
         },
     )?;
     let _ = ports.cmd_evt.notify();
@@ -159,7 +166,7 @@ fn tick(
     wake: (u64, u32),
 ) -> anyhow::Result<()> {
     tuning.before(y.seq)?;
-    answer(&mut tuning.control, ports, y, wake)?;
+    answer(&mut tuning.control, ports, y, wake, &mut tuning.sched)?;
     tuning.after(y.seq);
     Ok(())
 }

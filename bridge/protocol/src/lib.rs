@@ -22,6 +22,7 @@ pub mod names;
 pub mod owner;
 pub mod ports;
 pub mod process;
+pub mod sched;
 pub mod signals;
 pub mod sys;
 pub mod tuning;

@@ -3,7 +3,7 @@
 use iceoryx2::prelude::*;
 
 /// Version of the wire protocol; part of every payload's type name.
-pub const PROTOCOL_VERSION: u32 = 4;
+pub const PROTOCOL_VERSION: u32 = 5;
 
 /// Status flag: the plant holds the valves in the safe state (both closed).
 pub const STATUS_SAFE_STATE: u32 = 1 << 0;
@@ -82,8 +82,9 @@ pub struct SensorSample {
 }
 
 /// controller → plant, bridge: the valve command u_k = g(y_k) answering sensors k.
+/// v2 (protocol 5): the controller's scheduling stamp ([`crate::sched`], issue 24).
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("seat-hil/CommandSample/v1")]
+#[type_name("seat-hil/CommandSample/v2")]
 #[repr(C)]
 pub struct CommandSample {
     /// The sensor tick this command answers.
@@ -98,6 +99,9 @@ pub struct CommandSample {
     pub publish_ns: u64,
     /// Time spent in the control law, ns.
     pub compute_ns: u64,
+    /// The controller thread's cumulative run-delay just before the publish, ns
+    /// ([`crate::sched::Stamp`]; 0: unknown).
+    pub run_delay_ns: u64,
     /// Overall control voltage u (Eq 10), V.
     pub u_v: f64,
     /// Inflating-valve voltage u_I (Eq 11), V.
@@ -108,11 +112,16 @@ pub struct CommandSample {
     pub flags: u32,
     /// [`PROTOCOL_VERSION`] of the sender.
     pub protocol_version: u32,
+    /// The CPU the controller published from ([`crate::sched::CPU_UNKNOWN`]: unknown).
+    pub cpu: u32,
+    /// Zero (explicit padding).
+    pub reserved: u32,
 }
 
 /// plant → bridge: the full plant state of one tick, for the recording.
+/// v2 (protocol 5): the plant's scheduling stamp ([`crate::sched`], issue 24).
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("seat-hil/Telemetry/v1")]
+#[type_name("seat-hil/Telemetry/v2")]
 #[repr(C)]
 pub struct Telemetry {
     /// Tick index k.
@@ -129,6 +138,9 @@ pub struct Telemetry {
     pub command_arrival_ns: u64,
     /// Seq of the command applied over the step into this tick (−1: none yet).
     pub command_seq_applied: i64,
+    /// The plant thread's cumulative run-delay after it published y_k, ns
+    /// ([`crate::sched::Stamp`]; 0: unknown).
+    pub run_delay_ns: u64,
     /// Floor acceleration at tick k, m/s².
     pub floor_acc_m_s2: f64,
     /// Suspended-mass acceleration, m/s².
@@ -175,6 +187,10 @@ pub struct Telemetry {
     pub flags: u32,
     /// [`PROTOCOL_VERSION`] of the sender.
     pub protocol_version: u32,
+    /// The CPU the plant published y_k from ([`crate::sched::CPU_UNKNOWN`]: unknown).
+    pub cpu: u32,
+    /// Zero (explicit padding).
+    pub reserved: u32,
 }
 
 /// [`RunControl::controller_pid`] of a run whose controller is remote (issue 13): the

@@ -47,6 +47,9 @@ pub struct Tuning {
     /// The next announcement's [`LawEvent::seq`].
     announced: std::cell::Cell<u64>,
     held: Vec<Held>,
+    /// The loop thread's schedstat, stamped into every command (issue 24; opened here,
+    /// on the loop thread, with the rest of the per-tick state).
+    pub sched: seat_protocol::sched::SchedStamp,
 }
 
 impl Tuning {
@@ -68,6 +71,7 @@ impl Tuning {
             .create()
             .map_err(|e| anyhow::anyhow!("law-event publisher: {e:?}"))?;
         Ok(Tuning {
+            sched: seat_protocol::sched::SchedStamp::open(),
             control: ControlLaw::new(law.effective()),
             law,
             schedule,

@@ -16,7 +16,9 @@
 //! ```
 //!
 //! Telemetry of tick k carries scheduled_ns (t_k; 0 in lockstep), wake_ns, publish_ns,
-//! step_ns (the time in `io.read`) and command_arrival_ns (when u_{k−1} was in hand).
+//! step_ns (the time in `io.read`), command_arrival_ns (when u_{k−1} was in hand), and
+//! the loop thread's run-delay and CPU right after y_k was published
+//! ([`seat_protocol::sched`], one `pread` per tick).
 
 mod io;
 mod ports;
@@ -120,6 +122,8 @@ struct Tick {
     foreign_floor_flagged: u64,
     /// Refusals printed so far (the first few are).
     refusals_printed: u64,
+    /// The loop thread's schedstat, stamped into every telemetry (issue 24).
+    sched: seat_protocol::sched::SchedStamp,
 }
 
 /// The plant's exit code at the end of the recorded data (replay): the run is degraded
@@ -184,6 +188,7 @@ fn ticks(
         foreign_flagged: 0,
         foreign_floor_flagged: 0,
         refusals_printed: 0,
+        sched: seat_protocol::sched::SchedStamp::open(),
     };
     for k in 0..=n {
         let scheduled = if rt { tick_time_ns(t0, k) } else { 0 };
@@ -313,6 +318,8 @@ fn read_and_publish(
     );
     publish(&ports.sensors_pub, sample)?;
     let _ = ports.sensors_evt.notify();
+    // One pread after y_k is out: what the wait for a CPU cost up to here.
+    let stamp = st.sched.read();
     let arrival = k.checked_sub(1).and_then(|j| st.policy.commands().get(j));
     let a = st.applied;
     let t = Telemetry {
@@ -323,6 +330,8 @@ fn read_and_publish(
         step_ns,
         command_arrival_ns: arrival.map_or(0, |h| h.arrival_ns),
         command_seq_applied: a.seq,
+        run_delay_ns: stamp.run_delay_ns,
+        cpu: stamp.cpu,
         u_v: a.u_v,
         u_i_v: a.input.u_i_v,
         u_e_v: a.input.u_e_v,

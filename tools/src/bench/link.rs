@@ -61,6 +61,7 @@ pub fn answer(law: &mut ControlLaw, y: &SensorSample, wake_ns: u64) -> CommandSa
         u_e_v: c.u_e_v,
         flags: y.flags & STATUS_LAST,
         protocol_version: PROTOCOL_VERSION,
+        ..CommandSample::default()
     }
 }
 
@@ -124,8 +125,8 @@ impl<Tx: Copy, Rx> Link<Tx, Rx> for Chan<Tx, Rx> {
 trait Pod: Copy {}
 impl Pod for SensorSample {}
 impl Pod for CommandSample {}
-// No padding: 3×u64 + 5×f64 + 2×u32 and 6×u64 + 3×f64 + 2×u32.
-const _: () = assert!(size_of::<SensorSample>() == 72 && size_of::<CommandSample>() == 80);
+// No padding: 3×u64 + 5×f64 + 2×u32 and 7×u64 + 3×f64 + 4×u32.
+const _: () = assert!(size_of::<SensorSample>() == 72 && size_of::<CommandSample>() == 96);
 
 /// A datagram socket end (Unix socketpair or connected UDP).
 pub struct Sock {
