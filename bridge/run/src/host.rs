@@ -17,7 +17,9 @@
 //!   ms later in flat memory ([`ProbeLookup`]);
 //! * a [`LatencyHist`] (the same percentiles as every latency histogram of report.json).
 //!
-//! What the kernel says: steal time per CPU from `/proc/stat` (start → end delta, %),
+//! What the kernel says: steal time per CPU from `/proc/stat` (start → end delta, %,
+//! and every [`steal::STEAL_SAMPLE_TICKS`] ticks into a [`steal::StealRing`] for the
+//! attribution),
 //! the voluntary/involuntary context switches of the run's processes (`/proc/PID/status`,
 //! sampled every [`PID_SAMPLE_TICKS`] ticks by the probe thread) and of the probe itself,
 //! and the probe's own CPU time (`RUSAGE_THREAD`), so its cost is stated, not assumed.
@@ -27,7 +29,9 @@
 //! [`HostRun`] (its `report` is report.json's `host` object, `HostReport::summary_line` the top line
 //! of the report's timing section, `hist` the histogram for latency.hlog).
 
+pub mod holders;
 pub mod procfs;
+pub mod steal;
 
 use crate::latency::{LatencyHist, LatencySummary, fmt_us};
 use procfs::{ProcError, ProcessSwitches, SwitchWatch, Switches, steal_pct};
@@ -107,6 +111,63 @@ impl LatenessRing {
 pub trait ProbeLookup {
     /// The probe's lateness at tick `k`, ns (None: not recorded, or no probe).
     fn lateness_ns(&self, k: u64) -> Option<u64>;
+
+    /// Steal jiffies of CPU `cpu` around ticks `from..=to` ([`steal::StealRing`]; None:
+    /// not sampled).
+    fn steal_jiffies(&self, _cpu: u32, _from: u64, _to: u64) -> Option<u64> {
+        None
+    }
+
+    /// The thread that ran most on `cpu` near `at_ns`, other than `member`'s own
+    /// ([`holders::Holders`]; None: no scan near, or nobody ran there).
+    fn holder(&self, _cpu: u32, _at_ns: u64, _member: LateMember) -> Option<holders::Holder> {
+        None
+    }
+}
+
+/// Whose late tick a [`ProbeLookup::holder`] question is about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LateMember {
+    /// The plant's loop thread.
+    Plant,
+    /// The controller's loop thread.
+    Controller,
+}
+
+/// Everything the attribution asks of the machine: the probe's lateness, the steal per
+/// CPU, the holder scans, and the pids of the late members (their loop thread is their
+/// main thread, tid = pid, never its own holder).
+#[derive(Debug)]
+pub struct Evidence {
+    /// The probe's ring.
+    pub lateness: Arc<LatenessRing>,
+    /// Steal per CPU (written by the probe).
+    pub steal: Arc<steal::StealRing>,
+    /// The holder scans.
+    pub holders: Arc<holders::Holders>,
+    /// The plant's pid.
+    pub plant_pid: AtomicU64,
+    /// The controller's pid (updated when it is restarted).
+    pub controller_pid: AtomicU64,
+}
+
+impl ProbeLookup for Evidence {
+    fn lateness_ns(&self, k: u64) -> Option<u64> {
+        self.lateness.get(k)
+    }
+
+    fn steal_jiffies(&self, cpu: u32, from: u64, to: u64) -> Option<u64> {
+        self.steal.steal_jiffies(cpu, from, to)
+    }
+
+    fn holder(&self, cpu: u32, at_ns: u64, member: LateMember) -> Option<holders::Holder> {
+        let pid = match member {
+            LateMember::Plant => &self.plant_pid,
+            LateMember::Controller => &self.controller_pid,
+        };
+        self.holders
+            .holder(cpu, at_ns, pid.load(Ordering::Relaxed) as u32)
+    }
 }
 
 impl ProbeLookup for LatenessRing {
@@ -118,6 +179,14 @@ impl ProbeLookup for LatenessRing {
 impl<T: ProbeLookup + ?Sized> ProbeLookup for Arc<T> {
     fn lateness_ns(&self, k: u64) -> Option<u64> {
         (**self).lateness_ns(k)
+    }
+
+    fn steal_jiffies(&self, cpu: u32, from: u64, to: u64) -> Option<u64> {
+        (**self).steal_jiffies(cpu, from, to)
+    }
+
+    fn holder(&self, cpu: u32, at_ns: u64, member: LateMember) -> Option<holders::Holder> {
+        (**self).holder(cpu, at_ns, member)
     }
 }
 
@@ -292,6 +361,7 @@ struct ThreadOut {
 /// A running probe (see the module docs).
 pub struct HostProbe {
     ring: Arc<LatenessRing>,
+    steal: Arc<steal::StealRing>,
     stop: Arc<AtomicBool>,
     add_pid: crossbeam::channel::Sender<(String, u32)>,
     stat_start: BTreeMap<String, procfs::CpuJiffies>,
@@ -303,15 +373,17 @@ impl HostProbe {
     pub fn start(s: ProbeSettings) -> Result<HostProbe, HostError> {
         let stat_start = procfs::read_proc_stat()?;
         let ring = Arc::new(LatenessRing::new(s.ring_ticks));
+        let steal = Arc::new(steal::StealRing::new());
         let stop = Arc::new(AtomicBool::new(false));
         let (tx, rx) = crossbeam::channel::unbounded();
-        let (r, st) = (ring.clone(), stop.clone());
+        let (r, st, sr) = (ring.clone(), stop.clone(), steal.clone());
         let handle = std::thread::Builder::new()
             .name("host-probe".into())
-            .spawn(move || probe_loop(&s, &r, &st, &rx))
+            .spawn(move || probe_loop(&s, (&*r, &*sr), &st, &rx))
             .map_err(HostError::Spawn)?;
         Ok(HostProbe {
             ring,
+            steal,
             stop,
             add_pid: tx,
             stat_start,
@@ -322,6 +394,11 @@ impl HostProbe {
     /// The ring the probe writes, for lookups by tick (outlives the probe).
     pub fn ring(&self) -> Arc<LatenessRing> {
         self.ring.clone()
+    }
+
+    /// The steal per CPU the probe samples (outlives the probe).
+    pub fn steal(&self) -> Arc<steal::StealRing> {
+        self.steal.clone()
     }
 
     /// Watches one more process (e.g. a restarted controller) from its next sample.
@@ -360,7 +437,7 @@ impl ProbeLookup for HostProbe {
 /// The probe thread: apply the plant's scheduling, then wake on every tick of the grid.
 fn probe_loop(
     s: &ProbeSettings,
-    ring: &LatenessRing,
+    (ring, steal): (&LatenessRing, &steal::StealRing),
     stop: &AtomicBool,
     add: &crossbeam::channel::Receiver<(String, u32)>,
 ) -> ThreadOut {
@@ -373,6 +450,7 @@ fn probe_loop(
         watch.add(name, *pid);
     }
     let mut hist = LatencyHist::new();
+    let mut stat = steal::StatReader::open();
     let now = now_ns();
     let first_tick = now.saturating_sub(s.t0_ns).div_ceil(TICK_NS);
     let (cpu0, sw0) = procfs::thread_usage();
@@ -386,6 +464,9 @@ fn probe_loop(
         ring.put(k, late);
         hist.record(late);
         over += u64::from(late > LATE_COUNT_NS);
+        if k.is_multiple_of(steal::STEAL_SAMPLE_TICKS) {
+            steal.put(k, stat.read());
+        }
         if (k - first_tick).is_multiple_of(PID_SAMPLE_TICKS) {
             while let Ok((name, pid)) = add.try_recv() {
                 watch.add(&name, pid);
