@@ -23,17 +23,19 @@
 //! 1. **unattributed** — w < 0, the telemetry of tick w was not recorded (a gap), or the
 //!    run has no schedule (`scheduled_ns` = 0, lockstep).
 //! 2. The plant is late when **P > W/2** (for d = 0: it published y_w more than 0.5 ms
-//!    after t_w). Then the cause is
-//!    * **host** when the probe woke late at the same tick by at least half of that:
-//!      `probe lateness(w) ≥ P/2` — the machine explains at least half of the plant's
-//!      delay;
-//!    * **plant** otherwise (the rig's own contention), also when the probe has no
-//!      sample for tick w (counted in `misses_without_probe`: without evidence that the
-//!      host was late, the delay counts as the rig's).
+//!    after t_w). Who held it is read from the kernel ([`kernel`]: its run-delay over the
+//!    tick, the steal of its CPU, the holder scans, its step, then the host probe):
+//!    **host_other_process**, **rig_contention**, **host_steal**, **plant_compute**,
+//!    **host** (the probe late by ≥ P/2 too), else **plant** (not waiting for a CPU, not
+//!    working, no steal: stopped, or asleep past its deadline). A tick the plant began
+//!    after t_w because it was still on tick w − 1 (the catch-up after a stall) takes
+//!    the cause of the tick the stall began at.
 //! 3. The controller is late when it never answered y_w (no command with seq w was
 //!    recorded — it skipped y_w or died; a command of another seq in the tick's row is
-//!    not an answer to it) or when **C > (W − P)/2**, half of the slack left to it after
-//!    the plant published: cause **controller**.
+//!    not an answer to it: **controller**) or when **C > (W − P)/2**, half of the slack
+//!    left to it after the plant published: the same kernel rules with its own stamps
+//!    ([`kernel`]: **host_other_process**, **rig_contention**, **host_steal**,
+//!    **controller_compute**, **host**, else **controller**).
 //! 4. Otherwise both ends were on time and the command was still late: cause **loop**.
 //!
 //! With the controller on another host (`bridge run --remote controller`,
@@ -48,11 +50,12 @@
 //!
 //! # Limits
 //!
-//! The probe samples the host once per grid point: a stall that starts after the plant
-//! and the probe both woke for tick w (e.g. during the plant's step) leaves the probe on
-//! time and is counted as the plant's; so is a stall of the plant's vCPU alone when the
-//! probe runs on another one (pin the probe with the plant, as `--rt` does, to compare
-//! like with like). Both errors go against the rig, never for it.
+//! A holder is named from a scan of every thread taken after the late tick was seen
+//! (at most one a second, 100 ms long): a holder that stopped before the scan is not
+//! seen, and the rule falls back to the probe — against the rig when the probe was on
+//! time. Steal is counted by the kernel in whole jiffies (10 ms), so a short steal
+//! shows only when it carries the count over a jiffy. Without stamps (run-delay 0) the
+//! rules are the probe's alone: the plant late and the probe on time is the plant's.
 //!
 //! # What violations and episodes inherit
 //!
@@ -65,64 +68,32 @@
 //!
 //! # Use
 //!
-//! [`Attribution::push`] every recorded row in tick order (gaps allowed) with the probe's
-//! ring ([`seat_run::host::ProbeLookup`]); a tick is classified [`DEFER_TICKS`] ticks after it
-//! was pushed, so the probe has long passed it even when it was itself delayed;
+//! [`Attribution::push`] every recorded row in tick order (gaps allowed) with the machine's
+//! evidence ([`seat_run::host::ProbeLookup`]); a tick is classified [`DEFER_TICKS`] ticks
+//! after it was pushed, so the probe has long passed it and a holder scan asked for at
+//! the late tick has finished;
 //! [`Attribution::finish`] classifies the rest and returns the [`AttributionReport`]
 //! (report.json's keys; [`AttributionReport::markdown`] the report.md paragraph).
 //! Every classified miss, budget violation and episode start is also queued as an
 //! [`Event`] with its evidence; [`Attribution::take_events`] drains them (misses.csv).
-//! Memory is a fixed ring of `d + DEFER_TICKS + 2` ticks plus one entry per episode.
+//! Memory is two fixed rings of `d + DEFER_TICKS + 2` ticks plus one entry per episode.
 
 use schemars::JsonSchema;
 use seat_protocol::{
     CommandSample, STATUS_BUDGET_VIOLATION, STATUS_DEADLINE_MISS, STATUS_SAFE_STATE, TICK_NS,
     Telemetry,
 };
-use seat_run::host::ProbeLookup;
+use seat_run::host::{LateMember, ProbeLookup};
 use seat_run::record::Row;
 use serde::Serialize;
 
+mod cause;
+mod kernel;
+pub use cause::{ByCause, CAUSES, Cause};
+pub use kernel::Why;
+
 /// A tick is classified when the tick this many ticks later is pushed (or at `finish`).
-pub const DEFER_TICKS: u64 = 32;
-
-/// Who made a tick late (see the module docs for the thresholds).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, JsonSchema)]
-#[serde(rename_all = "lowercase")]
-pub enum Cause {
-    /// The plant was late while the host probe was late in the same tick: the machine.
-    Host,
-    /// The plant alone was late: the rig's own contention.
-    Plant,
-    /// The controller woke or answered late, or never answered.
-    Controller,
-    /// Both ends on time and the command still late: the loop itself.
-    Loop,
-    /// The data needed to tell was not recorded.
-    Unattributed,
-    /// A remote controller's command late or missing while it was on time itself: the
-    /// link between the hosts (cut, slow, or the remote side gone).
-    Link,
-}
-
-const CAUSES: [Cause; 6] = [
-    Cause::Host,
-    Cause::Plant,
-    Cause::Controller,
-    Cause::Loop,
-    Cause::Unattributed,
-    Cause::Link,
-];
-
-impl Cause {
-    /// True for the causes that are the rig's own (plant, controller, loop).
-    pub fn is_rig(self) -> bool {
-        matches!(
-            self,
-            Cause::Plant | Cause::Controller | Cause::Loop | Cause::Link
-        )
-    }
-}
+pub const DEFER_TICKS: u64 = 256;
 
 /// The controller's timestamps for the command answering a tick's sensors, ns.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -133,6 +104,12 @@ pub struct CommandTimes {
     pub wake_ns: u64,
     /// When it published the command.
     pub publish_ns: u64,
+    /// Time in the control law.
+    pub compute_ns: u64,
+    /// The controller thread's cumulative run-delay at the publish (0: no stamp).
+    pub run_delay_ns: u64,
+    /// Its CPU ([`seat_protocol::sched::CPU_UNKNOWN`]: none).
+    pub cpu: u32,
 }
 
 /// What attribution needs of one recorded tick k, ns.
@@ -150,6 +127,12 @@ pub struct TickTimes {
     pub flags: u32,
     /// u_k, the controller's answer to y_k, if one was recorded.
     pub command: Option<CommandTimes>,
+    /// The plant's step (its compute), ns.
+    pub step_ns: u64,
+    /// The plant thread's cumulative run-delay after publishing y_k (0: no stamp).
+    pub run_delay_ns: u64,
+    /// Its CPU ([`seat_protocol::sched::CPU_UNKNOWN`]: none).
+    pub cpu: u32,
 }
 
 impl TickTimes {
@@ -169,7 +152,13 @@ impl TickTimes {
                     receive_ns: c.receive_ns,
                     wake_ns: c.wake_ns,
                     publish_ns: c.publish_ns,
+                    compute_ns: c.compute_ns,
+                    run_delay_ns: c.run_delay_ns,
+                    cpu: c.cpu,
                 }),
+            step_ns: t.step_ns,
+            run_delay_ns: t.run_delay_ns,
+            cpu: t.cpu,
         }
     }
 
@@ -177,69 +166,6 @@ impl TickTimes {
     /// never came; [`TickTimes::from_wire`] tells it apart).
     pub fn from_row(row: &Row) -> TickTimes {
         TickTimes::from_wire(&row.telemetry, Some(&row.command))
-    }
-}
-
-/// Counts per cause; serialises as `{host, plant, controller, loop, unattributed}`.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, JsonSchema)]
-pub struct ByCause {
-    /// The machine's.
-    pub host: u64,
-    /// The plant's own contention.
-    pub plant: u64,
-    /// The controller's.
-    pub controller: u64,
-    /// The loop's.
-    #[serde(rename = "loop")]
-    pub loop_: u64,
-    /// Not attributable.
-    pub unattributed: u64,
-    /// The link's (remote controller only; absent from the JSON when 0).
-    #[serde(default, skip_serializing_if = "is_zero")]
-    pub link: u64,
-}
-
-fn is_zero(n: &u64) -> bool {
-    *n == 0
-}
-
-impl ByCause {
-    fn slot(&mut self, c: Cause) -> &mut u64 {
-        match c {
-            Cause::Host => &mut self.host,
-            Cause::Plant => &mut self.plant,
-            Cause::Controller => &mut self.controller,
-            Cause::Loop => &mut self.loop_,
-            Cause::Unattributed => &mut self.unattributed,
-            Cause::Link => &mut self.link,
-        }
-    }
-
-    /// Adds `n` to cause `c`.
-    pub fn add(&mut self, c: Cause, n: u64) {
-        *self.slot(c) += n;
-    }
-
-    /// The count of cause `c`.
-    pub fn get(&self, c: Cause) -> u64 {
-        match c {
-            Cause::Host => self.host,
-            Cause::Plant => self.plant,
-            Cause::Controller => self.controller,
-            Cause::Loop => self.loop_,
-            Cause::Unattributed => self.unattributed,
-            Cause::Link => self.link,
-        }
-    }
-
-    /// All causes together.
-    pub fn total(&self) -> u64 {
-        CAUSES.iter().map(|&c| self.get(c)).sum()
-    }
-
-    /// The rig's own share: plant + controller + loop.
-    pub fn rig(&self) -> u64 {
-        self.plant + self.controller + self.loop_ + self.link
     }
 }
 
@@ -269,7 +195,8 @@ pub struct AttributionReport {
     pub safe_state_ticks_by_cause: ByCause,
     /// The safe-state episodes, in order, with their cause.
     pub safe_state_episodes: Vec<CausedEpisode>,
-    /// Misses with the plant late and no probe sample for the tick (counted as plant).
+    /// Misses with the member late, no kernel evidence and no probe sample for the
+    /// tick (counted as the member's).
     pub misses_without_probe: u64,
 }
 
@@ -288,6 +215,19 @@ pub struct Attribution {
     events: Vec<Event>,
     /// The controller is on another host (module docs).
     remote_controller: bool,
+    /// Per ring slot: the cause of the plant's lateness at that tick, once judged.
+    plant_memo: Vec<Option<PlantLate>>,
+    /// The evidence of the newest miss (budget violations and episodes inherit it).
+    last_why: Why,
+}
+
+/// The judged lateness of the plant at one tick (a catch-up inherits its root's).
+#[derive(Debug, Clone)]
+struct PlantLate {
+    seq: u64,
+    cause: Cause,
+    why: Why,
+    no_probe: bool,
 }
 
 /// What kind of attributed event an [`Event`] is.
@@ -313,22 +253,8 @@ impl EventKind {
     }
 }
 
-impl Cause {
-    /// "host", "plant", "controller", "loop", "unattributed".
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Cause::Host => "host",
-            Cause::Plant => "plant",
-            Cause::Controller => "controller",
-            Cause::Loop => "loop",
-            Cause::Unattributed => "unattributed",
-            Cause::Link => "link",
-        }
-    }
-}
-
 /// One attributed event with the evidence of the sensor tick w = j − 1 − d it is about.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Event {
     /// Tick j whose telemetry carries the flag.
     pub tick: u64,
@@ -344,6 +270,8 @@ pub struct Event {
     pub probe_late_ns: Option<u64>,
     /// C = publish_ns(u_w) − publish_ns(y_w), ns (None: u_w never recorded).
     pub controller_ns: Option<u64>,
+    /// What the kernel said about the late member ([`kernel`]).
+    pub why: Why,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -387,6 +315,8 @@ impl Attribution {
             out: AttributionReport::default(),
             events: Vec::new(),
             remote_controller: false,
+            plant_memo: vec![None; len],
+            last_why: Why::default(),
         }
     }
 
@@ -442,8 +372,9 @@ impl Attribution {
     fn classify(&mut self, t: &TickTimes, probe: &impl ProbeLookup) {
         self.out.ticks += 1;
         if t.flags & STATUS_DEADLINE_MISS != 0 {
-            let cause = self.miss_cause(t.seq, probe);
+            let (cause, why) = self.miss_cause(t.seq, probe);
             self.out.deadline_misses_by_cause.add(cause, 1);
+            self.last_why = why;
             self.event(t.seq, EventKind::Miss, cause, probe);
             let s = self.streak.get_or_insert(Streak {
                 first: cause,
@@ -496,6 +427,7 @@ impl Attribution {
             probe_late_ns: w.and_then(|w| probe.lateness_ns(w)),
             controller_ns: tw
                 .and_then(|t| t.command.map(|c| c.publish_ns.saturating_sub(t.publish_ns))),
+            why: self.last_why.clone(),
         });
     }
 
@@ -510,44 +442,136 @@ impl Attribution {
         self.classify_up_to(self.newest, probe);
     }
 
-    /// The cause of a miss flagged at tick `j` (module docs, "Thresholds").
-    fn miss_cause(&mut self, j: u64, probe: &impl ProbeLookup) -> Cause {
+    /// The cause of a miss flagged at tick `j` (module docs, "Thresholds") and the
+    /// kernel's evidence behind it.
+    fn miss_cause(&mut self, j: u64, probe: &impl ProbeLookup) -> (Cause, Why) {
         let Some(w) = j.checked_sub(self.flag_lag) else {
-            return Cause::Unattributed;
+            return (Cause::Unattributed, Why::default());
         };
         let Some(tw) = self.get(w).filter(|t| t.scheduled_ns > 0) else {
-            return Cause::Unattributed;
+            return (Cause::Unattributed, Why::default());
         };
         let window = (self.delay + 1) * TICK_NS;
         let p = tw.publish_ns.saturating_sub(tw.scheduled_ns);
         if p.saturating_mul(2) > window {
-            return match probe.lateness_ns(w) {
-                Some(l) if l.saturating_mul(2) >= p => Cause::Host,
-                Some(_) => Cause::Plant,
-                None => {
-                    self.out.misses_without_probe += 1;
-                    Cause::Plant
-                }
-            };
+            let late = self.plant_cause(w, probe);
+            self.out.misses_without_probe += u64::from(late.no_probe);
+            return (late.cause, late.why);
         }
         if self.remote_controller {
             return match tw.command {
                 Some(c)
                     if c.publish_ns.saturating_sub(c.receive_ns).saturating_mul(2) > window - p =>
                 {
-                    Cause::Controller
+                    (Cause::Controller, Why::default())
                 }
-                _ => Cause::Link,
+                _ => (Cause::Link, Why::default()),
             };
         }
         match tw.command {
-            None => Cause::Controller,
+            None => (Cause::Controller, Why::default()),
             Some(c)
                 if c.publish_ns.saturating_sub(tw.publish_ns).saturating_mul(2) > window - p =>
             {
-                Cause::Controller
+                self.controller_cause(&tw, &c, probe)
             }
-            Some(_) => Cause::Loop,
+            Some(_) => (Cause::Loop, Why::default()),
+        }
+    }
+
+    /// Why the controller took C = publish(u_w) − publish(y_w) ([`kernel`]); its
+    /// run-delay is the growth since its answer to y_{w−1}.
+    fn controller_cause(
+        &mut self,
+        tw: &TickTimes,
+        c: &CommandTimes,
+        probe: &impl ProbeLookup,
+    ) -> (Cause, Why) {
+        let before = tw
+            .seq
+            .checked_sub(1)
+            .and_then(|k| self.get(k))
+            .and_then(|t| t.command);
+        let case = kernel::Case {
+            who: LateMember::Controller,
+            tick: tw.seq,
+            scheduled_ns: tw.scheduled_ns,
+            late_ns: c.publish_ns.saturating_sub(tw.publish_ns),
+            run_delay_ns: before.and_then(|b| kernel::grown(c.run_delay_ns, b.run_delay_ns)),
+            cpu: c.cpu,
+            work_ns: c.compute_ns,
+        };
+        let (cause, why, no_probe) = kernel::judge(&case, probe);
+        self.out.misses_without_probe += u64::from(no_probe);
+        (cause, why)
+    }
+
+    /// Why the plant was late at tick `w` ([`kernel`]). A tick the plant began after
+    /// t_w because it was still on tick w − 1 (a catch-up after a stall) takes the cause
+    /// of the tick the stall began at; judged causes are kept per tick.
+    fn plant_cause(&mut self, w: u64, probe: &impl ProbeLookup) -> PlantLate {
+        let len = self.plant_memo.len();
+        let memo = |s: &Self, k: u64| {
+            s.plant_memo[k as usize % len]
+                .clone()
+                .filter(|m| m.seq == k)
+        };
+        // Walk back to the root of the catch-up (or to a tick already judged).
+        let mut root = w;
+        let mut found = None;
+        while root + (len as u64) > w + 1 {
+            if let Some(m) = memo(self, root) {
+                found = Some(m);
+                break;
+            }
+            let (Some(t), Some(prev)) = (
+                self.get(root),
+                root.checked_sub(1).and_then(|k| self.get(k)),
+            ) else {
+                break;
+            };
+            if t.scheduled_ns == 0 || prev.publish_ns < t.scheduled_ns {
+                break;
+            }
+            root -= 1;
+        }
+        let late = found.unwrap_or_else(|| self.judge_plant(root, probe));
+        for k in root..=w {
+            self.plant_memo[k as usize % len] = Some(PlantLate {
+                seq: k,
+                no_probe: late.no_probe,
+                ..late.clone()
+            });
+        }
+        PlantLate { seq: w, ..late }
+    }
+
+    /// The kernel's evidence for the plant's lateness at tick `k` itself.
+    fn judge_plant(&self, k: u64, probe: &impl ProbeLookup) -> PlantLate {
+        let Some(t) = self.get(k) else {
+            return PlantLate {
+                seq: k,
+                cause: Cause::Unattributed,
+                why: Why::default(),
+                no_probe: false,
+            };
+        };
+        let before = k.checked_sub(1).and_then(|j| self.get(j));
+        let case = kernel::Case {
+            who: LateMember::Plant,
+            tick: k,
+            scheduled_ns: t.scheduled_ns,
+            late_ns: t.publish_ns.saturating_sub(t.scheduled_ns),
+            run_delay_ns: before.and_then(|b| kernel::grown(t.run_delay_ns, b.run_delay_ns)),
+            cpu: t.cpu,
+            work_ns: t.step_ns,
+        };
+        let (cause, why, no_probe) = kernel::judge(&case, probe);
+        PlantLate {
+            seq: k,
+            cause,
+            why,
+            no_probe,
         }
     }
 }

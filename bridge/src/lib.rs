@@ -6,6 +6,7 @@
 
 pub mod assemble;
 pub mod attribution;
+pub mod busy;
 pub mod inject;
 pub mod lab_rig;
 pub mod live;

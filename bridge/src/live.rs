@@ -347,6 +347,19 @@ fn gains_of(law: &LawParams) -> LiveGains {
     }
 }
 
+/// The view's five groups of causes: the machine's (every [`Cause::is_machine`] under
+/// `Host`), the plant's (with its contention and its step), the controller's (with its
+/// compute), the loop's (with the link), unattributed.
+fn live_group(b: &ByCause, c: Cause) -> u64 {
+    match c {
+        Cause::Host => b.machine(),
+        Cause::Plant => b.plant + b.plant_compute + b.rig_contention,
+        Cause::Controller => b.controller + b.controller_compute,
+        Cause::Loop => b.loop_ + b.link,
+        _ => b.get(c),
+    }
+}
+
 /// The causes in [`LIVE_CAUSES`] order.
 pub const CAUSE_ORDER: [Cause; LIVE_CAUSES] = [
     Cause::Host,
@@ -358,7 +371,7 @@ pub const CAUSE_ORDER: [Cause; LIVE_CAUSES] = [
 
 fn put_causes(s: &mut LiveStatus, a: &AttributionReport) {
     s.attributed_ticks = a.ticks;
-    let arr = |b: &ByCause| CAUSE_ORDER.map(|c| b.get(c));
+    let arr = |b: &ByCause| CAUSE_ORDER.map(|c| live_group(b, c));
     s.misses_by_cause = arr(&a.deadline_misses_by_cause);
     s.budget_by_cause = arr(&a.budget_violations_by_cause);
     s.safe_by_cause = arr(&a.safe_state_ticks_by_cause);

@@ -101,6 +101,10 @@ pub struct RunArgs {
     /// Fault injection (tests): the excitation stops publishing after this tick.
     #[arg(long, hide = true)]
     pub inject_excitation_stall_after: Option<u64>,
+    /// Fault injection (tests, issue 24): a thread of the bridge pinned to CPU spins
+    /// from tick START for TICKS ticks, `CPU@START+TICKS`.
+    #[arg(long, hide = true, value_parser = crate::busy::BusyThread::parse)]
+    pub inject_busy_thread: Option<crate::busy::BusyThread>,
     /// The live view in this terminal (as `bridge watch`); the progress line is off.
     #[arg(long)]
     pub tui: bool,
@@ -299,6 +303,7 @@ fn run_staged(
     };
     let (wall_start, cpu_start) = go(a, inputs, run, &svc, &mut roster, &mut control)?;
     let timing = crate::remote::start_timing(cfg, control.t0_ns, roster.pids(), &remote, &a.out)?;
+    let _busy = a.inject_busy_thread.map(|b| b.start(control.t0_ns));
     let (mut sink, rec) = open_sink(a, inputs, &control, timing)?;
     let mut asm = Assembler::new(cfg.n_ticks());
     if cfg.mode == Mode::Lockstep {
@@ -485,6 +490,7 @@ fn supervise(
             sink.take(r);
         }
         control.recorded_seq = asm.recorded_seq();
+        sink.timing.check_overdue(asm.max_tele());
         let (watch, timing) = (&mut sink.watch, &sink.timing);
         sink.inject
             .act_noted(asm, (roster, svc), control, watch, timing)?;

@@ -12,7 +12,8 @@ use schemars::JsonSchema;
 use seat_protocol::config::{Mode, RunSection};
 use seat_protocol::process::rt_request;
 pub use seat_run::host::ProbeState;
-use seat_run::host::{HostProbe, HostRun, LOCKSTEP, LatenessRing, NoProbe, ProbeSettings};
+use seat_run::host::holders::HolderScanner;
+use seat_run::host::{Evidence, HostProbe, HostRun, LOCKSTEP, NoProbe, ProbeSettings};
 use seat_run::record::Row;
 use seat_run::report::AttributionMarkdown;
 use serde::Serialize;
@@ -23,8 +24,10 @@ use std::sync::Arc;
 /// The columns of misses.csv: the flagged tick j, the event kind (miss, budget, safe =
 /// first tick of a safe-state episode), the cause, the sensor tick w = j − 1 − d the
 /// event is about, P = the plant's publish of y_w after t_w, the probe's lateness at w,
-/// C = u_w's publish after y_w's (empty: not recorded).
-pub const MISSES_COLUMNS: [&str; 7] = [
+/// C = u_w's publish after y_w's (empty: not recorded); then what the kernel said of
+/// the late member ([`crate::attribution::Why`]): its CPU, its run-delay over the tick,
+/// the steal of that CPU around it (jiffies), the thread that held the CPU.
+pub const MISSES_COLUMNS: [&str; 11] = [
     "tick",
     "kind",
     "cause",
@@ -32,12 +35,21 @@ pub const MISSES_COLUMNS: [&str; 7] = [
     "plant_late_us",
     "probe_late_us",
     "controller_us",
+    "cpu",
+    "run_delay_us",
+    "steal_jiffies",
+    "held_by",
 ];
+
+/// Telemetry this many ticks late asks for a holder scan ([`Timing::check_overdue`]).
+pub const OVERDUE_TICKS: u64 = 3;
 
 /// What the timing evidence of a run came to.
 pub struct TimingOut {
     /// The probe's report and histogram (None: no probe).
     pub host: Option<HostRun>,
+    /// Holder scans done and their CPU time, s ([`seat_run::host::holders`]).
+    pub holder_scans: (u64, f64),
     /// The attribution (None: lockstep).
     pub attribution: Option<AttributionReport>,
     /// Whether the probe ran.
@@ -49,6 +61,7 @@ impl TimingOut {
     pub fn lockstep() -> TimingOut {
         TimingOut {
             host: None,
+            holder_scans: (0, 0.0),
             attribution: None,
             probe: ProbeState::Lockstep,
         }
@@ -58,7 +71,12 @@ impl TimingOut {
 /// The probe, the attribution and the misses.csv writer of a running run.
 pub struct Timing {
     probe: Option<HostProbe>,
-    ring: Option<Arc<LatenessRing>>,
+    ring: Option<Arc<Evidence>>,
+    scanner: Option<HolderScanner>,
+    /// The miss window W = (d + 1)·T, ns: a row later than W/2 asks for a holder scan.
+    window_ns: u64,
+    /// t_0, ns.
+    t0_ns: u64,
     attribution: Option<Attribution>,
     csv: Option<std::io::BufWriter<std::fs::File>>,
     state: ProbeState,
@@ -82,6 +100,9 @@ impl Timing {
         let mut t = Timing {
             probe: None,
             ring: None,
+            scanner: None,
+            window_ns: (u64::from(cfg.delay_ticks) + 1) * seat_protocol::TICK_NS,
+            t0_ns,
             attribution: None,
             csv: None,
             state,
@@ -96,7 +117,19 @@ impl Timing {
             s.last_tick = Some(cfg.n_ticks());
             s.pids = pids.iter().filter(|(_, p)| *p > 0).cloned().collect();
             let probe = HostProbe::start(s)?;
-            t.ring = Some(probe.ring());
+            let scanner = HolderScanner::start().context("starting the holder scan")?;
+            let pid_of = |role: &str| {
+                let p = pids.iter().find(|(n, _)| n == role).map_or(0, |(_, p)| *p);
+                std::sync::atomic::AtomicU64::new(u64::from(p))
+            };
+            t.ring = Some(Arc::new(Evidence {
+                lateness: probe.ring(),
+                steal: probe.steal(),
+                holders: scanner.holders(),
+                plant_pid: pid_of("plant"),
+                controller_pid: pid_of("controller"),
+            }));
+            t.scanner = Some(scanner);
             t.probe = Some(probe);
         }
         t.attribution = Some(Attribution::new(cfg.delay_ticks));
@@ -120,6 +153,12 @@ impl Timing {
         if let Some(p) = &self.probe {
             p.watch(name, pid);
         }
+        if let Some(e) = &self.ring
+            && name == "controller"
+        {
+            e.controller_pid
+                .store(u64::from(pid), std::sync::atomic::Ordering::Relaxed);
+        }
     }
 
     /// The controller is on another host: its lateness past its own time is the link's
@@ -130,12 +169,30 @@ impl Timing {
         }
     }
 
+    /// The plant's newest telemetry is `newest` (−1: none yet): when it is more than
+    /// [`OVERDUE_TICKS`] behind the clock the plant is being held now, so a holder scan
+    /// is asked for while the holder still runs.
+    pub fn check_overdue(&self, newest: i64) {
+        let Some(s) = &self.scanner else { return };
+        let due = seat_protocol::tick_time_ns(self.t0_ns, (newest + 1).max(0) as u64);
+        if seat_protocol::now_ns() > due + OVERDUE_TICKS * seat_protocol::TICK_NS {
+            s.request(true);
+        }
+    }
+
     /// Attributes the next recorded row (tick order) and writes the events it settled.
     pub fn row(&mut self, r: &Row) {
         let Some(a) = &mut self.attribution else {
             return;
         };
         let t = crate::attribution::TickTimes::from_row(r);
+        // A late tick: ask who holds the CPUs (the scanner runs at most once a second).
+        let late = t.scheduled_ns > 0
+            && (t.publish_ns.saturating_sub(t.scheduled_ns) * 2 > self.window_ns
+                || t.flags & seat_protocol::STATUS_DEADLINE_MISS != 0);
+        if late && let Some(s) = &self.scanner {
+            s.request(false);
+        }
         match &self.ring {
             Some(ring) => a.push(t, ring),
             None => a.push(t, &NoProbe),
@@ -158,6 +215,10 @@ impl Timing {
 
     /// Stops the probe, classifies the last ticks, closes misses.csv.
     pub fn finish(mut self) -> anyhow::Result<TimingOut> {
+        // The scan in progress ends first: the last late ticks may need it.
+        if let Some(s) = &mut self.scanner {
+            s.stop();
+        }
         if let Some(a) = &mut self.attribution {
             match &self.ring {
                 Some(ring) => a.flush(ring),
@@ -174,6 +235,7 @@ impl Timing {
             return Err(e).context("writing misses.csv");
         }
         let host = self.probe.map(HostProbe::stop).transpose()?;
+        let holder_scans = self.ring.as_ref().map_or((0, 0.0), |e| e.holders.cost());
         let attribution = match (self.attribution, &self.ring) {
             (Some(a), Some(ring)) => Some(a.finish(ring)),
             (Some(a), None) => Some(a.finish(&NoProbe)),
@@ -181,6 +243,7 @@ impl Timing {
         };
         Ok(TimingOut {
             host,
+            holder_scans,
             attribution,
             probe: self.state,
         })
@@ -204,11 +267,17 @@ impl TimingOut {
             attribution: AttributionHead::Ran {
                 ticks: a.ticks,
                 rules: "seat_bridge::attribution".into(),
+                holder_scans: self.holder_scans.0,
+                holder_scan_cpu_s: self.holder_scans.1,
             },
             figures: Some(AttributionFigures {
                 report: a.clone(),
                 timing_verdict: Verdict {
-                    judged_by: "the rig's own share (plant + controller + loop)".into(),
+                    judged_by: "the rig's own share (rig_contention, plant, plant_compute, \
+                                controller, controller_compute, loop, link)"
+                        .into(),
+                    machine_deadline_misses: m.machine(),
+                    machine_safe_state_ticks: a.safe_state_ticks_by_cause.machine(),
                     rig_deadline_misses: m.rig(),
                     rig_misses_per_10k_ticks: 1e4 * m.rig() as f64 / a.ticks.max(1) as f64,
                     loop_misses_per_10k_ticks: 1e4 * m.loop_ as f64 / a.ticks.max(1) as f64,
@@ -244,6 +313,10 @@ pub enum AttributionHead {
         ticks: u64,
         /// Where the rules are.
         rules: String,
+        /// Holder scans done ([`seat_run::host::holders`]).
+        holder_scans: u64,
+        /// Their CPU time, s.
+        holder_scan_cpu_s: f64,
     },
 }
 
@@ -270,6 +343,10 @@ pub struct AttributionFigures {
 pub struct Verdict {
     /// What it is judged by.
     pub judged_by: String,
+    /// Deadline misses the machine caused ([`crate::attribution::Cause::is_machine`]).
+    pub machine_deadline_misses: u64,
+    /// Safe-state ticks the machine caused.
+    pub machine_safe_state_ticks: u64,
     /// Deadline misses the rig caused.
     pub rig_deadline_misses: u64,
     /// The same per 10,000 ticks.
@@ -298,7 +375,8 @@ impl AttributionMarkdown for TimingSection {
         let verdict = format!(
             "**Timing verdict (the rig's own share):** {} budget violations and {} deadline \
              misses ({:.2} per 10,000 ticks; the loop itself {}) caused by the rig — {}. The \
-             machine's share: {} misses, {} budget violations.",
+             machine's share (its timers, its hypervisor, its other processes): {} misses, {} \
+             budget violations.",
             v.rig_budget_violations,
             v.rig_deadline_misses,
             v.rig_misses_per_10k_ticks,
@@ -311,8 +389,8 @@ impl AttributionMarkdown for TimingSection {
                     v.budget_ticks
                 )
             },
-            m.host,
-            b.host,
+            m.machine(),
+            b.machine(),
         );
         format!("{verdict}\n\n{} Each event: misses.csv.\n\n", a.markdown())
     }
@@ -325,16 +403,21 @@ fn us(ns: Option<u64>) -> String {
 
 /// One misses.csv line ([`MISSES_COLUMNS`]).
 fn write_event(w: &mut impl Write, e: &Event) -> std::io::Result<()> {
+    let opt = |v: Option<u64>| v.map(|v| v.to_string()).unwrap_or_default();
     writeln!(
         w,
-        "{},{},{},{},{},{},{}",
+        "{},{},{},{},{},{},{},{},{},{},{}",
         e.tick,
         e.kind.as_str(),
         e.cause.as_str(),
-        e.sensor_tick.map(|v| v.to_string()).unwrap_or_default(),
+        opt(e.sensor_tick),
         us(e.plant_late_ns),
         us(e.probe_late_ns),
         us(e.controller_ns),
+        opt(e.why.cpu.map(u64::from)),
+        us(e.why.run_delay_ns),
+        opt(e.why.steal_jiffies),
+        e.why.held_by.as_deref().unwrap_or_default(),
     )
 }
 
@@ -354,10 +437,16 @@ mod tests {
             plant_late_ns: Some(42_000),
             probe_late_ns: None,
             controller_ns: None,
+            why: crate::attribution::Why {
+                cpu: Some(1),
+                run_delay_ns: Some(3_000_000),
+                steal_jiffies: Some(0),
+                held_by: Some("sh[42]".into()),
+            },
         };
         write_event(&mut buf, &e).unwrap();
         let line = String::from_utf8(buf).unwrap();
-        assert_eq!(line, "11,miss,controller,10,42.0,,\n");
+        assert_eq!(line, "11,miss,controller,10,42.0,,,1,3000.0,0,sh[42]\n");
         assert_eq!(line.trim_end().split(',').count(), MISSES_COLUMNS.len());
     }
 }

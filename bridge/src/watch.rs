@@ -362,9 +362,9 @@ impl FaultWatch {
             return Vec::new();
         }
         vec![format!(
-            "the machine held the loop: {} safe-state ticks in {} episodes caused by host \
-             stalls (cause host in safe_state_episodes), not by the rig; not counted as \
-             degraded (--strict-safe-state counts them)",
+            "the machine held the loop: {} safe-state ticks in {} episodes caused by the \
+             machine (causes host, host_steal, host_other_process in safe_state_episodes), \
+             not by the rig; not counted as degraded (--strict-safe-state counts them)",
             self.machine_safe_ticks, self.machine_safe_episodes
         )]
     }
@@ -386,11 +386,11 @@ impl FaultWatch {
     /// Takes the machine's share of the safe state from the run's attribution.
     pub fn machine_share(&mut self, a: Option<&crate::attribution::AttributionReport>) {
         let Some(a) = a else { return };
-        self.machine_safe_ticks = a.safe_state_ticks_by_cause.host;
+        self.machine_safe_ticks = a.safe_state_ticks_by_cause.machine();
         self.machine_safe_episodes = a
             .safe_state_episodes
             .iter()
-            .filter(|e| e.cause == crate::attribution::Cause::Host)
+            .filter(|e| e.cause.is_machine())
             .count() as u64;
     }
 

@@ -63,6 +63,7 @@ struct Line {
     kind: String,
     cause: String,
     sensor_tick: Option<u64>,
+    held_by: String,
 }
 
 fn misses(dir: &Path) -> Vec<Line> {
@@ -70,27 +71,36 @@ fn misses(dir: &Path) -> Vec<Line> {
     let mut lines = text.lines();
     assert_eq!(
         lines.next(),
-        Some("tick,kind,cause,sensor_tick,plant_late_us,probe_late_us,controller_us")
+        Some(
+            "tick,kind,cause,sensor_tick,plant_late_us,probe_late_us,controller_us,\
+             cpu,run_delay_us,steal_jiffies,held_by"
+        )
     );
     lines
         .map(|l| {
             let f: Vec<&str> = l.split(',').collect();
-            assert_eq!(f.len(), 7, "{l}");
+            assert_eq!(f.len(), 11, "{l}");
             Line {
                 kind: f[1].into(),
                 cause: f[2].into(),
                 sensor_tick: f[3].parse().ok(),
+                held_by: f[10].into(),
             }
         })
         .collect()
 }
 
-/// The miss lines whose sensor tick is in `from..=to`, and how many of them have `cause`.
-fn window(lines: &[Line], from: u64, to: u64, cause: &str) -> (usize, usize) {
-    let w: Vec<&Line> = lines
+/// The miss lines whose sensor tick is in `from..=to`.
+fn in_window(lines: &[Line], from: u64, to: u64) -> Vec<&Line> {
+    lines
         .iter()
         .filter(|l| l.kind == "miss" && l.sensor_tick.is_some_and(|k| (from..=to).contains(&k)))
-        .collect();
+        .collect()
+}
+
+/// The miss lines whose sensor tick is in `from..=to`, and how many of them have `cause`.
+fn window(lines: &[Line], from: u64, to: u64, cause: &str) -> (usize, usize) {
+    let w = in_window(lines, from, to);
     let n = w.iter().filter(|l| l.cause == cause).count();
     (w.len(), n)
 }
@@ -100,9 +110,11 @@ fn assert_counts_match(dir: &Path, lines: &[Line]) {
     let n_miss = lines.iter().filter(|l| l.kind == "miss").count() as u64;
     assert_eq!(r["deadline_misses"].as_u64(), Some(n_miss));
     let by = &r["deadline_misses_by_cause"];
-    let sum: u64 = ["host", "plant", "controller", "loop", "unattributed"]
-        .iter()
-        .map(|c| by[c].as_u64().unwrap())
+    let sum: u64 = by
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|v| v.as_u64().unwrap())
         .sum();
     assert_eq!(sum, n_miss, "{by}");
     assert_eq!(r["host_probe"], "on");
@@ -121,7 +133,7 @@ fn a_stopped_plant_is_blamed_on_the_plant() {
     let (n, plant) = window(&lines, stop.saturating_sub(1), cont + 1, "plant");
     eprintln!("plant stopped ticks {stop}..{cont}: {n} misses in the window, {plant} the plant's");
     assert!(
-        plant >= 1,
+        n >= 1 && plant * 10 >= n * 9,
         "{plant} of {n} misses in {stop}..={cont} the plant's: {lines:?}"
     );
 }
@@ -189,4 +201,120 @@ fn probe_off_and_lockstep_say_what_they_lack() {
     assert_eq!(r["attribution"], "lockstep: no deadlines");
     assert!(r["host"].is_null());
     assert!(!s.path("ls").join("misses.csv").exists());
+}
+
+/// The CPU the plant is pinned to in the held-CPU tests: the machine's last.
+fn last_cpu() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get()) - 1
+}
+
+/// Pins thread `tid` (a process's main thread when tid = pid) to `cpu`; with `fifo`,
+/// SCHED_FIFO priority 1 as well (false when the kernel refused).
+fn pin(tid: i32, cpu: usize, fifo: bool) -> bool {
+    // SAFETY: cpu_set_t and sched_param are plain data; both calls only read them.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        if libc::sched_setaffinity(tid, size_of::<libc::cpu_set_t>(), &set) != 0 {
+            return false;
+        }
+        let p = libc::sched_param { sched_priority: 1 };
+        !fifo || libc::sched_setscheduler(tid, libc::SCHED_FIFO, &p) == 0
+    }
+}
+
+/// A run whose plant is pinned to the last CPU, held there from tick 1500 for
+/// `HELD_TICKS` by `hold` (started at that tick; it ends the hold itself or when
+/// dropped). Returns the run's misses and the sensor-tick window of the hold.
+const HELD_TICKS: u64 = 400;
+
+fn run_with_cpu_held<H>(
+    s: &Scratch,
+    extra: &[&str],
+    hold: impl FnOnce() -> H,
+) -> (Vec<Line>, u64, u64) {
+    let args: Vec<&str> = ["--duration", "3"].iter().chain(extra).copied().collect();
+    let bridge = Bridge::start(s, "out", &args);
+    let (t0, plant) = go_of(&s.path("out"), "plant");
+    assert!(pin(plant, last_cpu(), false), "pinning the plant");
+    seat_protocol::sleep_until_ns(t0 + 1500 * seat_protocol::TICK_NS);
+    let held = hold();
+    seat_protocol::sleep_until_ns(t0 + (1500 + HELD_TICKS) * seat_protocol::TICK_NS);
+    drop(held);
+    let (code, err) = bridge.finish();
+    let dir = s.path("out");
+    assert_ran_to_its_end(code, &err, &dir);
+    assert_every_tick_recorded_and_attributed(&dir);
+    let lines = misses(&dir);
+    assert_counts_match(&dir, &lines);
+    (lines, 1499, 1500 + HELD_TICKS + 20)
+}
+
+/// A busy loop of another process (a shell, as a browser would be), SIGKILLed on drop.
+struct Hog(std::process::Child);
+
+impl Drop for Hog {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Another process holds the plant's CPU for 400 ms (a shell's busy loop at SCHED_FIFO 1
+/// pinned to it): the misses of that window are the machine's, `host_other_process`,
+/// naming the shell; the safe state it caused does not fail the run.
+#[test]
+fn another_process_holding_the_plants_cpu_is_named() {
+    let _serial = serial();
+    let s = Scratch::new("thog");
+    let mut hog_pid = 0;
+    let (lines, from, to) = run_with_cpu_held(&s, &[], || {
+        let child = std::process::Command::new("sh")
+            .args(["-c", "while :; do :; done"])
+            .spawn()
+            .expect("sh");
+        hog_pid = child.id();
+        assert!(
+            pin(child.id() as i32, last_cpu(), true),
+            "SCHED_FIFO for the hog (needs root)"
+        );
+        Hog(child)
+    });
+    let (n, named) = window(&lines, from, to, "host_other_process");
+    let with_name = in_window(&lines, from, to)
+        .iter()
+        .filter(|l| l.cause == "host_other_process" && l.held_by == format!("sh[{hog_pid}]"))
+        .count();
+    eprintln!(
+        "hog on the plant's CPU {from}..{to}: {n} misses, {named} host_other_process, {with_name} naming sh[{hog_pid}]"
+    );
+    assert!(n >= 10 && named * 10 >= n * 9, "{named} of {n}: {lines:?}");
+    assert!(
+        with_name * 10 >= named * 9,
+        "{with_name} of {named} name the hog: {lines:?}"
+    );
+}
+
+/// One of the rig's own threads (a bridge thread spinning at SCHED_FIFO 1 pinned to the
+/// plant's CPU, the hidden `--inject-busy-thread`) holds it for 400 ms: `rig_contention`,
+/// naming the bridge's thread.
+#[test]
+fn a_busy_thread_of_the_bridge_is_the_rigs_contention() {
+    let _serial = serial();
+    let s = Scratch::new("tbusy");
+    let busy = format!("{}@1500+{HELD_TICKS}", last_cpu());
+    let (lines, from, to) = run_with_cpu_held(&s, &["--inject-busy-thread", &busy], || ());
+    let (n, rig) = window(&lines, from, to, "rig_contention");
+    let named = in_window(&lines, from, to)
+        .iter()
+        .filter(|l| l.cause == "rig_contention" && l.held_by.ends_with("/busy-inject"))
+        .count();
+    eprintln!(
+        "busy bridge thread {from}..{to}: {n} misses, {rig} rig_contention, {named} naming it"
+    );
+    assert!(n >= 10 && rig * 10 >= n * 9, "{rig} of {n}: {lines:?}");
+    assert!(
+        named * 10 >= rig * 9,
+        "{named} of {rig} name the thread: {lines:?}"
+    );
 }

@@ -1,7 +1,7 @@
 //! The report.md paragraph of an [`AttributionReport`]: which share is the machine's and
 //! which the rig's, in words.
 
-use super::{AttributionReport, ByCause, CausedEpisode};
+use super::{AttributionReport, ByCause, CAUSES, Cause, CausedEpisode};
 
 fn pct(part: u64, whole: u64) -> String {
     if whole == 0 {
@@ -15,27 +15,13 @@ fn per_10k(n: u64, ticks: u64) -> String {
     format!("{:.2}", 1e4 * n as f64 / ticks.max(1) as f64)
 }
 
-/// "3 the plant's own contention, 1 the controller's" (nonzero rig causes only).
-fn rig_parts(b: &ByCause) -> String {
-    let parts: Vec<String> = [
-        (
-            b.plant,
-            "the plant waking late alone (the rig's own contention)",
-        ),
-        (b.controller, "the controller waking or answering late"),
-        (
-            b.loop_,
-            "the loop itself (both ends on time, the command still late)",
-        ),
-        (
-            b.link,
-            "the link to the remote controller (cut, slow, or the far side gone)",
-        ),
-    ]
-    .iter()
-    .filter(|(n, _)| *n > 0)
-    .map(|(n, what)| format!("{n} {what}"))
-    .collect();
+/// "3 the plant's own step taking long, 1 …" (the nonzero causes that `pick` selects).
+fn parts(b: &ByCause, pick: fn(Cause) -> bool) -> String {
+    let parts: Vec<String> = CAUSES
+        .iter()
+        .filter(|&&c| pick(c) && b.get(c) > 0)
+        .map(|&c| format!("{} {} (`{}`)", b.get(c), c.words(), c.as_str()))
+        .collect();
     if parts.is_empty() {
         "none".into()
     } else {
@@ -49,13 +35,14 @@ fn shares(what: &str, b: &ByCause, ticks: u64) -> String {
         return format!("No {what}.");
     }
     let mut s = format!(
-        "Of {n} {what}, {} ({}) were the machine's (the host probe was late in the same tick); \
-         the rig's own share is {} ({} per 10,000 ticks): {}.",
-        b.host,
-        pct(b.host, n),
+        "Of {n} {what}, {} ({}) were the machine's: {}; the rig's own share is {} ({} per \
+         10,000 ticks): {}.",
+        b.machine(),
+        pct(b.machine(), n),
+        parts(b, Cause::is_machine),
         b.rig(),
         per_10k(b.rig(), ticks),
-        rig_parts(b)
+        parts(b, Cause::is_rig)
     );
     if b.unattributed > 0 {
         s.push_str(&format!(
@@ -71,13 +58,13 @@ fn episodes(e: &[CausedEpisode], b: &ByCause) -> String {
         return "No safe-state episodes.".into();
     }
     let rig = e.iter().filter(|e| e.cause.is_rig()).count();
-    let host = e.iter().filter(|e| e.cause == super::Cause::Host).count();
+    let host = e.iter().filter(|e| e.cause.is_machine()).count();
     format!(
         "Safe-state episodes: {} ({} ticks); {host} the machine's ({} ticks), {rig} the rig's \
          ({} ticks), {} unattributed.",
         e.len(),
         b.total(),
-        b.host,
+        b.machine(),
         b.rig(),
         e.len() - rig - host
     )
@@ -98,7 +85,7 @@ impl AttributionReport {
         ));
         if self.misses_without_probe > 0 {
             s.push_str(&format!(
-                " {} misses had the plant late and no probe sample for the tick; they count as the plant's.",
+                " {} misses had the member late, no kernel evidence and no probe sample for the tick; they count as the member's.",
                 self.misses_without_probe
             ));
         }

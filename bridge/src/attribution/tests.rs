@@ -22,7 +22,9 @@ fn tick(k: u64, late_ns: u64, ctl_ns: Option<u64>, flags: u32) -> TickTimes {
             receive_ns: publish_ns + c / 2,
             wake_ns: publish_ns + c / 4,
             publish_ns: publish_ns + c,
+            ..Default::default()
         }),
+        ..Default::default()
     }
 }
 
@@ -318,10 +320,11 @@ fn a_violation_after_the_streak_takes_the_last_streak_cause() {
 #[test]
 fn the_probe_is_read_late_enough_to_have_passed_the_tick() {
     // The probe records tick 10 only after tick 11 was pushed: still found.
-    let ring = LatenessRing::new(64);
+    let ring = LatenessRing::new(1024);
     let s = plant_late_at_10(700 * US);
     let mut a = Attribution::new(0);
-    for k in 0..50 {
+    let n = DEFER_TICKS + 20;
+    for k in 0..n {
         a.push(s(k).unwrap_or_else(|| on_time(k)), &ring);
         if k == 12 {
             ring.put(10, 600 * US);
@@ -330,8 +333,8 @@ fn the_probe_is_read_late_enough_to_have_passed_the_tick() {
     assert_eq!(a.report().deadline_misses_by_cause, only(Cause::Host, 1));
     // Out-of-order and repeated pushes are ignored.
     a.push(on_time(3), &ring);
-    a.push(on_time(49), &ring);
-    assert_eq!(a.finish(&ring).ticks, 50);
+    a.push(on_time(n - 1), &ring);
+    assert_eq!(a.finish(&ring).ticks, n);
 }
 
 #[test]
@@ -353,7 +356,18 @@ fn json_keys_and_markdown() {
     let r = run(300, 0, stopped_plant, |_| Some(2 * US));
     let v = serde_json::to_value(&r).unwrap();
     let m = &v["deadline_misses_by_cause"];
-    for key in ["host", "plant", "controller", "loop", "unattributed"] {
+    for key in [
+        "host",
+        "host_steal",
+        "host_other_process",
+        "rig_contention",
+        "plant",
+        "plant_compute",
+        "controller",
+        "controller_compute",
+        "loop",
+        "unattributed",
+    ] {
         assert!(m[key].is_u64(), "{key} in {m}");
     }
     assert_eq!(m["plant"], 20);
@@ -368,7 +382,7 @@ fn json_keys_and_markdown() {
         md.contains("the rig's own share is 20 (666.67 per 10,000 ticks)"),
         "{md}"
     );
-    assert!(md.contains("20 the plant waking late alone"), "{md}");
+    assert!(md.contains("20 the plant not running"), "{md}");
     assert!(
         md.contains("Safe-state episodes: 1 (15 ticks); 0 the machine's"),
         "{md}"
@@ -453,3 +467,5 @@ fn link_for_a_remote_controller() {
     );
     assert_eq!(r.deadline_misses_by_cause, only(Cause::Controller, 1));
 }
+
+mod kernel_evidence;

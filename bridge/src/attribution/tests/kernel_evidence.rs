@@ -1,0 +1,247 @@
+//! The kernel's evidence (issue 24): run-delay, steal, holders and the member's own
+//! work, each faked with synthetic stamps, a synthetic `/proc/stat` sequence and a
+//! synthetic holder scan.
+
+use super::*;
+use seat_run::host::holders::{Holder, Holders, Scan};
+use seat_run::host::steal::{STEAL_SAMPLE_TICKS, StealRing, parse_steal};
+use seat_run::host::{LateMember, ProbeLookup};
+
+/// A machine: the probe's ring, steal per CPU, holder scans.
+struct Machine {
+    ring: LatenessRing,
+    steal: StealRing,
+    holders: Holders,
+}
+
+impl ProbeLookup for Machine {
+    fn lateness_ns(&self, k: u64) -> Option<u64> {
+        self.ring.get(k)
+    }
+    fn steal_jiffies(&self, cpu: u32, from: u64, to: u64) -> Option<u64> {
+        self.steal.steal_jiffies(cpu, from, to)
+    }
+    fn holder(&self, cpu: u32, at_ns: u64, _m: LateMember) -> Option<Holder> {
+        self.holders.holder(cpu, at_ns, 7)
+    }
+}
+
+/// A quiet machine of 2 CPUs over `n` ticks: the probe 2 µs late, no steal, no scan.
+fn machine(n: u64) -> Machine {
+    let m = Machine {
+        ring: LatenessRing::new(4096),
+        steal: StealRing::new(),
+        holders: Holders::default(),
+    };
+    for k in 0..n {
+        m.ring.put(k, 2 * US);
+    }
+    m.steal_from(n, |_, _| 0);
+    m
+}
+
+impl Machine {
+    /// The probe's samples of `/proc/stat` from tick 0 to `n`, steal of CPU c at tick k
+    /// `extra(c, k)` jiffies above its base, as the kernel prints them.
+    fn steal_from(&self, n: u64, extra: impl Fn(u32, u64) -> u64) {
+        let mut out = [0u64; 2];
+        for k in (0..=n + 2 * STEAL_SAMPLE_TICKS).step_by(STEAL_SAMPLE_TICKS as usize) {
+            let text = format!(
+                "cpu  1 0 1 1 0 0 0 9 0 0\ncpu0 1 0 1 1 0 0 0 {} 0 0\ncpu1 1 0 1 1 0 0 0 {} 0 0\nintr 5\n",
+                66 + extra(0, k),
+                69 + extra(1, k)
+            );
+            assert_eq!(parse_steal(text.as_bytes(), &mut out), 2);
+            self.steal.put(k, &out);
+        }
+    }
+
+    /// A scan around tick `k` naming `name` on CPU 1 (`rig`: one of the rig's).
+    fn scan(&self, k: u64, name: &str, rig: bool) {
+        let mut per_cpu = std::collections::HashMap::new();
+        per_cpu.insert(
+            1,
+            vec![
+                Holder {
+                    name: name.into(),
+                    tid: 99,
+                    rig,
+                    cpu_ticks: 9,
+                },
+                Holder {
+                    name: "plant[7]".into(),
+                    tid: 7,
+                    rig: true,
+                    cpu_ticks: 1,
+                },
+            ],
+        );
+        let t = T0 + k * TICK_NS;
+        self.holders.add(Scan {
+            start_ns: t + 5_000_000,
+            end_ns: t + 105_000_000,
+            per_cpu,
+        });
+    }
+}
+
+/// Ticks stamped on CPU 1 with a run-delay growing 1 µs a tick, but `rd_ns` more at
+/// tick 10 (and after); tick 10 published `late` late with a step of `step_ns`;
+/// tick 11 misses u_10.
+fn stamped(late: u64, rd_ns: u64, step_ns: u64) -> impl Fn(u64) -> TickTimes {
+    move |k| {
+        let mut t = match k {
+            10 => tick(10, late, Some(60 * US), 0),
+            11 => tick(11, 2 * US, Some(60 * US), STATUS_DEADLINE_MISS),
+            _ => on_time(k),
+        };
+        t.cpu = 1;
+        t.run_delay_ns = 1_000_000 + k * US + if k >= 10 { rd_ns } else { 0 };
+        if k == 10 {
+            t.step_ns = step_ns;
+        }
+        t
+    }
+}
+
+fn attribute(n: u64, m: &Machine, t: impl Fn(u64) -> TickTimes) -> (AttributionReport, Vec<Event>) {
+    let mut a = Attribution::new(0);
+    for k in 0..n {
+        a.push(t(k), m);
+    }
+    a.flush(m);
+    let e = a.take_events();
+    (a.finish(m), e)
+}
+
+#[test]
+fn waiting_for_a_cpu_held_by_another_process_is_the_machines_and_named() {
+    let m = machine(400);
+    m.scan(12, "sh[4242]", false);
+    let (r, e) = attribute(400, &m, stamped(3_000 * US, 2_900 * US, 10 * US));
+    assert_eq!(r.deadline_misses_by_cause, only(Cause::HostOtherProcess, 1));
+    assert_eq!(e[0].why.held_by.as_deref(), Some("sh[4242]"));
+    assert_eq!(e[0].why.cpu, Some(1));
+    assert_eq!(e[0].why.run_delay_ns, Some(2_901 * US));
+    assert_eq!(e[0].why.steal_jiffies, Some(0));
+}
+
+#[test]
+fn waiting_for_a_cpu_held_by_the_rig_is_the_rigs() {
+    let m = machine(400);
+    m.scan(12, "bridge[5]/busy-inject", true);
+    let (r, e) = attribute(400, &m, stamped(3_000 * US, 2_900 * US, 10 * US));
+    assert_eq!(r.deadline_misses_by_cause, only(Cause::RigContention, 1));
+    assert_eq!(e[0].why.held_by.as_deref(), Some("bridge[5]/busy-inject"));
+}
+
+#[test]
+fn waiting_for_a_cpu_nobody_was_seen_on_goes_by_the_probe() {
+    // No scan: the probe on time → against the rig; the probe late too → the machine.
+    let m = machine(400);
+    let (r, _) = attribute(400, &m, stamped(3_000 * US, 2_900 * US, 10 * US));
+    assert_eq!(r.deadline_misses_by_cause, only(Cause::RigContention, 1));
+    m.ring.put(10, 2_000 * US);
+    let (r, _) = attribute(400, &m, stamped(3_000 * US, 2_900 * US, 10 * US));
+    assert_eq!(r.deadline_misses_by_cause, only(Cause::Host, 1));
+}
+
+/// The steal branch without a hypervisor: the synthetic `/proc/stat` sequence has CPU 1
+/// lose 2 jiffies between the samples at ticks 10 and 20, CPU 0 nothing.
+#[test]
+fn a_stolen_vcpu_is_the_hypervisors() {
+    let m = machine(400);
+    m.steal_from(400, |c, k| if c == 1 && k >= 20 { 2 } else { 0 });
+    // The plant was not waiting for a CPU (its vCPU was not running at all).
+    let (r, e) = attribute(400, &m, stamped(3_000 * US, 0, 10 * US));
+    assert_eq!(r.deadline_misses_by_cause, only(Cause::HostSteal, 1));
+    assert_eq!(e[0].why.steal_jiffies, Some(2));
+    // The same on CPU 0: not this member's CPU, so the plant's own.
+    let m = machine(400);
+    m.steal_from(400, |c, k| if c == 0 && k >= 20 { 2 } else { 0 });
+    let (r, _) = attribute(400, &m, stamped(3_000 * US, 0, 10 * US));
+    assert_eq!(r.deadline_misses_by_cause, only(Cause::Plant, 1));
+}
+
+#[test]
+fn a_long_step_is_the_plants_compute_and_a_stopped_plant_its_own() {
+    let m = machine(400);
+    let (r, _) = attribute(400, &m, stamped(3_000 * US, 0, 2_000 * US));
+    assert_eq!(r.deadline_misses_by_cause, only(Cause::PlantCompute, 1));
+    // SIGSTOP: not runnable, not working, no steal, the probe on time.
+    let (r, e) = attribute(400, &m, stamped(3_000 * US, 0, 10 * US));
+    assert_eq!(r.deadline_misses_by_cause, only(Cause::Plant, 1));
+    assert_eq!(e[0].why.run_delay_ns, Some(US));
+}
+
+#[test]
+fn a_catch_up_after_a_stall_takes_the_cause_of_the_stall() {
+    // The plant waits 20 ms for its CPU at tick 100 (held by another process), then
+    // catches up 100…119 without waiting again: all 20 misses are the holder's.
+    let m = machine(500);
+    m.scan(102, "rustc[77]", false);
+    let t = |k: u64| {
+        let mut t = stopped_plant(k).unwrap_or_else(|| on_time(k));
+        t.cpu = 1;
+        t.run_delay_ns = 1_000_000 + if k >= 100 { 20 * TICK_NS } else { 0 };
+        t
+    };
+    let (r, e) = attribute(500, &m, t);
+    assert_eq!(
+        r.deadline_misses_by_cause,
+        only(Cause::HostOtherProcess, 20)
+    );
+    assert_eq!(r.safe_state_ticks_by_cause.machine(), 15);
+    assert!(
+        e.iter()
+            .all(|e| e.why.held_by.as_deref() == Some("rustc[77]")),
+        "{e:?}"
+    );
+}
+
+#[test]
+fn a_controller_waiting_for_its_cpu_or_computing_long() {
+    let m = machine(400);
+    m.scan(12, "sh[4242]", false);
+    let t = |compute: u64, rd: u64| {
+        move |k: u64| {
+            let mut t = match k {
+                10 => tick(10, 2 * US, Some(900 * US), 0),
+                11 => tick(11, 2 * US, Some(60 * US), STATUS_DEADLINE_MISS),
+                _ => on_time(k),
+            };
+            if let Some(c) = &mut t.command {
+                c.cpu = 1;
+                c.run_delay_ns = 1_000_000 + k * US + if k >= 10 { rd } else { 0 };
+                c.compute_ns = if k == 10 { compute } else { 5 * US };
+            }
+            t
+        }
+    };
+    let (r, _) = attribute(400, &m, t(5 * US, 800 * US));
+    assert_eq!(r.deadline_misses_by_cause, only(Cause::HostOtherProcess, 1));
+    let (r, _) = attribute(400, &m, t(700 * US, 0));
+    assert_eq!(
+        r.deadline_misses_by_cause,
+        only(Cause::ControllerCompute, 1)
+    );
+    let (r, _) = attribute(400, &m, t(5 * US, 0));
+    assert_eq!(r.deadline_misses_by_cause, only(Cause::Controller, 1));
+}
+
+#[test]
+fn machine_and_rig_shares_split_every_cause() {
+    for c in CAUSES {
+        assert!(!(c.is_rig() && c.is_machine()), "{c:?}");
+        assert_eq!(
+            c.is_rig() || c.is_machine(),
+            c != Cause::Unattributed,
+            "{c:?}"
+        );
+    }
+    let mut b = ByCause::default();
+    for (i, c) in CAUSES.iter().enumerate() {
+        b.add(*c, 1 << i);
+    }
+    assert_eq!(b.machine() + b.rig() + b.unattributed, b.total());
+}

@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# The rig's cost and misses, two builds interleaved (issue 24): PAIRS pairs (default 3) of
+# D-second runs (default 60) of the README's main job, OLD then NEW, each with cyclictest
+# (rt-tests) beside it as an independent host floor. Per run: misses, the rig's CPU (with
+# and without the probe), the probe's, per member, misses by cause; then the NEW/OLD ratios
+# of each pair and their median.
+#   OLD=/path/main/target/release NEW=target/release tools/scripts/ab_cost.sh OUT
+set -u
+here=$(cd "$(dirname "$0")" && pwd)
+out=${1:?output folder}; D=${D:-60}; PAIRS=${PAIRS:-3}
+mkdir -p "$out"
+for i in $(seq 1 "$PAIRS"); do
+  for v in old new; do
+    if [ $v = old ]; then B=$OLD; else B=$NEW; fi
+    cyclictest -t1 -i1000 -l$((D*1000)) -q -h 20000 --histfile="$out/ct-$v-$i.hist" >/dev/null 2>&1 &
+    ct=$!
+    "$B/bridge" run --excitation EM3 --control active --duration "$D" --out "$out/$v-$i" --quiet >"$out/$v-$i.log" 2>&1
+    echo "exit $?" >> "$out/$v-$i.log"
+    wait $ct
+    echo "$v $i cyclictest: $(python3 "$here/cyclictest_hist.py" "$out/ct-$v-$i.hist")"
+  done
+done
+python3 - "$out" "$PAIRS" <<'PY'
+import json, sys, statistics
+out, pairs = sys.argv[1], int(sys.argv[2])
+def row(v, i):
+    r = json.load(open(f"{out}/{v}-{i}/report.json"))
+    c = r["cpu"]
+    by = {k: n for k, n in r.get("deadline_misses_by_cause", {}).items() if n}
+    print(f"{v} {i}: exit {r['exit_code']} misses {r['deadline_misses']} safe {r['safe_state']['ticks']} "
+          f"rig cpu {c['total_pct_of_core']:.2f} % (without probe {c.get('total_without_probe_pct_of_core', 0):.2f}, "
+          f"probe {c.get('host_probe_pct_of_core', 0):.2f}; plant {c.get('plant_pct_of_core', 0):.2f} "
+          f"controller {c.get('controller_pct_of_core', 0):.2f} excitation {c.get('excitation_pct_of_core', 0):.2f} "
+          f"bridge {c['bridge_pct_of_core']:.2f}) host p99 {r['host']['lateness_ns']['p99']/1e3:.0f} µs "
+          f"steal {r['host']['steal_pct']:.2f} % by cause {by}")
+    return r["deadline_misses"], c["total_pct_of_core"]
+ratios_m, ratios_c = [], []
+for i in range(1, pairs + 1):
+    (mo, co), (mn, cn) = row("old", i), row("new", i)
+    ratios_m.append((mn + 1) / (mo + 1)); ratios_c.append(cn / co)
+    print(f"pair {i}: misses new/old {(mn+1)/(mo+1):.2f} (+1 each), cpu new/old {cn/co:.2f}")
+print(f"median of {pairs} pairs: misses ×{statistics.median(ratios_m):.2f}, rig cpu ×{statistics.median(ratios_c):.2f}")
+PY
