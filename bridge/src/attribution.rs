@@ -508,7 +508,8 @@ impl Attribution {
 
     /// Why the plant was late at tick `w` ([`kernel`]). A tick the plant began after
     /// t_w because it was still on tick w − 1 (a catch-up after a stall) takes the cause
-    /// of the tick the stall began at; judged causes are kept per tick.
+    /// of the tick the stall began at, unless it waited for its CPU itself for half its
+    /// lateness (a new stall); judged causes are kept per tick.
     fn plant_cause(&mut self, w: u64, probe: &impl ProbeLookup) -> PlantLate {
         let len = self.plant_memo.len();
         let memo = |s: &Self, k: u64| {
@@ -530,7 +531,11 @@ impl Attribution {
             ) else {
                 break;
             };
-            if t.scheduled_ns == 0 || prev.publish_ns < t.scheduled_ns {
+            // Not a catch-up: begun on time, or it waited for its CPU itself (a new stall).
+            let late = t.publish_ns.saturating_sub(t.scheduled_ns);
+            let waited =
+                kernel::grown(t.run_delay_ns, prev.run_delay_ns).is_some_and(|rd| rd >= late / 2);
+            if t.scheduled_ns == 0 || prev.publish_ns < t.scheduled_ns || waited {
                 break;
             }
             root -= 1;

@@ -90,6 +90,19 @@ fn misses(dir: &Path) -> Vec<Line> {
         .collect()
 }
 
+/// (cause, held_by) → count over the miss lines of `from..=to`, for failure messages.
+fn histogram(
+    lines: &[Line],
+    from: u64,
+    to: u64,
+) -> std::collections::BTreeMap<(String, String), usize> {
+    let mut h = std::collections::BTreeMap::new();
+    for l in in_window(lines, from, to) {
+        *h.entry((l.cause.clone(), l.held_by.clone())).or_insert(0) += 1;
+    }
+    h
+}
+
 /// The miss lines whose sensor tick is in `from..=to`.
 fn in_window(lines: &[Line], from: u64, to: u64) -> Vec<&Line> {
     lines
@@ -134,7 +147,8 @@ fn a_stopped_plant_is_blamed_on_the_plant() {
     eprintln!("plant stopped ticks {stop}..{cont}: {n} misses in the window, {plant} the plant's");
     assert!(
         n >= 1 && plant * 10 >= n * 9,
-        "{plant} of {n} misses in {stop}..={cont} the plant's: {lines:?}"
+        "{plant} of {n} misses in {stop}..={cont} the plant's: {:?}",
+        histogram(&lines, stop.saturating_sub(1), cont + 1)
     );
 }
 
@@ -237,6 +251,22 @@ fn run_with_cpu_held<H>(
     let bridge = Bridge::start(s, "out", &args);
     let (t0, plant) = go_of(&s.path("out"), "plant");
     assert!(pin(plant, last_cpu(), false), "pinning the plant");
+    // The observer is not held with the plant: the bridge's threads (but its busy one)
+    // move to CPU 0, so the scan runs while the holder does (a SCHED_FIFO holder would
+    // starve a bridge thread left on its CPU until the balancer moved it).
+    let bridge_pid = bridge.pid();
+    for t in std::fs::read_dir(format!("/proc/{bridge_pid}/task")).expect("bridge tasks") {
+        let t = t.expect("task").path();
+        let comm = std::fs::read_to_string(t.join("comm")).unwrap_or_default();
+        let tid: i32 = t
+            .file_name()
+            .and_then(|n| n.to_str())
+            .and_then(|n| n.parse().ok())
+            .unwrap_or(0);
+        if comm.trim() != "busy-inject" && tid > 0 {
+            pin(tid, 0, false);
+        }
+    }
     seat_protocol::sleep_until_ns(t0 + 1500 * seat_protocol::TICK_NS);
     let held = hold();
     seat_protocol::sleep_until_ns(t0 + (1500 + HELD_TICKS) * seat_protocol::TICK_NS);
@@ -288,10 +318,11 @@ fn another_process_holding_the_plants_cpu_is_named() {
     eprintln!(
         "hog on the plant's CPU {from}..{to}: {n} misses, {named} host_other_process, {with_name} naming sh[{hog_pid}]"
     );
-    assert!(n >= 10 && named * 10 >= n * 9, "{named} of {n}: {lines:?}");
+    let h = histogram(&lines, from, to);
+    assert!(n >= 10 && named * 10 >= n * 9, "{named} of {n}: {h:?}");
     assert!(
         with_name * 10 >= named * 9,
-        "{with_name} of {named} name the hog: {lines:?}"
+        "{with_name} of {named} name the hog: {h:?}"
     );
 }
 
@@ -312,9 +343,10 @@ fn a_busy_thread_of_the_bridge_is_the_rigs_contention() {
     eprintln!(
         "busy bridge thread {from}..{to}: {n} misses, {rig} rig_contention, {named} naming it"
     );
-    assert!(n >= 10 && rig * 10 >= n * 9, "{rig} of {n}: {lines:?}");
+    let h = histogram(&lines, from, to);
+    assert!(n >= 10 && rig * 10 >= n * 9, "{rig} of {n}: {h:?}");
     assert!(
         named * 10 >= rig * 9,
-        "{named} of {rig} name the thread: {lines:?}"
+        "{named} of {rig} name the thread: {h:?}"
     );
 }

@@ -15,8 +15,8 @@
 //! progress (the plant's telemetry overdue: the holder is running now) may start one
 //! [`URGENT_GAP_MS`] after the previous one ended. Nothing is read while the run keeps
 //! time. [`Holders::holder`] answers "who held CPU c around time t" from the first scan
-//! that began after t (the scan a late tick asked for), else the latest before it,
-//! within [`MATCH_MS`].
+//! that began soon after t (the scan a late tick asked for), else one running at t,
+//! else the nearest after or before, within [`MATCH_MS`].
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -31,6 +31,8 @@ pub const MIN_SCAN_GAP_MS: u64 = 1000;
 pub const URGENT_GAP_MS: u64 = 100;
 /// A scan answers for ticks at most this far (ms) from its window.
 pub const MATCH_MS: u64 = 1500;
+/// A scan that began this soon (ms) after a tick is the one the tick asked for.
+pub const SOON_MS: u64 = 300;
 /// Scans kept (the oldest is dropped).
 const KEPT: usize = 256;
 
@@ -197,22 +199,30 @@ impl Holders {
         v.push(s);
     }
 
-    /// The thread that ran most on `cpu` in the first scan that began after `at_ns`,
-    /// else the latest that ended before it (within [`MATCH_MS`] either way), other than
-    /// thread `not_tid` (the late member itself).
+    /// The thread that ran most on `cpu` in the first scan that began within [`SOON_MS`]
+    /// after `at_ns`, else one running at it, else the first that began later, else the
+    /// latest that ended before it (within [`MATCH_MS`]), other than thread `not_tid`
+    /// (the late member itself).
     pub fn holder(&self, cpu: u32, at_ns: u64, not_tid: u32) -> Option<Holder> {
         let v = self.scans.lock().unwrap_or_else(|e| e.into_inner());
         let near = MATCH_MS * 1_000_000;
-        let after = v
-            .iter()
-            .filter(|s| s.end_ns >= at_ns && s.start_ns <= at_ns + near)
-            .min_by_key(|s| s.start_ns);
+        // A scan begun before the tick and still running at it saw the time before too:
+        // only when no scan began after it.
+        let after = |within: u64| {
+            v.iter()
+                .filter(|s| s.start_ns >= at_ns && s.start_ns <= at_ns + within)
+                .min_by_key(|s| s.start_ns)
+        };
+        let around = || v.iter().find(|s| s.start_ns < at_ns && s.end_ns >= at_ns);
         let before = || {
             v.iter()
                 .filter(|s| s.end_ns < at_ns && s.end_ns + near >= at_ns)
                 .max_by_key(|s| s.end_ns)
         };
-        let s = after.or_else(before)?;
+        let s = after(SOON_MS * 1_000_000)
+            .or_else(around)
+            .or_else(|| after(near))
+            .or_else(before)?;
         s.per_cpu
             .get(&cpu)?
             .iter()

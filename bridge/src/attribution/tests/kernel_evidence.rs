@@ -200,6 +200,32 @@ fn a_catch_up_after_a_stall_takes_the_cause_of_the_stall() {
 }
 
 #[test]
+fn a_new_stall_during_a_catch_up_is_judged_on_its_own() {
+    // The plant is still catching up a stall of `plant` (no run-delay: stopped) when
+    // another process holds its CPU 20 ms at tick 105: from 105 on, the holder's.
+    let m = machine(500);
+    m.scan(106, "sh[9]", false);
+    let t = |k: u64| {
+        let mut t = stopped_plant(k).unwrap_or_else(|| on_time(k));
+        t.cpu = 1;
+        t.run_delay_ns = 1_000_000 + if k >= 105 { 20 * TICK_NS } else { 0 };
+        if (105..=119).contains(&k) {
+            let late = 20 * TICK_NS + 10 * US;
+            t.wake_ns = t.scheduled_ns + late;
+            t.publish_ns = t.wake_ns + 10 * US;
+        }
+        t
+    };
+    let (r, _) = attribute(500, &m, t);
+    assert_eq!(
+        r.deadline_misses_by_cause.plant, 5,
+        "{:?}",
+        r.deadline_misses_by_cause
+    );
+    assert_eq!(r.deadline_misses_by_cause.host_other_process, 15);
+}
+
+#[test]
 fn a_controller_waiting_for_its_cpu_or_computing_long() {
     let m = machine(400);
     m.scan(12, "sh[4242]", false);
