@@ -32,7 +32,8 @@
 //!    the cause of the tick the stall began at.
 //! 3. The controller is late when it never answered y_w (no command with seq w was
 //!    recorded — it skipped y_w or died; a command of another seq in the tick's row is
-//!    not an answer to it: **controller**) or when **C > (W − P)/2**, half of the slack
+//!    not an answer to it: the kernel rules over the time from its answer before w to
+//!    its answer after, **controller** when it answered neither side) or when **C > (W − P)/2**, half of the slack
 //!    left to it after the plant published: the same kernel rules with its own stamps
 //!    ([`kernel`]: **host_other_process**, **rig_contention**, **host_steal**,
 //!    **controller_compute**, **host**, else **controller**).
@@ -83,7 +84,7 @@ use seat_protocol::{
     CommandSample, STATUS_BUDGET_VIOLATION, STATUS_DEADLINE_MISS, STATUS_SAFE_STATE, TICK_NS,
     Telemetry,
 };
-use seat_run::host::{LateMember, ProbeLookup};
+use seat_run::host::ProbeLookup;
 use seat_run::record::Row;
 use serde::Serialize;
 
@@ -469,7 +470,7 @@ impl Attribution {
             };
         }
         match tw.command {
-            None => (Cause::Controller, Why::default()),
+            None => self.unanswered_cause(&tw, probe),
             Some(c)
                 if c.publish_ns.saturating_sub(tw.publish_ns).saturating_mul(2) > window - p =>
             {
@@ -478,109 +479,9 @@ impl Attribution {
             Some(_) => (Cause::Loop, Why::default()),
         }
     }
-
-    /// Why the controller took C = publish(u_w) − publish(y_w) ([`kernel`]); its
-    /// run-delay is the growth since its answer to y_{w−1}.
-    fn controller_cause(
-        &mut self,
-        tw: &TickTimes,
-        c: &CommandTimes,
-        probe: &impl ProbeLookup,
-    ) -> (Cause, Why) {
-        let before = tw
-            .seq
-            .checked_sub(1)
-            .and_then(|k| self.get(k))
-            .and_then(|t| t.command);
-        let case = kernel::Case {
-            who: LateMember::Controller,
-            tick: tw.seq,
-            scheduled_ns: tw.scheduled_ns,
-            late_ns: c.publish_ns.saturating_sub(tw.publish_ns),
-            run_delay_ns: before.and_then(|b| kernel::grown(c.run_delay_ns, b.run_delay_ns)),
-            cpu: c.cpu,
-            work_ns: c.compute_ns,
-        };
-        let (cause, why, no_probe) = kernel::judge(&case, probe);
-        self.out.misses_without_probe += u64::from(no_probe);
-        (cause, why)
-    }
-
-    /// Why the plant was late at tick `w` ([`kernel`]). A tick the plant began after
-    /// t_w because it was still on tick w − 1 (a catch-up after a stall) takes the cause
-    /// of the tick the stall began at, unless it waited for its CPU itself for half its
-    /// lateness (a new stall); judged causes are kept per tick.
-    fn plant_cause(&mut self, w: u64, probe: &impl ProbeLookup) -> PlantLate {
-        let len = self.plant_memo.len();
-        let memo = |s: &Self, k: u64| {
-            s.plant_memo[k as usize % len]
-                .clone()
-                .filter(|m| m.seq == k)
-        };
-        // Walk back to the root of the catch-up (or to a tick already judged).
-        let mut root = w;
-        let mut found = None;
-        while root + (len as u64) > w + 1 {
-            if let Some(m) = memo(self, root) {
-                found = Some(m);
-                break;
-            }
-            let (Some(t), Some(prev)) = (
-                self.get(root),
-                root.checked_sub(1).and_then(|k| self.get(k)),
-            ) else {
-                break;
-            };
-            // Not a catch-up: begun on time, or it waited for its CPU itself (a new stall).
-            let late = t.publish_ns.saturating_sub(t.scheduled_ns);
-            let waited =
-                kernel::grown(t.run_delay_ns, prev.run_delay_ns).is_some_and(|rd| rd >= late / 2);
-            if t.scheduled_ns == 0 || prev.publish_ns < t.scheduled_ns || waited {
-                break;
-            }
-            root -= 1;
-        }
-        let late = found.unwrap_or_else(|| self.judge_plant(root, probe));
-        for k in root..=w {
-            self.plant_memo[k as usize % len] = Some(PlantLate {
-                seq: k,
-                no_probe: late.no_probe,
-                ..late.clone()
-            });
-        }
-        PlantLate { seq: w, ..late }
-    }
-
-    /// The kernel's evidence for the plant's lateness at tick `k` itself.
-    fn judge_plant(&self, k: u64, probe: &impl ProbeLookup) -> PlantLate {
-        let Some(t) = self.get(k) else {
-            return PlantLate {
-                seq: k,
-                cause: Cause::Unattributed,
-                why: Why::default(),
-                no_probe: false,
-            };
-        };
-        let before = k.checked_sub(1).and_then(|j| self.get(j));
-        let case = kernel::Case {
-            who: LateMember::Plant,
-            tick: k,
-            scheduled_ns: t.scheduled_ns,
-            late_ns: t.publish_ns.saturating_sub(t.scheduled_ns),
-            run_delay_ns: before.and_then(|b| kernel::grown(t.run_delay_ns, b.run_delay_ns)),
-            cpu: t.cpu,
-            work_ns: t.step_ns,
-        };
-        let (cause, why, no_probe) = kernel::judge(&case, probe);
-        PlantLate {
-            seq: k,
-            cause,
-            why,
-            no_probe,
-        }
-    }
 }
 
+mod late;
 mod markdown;
 
 #[cfg(test)]

@@ -256,6 +256,33 @@ fn a_controller_waiting_for_its_cpu_or_computing_long() {
 }
 
 #[test]
+fn a_controller_that_skipped_a_sample_while_its_cpu_was_held() {
+    // No answer to y_10: its answer to y_11 came 3 ms late, after a run-delay of 2.9 ms
+    // on CPU 1, which a shell held; without the run-delay it is the controller's.
+    let m = machine(400);
+    m.scan(12, "sh[4242]", false);
+    let t = |rd: u64| {
+        move |k: u64| {
+            let mut t = match k {
+                10 => tick(10, 2 * US, None, 0),
+                11 => tick(11, 2 * US, Some(3_000 * US), STATUS_DEADLINE_MISS),
+                12 => tick(12, 2 * US, Some(60 * US), STATUS_DEADLINE_MISS),
+                _ => on_time(k),
+            };
+            if let Some(c) = &mut t.command {
+                c.cpu = 1;
+                c.run_delay_ns = 1_000_000 + k * US + if k >= 11 { rd } else { 0 };
+            }
+            t
+        }
+    };
+    let (r, e) = attribute(400, &m, t(2_900 * US));
+    assert_eq!(r.deadline_misses_by_cause.host_other_process, 2, "{e:?}");
+    let (r, _) = attribute(400, &m, t(0));
+    assert_eq!(r.deadline_misses_by_cause.controller, 2);
+}
+
+#[test]
 fn machine_and_rig_shares_split_every_cause() {
     for c in CAUSES {
         assert!(!(c.is_rig() && c.is_machine()), "{c:?}");
