@@ -85,8 +85,7 @@ impl Attribution {
             };
             // Not a catch-up: begun on time, or it waited for its CPU itself (a new stall).
             let late = t.publish_ns.saturating_sub(t.scheduled_ns);
-            let waited =
-                kernel::grown(t.run_delay_ns, prev.run_delay_ns).is_some_and(|rd| rd >= late / 2);
+            let waited = self.plant_waited(&t).is_some_and(|rd| rd >= late / 2);
             if t.scheduled_ns == 0 || prev.publish_ns < t.scheduled_ns || waited {
                 break;
             }
@@ -113,13 +112,12 @@ impl Attribution {
                 no_probe: false,
             };
         };
-        let before = k.checked_sub(1).and_then(|j| self.get(j));
         let case = kernel::Case {
             who: LateMember::Plant,
             tick: k,
             scheduled_ns: t.scheduled_ns,
             late_ns: t.publish_ns.saturating_sub(t.scheduled_ns),
-            run_delay_ns: before.and_then(|b| kernel::grown(t.run_delay_ns, b.run_delay_ns)),
+            run_delay_ns: self.plant_waited(&t),
             cpu: t.cpu,
             work_ns: t.step_ns,
         };
@@ -130,6 +128,21 @@ impl Attribution {
             why,
             no_probe,
         }
+    }
+
+    /// The plant's run-delay grown up to its stamp of tick `t`, from the stamp of the
+    /// tick before — or of the one before that when the tick before was on time: its
+    /// stamp is read just after y was out, so a wait that began in between was this
+    /// tick's, not that one's (at most T/2 of that tick's own lateness is counted too).
+    pub(super) fn plant_waited(&self, t: &TickTimes) -> Option<u64> {
+        let prev = t.seq.checked_sub(1).and_then(|j| self.get(j))?;
+        let on_time = prev.scheduled_ns > 0
+            && prev.publish_ns.saturating_sub(prev.scheduled_ns) < seat_protocol::TICK_NS / 2;
+        let base = match prev.seq.checked_sub(1).and_then(|j| self.get(j)) {
+            Some(p2) if on_time => p2,
+            _ => prev,
+        };
+        kernel::grown(t.run_delay_ns, base.run_delay_ns)
     }
 
     /// The controller's last answer recorded before tick `w` (within half the ring).

@@ -122,7 +122,8 @@ fn waiting_for_a_cpu_held_by_another_process_is_the_machines_and_named() {
     assert_eq!(r.deadline_misses_by_cause, only(Cause::HostOtherProcess, 1));
     assert_eq!(e[0].why.held_by.as_deref(), Some("sh[4242]"));
     assert_eq!(e[0].why.cpu, Some(1));
-    assert_eq!(e[0].why.run_delay_ns, Some(2_901 * US));
+    // Counted from tick 8: tick 9 was on time (its stamp follows its publish).
+    assert_eq!(e[0].why.run_delay_ns, Some(2_902 * US));
     assert_eq!(e[0].why.steal_jiffies, Some(0));
 }
 
@@ -171,7 +172,7 @@ fn a_long_step_is_the_plants_compute_and_a_stopped_plant_its_own() {
     // SIGSTOP: not runnable, not working, no steal, the probe on time.
     let (r, e) = attribute(400, &m, stamped(3_000 * US, 0, 10 * US));
     assert_eq!(r.deadline_misses_by_cause, only(Cause::Plant, 1));
-    assert_eq!(e[0].why.run_delay_ns, Some(US));
+    assert_eq!(e[0].why.run_delay_ns, Some(2 * US));
 }
 
 #[test]
@@ -195,6 +196,30 @@ fn a_catch_up_after_a_stall_takes_the_cause_of_the_stall() {
     assert!(
         e.iter()
             .all(|e| e.why.held_by.as_deref() == Some("rustc[77]")),
+        "{e:?}"
+    );
+}
+
+#[test]
+fn a_wait_begun_just_after_an_on_time_publish_is_the_next_ticks() {
+    // Tick 10 published on time, then the plant waited 3 ms for its CPU before its stamp
+    // of tick 10: tick 11 is late by it, its own stamp grew by nothing more.
+    let m = machine(400);
+    m.scan(12, "sh[4242]", false);
+    let t = |k: u64| {
+        let mut t = match k {
+            11 => tick(11, 3_000 * US, Some(60 * US), 0),
+            12 => tick(12, 2 * US, Some(60 * US), STATUS_DEADLINE_MISS),
+            _ => on_time(k),
+        };
+        t.cpu = 1;
+        t.run_delay_ns = 1_000_000 + k * US + if k >= 10 { 2_950 * US } else { 0 };
+        t
+    };
+    let (r, e) = attribute(400, &m, t);
+    assert_eq!(
+        r.deadline_misses_by_cause,
+        only(Cause::HostOtherProcess, 1),
         "{e:?}"
     );
 }
