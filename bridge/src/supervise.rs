@@ -482,7 +482,10 @@ fn supervise(
     let cfg = &inputs.cfg.run;
     let n = cfg.n_ticks();
     let (mut last_ctl, mut last_progress) = (Instant::now(), Instant::now());
+    // Its CPU time per CPU, for the attribution's count of the rig's time.
+    let mut meter = seat_run::host::rig_cpu::CpuMeter::new();
     loop {
+        meter.turn();
         let (got_t, _) = asm.poll(svc)?;
         crate::tune::poll(&mut sink.tune, svc)?;
         roster.watch_strays(svc)?;

@@ -27,7 +27,7 @@ use std::sync::Arc;
 /// C = u_w's publish after y_w's (empty: not recorded); then what the kernel said of
 /// the late member ([`crate::attribution::Why`]): its CPU, its run-delay over the tick,
 /// the steal of that CPU around it (jiffies), the thread that held the CPU.
-pub const MISSES_COLUMNS: [&str; 11] = [
+pub const MISSES_COLUMNS: [&str; 12] = [
     "tick",
     "kind",
     "cause",
@@ -38,6 +38,7 @@ pub const MISSES_COLUMNS: [&str; 11] = [
     "cpu",
     "run_delay_us",
     "steal_jiffies",
+    "rig_cpu_us",
     "held_by",
 ];
 
@@ -118,6 +119,9 @@ impl Timing {
             s.pids = pids.iter().filter(|(_, p)| *p > 0).cloned().collect();
             let probe = HostProbe::start(s)?;
             let scanner = HolderScanner::start().context("starting the holder scan")?;
+            if let Some(clock) = scanner.idle_clock() {
+                probe.exclude(clock);
+            }
             let pid_of = |role: &str| {
                 let p = pids.iter().find(|(n, _)| n == role).map_or(0, |(_, p)| *p);
                 std::sync::atomic::AtomicU64::new(u64::from(p))
@@ -126,6 +130,7 @@ impl Timing {
                 lateness: probe.ring(),
                 steal: probe.steal(),
                 holders: scanner.holders(),
+                rig_cpu: probe.rig_cpu(),
                 plant_pid: pid_of("plant"),
                 controller_pid: pid_of("controller"),
             }));
@@ -406,7 +411,7 @@ fn write_event(w: &mut impl Write, e: &Event) -> std::io::Result<()> {
     let opt = |v: Option<u64>| v.map(|v| v.to_string()).unwrap_or_default();
     writeln!(
         w,
-        "{},{},{},{},{},{},{},{},{},{},{}",
+        "{},{},{},{},{},{},{},{},{},{},{},{}",
         e.tick,
         e.kind.as_str(),
         e.cause.as_str(),
@@ -417,6 +422,7 @@ fn write_event(w: &mut impl Write, e: &Event) -> std::io::Result<()> {
         opt(e.why.cpu.map(u64::from)),
         us(e.why.run_delay_ns),
         opt(e.why.steal_jiffies),
+        us(e.why.rig_cpu_ns),
         e.why.held_by.as_deref().unwrap_or_default(),
     )
 }
@@ -441,12 +447,16 @@ mod tests {
                 cpu: Some(1),
                 run_delay_ns: Some(3_000_000),
                 steal_jiffies: Some(0),
+                rig_cpu_ns: Some(250_000),
                 held_by: Some("sh[42]".into()),
             },
         };
         write_event(&mut buf, &e).unwrap();
         let line = String::from_utf8(buf).unwrap();
-        assert_eq!(line, "11,miss,controller,10,42.0,,,1,3000.0,0,sh[42]\n");
+        assert_eq!(
+            line,
+            "11,miss,controller,10,42.0,,,1,3000.0,0,250.0,sh[42]\n"
+        );
         assert_eq!(line.trim_end().split(',').count(), MISSES_COLUMNS.len());
     }
 }

@@ -73,18 +73,18 @@ fn misses(dir: &Path) -> Vec<Line> {
         lines.next(),
         Some(
             "tick,kind,cause,sensor_tick,plant_late_us,probe_late_us,controller_us,\
-             cpu,run_delay_us,steal_jiffies,held_by"
+             cpu,run_delay_us,steal_jiffies,rig_cpu_us,held_by"
         )
     );
     lines
         .map(|l| {
             let f: Vec<&str> = l.split(',').collect();
-            assert_eq!(f.len(), 11, "{l}");
+            assert_eq!(f.len(), 12, "{l}");
             Line {
                 kind: f[1].into(),
                 cause: f[2].into(),
                 sensor_tick: f[3].parse().ok(),
-                held_by: f[10].into(),
+                held_by: f[11].into(),
             }
         })
         .collect()

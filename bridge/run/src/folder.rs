@@ -390,7 +390,10 @@ pub fn spawn_recorder(
         w.batch.push(b'\n');
         let mut last_flush = std::time::Instant::now();
         let timeout = std::time::Duration::from_millis(100);
+        // Its CPU time per CPU, for the attribution's count of the rig's time.
+        let mut meter = crate::host::rig_cpu::CpuMeter::new();
         loop {
+            meter.turn();
             let end = match rx.recv_timeout(timeout) {
                 Ok(row) => {
                     // Writing into a Vec cannot fail.

@@ -31,6 +31,7 @@
 
 pub mod holders;
 pub mod procfs;
+pub mod rig_cpu;
 pub mod steal;
 
 use crate::latency::{LatencyHist, LatencySummary, fmt_us};
@@ -123,6 +124,25 @@ pub trait ProbeLookup {
     fn holder(&self, _cpu: u32, _at_ns: u64, _member: LateMember) -> Option<holders::Holder> {
         None
     }
+
+    /// The thread outside the rig that ran most on `cpu` near `at_ns` (None: no scan
+    /// near, or only the rig's threads ran there).
+    fn other_holder(&self, _cpu: u32, _at_ns: u64) -> Option<holders::Holder> {
+        None
+    }
+
+    /// What the rig's processes other than `member`'s ran from `from_ns` to `to_ns`
+    /// ([`rig_cpu::RigCpuRing::others_ns`]; None: not read).
+    /// (`cpu`: the member's CPU, on which the bridge's metered threads are counted.)
+    fn rig_cpu(
+        &self,
+        _member: LateMember,
+        _cpu: Option<u32>,
+        _from_ns: u64,
+        _to_ns: u64,
+    ) -> Option<rig_cpu::RigCpu> {
+        None
+    }
 }
 
 /// Whose late tick a [`ProbeLookup::holder`] question is about.
@@ -132,6 +152,16 @@ pub enum LateMember {
     Plant,
     /// The controller's loop thread.
     Controller,
+}
+
+impl LateMember {
+    /// Its process's role among the rig's CPU clocks.
+    pub fn role(self) -> rig_cpu::RigRole {
+        match self {
+            LateMember::Plant => rig_cpu::RigRole::Plant,
+            LateMember::Controller => rig_cpu::RigRole::Controller,
+        }
+    }
 }
 
 /// Everything the attribution asks of the machine: the probe's lateness, the steal per
@@ -145,6 +175,8 @@ pub struct Evidence {
     pub steal: Arc<steal::StealRing>,
     /// The holder scans.
     pub holders: Arc<holders::Holders>,
+    /// The rig's CPU clocks (written by the probe).
+    pub rig_cpu: Arc<rig_cpu::RigCpuRing>,
     /// The plant's pid.
     pub plant_pid: AtomicU64,
     /// The controller's pid (updated when it is restarted).
@@ -168,6 +200,20 @@ impl ProbeLookup for Evidence {
         self.holders
             .holder(cpu, at_ns, pid.load(Ordering::Relaxed) as u32)
     }
+
+    fn other_holder(&self, cpu: u32, at_ns: u64) -> Option<holders::Holder> {
+        self.holders.other_holder(cpu, at_ns)
+    }
+
+    fn rig_cpu(
+        &self,
+        member: LateMember,
+        cpu: Option<u32>,
+        from_ns: u64,
+        to_ns: u64,
+    ) -> Option<rig_cpu::RigCpu> {
+        self.rig_cpu.others_ns(member.role(), cpu, from_ns, to_ns)
+    }
 }
 
 impl ProbeLookup for LatenessRing {
@@ -187,6 +233,20 @@ impl<T: ProbeLookup + ?Sized> ProbeLookup for Arc<T> {
 
     fn holder(&self, cpu: u32, at_ns: u64, member: LateMember) -> Option<holders::Holder> {
         (**self).holder(cpu, at_ns, member)
+    }
+
+    fn other_holder(&self, cpu: u32, at_ns: u64) -> Option<holders::Holder> {
+        (**self).other_holder(cpu, at_ns)
+    }
+
+    fn rig_cpu(
+        &self,
+        member: LateMember,
+        cpu: Option<u32>,
+        from_ns: u64,
+        to_ns: u64,
+    ) -> Option<rig_cpu::RigCpu> {
+        (**self).rig_cpu(member, cpu, from_ns, to_ns)
     }
 }
 
@@ -348,6 +408,14 @@ impl HostReport {
     }
 }
 
+/// What the probe is told after it started.
+enum Watch {
+    /// One more process of the rig (a restarted controller), by name and pid.
+    Process(String, u32),
+    /// A SCHED_IDLE thread of the bridge, by its CPU-time clock.
+    IdleThread(libc::clockid_t),
+}
+
 /// What the probe thread returns when it ends.
 struct ThreadOut {
     hist: LatencyHist,
@@ -362,8 +430,9 @@ struct ThreadOut {
 pub struct HostProbe {
     ring: Arc<LatenessRing>,
     steal: Arc<steal::StealRing>,
+    rig_cpu: Arc<rig_cpu::RigCpuRing>,
     stop: Arc<AtomicBool>,
-    add_pid: crossbeam::channel::Sender<(String, u32)>,
+    add_pid: crossbeam::channel::Sender<Watch>,
     stat_start: BTreeMap<String, procfs::CpuJiffies>,
     handle: JoinHandle<ThreadOut>,
 }
@@ -374,16 +443,18 @@ impl HostProbe {
         let stat_start = procfs::read_proc_stat()?;
         let ring = Arc::new(LatenessRing::new(s.ring_ticks));
         let steal = Arc::new(steal::StealRing::new());
+        let rig_cpu = Arc::new(rig_cpu::RigCpuRing::new(s.ring_ticks, s.t0_ns));
         let stop = Arc::new(AtomicBool::new(false));
         let (tx, rx) = crossbeam::channel::unbounded();
-        let (r, st, sr) = (ring.clone(), stop.clone(), steal.clone());
+        let (r, st, sr, rc) = (ring.clone(), stop.clone(), steal.clone(), rig_cpu.clone());
         let handle = std::thread::Builder::new()
             .name("host-probe".into())
-            .spawn(move || probe_loop(&s, (&*r, &*sr), &st, &rx))
+            .spawn(move || probe_loop(&s, (&*r, &*sr, &*rc), &st, &rx))
             .map_err(HostError::Spawn)?;
         Ok(HostProbe {
             ring,
             steal,
+            rig_cpu,
             stop,
             add_pid: tx,
             stat_start,
@@ -401,9 +472,20 @@ impl HostProbe {
         self.steal.clone()
     }
 
+    /// The rig's CPU clocks the probe reads (outlives the probe).
+    pub fn rig_cpu(&self) -> Arc<rig_cpu::RigCpuRing> {
+        self.rig_cpu.clone()
+    }
+
     /// Watches one more process (e.g. a restarted controller) from its next sample.
     pub fn watch(&self, name: &str, pid: u32) {
-        let _ = self.add_pid.send((name.to_string(), pid));
+        let _ = self.add_pid.send(Watch::Process(name.to_string(), pid));
+    }
+
+    /// Takes a SCHED_IDLE thread of the bridge (its CPU-time clock) out of the rig's
+    /// clocks ([`rig_cpu::RigClocks::exclude`]).
+    pub fn exclude(&self, clock: libc::clockid_t) {
+        let _ = self.add_pid.send(Watch::IdleThread(clock));
     }
 
     /// Stops the probe (within one tick), reads `/proc/stat` again and reports.
@@ -437,17 +519,20 @@ impl ProbeLookup for HostProbe {
 /// The probe thread: apply the plant's scheduling, then wake on every tick of the grid.
 fn probe_loop(
     s: &ProbeSettings,
-    (ring, steal): (&LatenessRing, &steal::StealRing),
+    (ring, steal, rig): (&LatenessRing, &steal::StealRing, &rig_cpu::RigCpuRing),
     stop: &AtomicBool,
-    add: &crossbeam::channel::Receiver<(String, u32)>,
+    add: &crossbeam::channel::Receiver<Watch>,
 ) -> ThreadOut {
     let (bits, refused) = apply_rt(&RtRequest {
         mlock: false,
         ..s.rt
     });
     let mut watch = SwitchWatch::default();
+    let mut clocks = rig_cpu::RigClocks::new();
+    let mut meter = rig_cpu::CpuMeter::new();
     for (name, pid) in &s.pids {
         watch.add(name, *pid);
+        clocks.add(name, *pid);
     }
     let mut hist = LatencyHist::new();
     let mut stat = steal::StatReader::open();
@@ -462,15 +547,23 @@ fn probe_loop(
         last_wake = wait_until_ns(t_k, s.spin_ns);
         let late = last_wake - t_k;
         ring.put(k, late);
+        meter.turn();
+        rig.put(k, now_ns(), &clocks.read());
         hist.record(late);
         over += u64::from(late > LATE_COUNT_NS);
         if k.is_multiple_of(steal::STEAL_SAMPLE_TICKS) {
             steal.put(k, stat.read());
         }
-        if (k - first_tick).is_multiple_of(PID_SAMPLE_TICKS) {
-            while let Ok((name, pid)) = add.try_recv() {
-                watch.add(&name, pid);
+        while let Ok(w) = add.try_recv() {
+            match w {
+                Watch::Process(name, pid) => {
+                    watch.add(&name, pid);
+                    clocks.add(&name, pid);
+                }
+                Watch::IdleThread(c) => clocks.exclude(rig_cpu::RigRole::Bridge, c),
             }
+        }
+        if (k - first_tick).is_multiple_of(PID_SAMPLE_TICKS) {
             watch.sample();
         }
         k += 1;

@@ -1,29 +1,40 @@
 //! Who held the CPU of a late member (issue 24): the rules that read what the kernel
 //! knows — the member's own run-delay and CPU, stamped per tick
-//! ([`seat_protocol::sched`]), the steal of that CPU ([`seat_run::host::steal`]), the
+//! ([`seat_protocol::sched`]), the CPU-time clocks of the rig's processes
+//! ([`seat_run::host::rig_cpu`]), the steal of that CPU ([`seat_run::host::steal`]), the
 //! holder scans ([`seat_run::host::holders`]) — and fall back to the host probe.
 //!
 //! For a member late by `late` ns over an interval whose run-delay grew by `rd` ns, on
 //! CPU `c`, with its own work taking `work` ns, in this order:
 //!
-//! 1. `rd ≥ late/2` and a scan names the thread that ran most on `c` nearby: another
-//!    of the rig's processes or threads → **rig_contention**; any other →
-//!    **host_other_process** (named in misses.csv `held_by`);
-//! 2. steal on `c` grew around the tick → **host_steal**;
-//! 3. `rd ≥ late/2` and no scan names anyone: the probe late at the same tick by
+//! 1. `rd ≥ late/2` (it waited for a CPU) and the rig's clocks were read around the
+//!    interval: the rig's *other* processes ran `rig` ns in it, on any CPU (an upper
+//!    bound of what they took from `c`).
+//!    * `rig ≥ rd/2` → **rig_contention**, `held_by` the rig's thread a scan names on
+//!      `c`, else the rig's process that ran most;
+//!    * otherwise the rig did not hold the CPU: steal on `c` → **host_steal**; else
+//!      **host_other_process**, named by a scan where one saw a thread outside the rig
+//!      on `c` (unnamed otherwise: a process, a kernel thread or interrupt work — not
+//!      the rig's, its clocks say so).
+//! 2. Without the clocks (no probe), as before them: `rd ≥ late/2` and a scan names the
+//!    thread that ran most on `c` nearby: another of the rig's processes or threads →
+//!    **rig_contention**; any other → **host_other_process**;
+//! 3. steal on `c` grew around the tick → **host_steal**;
+//! 4. `rd ≥ late/2` and no scan names anyone: the probe late at the same tick by
 //!    `≥ late/2` → **host**, otherwise **rig_contention** (unnamed: against the rig);
-//! 4. `work ≥ late/2` → **plant_compute** / **controller_compute**;
-//! 5. the probe late by `≥ late/2` → **host** (the machine woke both late);
-//! 6. otherwise the member's own (**plant** / **controller**): not waiting for a CPU,
+//! 5. `work ≥ late/2` → **plant_compute** / **controller_compute**;
+//! 6. the probe late by `≥ late/2` → **host** (the machine woke both late);
+//! 7. otherwise the member's own (**plant** / **controller**): not waiting for a CPU,
 //!    not working, no steal — stopped, or it did not ask to wake in time. Without a
 //!    probe sample the delay counts as the member's (`misses_without_probe`).
 //!
 //! Without a stamp (run-delay 0: a kernel without schedstat, an older member) steps
-//! 1–3 are skipped.
+//! 1–4 are skipped.
 
 use super::Cause;
 use seat_protocol::TICK_NS;
 use seat_protocol::sched::CPU_UNKNOWN;
+use seat_run::host::holders::Holder;
 use seat_run::host::{LateMember, ProbeLookup};
 
 /// The kernel's evidence behind one late member (misses.csv's columns).
@@ -37,6 +48,8 @@ pub struct Why {
     pub steal_jiffies: Option<u64>,
     /// The thread that ran most on its CPU nearby, "process[pid]/thread".
     pub held_by: Option<String>,
+    /// What the rig's other processes ran over the wait, ns (None: not read).
+    pub rig_cpu_ns: Option<u64>,
 }
 
 /// One late member's case, in ns and ticks.
@@ -48,6 +61,8 @@ pub(super) struct Case {
     pub tick: u64,
     /// t_w, ns.
     pub scheduled_ns: u64,
+    /// The interval the run-delay grew over, ns (from the stamp before to this one).
+    pub window_ns: (u64, u64),
     /// How late, ns.
     pub late_ns: u64,
     /// Run-delay over the interval, ns (None: no stamp).
@@ -69,8 +84,12 @@ pub(super) fn judge(c: &Case, probe: &impl ProbeLookup) -> (Cause, Why, bool) {
         steal_jiffies: cpu
             .and_then(|k| probe.steal_jiffies(k, c.tick.saturating_sub(1), last_tick)),
         held_by: None,
+        rig_cpu_ns: None,
     };
     let waited = c.run_delay_ns.is_some_and(|rd| rd >= half);
+    if waited && let Some(cause) = by_rig_clocks(c, probe, &mut why) {
+        return (cause, why, false);
+    }
     if waited
         && let Some(k) = cpu
         && let Some(h) = probe.holder(k, c.scheduled_ns, c.who)
@@ -111,6 +130,28 @@ pub(super) fn judge(c: &Case, probe: &impl ProbeLookup) -> (Cause, Why, bool) {
         LateMember::Controller => Cause::Controller,
     };
     (own, why, probe_late.is_none())
+}
+
+/// Step 1: the rig's clocks over the wait decide whether the rig held the member's CPU
+/// (None: no clocks read around it, or no CPU stamp).
+fn by_rig_clocks(c: &Case, probe: &impl ProbeLookup, why: &mut Why) -> Option<Cause> {
+    let k = why.cpu?;
+    let rd = c.run_delay_ns?;
+    let rig = probe.rig_cpu(c.who, Some(k), c.window_ns.0, c.window_ns.1)?;
+    why.rig_cpu_ns = Some(rig.ns);
+    let name = |h: Holder| h.name.replace([',', '"', '\n', '\r'], "_");
+    if rig.ns >= rd / 2 {
+        why.held_by = Some(match probe.holder(k, c.scheduled_ns, c.who) {
+            Some(h) if h.rig => name(h),
+            _ => rig.most.as_str().to_string(),
+        });
+        return Some(Cause::RigContention);
+    }
+    if why.steal_jiffies.is_some_and(|s| s > 0) {
+        return Some(Cause::HostSteal);
+    }
+    why.held_by = probe.other_holder(k, c.scheduled_ns).map(name);
+    Some(Cause::HostOtherProcess)
 }
 
 /// Run-delay grown between two cumulative stamps (None: either is 0, no stamp).

@@ -18,6 +18,7 @@ impl Attribution {
             who: LateMember::Controller,
             tick: tw.seq,
             scheduled_ns: tw.scheduled_ns,
+            window_ns: (before.map_or(tw.publish_ns, |b| b.publish_ns), c.publish_ns),
             late_ns: c.publish_ns.saturating_sub(tw.publish_ns),
             run_delay_ns: before.and_then(|b| kernel::grown(c.run_delay_ns, b.run_delay_ns)),
             cpu: c.cpu,
@@ -48,6 +49,7 @@ impl Attribution {
             who: LateMember::Controller,
             tick: tw.seq,
             scheduled_ns: tw.scheduled_ns,
+            window_ns: (b.publish_ns, a.publish_ns),
             late_ns: a.publish_ns.saturating_sub(tw.publish_ns),
             run_delay_ns: kernel::grown(a.run_delay_ns, b.run_delay_ns),
             cpu: a.cpu,
@@ -116,6 +118,11 @@ impl Attribution {
             who: LateMember::Plant,
             tick: k,
             scheduled_ns: t.scheduled_ns,
+            window_ns: (
+                self.plant_wait_base(&t)
+                    .map_or(t.scheduled_ns, |b| b.publish_ns),
+                t.publish_ns,
+            ),
             late_ns: t.publish_ns.saturating_sub(t.scheduled_ns),
             run_delay_ns: self.plant_waited(&t),
             cpu: t.cpu,
@@ -135,14 +142,19 @@ impl Attribution {
     /// stamp is read just after y was out, so a wait that began in between was this
     /// tick's, not that one's (at most T/2 of that tick's own lateness is counted too).
     pub(super) fn plant_waited(&self, t: &TickTimes) -> Option<u64> {
+        let base = self.plant_wait_base(t)?;
+        kernel::grown(t.run_delay_ns, base.run_delay_ns)
+    }
+
+    /// The tick whose stamp [`Attribution::plant_waited`] counts from.
+    fn plant_wait_base(&self, t: &TickTimes) -> Option<TickTimes> {
         let prev = t.seq.checked_sub(1).and_then(|j| self.get(j))?;
         let on_time = prev.scheduled_ns > 0
             && prev.publish_ns.saturating_sub(prev.scheduled_ns) < seat_protocol::TICK_NS / 2;
-        let base = match prev.seq.checked_sub(1).and_then(|j| self.get(j)) {
+        Some(match prev.seq.checked_sub(1).and_then(|j| self.get(j)) {
             Some(p2) if on_time => p2,
             _ => prev,
-        };
-        kernel::grown(t.run_delay_ns, base.run_delay_ns)
+        })
     }
 
     /// The controller's last answer recorded before tick `w` (within half the ring).

@@ -10,8 +10,9 @@
 //! the rig when its process is the bridge (this process) or one of its children (the
 //! plant, controller, excitation, tunnel).
 //!
-//! Scans run on their own thread, on request ([`HolderScanner::request`], from the row
-//! assembler when a tick is late) and at most once per [`MIN_SCAN_GAP_MS`]; a stall in
+//! Scans run on their own thread (under SCHED_IDLE: it never holds a member), on request
+//! ([`HolderScanner::request`], from the row assembler when a tick is late) and at
+//! most once per [`MIN_SCAN_GAP_MS`]; a stall in
 //! progress (the plant's telemetry overdue: the holder is running now) may start one
 //! [`URGENT_GAP_MS`] after the previous one ended. Nothing is read while the run keeps
 //! time. [`Holders::holder`] answers "who held CPU c around time t" from the first scan
@@ -204,6 +205,15 @@ impl Holders {
     /// latest that ended before it (within [`MATCH_MS`]), other than thread `not_tid`
     /// (the late member itself).
     pub fn holder(&self, cpu: u32, at_ns: u64, not_tid: u32) -> Option<Holder> {
+        self.holder_where(cpu, at_ns, |h| h.tid != not_tid)
+    }
+
+    /// As [`Holders::holder`], the first thread on `cpu` outside the rig.
+    pub fn other_holder(&self, cpu: u32, at_ns: u64) -> Option<Holder> {
+        self.holder_where(cpu, at_ns, |h| !h.rig)
+    }
+
+    fn holder_where(&self, cpu: u32, at_ns: u64, keep: impl Fn(&Holder) -> bool) -> Option<Holder> {
         let v = self.scans.lock().unwrap_or_else(|e| e.into_inner());
         let near = MATCH_MS * 1_000_000;
         // A scan begun before the tick and still running at it saw the time before too:
@@ -223,11 +233,7 @@ impl Holders {
             .or_else(around)
             .or_else(|| after(near))
             .or_else(before)?;
-        s.per_cpu
-            .get(&cpu)?
-            .iter()
-            .find(|h| h.tid != not_tid)
-            .cloned()
+        s.per_cpu.get(&cpu)?.iter().find(|h| keep(h)).cloned()
     }
 
     /// Scans done so far and the CPU time they took, s.
@@ -241,6 +247,7 @@ impl Holders {
 pub struct HolderScanner {
     tx: Option<crossbeam::channel::Sender<bool>>,
     holders: Arc<Holders>,
+    clock: Option<libc::clockid_t>,
     handle: Option<JoinHandle<()>>,
 }
 
@@ -250,12 +257,15 @@ impl HolderScanner {
         let (tx, rx) = crossbeam::channel::bounded::<bool>(4);
         let holders = Arc::new(Holders::default());
         let h = holders.clone();
+        let (clock_tx, clock_rx) = crossbeam::channel::bounded(1);
         let handle = std::thread::Builder::new()
             .name("holder-scan".into())
-            .spawn(move || scan_loop(&rx, &h))?;
+            .spawn(move || scan_loop(&rx, &h, &clock_tx))?;
+        let clock = clock_rx.recv().ok().flatten();
         Ok(HolderScanner {
             tx: Some(tx),
             holders,
+            clock,
             handle: Some(handle),
         })
     }
@@ -266,6 +276,12 @@ impl HolderScanner {
         if let Some(tx) = &self.tx {
             let _ = tx.try_send(urgent);
         }
+    }
+
+    /// The scanning thread's CPU-time clock while it runs under SCHED_IDLE (None: it
+    /// could not be put there), for [`super::HostProbe::exclude`].
+    pub fn idle_clock(&self) -> Option<libc::clockid_t> {
+        self.clock
     }
 
     /// The scans, for lookups (outlives the scanner).
@@ -288,7 +304,28 @@ impl Drop for HolderScanner {
     }
 }
 
-fn scan_loop(rx: &crossbeam::channel::Receiver<bool>, holders: &Holders) {
+/// Puts the calling thread under SCHED_IDLE (sched(7): a thread of any other policy
+/// that wakes on its CPU preempts it at once), so its snapshots — a few ms of reading
+/// /proc at once on a busy machine — never hold a member of the rig; returns its CPU-time
+/// clock (None: refused or not to be had: the rig's clocks then count it).
+fn idle_thread_clock() -> Option<libc::clockid_t> {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: param is a valid sched_param; pid 0 is the calling thread.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) } != 0 {
+        return None;
+    }
+    let mut clock: libc::clockid_t = 0;
+    // SAFETY: pthread_self is the calling thread; one clockid_t is written.
+    let rc = unsafe { libc::pthread_getcpuclockid(libc::pthread_self(), &mut clock) };
+    (rc == 0).then_some(clock)
+}
+
+fn scan_loop(
+    rx: &crossbeam::channel::Receiver<bool>,
+    holders: &Holders,
+    clock_tx: &crossbeam::channel::Sender<Option<libc::clockid_t>>,
+) {
+    let _ = clock_tx.send(idle_thread_clock());
     // SAFETY: gettid(2) has no arguments and cannot fail.
     let me = unsafe { libc::gettid() } as u32;
     let bridge = std::process::id();

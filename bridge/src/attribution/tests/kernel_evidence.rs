@@ -4,14 +4,16 @@
 
 use super::*;
 use seat_run::host::holders::{Holder, Holders, Scan};
+use seat_run::host::rig_cpu::{Reading, RigCpu, RigCpuRing, RigRole};
 use seat_run::host::steal::{STEAL_SAMPLE_TICKS, StealRing, parse_steal};
 use seat_run::host::{LateMember, ProbeLookup};
 
-/// A machine: the probe's ring, steal per CPU, holder scans.
+/// A machine: the probe's ring, steal per CPU, holder scans, the rig's clocks.
 struct Machine {
     ring: LatenessRing,
     steal: StealRing,
     holders: Holders,
+    rig: RigCpuRing,
 }
 
 impl ProbeLookup for Machine {
@@ -24,6 +26,12 @@ impl ProbeLookup for Machine {
     fn holder(&self, cpu: u32, at_ns: u64, _m: LateMember) -> Option<Holder> {
         self.holders.holder(cpu, at_ns, 7)
     }
+    fn other_holder(&self, cpu: u32, at_ns: u64) -> Option<Holder> {
+        self.holders.other_holder(cpu, at_ns)
+    }
+    fn rig_cpu(&self, m: LateMember, cpu: Option<u32>, from_ns: u64, to_ns: u64) -> Option<RigCpu> {
+        self.rig.others_ns(m.role(), cpu, from_ns, to_ns)
+    }
 }
 
 /// A quiet machine of 2 CPUs over `n` ticks: the probe 2 µs late, no steal, no scan.
@@ -32,6 +40,7 @@ fn machine(n: u64) -> Machine {
         ring: LatenessRing::new(4096),
         steal: StealRing::new(),
         holders: Holders::default(),
+        rig: RigCpuRing::new(4096, T0),
     };
     for k in 0..n {
         m.ring.put(k, 2 * US);
@@ -41,6 +50,22 @@ fn machine(n: u64) -> Machine {
 }
 
 impl Machine {
+    /// The probe's readings of the rig's clocks at every tick to `n`, read 3 µs after
+    /// t_k: the bridge runs 20 µs a tick, the controller 30, and the excitation
+    /// `excitation(k)` ns more in tick k; the bridge's metered threads `bridge_on(k)` ns
+    /// more on CPU 0 (the other CPU: the plant runs on CPU 1).
+    fn clocks(&self, n: u64, excitation: impl Fn(u64) -> u64, bridge_on_0: impl Fn(u64) -> u64) {
+        let mut r = Reading::default();
+        for k in 0..n {
+            self.rig.put(k, T0 + k * TICK_NS + 3 * US, &r);
+            r.sums[0] += 20 * US + bridge_on_0(k);
+            r.metered += bridge_on_0(k);
+            r.metered_on[0] += bridge_on_0(k);
+            r.sums[2] += 30 * US;
+            r.sums[3] += excitation(k);
+        }
+    }
+
     /// The probe's samples of `/proc/stat` from tick 0 to `n`, steal of CPU c at tick k
     /// `extra(c, k)` jiffies above its base, as the kernel prints them.
     fn steal_from(&self, n: u64, extra: impl Fn(u32, u64) -> u64) {
@@ -322,4 +347,58 @@ fn machine_and_rig_shares_split_every_cause() {
         b.add(*c, 1 << i);
     }
     assert_eq!(b.machine() + b.rig() + b.unattributed, b.total());
+}
+
+#[test]
+fn a_wait_the_rigs_clocks_do_not_cover_is_never_the_rigs() {
+    // The scan names the controller (it stayed on the CPU), yet the rig's other
+    // processes ran 6 × 50 µs over the 2.9 ms wait: someone else held the CPU.
+    // The bridge's metered threads also ran 3 ms in tick 9, but on CPU 0.
+    let m = machine(400);
+    m.clocks(400, |_| 0, |k| if k == 9 { 3_000 * US } else { 0 });
+    m.scan(12, "controller[6]", true);
+    let (r, e) = attribute(400, &m, stamped(3_000 * US, 2_900 * US, 10 * US));
+    assert_eq!(r.deadline_misses_by_cause, only(Cause::HostOtherProcess, 1));
+    assert_eq!(e[0].why.held_by, None);
+    // From tick 8's publish (the run-delay's base) to tick 10's at t_10 + 3.01 ms: the
+    // readings at t_8 + 3 µs and t_14 + 3 µs, 6 ticks apart.
+    assert_eq!(e[0].why.rig_cpu_ns, Some(6 * 50 * US));
+    // A scan that saw a thread outside the rig on the CPU names it.
+    let m = machine(400);
+    m.clocks(400, |_| 0, |_| 0);
+    m.scan(12, "controller[6]", true);
+    m.holders.add(Scan {
+        start_ns: T0 + 12 * TICK_NS + 1_000_000,
+        end_ns: T0 + 112 * TICK_NS,
+        per_cpu: [(
+            1,
+            vec![Holder {
+                name: "cc1[9]".into(),
+                tid: 9,
+                rig: false,
+                cpu_ticks: 3,
+            }],
+        )]
+        .into_iter()
+        .collect(),
+    });
+    let (r, e) = attribute(400, &m, stamped(3_000 * US, 2_900 * US, 10 * US));
+    assert_eq!(r.deadline_misses_by_cause, only(Cause::HostOtherProcess, 1));
+    assert_eq!(e[0].why.held_by.as_deref(), Some("cc1[9]"));
+}
+
+#[test]
+fn a_wait_the_rigs_clocks_cover_is_the_rigs_and_names_who_ran() {
+    // The excitation ran 2 ms in tick 9 while the plant waited 2.9 ms.
+    let m = machine(400);
+    m.clocks(400, |k| if k == 9 { 2_000 * US } else { 0 }, |_| 0);
+    let (r, e) = attribute(400, &m, stamped(3_000 * US, 2_900 * US, 10 * US));
+    assert_eq!(r.deadline_misses_by_cause, only(Cause::RigContention, 1));
+    assert_eq!(e[0].why.held_by.as_deref(), Some("excitation"));
+    assert_eq!(e[0].why.rig_cpu_ns, Some(6 * 50 * US + 2_000 * US));
+    // With a scan naming a rig thread on the CPU, that thread.
+    m.scan(12, "bridge[5]/holder-scan", true);
+    let (_, e) = attribute(400, &m, stamped(3_000 * US, 2_900 * US, 10 * US));
+    assert_eq!(e[0].why.held_by.as_deref(), Some("bridge[5]/holder-scan"));
+    assert_eq!(RigRole::of("excitation"), RigRole::Excitation);
 }
