@@ -8,12 +8,12 @@
 set -uo pipefail
 n=${1:-10}
 cd "$(dirname "$0")/../.."
-cargo test --release -p seat-systests --test timing --no-run >/dev/null 2>&1 || { echo "cause-tests: build failed"; exit 1; }
-bin=$(ls -t target/release/deps/timing-* | grep -v '\.d$' | head -1)
+cargo test --release -p seat-systests --test rig --no-run >/dev/null 2>&1 || { echo "cause-tests: build failed"; exit 1; }
+bin=$(ls -t target/release/deps/rig-* | grep -v '\.d$' | head -1)
 declare -A pass
 for i in $(seq 1 "$n"); do
   for t in another_process_holding_the_plants_cpu_is_named a_busy_thread_of_the_bridge_is_the_rigs_contention a_stopped_plant_is_blamed_on_the_plant; do
-    out=$("$bin" --exact "$t" --include-ignored --nocapture 2>&1)
+    out=$("$bin" --exact "timing::$t" --include-ignored --nocapture 2>&1)
     ok=no
     echo "$out" | grep -q "test result: ok. 1 passed" && ok=yes
     if [ "$t" = a_stopped_plant_is_blamed_on_the_plant ] && [ $ok = yes ]; then

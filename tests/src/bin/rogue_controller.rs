@@ -2,7 +2,7 @@
 //! command publisher) but sends commands no law of Eq 11 can produce, for the safety
 //! tests: `rogue_controller RUN`. It answers sensors k with `command_for(k)`: small
 //! alternating valve commands (±0.02 V), and at seqs 50, 150, … 100 V, at 333 NaN, at 777
-//! both valves open. tests/tests/safety.rs computes the same table to check what the
+//! both valves open. tests/tests/rig/safety.rs computes the same table to check what the
 //! plant applied.
 
 use seat_protocol::ports::{Role, open_event, open_pubsub, publish};

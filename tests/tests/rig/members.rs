@@ -308,7 +308,7 @@ fn attached_controller_killed_goes_safe_and_is_reported() {
 }
 
 /// The detection time of an attached plant's death over 10 kills (for the note):
-/// `cargo test --release -p seat-systests --test members -- --ignored --nocapture`.
+/// `cargo test --release -p seat-systests --test rig members:: -- --ignored --nocapture`.
 #[test]
 #[ignore]
 fn attached_plant_death_detection_times() {
