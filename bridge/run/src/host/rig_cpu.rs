@@ -467,10 +467,8 @@ mod tests {
         let spinner = std::thread::spawn(move || {
             let mut clock: libc::clockid_t = 0;
             // SAFETY: pthread_self is this thread; one clockid_t is written.
-            assert_eq!(
-                unsafe { libc::pthread_getcpuclockid(libc::pthread_self(), &mut clock) },
-                0
-            );
+            let rc = unsafe { libc::pthread_getcpuclockid(libc::pthread_self(), &mut clock) };
+            assert_eq!(rc, 0);
             tx.send(clock).unwrap();
             go_rx.recv().unwrap();
             // Spins until it has run 100 ms of CPU itself (however busy the machine),
