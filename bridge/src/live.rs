@@ -335,12 +335,7 @@ fn put_gains(s: &mut LiveStatus, t: &seat_run::law_events::LawEvents) {
 
 fn gains_of(law: &LawParams) -> LiveGains {
     LiveGains {
-        k1_v_s2_m: law.k1_v_s2_m,
-        k2_v_s_m: law.k2_v_s_m,
-        k3_v_m: law.k3_v_m,
-        acc_set_m_s2: law.acc_set_m_s2,
-        rel_vel_set_m_s: law.rel_vel_set_m_s,
-        rel_disp_set_m: law.rel_disp_set_m,
+        gains: law.gains(),
         active: 1,
         changes: 0,
         changed_at_tick: -1,

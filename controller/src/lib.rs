@@ -12,6 +12,7 @@
 
 pub mod ext;
 
+use seat_protocol::gains::Gains;
 use serde::{Deserialize, Serialize};
 
 pub mod member;
@@ -103,6 +104,19 @@ impl Default for LawParams {
 }
 
 impl LawParams {
+    /// K1–K3 and the set values in force, as the live status and the report's segments
+    /// carry them ([`seat_protocol::gains::Gains`]).
+    pub fn gains(&self) -> Gains {
+        Gains {
+            k1_v_s2_m: self.k1_v_s2_m,
+            k2_v_s_m: self.k2_v_s_m,
+            k3_v_m: self.k3_v_m,
+            acc_set_m_s2: self.acc_set_m_s2,
+            rel_vel_set_m_s: self.rel_vel_set_m_s,
+            rel_disp_set_m: self.rel_disp_set_m,
+        }
+    }
+
     /// The passive seat: all gains zero (valves stay closed).
     pub fn passive() -> LawParams {
         LawParams::default().without_gains()

@@ -17,6 +17,7 @@ pub mod clock;
 pub mod config;
 pub mod fault;
 pub mod files;
+pub mod gains;
 pub mod live;
 pub mod names;
 pub mod owner;

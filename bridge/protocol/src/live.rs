@@ -10,6 +10,7 @@
 //! 3 kB per frame in shared memory. A lockstep run records faster than real time; there
 //! the strip holds the newest [`LIVE_STRIP`] rows of each frame and the viewer sees gaps.
 
+use crate::gains::Gains;
 use iceoryx2::prelude::*;
 
 /// Rows of strip-chart data one status carries at most.
@@ -96,18 +97,8 @@ pub struct LiveProc {
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
 pub struct LiveGains {
-    /// K1, V·s²/m (Eq 10).
-    pub k1_v_s2_m: f64,
-    /// K2, V·s/m.
-    pub k2_v_s_m: f64,
-    /// K3, V/m.
-    pub k3_v_m: f64,
-    /// Acceleration set value, m/s².
-    pub acc_set_m_s2: f64,
-    /// Relative velocity set value, m/s.
-    pub rel_vel_set_m_s: f64,
-    /// Relative displacement set value, m.
-    pub rel_disp_set_m: f64,
+    /// K1–K3 and the set values of Eq 10 (the same layout as the six `f64`s it replaced).
+    pub gains: Gains,
     /// 1: active, 0: passive.
     pub active: u32,
     /// Number of changes applied so far.

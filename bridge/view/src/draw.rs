@@ -284,6 +284,7 @@ fn latency_line(name: &str, l: &LiveLatency) -> String {
 
 fn gain_lines(s: &LiveStatus) -> Vec<Line<'static>> {
     let g = &s.gains;
+    let k = &g.gains;
     let mode = if g.active == 1 { "active" } else { "passive" };
     let changed = if g.changed_at_tick >= 0 {
         format!(", {} chg @ tick {}", g.changes, g.changed_at_tick)
@@ -293,9 +294,9 @@ fn gain_lines(s: &LiveStatus) -> Vec<Line<'static>> {
     vec![
         Line::from(format!(
             "K1 {} K2 {} K3 {}",
-            num(g.k1_v_s2_m, 3),
-            num(g.k2_v_s_m, 3),
-            num(g.k3_v_m, 3)
+            num(k.k1_v_s2_m, 3),
+            num(k.k2_v_s_m, 3),
+            num(k.k3_v_m, 3)
         )),
         Line::from(format!("{mode}{changed}")),
     ]
@@ -351,9 +352,9 @@ fn timing(f: &mut Frame, s: &LiveStatus, area: Rect) {
     v.extend(gain_lines(s));
     v.push(Line::from(format!(
         "set acc {} m/s² vel {} m/s disp {} m",
-        num(s.gains.acc_set_m_s2, 2),
-        num(s.gains.rel_vel_set_m_s, 3),
-        num(s.gains.rel_disp_set_m, 4)
+        num(s.gains.gains.acc_set_m_s2, 2),
+        num(s.gains.gains.rel_vel_set_m_s, 3),
+        num(s.gains.gains.rel_disp_set_m, 4)
     )));
     for p in s.procs() {
         v.push(Line::from(proc_line(p)));

@@ -9,6 +9,7 @@ use crate::latency::{Hist, LatencySummary};
 use schemars::JsonSchema;
 use seat_protocol::config::{Control, Mode, Wake};
 use seat_protocol::fault::{Fault, FaultKind};
+use seat_protocol::gains::Gains;
 use serde::Serialize;
 use std::collections::BTreeMap;
 
@@ -186,18 +187,9 @@ pub struct SegmentEntry {
     /// Active or passive.
     #[schemars(with = "String")]
     pub control: Control,
-    /// K1 of Eq 10, V s²/m.
-    pub k1_v_s2_m: f64,
-    /// K2 of Eq 10, V s/m.
-    pub k2_v_s_m: f64,
-    /// K3 of Eq 10, V/m.
-    pub k3_v_m: f64,
-    /// Acceleration set value, m/s².
-    pub acc_set_m_s2: f64,
-    /// Relative velocity set value, m/s.
-    pub rel_vel_set_m_s: f64,
-    /// Relative displacement set value, m.
-    pub rel_disp_set_m: f64,
+    /// K1–K3 and the set values of Eq 10 in the segment (their keys in this object).
+    #[serde(flatten)]
+    pub gains: Gains,
     /// Time analysed (after the settle time), s.
     pub analysed_s: f64,
     /// SEAT over the analysed rows (null: none analysed).
