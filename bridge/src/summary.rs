@@ -1,10 +1,10 @@
 //! The report builder of `bridge run`: timing statistics accumulated row by row
 //! ([`RunStats`]), then one [`RunReport`] — report.json/report.md contents, the latency
-//! histograms and the console summary — from named inputs ([`ReportInputs`]).
+//! histograms and the console summary — from what the run ended with ([`Ended`]).
 
 mod build;
 
-pub use build::{ReportInputs, RunReport, build_report, console_summary};
+pub use build::{Ended, RunReport, build_report, console_summary};
 
 use seat_protocol::config::Mode;
 use seat_protocol::*;

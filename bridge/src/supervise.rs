@@ -3,179 +3,32 @@
 //! supervise, stop, reap, report. Each step is its own module: [`crate::services`],
 //! [`crate::roster`], [`crate::assemble`], [`crate::watch`], [`crate::summary`].
 
+mod args;
 mod finish;
+
+pub use args::{OnOff, RunArgs};
 
 use crate::assemble::Assembler;
 use crate::live::{LiveBuilder, LiveSources};
 use crate::roster::Roster;
 use crate::services::RunServices;
-use crate::summary::RunStats;
+use crate::summary::{Ended, RunStats};
 use crate::timing::Timing;
 use crate::watch::{FaultWatch, OnExit};
-use anyhow::bail;
 use crossbeam::channel::{Sender, bounded};
-use finish::{Ended, report};
 use seat_protocol::cli::RunExit;
-use seat_protocol::config::{Backend, Mode, RawRunSection, RunSection, Wake};
+use seat_protocol::config::{Mode, RunSection};
 use seat_protocol::live::LivePhase;
 use seat_protocol::ports::Role;
 use seat_protocol::signals::{install_stop_handler, stop_requested, stop_signal};
 use seat_protocol::*;
 use seat_run::analysis::RunAnalysis;
 use seat_run::folder::{RunFolder, spawn_recorder};
-use seat_run::inputs::{CommonArgs, RunInputs};
+use seat_run::inputs::RunInputs;
 use seat_run::record::{COLUMNS, Row};
-use std::path::PathBuf;
+use std::path::Path;
 use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
-
-/// `bridge run`. A `[run]` flag given overrides the same key of `--config`.
-#[derive(Debug, Clone, clap::Args)]
-pub struct RunArgs {
-    #[command(flatten)]
-    /// Shared run flags.
-    pub common: CommonArgs,
-    /// Real time (wake at each 1 ms deadline) or lockstep (bit-identical to `seat
-    /// simulate`) [default: realtime].
-    #[arg(long, value_enum)]
-    pub mode: Option<Mode>,
-    /// How the controller waits for each sensor sample [default: event].
-    #[arg(long, value_enum)]
-    pub controller_wake: Option<Wake>,
-    /// SCHED_FIFO 80 + mlockall + timer slack 1 ns, plant pinned to CPU 0, controller to CPU 1.
-    #[arg(long)]
-    pub rt: bool,
-    /// Output folder.
-    #[arg(long)]
-    pub out: PathBuf,
-    /// The run folder once moved into place, when `out` is its staging folder (the
-    /// report names `final_out/run.toml`, never a path that is gone).
-    #[arg(skip)]
-    pub final_out: Option<PathBuf>,
-    /// Run name (namespace); default `r` + 16 random hex digits (not guessable).
-    /// Processes started by hand join with `--run`.
-    #[arg(long)]
-    pub run: Option<String>,
-    /// Roles started by hand that the bridge attaches to instead of starting
-    /// (comma list of plant, controller, excitation).
-    #[arg(long, value_delimiter = ',')]
-    pub attach: Vec<String>,
-    /// Ticks without a fresh command before the plant makes the valves safe [default: 5].
-    #[arg(long, allow_hyphen_values = true)]
-    pub watchdog_ticks: Option<u32>,
-    /// Spin tail before each deadline of the plant and the controller, µs [default: 30].
-    #[arg(long, allow_hyphen_values = true)]
-    pub spin_us: Option<u64>,
-    /// How long to wait for the processes to connect, s [default: 20].
-    #[arg(long, allow_negative_numbers = true)]
-    pub connect_timeout_s: Option<f64>,
-    /// The plant's backend when the bridge starts it: sim (bit-identical to `seat
-    /// simulate`), sim-daq (the simulated seat behind the DAQ boundary), replay (recorded
-    /// rig data, [daq.replay] path in --config), comedi (a real card) [default: sim].
-    #[arg(long, value_enum)]
-    pub plant_backend: Option<Backend>,
-    /// Restart the controller if it dies (fault recovery).
-    #[arg(long)]
-    pub restart_controller: bool,
-    /// At most this many controller restarts per run [default: 10].
-    #[arg(long, allow_hyphen_values = true)]
-    pub max_controller_restarts: Option<u32>,
-    /// No live progress line.
-    #[arg(long)]
-    pub quiet: bool,
-    /// End the run when the floor input has been missing for this many consecutive
-    /// ticks [default: 1000].
-    #[arg(long, allow_hyphen_values = true)]
-    pub underrun_limit_ticks: Option<u64>,
-    /// Run the host probe (the host's floor on the plant's 1 ms grid) [default: on].
-    #[arg(long, value_enum)]
-    pub host_probe: Option<OnOff>,
-    /// With --rt: pin the plant and the controller (and the probe) to their CPUs
-    /// [default: on].
-    #[arg(long, value_enum)]
-    pub pin: Option<OnOff>,
-    /// Any safe-state tick makes the run degraded (exit 4), also those the host's stalls
-    /// caused (default: only the rig's own; `[run] strict_safe_state`).
-    #[arg(long)]
-    pub strict_safe_state: bool,
-    /// Fault injection (tests): the excitation stops publishing after this tick.
-    #[arg(long, hide = true)]
-    pub inject_excitation_stall_after: Option<u64>,
-    /// Fault injection (tests, issue 24): a thread of the bridge pinned to CPU spins
-    /// from tick START for TICKS ticks, `CPU@START+TICKS`.
-    #[arg(long, hide = true, value_parser = crate::busy::BusyThread::parse)]
-    pub inject_busy_thread: Option<crate::busy::BusyThread>,
-    /// The live view in this terminal (as `bridge watch`); the progress line is off.
-    #[arg(long)]
-    pub tui: bool,
-    /// Replace a non-empty --out (moved aside, removed once the new run is in place).
-    #[arg(long)]
-    pub force: bool,
-    /// Also write samples.parquet (needs a build with `--features parquet`) [default: on
-    /// when built with it].
-    #[arg(long, value_enum)]
-    pub parquet: Option<OnOff>,
-    /// Members on another host, reached through `seat-tunnel` (attached, no pidfd; their
-    /// death is seen by the watchdog): `controller` or `controller=VIA` (VIA: what the
-    /// run header says carries it) [default: none].
-    #[arg(long, value_delimiter = ',')]
-    pub remote: Vec<String>,
-}
-
-/// A setting that is on or off (`--host-probe on|off`, `--pin on|off`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum OnOff {
-    /// On.
-    On,
-    /// Off.
-    Off,
-}
-
-impl OnOff {
-    fn is_on(self) -> bool {
-        self == OnOff::On
-    }
-}
-
-impl RunArgs {
-    /// The `[run]` keys these flags set (a bool flag only when given).
-    fn raw_run(&self) -> RawRunSection {
-        RawRunSection {
-            mode: self.mode,
-            controller_wake: self.controller_wake,
-            rt: self.rt.then_some(true),
-            watchdog_ticks: self.watchdog_ticks,
-            spin_us: self.spin_us,
-            connect_timeout_s: self.connect_timeout_s,
-            plant_backend: self.plant_backend,
-            restart_controller: self.restart_controller.then_some(true),
-            max_controller_restarts: self.max_controller_restarts,
-            underrun_limit_ticks: self.underrun_limit_ticks,
-            host_probe: self.host_probe.map(OnOff::is_on),
-            pin: self.pin.map(OnOff::is_on),
-            strict_safe_state: self.strict_safe_state.then_some(true),
-            ..RawRunSection::default()
-        }
-    }
-
-    /// The roles to attach to (started by hand or remote) and the remote members.
-    fn members(&self) -> anyhow::Result<(Vec<Role>, Vec<crate::remote::RemoteMember>)> {
-        let remote = crate::remote::parse(&self.remote)?;
-        let mut attach = self.attach()?;
-        attach.extend(remote.iter().map(|m| m.role));
-        Ok((attach, remote))
-    }
-
-    fn attach(&self) -> anyhow::Result<Vec<Role>> {
-        self.attach
-            .iter()
-            .map(|r| match Role::from_name(r) {
-                Some(role) => Ok(role),
-                None => bail!("--attach {r}: allowed: plant, controller, excitation"),
-            })
-            .collect()
-    }
-}
 
 /// Where every recorded row goes: the CSV recorder thread, the analysis, the timing
 /// statistics, the attribution and the fault watch. Nothing is kept per tick.
@@ -227,6 +80,30 @@ impl Sink {
     }
 }
 
+/// What a run is, fixed before it starts: its flags (`args.out` the staging folder), its
+/// inputs resolved once, its name, the roles attached to and the members on another host.
+struct RunSpec<'a> {
+    args: &'a RunArgs,
+    inputs: &'a RunInputs,
+    run: &'a str,
+    attach: Vec<Role>,
+    remote: Vec<crate::remote::RemoteMember>,
+}
+
+/// A run while it runs: its services, its processes, the control word it publishes, the
+/// assembler of rows in tick order, where each row goes, the CSV recorder's thread and
+/// the clocks at the go. [`Running::end`] turns it into what the run ended with.
+struct Running {
+    svc: RunServices,
+    roster: Roster,
+    control: RunControl,
+    asm: Assembler,
+    sink: Sink,
+    recorder: std::thread::JoinHandle<u64>,
+    /// Wall clock and the bridge's CPU time at the go.
+    started: (Instant, f64),
+}
+
 /// Runs `bridge run`; returns the process exit code. Every input is checked and the
 /// services exist before the run folder is claimed ([`RunFolder`]); the run writes into
 /// the staging folder, moved into place at the end.
@@ -260,7 +137,14 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
             toml.display()
         );
     }
-    let code = run_staged(&staged, &inputs, &run, svc, (&attach, remote))?;
+    let spec = RunSpec {
+        args: &staged,
+        inputs: &inputs,
+        run: &run,
+        attach,
+        remote,
+    };
+    let code = run_staged(&spec, svc)?;
     let out = match folder.commit() {
         Ok(out) => out,
         Err(e @ seat_run::folder::FolderError::NotMoved { .. }) => {
@@ -278,80 +162,106 @@ pub fn run(a: &RunArgs) -> anyhow::Result<i32> {
     Ok(code)
 }
 
-/// The run, writing into `a.out` (the staging folder).
-fn run_staged(
-    a: &RunArgs,
-    inputs: &RunInputs,
-    run: &str,
-    svc: RunServices,
-    (attach, remote): (&[Role], Vec<crate::remote::RemoteMember>),
-) -> anyhow::Result<i32> {
-    let run_toml = a.out.join("run.toml");
-    inputs.cfg.write(&run_toml)?;
-    let cfg = &inputs.cfg.run;
-    let tui = seat_view::InsideView::spawn_if(a.tui, run, crate::tune::tune_line)?;
-    let mut roster = Roster::start(run, &run_toml, attach)?;
-    roster.set_remote(&remote);
-    let mut control = RunControl {
-        phase: RunPhase::Connect as u32,
-        protocol_version: PROTOCOL_VERSION,
-        t0_ns: 0,
-        n_ticks: cfg.n_ticks(),
-        recorded_seq: -1,
-        mode: cfg.mode.to_wire() as u32,
-        ..RunControl::default()
-    };
-    let (wall_start, cpu_start) = go(a, inputs, run, &svc, &mut roster, &mut control)?;
-    let timing = crate::remote::start_timing(cfg, control.t0_ns, roster.pids(), &remote, &a.out)?;
-    let _busy = a.inject_busy_thread.map(|b| b.start(control.t0_ns));
-    let (mut sink, rec) = open_sink(a, inputs, &control, timing)?;
-    let mut asm = Assembler::new(cfg.n_ticks());
-    if cfg.mode == Mode::Lockstep {
-        asm = asm.absent(sink.inject.loop_faults());
-    }
-    supervise(
-        a,
-        inputs,
-        &svc,
-        &mut roster,
-        &mut asm,
-        &mut sink,
-        &mut control,
-    )?;
-    sink.live_status(&svc, &roster, LivePhase::Ended);
-    let wall_s = wall_start.elapsed().as_secs_f64();
-    let timing = sink.timing.finish()?;
-    roster.stop_all(&svc, &mut control);
-    sink.watch.finish(svc.foreign(), sink.tune.seq.lost);
-    svc.close();
-    drop(sink.tx);
-    let csv_rows = rec
-        .join()
-        .map_err(|_| anyhow::anyhow!("recorder thread panicked"))?;
-    if let Err(e) = sink.parquet.finish(&a.out, csv_rows) {
-        sink.watch.note(format!("samples.parquet not written: {e}"));
-    }
-    if let Some(why) = sink.rec_failed.get() {
-        // The last rows' write failed after the run had ended.
-        sink.watch.recording_stopped(None, why);
-    }
+/// The run, writing into `spec.args.out` (the staging folder).
+fn run_staged(spec: &RunSpec, svc: RunServices) -> anyhow::Result<i32> {
+    let run_toml = spec.args.out.join("run.toml");
+    spec.inputs.cfg.write(&run_toml)?;
+    let tui = seat_view::InsideView::spawn_if(spec.args.tui, spec.run, crate::tune::tune_line)?;
+    let mut running = Running::start(spec, svc, &run_toml)?;
+    let _busy = spec
+        .args
+        .inject_busy_thread
+        .map(|b| b.start(running.control.t0_ns));
+    running.supervise(spec)?;
+    let ended = running.end(spec)?;
     seat_view::InsideView::wait_for_quit(tui);
-    let ended = Ended {
-        roster,
-        analysis: sink.analysis,
-        stats: sink.stats,
-        watch: sink.watch,
-        wall_s,
-        bridge_cpu_s: crate::sys::own_cpu_s() - cpu_start,
-        t0_ns: control.t0_ns,
-        csv_rows,
-        timing,
-        link: sink.link,
-        remote,
-        tune: sink.tune,
-        injected: sink.inject.section(),
-    };
-    report(a, inputs, run, ended)
+    finish::report(spec.args, spec.inputs, ended)
+}
+
+impl Running {
+    /// Starts (or attaches to) the members, gives the go and opens the sink of every row.
+    fn start(spec: &RunSpec, svc: RunServices, run_toml: &Path) -> anyhow::Result<Running> {
+        let cfg = &spec.inputs.cfg.run;
+        let mut roster = Roster::start(spec.run, run_toml, &spec.attach)?;
+        roster.set_remote(&spec.remote);
+        let mut control = RunControl {
+            phase: RunPhase::Connect as u32,
+            protocol_version: PROTOCOL_VERSION,
+            t0_ns: 0,
+            n_ticks: cfg.n_ticks(),
+            recorded_seq: -1,
+            mode: cfg.mode.to_wire() as u32,
+            ..RunControl::default()
+        };
+        let started = go(spec, &svc, &mut roster, &mut control)?;
+        let out = &spec.args.out;
+        let timing =
+            crate::remote::start_timing(cfg, control.t0_ns, roster.pids(), &spec.remote, out)?;
+        let (sink, recorder) = open_sink(spec.args, spec.inputs, &control, timing)?;
+        let mut asm = Assembler::new(cfg.n_ticks());
+        if cfg.mode == Mode::Lockstep {
+            asm = asm.absent(sink.inject.loop_faults());
+        }
+        Ok(Running {
+            svc,
+            roster,
+            control,
+            asm,
+            sink,
+            recorder,
+            started,
+        })
+    }
+
+    /// Stops and reaps the members, closes the services and the recorders, and takes
+    /// every accumulator's result and the fault watch's verdict.
+    fn end(self, spec: &RunSpec) -> anyhow::Result<Ended> {
+        let Running {
+            svc,
+            mut roster,
+            mut control,
+            mut sink,
+            recorder,
+            started: (wall_start, cpu_start),
+            ..
+        } = self;
+        let a = spec.args;
+        sink.live_status(&svc, &roster, LivePhase::Ended);
+        let wall_s = wall_start.elapsed().as_secs_f64();
+        let timing = sink.timing.finish()?;
+        roster.stop_all(&svc, &mut control);
+        sink.watch.finish(svc.foreign(), sink.tune.seq.lost);
+        svc.close();
+        drop(sink.tx);
+        let csv_rows = recorder
+            .join()
+            .map_err(|_| anyhow::anyhow!("recorder thread panicked"))?;
+        if let Err(e) = sink.parquet.finish(&a.out, csv_rows) {
+            sink.watch.note(format!("samples.parquet not written: {e}"));
+        }
+        if let Some(why) = sink.rec_failed.get() {
+            // The last rows' write failed after the run had ended.
+            sink.watch.recording_stopped(None, why);
+        }
+        if let Some(fin) = &a.final_out {
+            roster.show_configs_in(&a.out, fin);
+        }
+        Ok(Ended {
+            verdict: sink.watch.verdict(timing.attribution.as_ref()),
+            tuning: sink.tune.finish(&a.out)?,
+            roster,
+            analysis: sink.analysis,
+            stats: sink.stats,
+            link: sink.link,
+            timing,
+            injected: sink.inject.section(),
+            t0_ns: control.t0_ns,
+            wall_s,
+            bridge_cpu_s: crate::sys::own_cpu_s() - cpu_start,
+            bridge_peak_rss_mb: crate::sys::own_peak_rss_mb(),
+            csv_rows,
+        })
+    }
 }
 
 /// The sink of every recorded row (issue 15's whole-line CSV recorder, the Parquet thread,
@@ -394,13 +304,12 @@ fn open_sink(
 /// Waits for every process, gives the go (t_0), writes processes.json; returns the wall
 /// clock and the bridge's CPU time at the go.
 fn go(
-    a: &RunArgs,
-    inputs: &RunInputs,
-    run: &str,
+    spec: &RunSpec,
     svc: &RunServices,
     roster: &mut Roster,
     control: &mut RunControl,
 ) -> anyhow::Result<(Instant, f64)> {
+    let (a, inputs) = (spec.args, spec.inputs);
     let cfg = &inputs.cfg.run;
     roster.connect(svc, control, cfg.connect_timeout_s)?;
     roster.set_rightful(svc, control);
@@ -416,7 +325,8 @@ fn go(
     roster.write_processes_json(&a.out.join("processes.json"), control.t0_ns)?;
     if !a.quiet && !a.tui {
         eprintln!(
-            "bridge: run '{run}' {} {} {:?} {} kg, {} ticks",
+            "bridge: run '{}' {} {} {:?} {} kg, {} ticks",
+            spec.run,
             cfg.mode.as_str(),
             inputs.cfg.excitation.signal,
             cfg.control,
@@ -439,111 +349,125 @@ fn command_limits(inputs: &RunInputs) -> seat_plant::tick::CommandLimits {
     }
 }
 
-/// A member ended (`x`, seen after `tick`): restart, carry on or stop, as the watch says.
-/// The controller an injected fault killed is replaced (in lockstep at the fault's
-/// boundary, by the injector).
-fn member_ended(
-    cfg: &RunSection,
-    x: &crate::roster::Exit,
-    tick: i64,
-    (svc, roster): (&RunServices, &mut Roster),
-    sink: &mut Sink,
-    control: &mut RunControl,
-) -> anyhow::Result<OnExit> {
-    let planned = sink.inject.planned_death(x);
-    let left = planned || roster.controller_restarts < cfg.max_controller_restarts;
-    let run = RunSection {
-        restart_controller: cfg.restart_controller || planned,
-        ..cfg.clone()
-    };
-    let on = sink.watch.process_ended(&run, x, tick, left);
-    if on == OnExit::Restart && !(planned && sink.inject.restarts_later()) {
-        let pid = roster.restart_controller(svc)?;
-        sink.watch.restarted(tick, pid);
-        sink.timing.watch("controller", pid);
+impl Running {
+    /// A member ended (`x`, seen after `tick`): restart, carry on or stop, as the watch
+    /// says. The controller an injected fault killed is replaced (in lockstep at the
+    /// fault's boundary, by the injector).
+    fn member_ended(
+        &mut self,
+        cfg: &RunSection,
+        x: &crate::roster::Exit,
+        tick: i64,
+    ) -> anyhow::Result<OnExit> {
+        let (sink, roster, svc) = (&mut self.sink, &mut self.roster, &self.svc);
+        let planned = sink.inject.planned_death(x);
+        let left = planned || roster.controller_restarts < cfg.max_controller_restarts;
+        let run = RunSection {
+            restart_controller: cfg.restart_controller || planned,
+            ..cfg.clone()
+        };
+        let on = sink.watch.process_ended(&run, x, tick, left);
+        if on == OnExit::Restart && !(planned && sink.inject.restarts_later()) {
+            let pid = roster.restart_controller(svc)?;
+            sink.watch.restarted(tick, pid);
+            sink.timing.watch("controller", pid);
+        }
+        // The plant applies only the run's controller's commands (0: none now).
+        roster.set_rightful(svc, &mut self.control);
+        svc.publish_control(self.control)?;
+        Ok(on)
     }
-    // The plant applies only the run's controller's commands (0: none now).
-    roster.set_rightful(svc, control);
-    svc.publish_control(*control)?;
-    Ok(on)
-}
 
-/// The recording loop: assemble rows, steer the lockstep window, watch the processes,
-/// until the run ends or is cut short.
-fn supervise(
-    a: &RunArgs,
-    inputs: &RunInputs,
-    svc: &RunServices,
-    roster: &mut Roster,
-    asm: &mut Assembler,
-    sink: &mut Sink,
-    control: &mut RunControl,
-) -> anyhow::Result<()> {
-    let cfg = &inputs.cfg.run;
-    let n = cfg.n_ticks();
-    let (mut last_ctl, mut last_progress) = (Instant::now(), Instant::now());
-    // Its CPU time per CPU, for the attribution's count of the rig's time.
-    let mut meter = seat_run::host::rig_cpu::CpuMeter::new();
-    loop {
-        meter.turn();
-        let (got_t, _) = asm.poll(svc)?;
-        crate::tune::poll(&mut sink.tune, svc)?;
-        roster.watch_strays(svc)?;
-        while let Some(r) = asm.next_row() {
-            sink.take(r);
+    /// Takes every row the assembler has in tick order and what the run's members said
+    /// since the last call; acts on the injected faults due; publishes the live status.
+    fn record(&mut self) -> anyhow::Result<usize> {
+        let (got_t, _) = self.asm.poll(&self.svc)?;
+        crate::tune::poll(&mut self.sink.tune, &self.svc)?;
+        self.roster.watch_strays(&self.svc)?;
+        while let Some(r) = self.asm.next_row() {
+            self.sink.take(r);
         }
-        control.recorded_seq = asm.recorded_seq();
-        sink.timing.check_overdue(asm.max_tele());
-        let (watch, timing) = (&mut sink.watch, &sink.timing);
-        sink.inject
-            .act_noted(asm, (roster, svc), control, watch, timing)?;
-        sink.live_status(svc, roster, LivePhase::Run);
-        if asm.done() || sink.watch.is_cut_short() {
-            break;
-        }
-        if last_ctl.elapsed() > Duration::from_micros(500) || got_t > 256 {
-            svc.publish_control(*control)?;
-            last_ctl = Instant::now();
-        }
-        if let Some(x) = roster.reap_any() {
-            let tick = control.recorded_seq.max(asm.max_tele());
-            if member_ended(cfg, &x, tick, (svc, roster), sink, control)? == OnExit::Stop {
+        self.control.recorded_seq = self.asm.recorded_seq();
+        let sink = &mut self.sink;
+        sink.timing.check_overdue(self.asm.max_tele());
+        sink.inject.act_noted(
+            &mut self.asm,
+            (&mut self.roster, &self.svc),
+            &mut self.control,
+            &mut sink.watch,
+            &sink.timing,
+        )?;
+        sink.live_status(&self.svc, &self.roster, LivePhase::Run);
+        Ok(got_t)
+    }
+
+    /// The recording loop: assemble rows, steer the lockstep window, watch the processes,
+    /// until the run ends or is cut short.
+    fn supervise(&mut self, spec: &RunSpec) -> anyhow::Result<()> {
+        let cfg = &spec.inputs.cfg.run;
+        let (mut last_ctl, mut last_progress) = (Instant::now(), Instant::now());
+        // Its CPU time per CPU, for the attribution's count of the rig's time.
+        let mut meter = seat_run::host::rig_cpu::CpuMeter::new();
+        loop {
+            meter.turn();
+            let got_t = self.record()?;
+            if self.asm.done() || self.sink.watch.is_cut_short() {
                 break;
             }
+            if last_ctl.elapsed() > Duration::from_micros(500) || got_t > 256 {
+                self.svc.publish_control(self.control)?;
+                last_ctl = Instant::now();
+            }
+            if let Some(x) = self.roster.reap_any() {
+                let tick = self.control.recorded_seq.max(self.asm.max_tele());
+                if self.member_ended(cfg, &x, tick)? == OnExit::Stop {
+                    break;
+                }
+            }
+            if stop_requested() {
+                self.sink.watch.signal(stop_signal());
+                break;
+            }
+            self.sink
+                .watch
+                .silence(cfg.mode, self.asm.silence(), self.asm.max_tele());
+            if self.sink.watch.is_cut_short() {
+                break;
+            }
+            if !spec.args.quiet
+                && !spec.args.tui
+                && last_progress.elapsed() > Duration::from_secs(1)
+            {
+                last_progress = Instant::now();
+                self.progress_line(cfg.n_ticks());
+            }
+            // A member's end wakes this sleep at once (pidfd).
+            self.roster.wait(match cfg.mode {
+                // The recorded streams buffer 8 s; waking every 5 ms keeps the bridge off
+                // the two cores the plant and controller need.
+                Mode::Realtime => Duration::from_millis(5),
+                Mode::Lockstep => Duration::from_micros(100),
+            });
         }
-        if stop_requested() {
-            sink.watch.signal(stop_signal());
-            break;
+        // Rows still in the buffers after a cut.
+        if self.sink.watch.is_cut_short() {
+            self.asm.poll(&self.svc)?;
+            crate::tune::poll(&mut self.sink.tune, &self.svc)?;
+            while let Some(r) = self.asm.flush_row() {
+                self.sink.take(r);
+            }
         }
-        sink.watch.silence(cfg.mode, asm.silence(), asm.max_tele());
-        if sink.watch.is_cut_short() {
-            break;
-        }
-        if !a.quiet && !a.tui && last_progress.elapsed() > Duration::from_secs(1) {
-            last_progress = Instant::now();
-            let k = asm.recorded_seq() + 1;
-            eprintln!(
-                "bridge: tick {k}/{n} ({:.0} %), deadline misses {}, safe ticks {}",
-                100.0 * k as f64 / n.max(1) as f64,
-                sink.watch.misses,
-                sink.watch.safe_ticks,
-            );
-        }
-        // A member's end wakes this sleep at once (pidfd).
-        roster.wait(match cfg.mode {
-            // The recorded streams buffer 8 s; waking every 5 ms keeps the bridge off
-            // the two cores the plant and controller need.
-            Mode::Realtime => Duration::from_millis(5),
-            Mode::Lockstep => Duration::from_micros(100),
-        });
+        Ok(())
     }
-    // Rows still in the buffers after a cut.
-    if sink.watch.is_cut_short() {
-        asm.poll(svc)?;
-        crate::tune::poll(&mut sink.tune, svc)?;
-        while let Some(r) = asm.flush_row() {
-            sink.take(r);
-        }
+
+    /// The progress line on stderr, once a second.
+    fn progress_line(&self, n: u64) {
+        let k = self.asm.recorded_seq() + 1;
+        eprintln!(
+            "bridge: tick {k}/{n} ({:.0} %), deadline misses {}, safe ticks {}",
+            100.0 * k as f64 / n.max(1) as f64,
+            self.sink.watch.misses,
+            self.sink.watch.safe_ticks,
+        );
     }
-    Ok(())
 }

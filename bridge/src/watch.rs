@@ -89,6 +89,24 @@ pub struct FaultWatch {
     pub strict_safe_state: bool,
 }
 
+/// What the fault watch judged of an ended run: report.json's faults, cut-short reason,
+/// degraded reasons and notices, the exit code, and the lines stderr prints.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Verdict {
+    /// The faults, in the order seen.
+    pub faults: Vec<String>,
+    /// Why the run was cut short (None: it ran to its end).
+    pub cut_short: Option<String>,
+    /// Why the run is degraded (empty: it is not).
+    pub degraded_reasons: Vec<String>,
+    /// What the machine did without degrading the run.
+    pub notices: Vec<String>,
+    /// The exit code ([`EXIT_CODES`]).
+    pub exit: RunExit,
+    /// The outcome for stderr, one line each ([`FaultWatch::outcome_lines`]).
+    pub lines: Vec<String>,
+}
+
 impl FaultWatch {
     /// A watch with the run's underrun limit, for a run that went at `t0_ns`.
     pub fn new(run: &RunSection, t0_ns: u64) -> Self {
@@ -146,9 +164,18 @@ impl FaultWatch {
         self.cut(format!("recording stopped: {why}"));
     }
 
-    /// The fault list and the reason the run was cut short, for the report.
-    pub fn into_outcome(self) -> (Vec<String>, Option<String>) {
-        (self.faults, self.cut_short)
+    /// The judgement of the ended run, once its attribution is known (the machine's share
+    /// of the safe state, [`FaultWatch::machine_share`], is taken first).
+    pub fn verdict(mut self, a: Option<&crate::attribution::AttributionReport>) -> Verdict {
+        self.machine_share(a);
+        Verdict {
+            degraded_reasons: self.degraded_reasons(),
+            notices: self.notices(),
+            lines: self.outcome_lines(),
+            exit: self.exit_code(),
+            faults: self.faults,
+            cut_short: self.cut_short,
+        }
     }
 
     /// Reads one recorded row.
@@ -384,7 +411,7 @@ impl FaultWatch {
     }
 
     /// Takes the machine's share of the safe state from the run's attribution.
-    pub fn machine_share(&mut self, a: Option<&crate::attribution::AttributionReport>) {
+    fn machine_share(&mut self, a: Option<&crate::attribution::AttributionReport>) {
         let Some(a) = a else { return };
         self.machine_safe_ticks = a.safe_state_ticks_by_cause.machine();
         self.machine_safe_episodes = a

@@ -85,6 +85,16 @@ impl Roster {
         self.remote = remote.to_vec();
     }
 
+    /// The run's name.
+    pub fn run(&self) -> &str {
+        &self.run
+    }
+
+    /// The members on another host (empty: all on this host).
+    pub fn remote(&self) -> &[crate::remote::RemoteMember] {
+        &self.remote
+    }
+
     /// The run header's line of remote members (None: all on this host).
     pub fn remote_line(&self) -> Option<String> {
         (!self.remote.is_empty()).then(|| crate::remote::header_line(&self.remote))

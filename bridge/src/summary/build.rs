@@ -1,11 +1,12 @@
 //! The report of a `bridge run`, built once from everything the run left
-//! ([`ReportInputs`]): report.json's fields, the latency histograms for latency.hlog and
+//! ([`Ended`]): report.json's fields, the latency histograms for latency.hlog and
 //! latency.svg, and the console summary rendered from the finished report.
 
 use super::RunStats;
 use crate::remote::{LinkClock, RemoteMember, console_line, header_line};
 use crate::roster::Roster;
 use crate::timing::{TimingOut, TimingSection};
+use crate::watch::Verdict;
 use seat_protocol::ports::Role;
 use seat_protocol::process::describe_rt;
 use seat_protocol::*;
@@ -15,48 +16,36 @@ use seat_run::latency::{Hist, Hists};
 use seat_run::report::*;
 use serde_json::json;
 
-/// What the report of a `bridge run` is built from.
-pub struct ReportInputs<'a> {
-    /// The resolved inputs.
-    pub inputs: &'a RunInputs,
-    /// The run's name.
-    pub run: &'a str,
-    /// The processes, reaped.
-    pub roster: &'a Roster,
+/// What a `bridge run` ended with: its processes reaped, its rows written, each
+/// accumulator closed and the fault watch's verdict; the report is built from it and the
+/// run's resolved inputs alone.
+pub struct Ended {
+    /// The processes, reaped (the run's name, its remote members).
+    pub roster: Roster,
+    /// The vibration measures and spectra.
+    pub analysis: RunAnalysis,
     /// The timing statistics.
     pub stats: RunStats,
-    /// The vibration measures and spectra.
-    pub analysis: &'a RunAnalysis,
+    /// The link of a remote member's loop (empty for a local run).
+    pub link: LinkClock,
+    /// The host probe and the attribution.
+    pub timing: TimingOut,
+    /// The fault watch's judgement.
+    pub verdict: Verdict,
+    /// The changes of the law and the segments (`RunTuning::finish`).
+    pub tuning: (Vec<LawEventEntry>, Vec<SegmentEntry>),
+    /// The faults injected and the actions done.
+    pub injected: FaultsInjected,
+    /// t_0 of the run, ns.
+    pub t0_ns: u64,
     /// Wall time of the run, s.
     pub wall_s: f64,
     /// CPU time of the bridge over the run, s.
     pub bridge_cpu_s: f64,
     /// Peak resident size of the bridge, MB.
     pub bridge_peak_rss_mb: Option<f64>,
-    /// Why the run ended early.
-    pub cut_short: Option<String>,
-    /// The fault watch's list.
-    pub faults: Vec<String>,
-    /// Why the run is degraded (empty: it is not; `FaultWatch::degraded_reasons`).
-    pub degraded_reasons: Vec<String>,
-    /// What the machine did without degrading the run (`FaultWatch::notices`).
-    pub notices: Vec<String>,
-    /// The exit code of the run (`watch::EXIT_CODES`).
-    pub exit_code: i32,
-    /// t_0 of the run, ns.
-    pub t0_ns: u64,
-    /// The host probe and the attribution.
-    pub timing: TimingOut,
-    /// The link of a remote member's loop (empty for a local run).
-    pub link: &'a LinkClock,
-    /// The members on another host.
-    pub remote: &'a [RemoteMember],
-    /// The changes of the law and the segments (`RunTuning::finish`).
-    pub tuning: (Vec<LawEventEntry>, Vec<SegmentEntry>),
     /// Rows in samples.csv.
     pub csv_rows: u64,
-    /// The faults injected and the actions done.
-    pub injected: FaultsInjected,
 }
 
 /// What a `bridge run` reports.
@@ -70,7 +59,7 @@ pub struct RunReport {
     pub summary: String,
 }
 
-fn cpu(x: &ReportInputs) -> Cpu {
+fn cpu(x: &Ended) -> Cpu {
     let wall = x.wall_s.max(1e-9);
     let pct = |s: f64| 100.0 * s / wall;
     let of = |role: Role| {
@@ -96,8 +85,8 @@ fn cpu(x: &ReportInputs) -> Cpu {
     }
 }
 
-fn header(x: &ReportInputs) -> Header {
-    let r = &x.inputs.cfg.run;
+fn header(x: &Ended, inputs: &RunInputs) -> Header {
+    let r = &inputs.cfg.run;
     let hellos = &x.roster.hellos;
     let rt_of = |role: Role| {
         hellos
@@ -107,7 +96,7 @@ fn header(x: &ReportInputs) -> Header {
     };
     let procs = x.roster.summary_json(x.t0_ns, x.bridge_peak_rss_mb);
     Header {
-        run: x.run.into(),
+        run: x.roster.run().into(),
         mode: r.mode,
         controller_wake: r.controller_wake,
         rt_requested: r.rt,
@@ -134,12 +123,12 @@ fn header(x: &ReportInputs) -> Header {
         iceoryx2: "0.10.0".into(),
         protocol_version: PROTOCOL_VERSION,
         processes: procs["processes"].as_array().cloned().unwrap_or_default(),
-        remote_members: (!x.remote.is_empty()).then(|| header_line(x.remote)),
+        remote_members: x.roster.remote_line(),
     }
 }
 
 /// Peak resident size of every process, MB (`null`: not known — started by hand).
-fn peak_rss(x: &ReportInputs) -> PeakRss {
+fn peak_rss(x: &Ended) -> PeakRss {
     let of = |role: Role| {
         x.roster
             .procs
@@ -166,39 +155,24 @@ fn inputs_json(inputs: &RunInputs) -> serde_json::Value {
 
 /// The histograms the report shows: every one of the rows' and the host probe's, but a
 /// remote run's without those that subtract a remote stamp from a local one.
-fn shown_hists(x: &ReportInputs, stats: &RunStats) -> Hists {
+fn shown_hists(x: &Ended) -> Hists {
     let mut hists: Hists = Hist::FROM_ROWS
         .into_iter()
-        .filter_map(|h| stats.hist(h).map(|v| (h, v.clone())))
+        .filter_map(|h| x.stats.hist(h).map(|v| (h, v.clone())))
         .collect();
     if let Some(h) = &x.timing.host {
         hists.push((Hist::HostProbeLateness, h.hist.clone()));
     }
-    if !x.remote.is_empty() {
+    if !x.roster.remote().is_empty() {
         hists.retain(|(h, _)| !h.cross_host());
     }
     hists
 }
 
-/// Builds the report of a `bridge run` (keys of report.json as before the typed report).
-pub fn build_report(mut x: ReportInputs) -> anyhow::Result<RunReport> {
-    let n_expected = x.inputs.n_ticks() as u64 + 1;
-    let r = x.inputs.cfg.run.clone();
-    let stats = std::mem::replace(&mut x.stats, RunStats::new(r.mode));
-    // Gaps are missing ticks between recorded ones; a cut-short run's ticks after its
-    // last recorded one are its unrecorded tail, a field of their own (issue 21, item 6).
-    let tail = match &stats.prev {
-        Some(last) => (n_expected - 1).saturating_sub(last.telemetry.seq),
-        None => n_expected,
-    };
-    for e in &stats.episodes {
-        x.faults.push(format!(
-            "tick {}: valves in the safe state for {} ticks (watchdog {} ticks)",
-            e.start_tick, e.ticks, r.watchdog_ticks
-        ));
-    }
-    let hists = shown_hists(&x, &stats);
-    let latency_ns = hists.iter().map(|(h, v)| (*h, v.summary())).collect();
+/// What only a supervised run reports: its counts, latencies (`hists`, those shown), CPU,
+/// header, the host probe, the attribution and, with a remote member, the link.
+fn supervised(x: &Ended, inputs: &RunInputs, hists: &Hists) -> Supervised<TimingSection> {
+    let stats = &x.stats;
     let supervised = Supervised {
         deadline_misses: stats.misses,
         budget_violations: stats.violations,
@@ -207,31 +181,56 @@ pub fn build_report(mut x: ReportInputs) -> anyhow::Result<RunReport> {
             ticks: stats.safe_ticks,
             episodes: stats.episodes.clone(),
         },
-        latency_ns,
-        cpu: cpu(&x),
+        latency_ns: hists.iter().map(|(h, v)| (*h, v.summary())).collect(),
+        cpu: cpu(x),
         speed_x_real_time: stats.rows as f64 / FS_HZ / x.wall_s.max(1e-9),
-        header: header(&x),
+        header: header(x, inputs),
         t0_ns: x.t0_ns,
         controller_restarts: x.roster.controller_restarts,
-        peak_rss_mb: peak_rss(&x),
+        peak_rss_mb: peak_rss(x),
         samples_csv_rows: x.csv_rows,
         host_probe: x.timing.probe,
         host: x.timing.host.as_ref().map(|h| h.report.clone()),
         link: None,
-        attribution: x.timing.section(r.budget_ticks),
+        attribution: x.timing.section(inputs.cfg.run.budget_ticks),
     };
-    let link = (!x.remote.is_empty()).then(|| {
-        let rt = supervised.latency_ns.get(&Hist::SensorToCommand).copied();
-        x.link.section(x.remote, rt)
-    });
-    let (events, segments) = std::mem::take(&mut x.tuning);
+    let remote = x.roster.remote();
+    if remote.is_empty() {
+        return supervised;
+    }
+    let rt = supervised.latency_ns.get(&Hist::SensorToCommand).copied();
+    let link = x.link.section(remote, rt);
+    supervised.with_link(link)
+}
+
+/// Builds the report of a `bridge run` (keys of report.json as before the typed report).
+pub fn build_report(x: &Ended, inputs: &RunInputs) -> anyhow::Result<RunReport> {
+    let n_expected = inputs.n_ticks() as u64 + 1;
+    let r = &inputs.cfg.run;
+    let (stats, verdict) = (&x.stats, &x.verdict);
+    // Gaps are missing ticks between recorded ones; a cut-short run's ticks after its
+    // last recorded one are its unrecorded tail, a field of their own (issue 21, item 6).
+    let tail = match &stats.prev {
+        Some(last) => (n_expected - 1).saturating_sub(last.telemetry.seq),
+        None => n_expected,
+    };
+    let mut faults = verdict.faults.clone();
+    for e in &stats.episodes {
+        faults.push(format!(
+            "tick {}: valves in the safe state for {} ticks (watchdog {} ticks)",
+            e.start_tick, e.ticks, r.watchdog_ticks
+        ));
+    }
+    let hists = shown_hists(x);
+    let supervised = supervised(x, inputs, &hists);
+    let (events, segments) = x.tuning.clone();
     let report = Report {
-        title: x.inputs.title("bridge run"),
+        title: inputs.title("bridge run"),
         metrics: x.analysis.metrics.finish(),
-        cut_short: x.cut_short.is_some(),
+        cut_short: verdict.cut_short.is_some(),
         warnings: x.roster.warnings.clone(),
-        notices: x.notices.clone(),
-        inputs: inputs_json(x.inputs),
+        notices: verdict.notices.clone(),
+        inputs: inputs_json(inputs),
         mode: r.mode.into(),
         ticks: Ticks {
             expected: n_expected,
@@ -239,22 +238,19 @@ pub fn build_report(mut x: ReportInputs) -> anyhow::Result<RunReport> {
             gaps: stats.gaps,
             unrecorded_tail: Some(tail),
         },
-        faults: std::mem::take(&mut x.faults),
-        cut_short_reason: x.cut_short.clone(),
-        degraded: !x.degraded_reasons.is_empty(),
-        degraded_reasons: x.degraded_reasons.clone(),
-        exit_code: x.exit_code,
+        faults,
+        cut_short_reason: verdict.cut_short.clone(),
+        degraded: !verdict.degraded_reasons.is_empty(),
+        degraded_reasons: verdict.degraded_reasons.clone(),
+        exit_code: verdict.exit.code(),
         wall_time_s: x.wall_s,
         faults_injected: x.injected.clone(),
         events,
         segments,
         in_process: None,
-        supervised: Some(match link {
-            Some(l) => supervised.with_link(l),
-            None => supervised,
-        }),
+        supervised: Some(supervised),
     };
-    let summary = console_summary(&report, x.remote);
+    let summary = console_summary(&report, x.roster.remote());
     Ok(RunReport {
         report,
         hists,
