@@ -26,7 +26,7 @@ use seat_protocol::config::{Backend, RunSection};
 use seat_protocol::ports::Role;
 use seat_protocol::signals::stop_requested;
 use seat_protocol::*;
-use serde_json::{Value, json};
+use seat_run::report::{ProcessEntry, StartedBy};
 use std::collections::BTreeMap;
 use std::os::fd::{AsFd, OwnedFd};
 use std::path::{Path, PathBuf};
@@ -115,28 +115,33 @@ impl Proc {
         })
     }
 
-    /// Its line of processes.json / report.json: pid, who started it, and what it said it
-    /// is in its hello.
-    fn json(&self, hello: Option<&Hello>, t0_ns: u64) -> Value {
+    /// Its entry of processes.json / report.json: pid, who started it, and what it said
+    /// it is in its hello (`remote`: none; the roster knows which members are remote).
+    fn entry(&self, hello: Option<&Hello>, t0_ns: u64) -> ProcessEntry {
         let h = hello.copied().unwrap_or_default();
         let known = hello.is_some();
         let text = |b: &[u8]| known.then(|| get_text(b));
-        json!({
-            "role": self.role.as_str(),
-            "pid": self.pid,
-            "started_by": if self.child.is_some() { "bridge" } else { "hand" },
-            "backend": text(&h.backend),
-            "device": text(&h.device),
-            "config_path": text(&h.config_path),
-            "config_hash": known.then(|| hash_text(h.config_hash)),
-            "version": text(&h.version),
-            "exit": self.exit,
-            "ended_seen_ns": self.ended_seen_ns,
-            "ended_seen_tick": self.ended_seen_ns
+        ProcessEntry {
+            role: self.role.as_str().into(),
+            pid: self.pid,
+            started_by: match self.child {
+                Some(_) => StartedBy::Bridge,
+                None => StartedBy::Hand,
+            },
+            backend: text(&h.backend),
+            device: text(&h.device),
+            config_path: text(&h.config_path),
+            config_hash: known.then(|| hash_text(h.config_hash)),
+            version: text(&h.version),
+            exit: self.exit.clone(),
+            ended_seen_ns: self.ended_seen_ns,
+            ended_seen_tick: self
+                .ended_seen_ns
                 .filter(|_| t0_ns > 0)
                 .map(|ns| (ns as i64 - t0_ns as i64).div_euclid(TICK_NS as i64)),
-            "peak_rss_mb": self.peak_rss_mb,
-        })
+            peak_rss_mb: self.peak_rss_mb,
+            remote: None,
+        }
     }
 }
 

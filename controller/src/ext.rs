@@ -20,6 +20,7 @@
 //!   literal reading.
 
 use crate::LawConfigError;
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// The controller's tick, s (the loop runs at 1 kHz).
@@ -27,7 +28,7 @@ pub const TICK_S: f64 = seat_protocol::clock::TICK_NS as f64 * 1e-9;
 
 /// `[controller.schedule]`: K1–K3 scaled on the measured static spring pressure (beyond
 /// the paper). Off by default.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Schedule {
     /// Switches the schedule on.
@@ -74,7 +75,7 @@ impl Default for Schedule {
 
 /// `[controller.integral]`: integral action on the ride height (beyond the paper). Off
 /// while `ki_v_m_s` is 0 (the default).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Integral {
     /// K_I, V/(m·s); 0 switches the term off.

@@ -12,6 +12,7 @@
 
 pub mod ext;
 
+use schemars::JsonSchema;
 use seat_protocol::gains::Gains;
 use serde::{Deserialize, Serialize};
 
@@ -57,7 +58,7 @@ pub enum ControllerConfigError {
 }
 
 /// Gains, set values and limits (Table A1 "Active" column by default), `[controller]`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct LawParams {
     /// K1: acceleration loop gain, V·s²/m.

@@ -8,6 +8,7 @@
 //! (`seat_protocol::config::check_range`) and fails with one line naming the field, the
 //! value and what is allowed.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// The top-level tables of a run's config file: `[run]` (`seat_protocol::config`),
@@ -72,7 +73,7 @@ pub fn check_range(field: &str, v: f64, lo: f64, hi: f64, unit: &str) -> Result<
 }
 
 /// Air spring (paper Eqs 2–4, Table A1).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SpringParams {
     /// A_as: wall surface of the air spring (heat transfer), m².
@@ -109,7 +110,7 @@ impl Default for SpringParams {
 }
 
 /// Proportional valves, supply and ISO 6358 flow (paper Eqs 5–9, Table A1).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ValveParams {
     /// k_s: static gain of the valve, m³/(s·Pa·V) (Eq 9).
@@ -153,7 +154,7 @@ impl Default for ValveParams {
 /// asymmetric linear damper, tanh-smoothed Coulomb friction, one-sided spring–damper
 /// end-stop buffers at the ends of a stroke centred on the set height.
 /// Defaults identified by `seat calibrate` on the passive column of Table 3.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct PassiveParams {
     /// Damper coefficient in compression (ẋ − ẋ_s < 0), N·s/m.
@@ -197,7 +198,7 @@ impl Default for PassiveParams {
 }
 
 /// Everything the plant needs, as read from `[plant]`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlantParams {
     /// m: suspended (operator) mass, kg. Nominal m̄ = 100 kg.

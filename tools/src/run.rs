@@ -47,7 +47,6 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
     let (events, segments) = r.tune.finish(dir)?;
     let report = Report {
         title: inputs.title("seat simulate"),
-        inputs: inputs.to_json(),
         metrics,
         warnings: Vec::new(),
         notices: Vec::new(),
@@ -62,7 +61,12 @@ pub fn simulate(a: &SimulateArgs) -> anyhow::Result<()> {
             actions: None,
         },
         wall_time_s: r.elapsed_s,
-        ..outcome(inputs.n_ticks() + 1, r.rows as usize, r.fault.as_ref())
+        ..outcome(
+            inputs.report_inputs(),
+            inputs.n_ticks() + 1,
+            r.rows as usize,
+            r.fault.as_ref(),
+        )
     };
     RunFolder::release_reserve(dir);
     write_run_folder(dir, &report, r.analysis.spectra.finish().as_ref())?;
@@ -186,7 +190,12 @@ fn in_process_plan(cfg: &seat_run::inputs::RunConfig) -> anyhow::Result<FaultPla
 /// The report of an in-process run of `n_rows` rows out of `expected` (a numerical fault
 /// is its only way to end early; no gaps in one process), the figures still to be filled
 /// in: the same outcome keys as a bridge run's report (issue 15, item 5).
-fn outcome(expected: usize, n_rows: usize, fault: Option<&NumericFault>) -> Report {
+fn outcome(
+    inputs: seat_run::report::Inputs,
+    expected: usize,
+    n_rows: usize,
+    fault: Option<&NumericFault>,
+) -> Report {
     let last = n_rows.saturating_sub(1);
     Report {
         title: String::new(),
@@ -194,7 +203,7 @@ fn outcome(expected: usize, n_rows: usize, fault: Option<&NumericFault>) -> Repo
         cut_short: fault.is_some(),
         warnings: Vec::new(),
         notices: Vec::new(),
-        inputs: serde_json::Value::Null,
+        inputs,
         mode: ReportMode::InProcess,
         ticks: Ticks {
             expected: expected as u64,

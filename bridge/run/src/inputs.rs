@@ -15,7 +15,6 @@ use seat_plant::params::PlantParams;
 pub use seat_protocol::config::Control;
 use seat_protocol::config::{RawRunSection, RunSection};
 use serde::Serialize;
-use serde_json::json;
 use std::path::{Path, PathBuf};
 
 /// The flags every run shares (`seat simulate`, `bridge run`). A flag given overrides
@@ -363,22 +362,23 @@ impl RunInputs {
         )
     }
 
-    /// The inputs as JSON, for report.json.
-    pub fn to_json(&self) -> serde_json::Value {
+    /// The inputs as report.json says them (`supervised`: none; `bridge run` adds its own).
+    pub fn report_inputs(&self) -> crate::report::Inputs {
         let c = &self.cfg;
-        json!({
-            "excitation": c.excitation.signal,
-            "control": c.run.control,
-            "mass_kg": c.plant.mass_kg,
-            "duration_s": c.run.duration_s,
-            "seed": c.excitation.seed,
-            "config": self.config_path.as_ref().map(|p| p.display().to_string()),
-            "delay_ticks": c.run.delay_ticks,
-            "settle_s": c.run.settle_s,
-            "plant": c.plant,
-            "controller": c.law(),
-            "version": env!("CARGO_PKG_VERSION"),
-        })
+        crate::report::Inputs {
+            excitation: c.excitation.signal.clone(),
+            control: c.run.control,
+            mass_kg: c.plant.mass_kg,
+            duration_s: c.run.duration_s,
+            seed: c.excitation.seed,
+            config: self.config_path.as_ref().map(|p| p.display().to_string()),
+            delay_ticks: c.run.delay_ticks,
+            settle_s: c.run.settle_s,
+            plant: c.plant,
+            controller: c.law(),
+            version: env!("CARGO_PKG_VERSION").into(),
+            supervised: None,
+        }
     }
 }
 

@@ -2,6 +2,7 @@
 //! same way by `seat simulate` and `bridge run` (DESIGN.md, "A run's folder").
 
 mod doc;
+mod entries;
 mod markdown;
 
 pub use markdown::{segments_table, us};
@@ -13,6 +14,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 pub use doc::*;
+pub use entries::*;
 
 pub use crate::analysis::{VibrationMetrics, vibration_metrics};
 pub use crate::latency::Hist;

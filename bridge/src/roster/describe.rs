@@ -6,6 +6,7 @@ use super::{Roster, started_by};
 use anyhow::Context;
 use seat_protocol::ports::Role;
 use seat_protocol::*;
+use seat_run::report::ProcessEntry;
 use serde_json::{Value, json};
 use std::path::Path;
 
@@ -44,18 +45,18 @@ impl Roster {
         }
     }
 
-    fn procs_json(&self, t0_ns: u64) -> Vec<Value> {
+    /// Each member's entry of processes.json and report.json `header.processes`.
+    pub fn processes(&self, t0_ns: u64) -> Vec<ProcessEntry> {
         self.procs
             .iter()
             .map(|p| {
                 let hello = self.hellos.get(&(p.role as u32));
-                let mut v = p.json(hello, t0_ns);
-                if let Some(h) = hello {
-                    v["config_path"] = json!(self.shown_config(h));
-                }
                 let via = self.remote.iter().find(|m| m.role == p.role);
-                v["remote"] = json!(via.map(|m| m.via.clone()));
-                v
+                ProcessEntry {
+                    config_path: hello.map(|h| self.shown_config(h)),
+                    remote: via.map(|m| m.via.clone()),
+                    ..p.entry(hello, t0_ns)
+                }
             })
             .collect()
     }
@@ -105,7 +106,7 @@ impl Roster {
     pub fn write_processes_json(&self, path: &Path, t0_ns: u64) -> anyhow::Result<()> {
         let v = json!({
             "run": self.run, "t0_ns": t0_ns, "bridge_pid": std::process::id(),
-            "processes": self.procs_json(t0_ns)
+            "processes": self.processes(t0_ns)
         });
         std::fs::write(path, serde_json::to_string_pretty(&v)? + "\n")
             .with_context(|| format!("{}: cannot write", path.display()))
@@ -118,7 +119,7 @@ impl Roster {
         json!({
             "run": self.run, "t0_ns": t0_ns, "bridge_pid": std::process::id(),
             "bridge_peak_rss_mb": bridge_peak_rss_mb,
-            "processes": self.procs_json(t0_ns),
+            "processes": self.processes(t0_ns),
         })
     }
 }

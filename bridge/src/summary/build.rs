@@ -14,7 +14,6 @@ use seat_run::analysis::RunAnalysis;
 use seat_run::inputs::RunInputs;
 use seat_run::latency::{Hist, Hists};
 use seat_run::report::*;
-use serde_json::json;
 
 /// What a `bridge run` ended with: its processes reaped, its rows written, each
 /// accumulator closed and the fault watch's verdict; the report is built from it and the
@@ -94,7 +93,6 @@ fn header(x: &Ended, inputs: &RunInputs) -> Header {
             .map(|h| describe_rt(h.rt_applied))
             .unwrap_or_default()
     };
-    let procs = x.roster.summary_json(x.t0_ns, x.bridge_peak_rss_mb);
     Header {
         run: x.roster.run().into(),
         mode: r.mode,
@@ -122,7 +120,7 @@ fn header(x: &Ended, inputs: &RunInputs) -> Header {
         plant_member: x.roster.plant_line(),
         iceoryx2: "0.10.0".into(),
         protocol_version: PROTOCOL_VERSION,
-        processes: procs["processes"].as_array().cloned().unwrap_or_default(),
+        processes: x.roster.processes(x.t0_ns),
         remote_members: x.roster.remote_line(),
     }
 }
@@ -144,13 +142,17 @@ fn peak_rss(x: &Ended) -> PeakRss {
     }
 }
 
-fn inputs_json(inputs: &RunInputs) -> serde_json::Value {
+/// The inputs with what only a supervised run has: its mode, the controller's wake, rt.
+fn report_inputs(inputs: &RunInputs) -> Inputs {
     let r = &inputs.cfg.run;
-    let mut v = inputs.to_json();
-    v["mode"] = json!(r.mode);
-    v["controller_wake"] = json!(r.controller_wake);
-    v["rt"] = json!(r.rt);
-    v
+    Inputs {
+        supervised: Some(SupervisedInputs {
+            mode: r.mode,
+            controller_wake: r.controller_wake,
+            rt: r.rt,
+        }),
+        ..inputs.report_inputs()
+    }
 }
 
 /// The histograms the report shows: every one of the rows' and the host probe's, but a
@@ -230,7 +232,7 @@ pub fn build_report(x: &Ended, inputs: &RunInputs) -> anyhow::Result<RunReport> 
         cut_short: verdict.cut_short.is_some(),
         warnings: x.roster.warnings.clone(),
         notices: verdict.notices.clone(),
-        inputs: inputs_json(inputs),
+        inputs: report_inputs(inputs),
         mode: r.mode.into(),
         ticks: Ticks {
             expected: n_expected,

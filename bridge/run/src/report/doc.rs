@@ -3,6 +3,7 @@
 //! by `seat-bridge`'s schema test). Times are ns unless a key says otherwise; a key's unit
 //! is its suffix (`_s`, `_ns`, `_mm`, `_m_s2`, `_pct_of_core`, `_mb`).
 
+use super::entries::{Inputs, ProcessEntry};
 use crate::analysis::VibrationMetrics;
 use crate::host::{HostReport, ProbeState};
 use crate::latency::{Hist, LatencySummary};
@@ -32,7 +33,7 @@ pub struct Report<A = NoAttribution> {
     pub notices: Vec<String>,
     /// The inputs that produced the run (flags, config, versions), as resolved (run.toml
     /// holds every key).
-    pub inputs: serde_json::Value,
+    pub inputs: Inputs,
     /// How the run kept time.
     pub mode: ReportMode,
     /// Ticks expected and recorded.
@@ -354,7 +355,7 @@ pub struct Header {
     /// The wire protocol's version.
     pub protocol_version: u32,
     /// The processes (as in processes.json).
-    pub processes: Vec<serde_json::Value>,
+    pub processes: Vec<ProcessEntry>,
     /// Which members are remote and over what (remote runs only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub remote_members: Option<String>,

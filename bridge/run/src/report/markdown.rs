@@ -50,10 +50,13 @@ impl<A: Serialize + AttributionMarkdown> Report<A> {
         for sec in &sections {
             let _ = writeln!(s, "{sec}\n");
         }
+        // Through a JSON value, as report.json: every object's keys in alphabetical order.
+        let inputs =
+            serde_json::to_value(&self.inputs).and_then(|v| serde_json::to_string_pretty(&v));
         let _ = writeln!(
             s,
             "## Inputs\n\n```json\n{}\n```",
-            serde_json::to_string_pretty(&self.inputs).unwrap_or_default()
+            inputs.unwrap_or_default()
         );
         s
     }
@@ -327,7 +330,10 @@ mod tests {
             cut_short: false,
             warnings: Vec::new(),
             notices: Vec::new(),
-            inputs: serde_json::Value::Null,
+            inputs: crate::inputs::CommonArgs::default()
+                .resolve()
+                .unwrap()
+                .report_inputs(),
             mode: ReportMode::Realtime,
             ticks: Ticks {
                 expected: 1,
