@@ -270,6 +270,8 @@ fn t0_ns(out: &Path) -> u64 {
 
 struct Remote {
     report: serde_json::Value,
+    /// The run's report.md.
+    report_md: String,
     /// The run's misses.csv (its folder goes with the scratch).
     misses_csv: String,
     /// The plant host's tunnel's last status line.
@@ -365,8 +367,10 @@ fn remote_run(n: u32, tag: &str, cut: bool) -> Option<Remote> {
         .expect("count");
     assert!(during > 0, "{remote_out}");
     let report = report(&out);
+    check_schema(&out.join("report.json"));
     Some(Remote {
         report,
+        report_md: std::fs::read_to_string(out.join("report.md")).expect("report.md"),
         misses_csv: std::fs::read_to_string(out.join("misses.csv")).expect("misses.csv"),
         tunnel_ended,
         t0,
@@ -389,10 +393,12 @@ fn check_link_figures(r: &serde_json::Value) {
     let err = link["clock_offset_error_ns"].as_i64().expect("bound");
     assert!(theta.abs() <= err, "offset {theta} ns, bound {err} ns");
     let latency = r["latency_ns"].as_object().expect("latency");
-    assert!(
-        !latency.contains_key("controller_wakeup"),
-        "cross-host figure reported"
-    );
+    for name in CROSS_HOST {
+        assert!(
+            !latency.contains_key(name),
+            "cross-host figure {name} reported"
+        );
+    }
     let procs = r["header"]["processes"].as_array().expect("processes");
     let ctl = procs
         .iter()
@@ -409,6 +415,79 @@ fn check_link_figures(r: &serde_json::Value) {
     );
 }
 
+/// The latency histograms that subtract the remote controller's stamp from the plant's
+/// (`seat_run::latency::Hist::cross_host`): a remote run reports none of them.
+const CROSS_HOST: [&str; 3] = [
+    "controller_wakeup",
+    "controller_tick_lateness",
+    "command_return",
+];
+
+/// The rows of the latency tables in `text` (report.md): the lines
+/// between a `name  n  p50 …` head and the next blank line, by their first word.
+fn latency_rows(text: &str) -> Vec<&str> {
+    let mut rows = Vec::new();
+    let mut inside = false;
+    for line in text.lines() {
+        let mut words = line.split_whitespace();
+        let first = words.next();
+        if first == Some("name") && words.next() == Some("n") {
+            inside = true;
+        } else if first.is_none() || line.starts_with("```") {
+            inside = false;
+        } else if inside {
+            rows.extend(first);
+        }
+    }
+    rows
+}
+
+/// A remote run's report.md: the round trip's row, none of the cross-host rows (issue 22:
+/// the table used to be written before they were dropped), and the link section naming
+/// them as not reported. (The bridge runs `--quiet` here: no console table to read.)
+fn check_no_cross_host_rows(md: &str) {
+    let rows = latency_rows(md);
+    assert!(
+        rows.contains(&"sensor_to_command"),
+        "report.md has no latency table: {md}"
+    );
+    for name in CROSS_HOST {
+        assert!(
+            !rows.contains(&name),
+            "report.md lists the cross-host row {name}: {rows:?}"
+        );
+    }
+    let not_reported = md
+        .lines()
+        .find_map(|l| l.split_once("Not reported (plant stamp minus controller stamp): "))
+        .map(|(_, names)| names)
+        .unwrap_or_else(|| panic!("report.md has no link section: {md}"));
+    for name in CROSS_HOST {
+        assert!(
+            not_reported.contains(name),
+            "{name} not named as not reported: {not_reported}"
+        );
+    }
+}
+
+/// report.json of a remote run against docs/report.schema.json (the typed report's
+/// schema; python3 with jsonschema, as .ci/run's schema step).
+fn check_schema(report_json: &Path) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let out = Command::new("python3")
+        .arg(root.join("tools/scripts/check-report-schema.py"))
+        .arg(root.join("docs/report.schema.json"))
+        .arg(report_json)
+        .output()
+        .expect("python3 runs");
+    assert!(
+        out.status.success(),
+        "a remote run's report.json is not valid against docs/report.schema.json: {}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 /// 20 s in real time with the controller across the link: no gap, the round trip's
 /// percentiles and the misses in the report, shared memory not the carrier.
 #[test]
@@ -417,6 +496,7 @@ fn controller_across_the_link_runs_without_gaps() {
         return;
     };
     check_link_figures(&r.report);
+    check_no_cross_host_rows(&r.report_md);
     // Nobody joined or left after the go, and the loop's thread ran at most one discovery
     // cycle in 20 s, though its watcher looked every 520 ms: the one its first look after
     // the go may ask for, having last looked before the members' final joins (which the
