@@ -23,7 +23,7 @@ enum Cmd {
     /// Reproduce the paper's Tables 3-4 and Figs 3, 6-10.
     Paper(seat_tools::paper::PaperArgs),
     /// Multi-objective gain design robust to the operator's mass (issue 12).
-    Optimize(seat_tools::optimize::OptimizeArgs),
+    Optimize(Box<seat_tools::optimize::OptimizeArgs>),
     /// The ISO 7096 / ISO 10326-1 lab procedure on the simulated seat, as one command.
     Test(seat_tools::lab::TestArgs),
 }

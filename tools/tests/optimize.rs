@@ -2,7 +2,7 @@
 //! configs load and reproduce the reported figures (in-process and through `seat
 //! simulate`), and the three-process lockstep check of the chosen designs.
 
-use seat_tools::optimize::{Grid, Scenarios};
+use seat_tools::optimize::{Condition, Grid, Scenarios};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -28,7 +28,7 @@ impl Drop for TempDir {
     }
 }
 
-const TINY: [&str; 22] = [
+const TINY: [&str; 31] = [
     "--budget",
     "12",
     "--population",
@@ -41,6 +41,15 @@ const TINY: [&str; 22] = [
     "2001",
     "--validation-seeds",
     "3001",
+    "--test-seeds",
+    "4001",
+    "--delays",
+    "0,4",
+    "--validation-delays",
+    "0,4",
+    "--screen-s",
+    "3",
+    "--lab-quick",
     "--duration",
     "8",
     "--validation-duration",
@@ -87,6 +96,10 @@ fn same_seed_same_front_other_seed_other_front() {
         "chosen/extended.toml",
         "chosen/paper-law.toml",
     ] {
+        assert_eq!(a.join(f).is_file(), b.join(f).is_file(), "{f}");
+        if !a.join(f).is_file() {
+            continue;
+        }
         assert_eq!(
             read(&a.join(f)),
             read(&b.join(f)),
@@ -102,8 +115,11 @@ fn same_seed_same_front_other_seed_other_front() {
     for s in [
         "Table 3 layout",
         "Δ SEAT % (Table 4)",
-        "Valve time constant 5 ms",
-        "budget",
+        "d=4 t0=20ms",
+        "Air budget",
+        "knee",
+        "iso7096",
+        "What limits the robustness to the mass on EM6",
     ] {
         assert!(md.contains(s), "report.md lacks {s:?}");
     }
@@ -146,7 +162,21 @@ fn written_configs_reproduce_the_reported_figures() {
         settle_s: 2.0,
         duration_s: 8.0,
         plant: seat_plant::params::PlantParams::default(),
-        delay_ticks: 0,
+        conditions: &[
+            Condition::nominal(&seat_plant::params::PlantParams::default()),
+            Condition {
+                delay_ticks: 0,
+                valve_time_constant_s: 0.02,
+            },
+            Condition {
+                delay_ticks: 4,
+                valve_time_constant_s: 0.01,
+            },
+            Condition {
+                delay_ticks: 4,
+                valve_time_constant_s: 0.02,
+            },
+        ],
         stroke_margin_mm: 10.0,
     })
     .unwrap();
@@ -165,13 +195,13 @@ fn written_configs_reproduce_the_reported_figures() {
         let e = train.evaluate(&params);
         for (si, s) in signals.iter().enumerate() {
             let got = e.worst_seat(si);
-            let w = want[&format!("{s}_worst_seat")];
+            let w = want[&format!("{s}_d0_t10ms_worst_seat")];
             assert!(
                 (got - w).abs() < 1e-6,
                 "{law}-{id} {s}: worst SEAT {got} vs front.csv {w}"
             );
             let got = e.mean_seat(si);
-            let w = want[&format!("{s}_mean_seat")];
+            let w = want[&format!("{s}_d0_t10ms_mean_seat")];
             assert!(
                 (got - w).abs() < 1e-6,
                 "{law}-{id} {s}: mean SEAT {got} vs {w}"
@@ -224,7 +254,7 @@ fn written_configs_reproduce_the_reported_figures() {
     // The lockstep bridge runs of the chosen designs agree with in-process.
     let json: serde_json::Value = serde_json::from_str(&read(&out.join("optimize.json"))).unwrap();
     let designs = json["validation"]["designs"].as_array().unwrap();
-    assert_eq!(designs.len(), 3);
+    assert_eq!(designs[0]["name"], "paper");
     for d in designs {
         for c in d["lockstep"].as_array().unwrap() {
             let ip = c["in_process"][0].as_f64().unwrap();
@@ -286,6 +316,9 @@ fn bad_flags_are_one_line_errors() {
 #[test]
 fn the_stroke_margin_shortens_the_stroke_at_both_ends() {
     let signals = ["EM3".to_string()];
+    let nominal = [Condition::nominal(
+        &seat_plant::params::PlantParams::default(),
+    )];
     let grid = |stroke_margin_mm| Grid {
         signals: &signals,
         masses_kg: &[100.0],
@@ -293,7 +326,7 @@ fn the_stroke_margin_shortens_the_stroke_at_both_ends() {
         settle_s: 2.0,
         duration_s: 8.0,
         plant: seat_plant::params::PlantParams::default(),
-        delay_ticks: 0,
+        conditions: &nominal,
         stroke_margin_mm,
     };
     let law = seat_controller::LawParams::default();
@@ -312,4 +345,135 @@ fn the_stroke_margin_shortens_the_stroke_at_both_ends() {
         tighter.endstop_mm,
         tight.endstop_mm
     );
+}
+
+/// The extended design the 2026-12-16 default run chose when it trained at d = 0 only
+/// (tools/optimize/runs/ of that date): on its validation it touched the end stop with
+/// the extra delay of the 5 ms budget (d = 4) on EM6 and WNP.
+const D0_ONLY_DESIGN: &str = r#"
+[controller]
+k1_v_s2_m = 2.1400921565405193
+k2_v_s_m = 15.261893091450592
+k3_v_m = 12.196611494780846
+dead_band_v = 0.05
+
+[controller.schedule]
+enabled = true
+filter_tau_s = 2.0
+light_pressure_pa = 324791.959798995
+nominal_pressure_pa = 521977.8894472362
+heavy_pressure_pa = 719163.8190954773
+light_k1_scale = 3.6833045980595305
+light_k2_scale = 3.439565978871937
+light_k3_scale = 3.7159307136583775
+heavy_k1_scale = 3.5368203002642655
+heavy_k2_scale = 3.747607712490946
+heavy_k3_scale = 3.216590431850493
+
+[controller.integral]
+ki_v_m_s = 19.48086373210438
+limit_v = 0.994360244909072
+"#;
+
+/// A design that passes at d = 0 but fails at d = 4 is a candidate when the training
+/// has d = 0 only and is rejected once d = 4 is in the training set.
+#[test]
+fn a_design_failing_at_the_budget_delay_is_rejected() {
+    use seat_tools::optimize::{Design, LawKind, Objectives, candidates};
+    let d = TempDir::new("d4");
+    let cfg = d.0.join("d0-only.toml");
+    std::fs::write(&cfg, D0_ONLY_DESIGN).unwrap();
+    let (plant, law) = seat_run::inputs::load_config(Some(&cfg)).unwrap();
+    let paper = seat_controller::LawParams::default();
+    let d0 = Condition::nominal(&plant);
+    let d4 = Condition {
+        delay_ticks: 4,
+        ..d0
+    };
+    let signals = ["EM6".to_string()];
+    let design_on = |conditions: &[Condition]| {
+        let sc = Scenarios::new(&Grid {
+            signals: &signals,
+            masses_kg: &[50.0, 100.0, 150.0],
+            seeds: &[2001],
+            settle_s: 5.0,
+            duration_s: 20.0,
+            plant,
+            conditions,
+            stroke_margin_mm: 10.0,
+        })
+        .unwrap();
+        let reference = sc.evaluate(&paper);
+        let s = sc.evaluate_screened(&law, 5000);
+        let obj = match &s.eval {
+            Some(e) => Objectives::of(e, &reference, &[]),
+            None => Objectives::rejected(s.excursion_mm),
+        };
+        let design = Design {
+            genes: Vec::new(),
+            law,
+            eval: s.eval,
+            obj,
+            stage: s.stage,
+            sim_ticks: s.sim_ticks,
+        };
+        let candidate =
+            !candidates(LawKind::Extended, std::slice::from_ref(&design), &[0], 80.0).is_empty();
+        (candidate, design)
+    };
+    let (candidate, at_d0) = design_on(&[d0]);
+    assert!(
+        candidate,
+        "trained at d = 0 only, it is a candidate: {:?} {:?}",
+        at_d0.stage, at_d0.obj
+    );
+    let (candidate, rejected) = design_on(&[d0, d4]);
+    assert!(
+        !candidate,
+        "with d = 4 in the training set it is rejected: {:?}",
+        rejected.obj
+    );
+    println!(
+        "with d = 4: stage {:?}, excursion {} mm, largest cell ratio {}",
+        rejected.stage, rejected.obj.endstop_mm, rejected.obj.dominance
+    );
+}
+
+/// The air budget binds the choice end to end: below the paper's own air nothing is
+/// chosen; with the default budget a chosen design's air is within it on both sets.
+#[test]
+fn the_air_budget_is_respected_by_the_choice_end_to_end() {
+    let d = TempDir::new("air");
+    for (budget, dir) in [(Some("20"), "low"), (None, "default")] {
+        let out = d.0.join(dir);
+        let mut c = seat();
+        c.arg("optimize")
+            .args(TINY)
+            .args(["--seed", "11", "--no-bridge", "--no-lab", "--out"])
+            .arg(&out);
+        if let Some(b) = budget {
+            c.args(["--air-budget-nl-min", b]);
+        }
+        let o = c.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let json: serde_json::Value =
+            serde_json::from_str(&read(&out.join("optimize.json"))).unwrap();
+        for law in json["search"].as_array().unwrap() {
+            if budget.is_some() {
+                assert!(
+                    law["chosen"].is_null(),
+                    "{}: chosen under 20 Nl/min",
+                    law["law"]
+                );
+                assert!(law["tried"].as_array().unwrap().is_empty());
+                continue;
+            }
+            if law["chosen"].is_null() {
+                continue;
+            }
+            let last = law["tried"].as_array().unwrap().last().unwrap().clone();
+            assert!(last["train"]["air_ratio"].as_f64().unwrap() <= 1.0);
+            assert!(last["validation"]["air_ratio"].as_f64().unwrap() <= 1.0);
+        }
+    }
 }

@@ -1,28 +1,41 @@
 //! `seat optimize`: multi-objective design of the controller's parameters, robust to the
 //! operator's mass (issue 12; the paper's open problem: its gains were chosen by hand).
 //!
-//! Objectives on the in-process seat ([`eval`]), every design on the same training
-//! scenarios (signals × masses 50…150 kg × training seeds): worst-case and mean SEAT over
+//! Objectives on the in-process seat ([`eval`], [`objectives`]), every design on the same
+//! training scenarios (rig conditions × signals × masses 50…150 kg × training seeds; the
+//! conditions are the extra loop delay d and the valve time constant t_0 of Eq 9, issue
+//! 26): worst-case and mean SEAT over
 //! the masses (relative to the paper's gains, per signal), the largest SEAT ratio of any
 //! (signal, mass), peak-to-peak travel, air consumption and the Δ SEAT of Table 4; no
 //! end-stop contact is a hard constraint. Decision variables ([`space`]): K1–K3 of the
 //! paper's law; with `--laws extended` also the extensions beyond the paper
 //! ([`seat_controller::ext`]). The search ([`search`]) is NSGA-II of `moors`, seeded and
-//! parallel. The chosen designs are re-evaluated beyond the training set ([`validate`]):
-//! held-out seeds (disjoint from the training seeds), ISO 7096 classes not trained on,
-//! valve time constants 5 and 10 ms, the extra loop delay of the 5 ms budget, and the
-//! three-process lockstep `bridge run --config`. Outputs ([`output`]): the front as CSV,
-//! markdown and SVG, one config file per front design, report.md.
+//! parallel, with early rejection of designs that touch the shortened stroke. The choice
+//! ([`select`]): front designs no worse than the paper's gains in any training cell and
+//! within the air budget, tried in order on an in-run validation set (its own seeds, every
+//! validation condition); the first that holds there is chosen, else none. The chosen
+//! designs are then reported on test seeds used by neither ([`validate`]), ISO 7096
+//! classes not trained on, the three-process lockstep `bridge run --config`, and the
+//! lab's ISO 7096 test ([`lab`]); [`em6`] measures what limits the robustness to the mass
+//! on EM6. Outputs ([`output`], [`report`]): the front as CSV, markdown and SVG, one config
+//! file per front design, report.md.
 
+mod em6;
 mod eval;
+mod lab;
+mod objectives;
 mod output;
 mod plot;
+mod report;
 mod search;
+mod select;
 mod space;
 mod validate;
 
-pub use eval::{CellOut, Evaluation, Grid, Objectives, Scenarios};
+pub use eval::{CellOut, Condition, Evaluation, Grid, Scenarios, Screened, Stage};
+pub use objectives::Objectives;
 pub use search::{Design, SearchSettings, pareto_front, search};
+pub use select::{Tried, candidates, select};
 pub use space::{LawKind, Space};
 pub use validate::{Validation, validate};
 
@@ -61,12 +74,41 @@ pub struct OptimizeArgs {
     /// light, nominal and heavy points).
     #[arg(long, value_delimiter = ',', default_value = "50,75,100,125,150")]
     pub masses: Vec<f64>,
-    /// Training seeds of the floor records.
-    #[arg(long, value_delimiter = ',', default_value = "2001,2002")]
+    /// Training seeds of the floor records (one: the SEAT ratio to the paper's gains on
+    /// common random numbers varies little from seed to seed; the choice is checked on
+    /// --validation-seeds).
+    #[arg(long, value_delimiter = ',', default_value = "2001")]
     pub train_seeds: Vec<u64>,
-    /// Held-out validation seeds (disjoint from --train-seeds).
+    /// Seeds of the in-run validation set: a design is chosen only if it also holds there
+    /// (disjoint from --train-seeds and --test-seeds).
     #[arg(long, value_delimiter = ',', default_value = "3001,3002")]
     pub validation_seeds: Vec<u64>,
+    /// Seeds of the report's held-out figures, used by neither the search nor the choice.
+    #[arg(long, value_delimiter = ',', default_value = "4001,4002")]
+    pub test_seeds: Vec<u64>,
+    /// Extra loop delays of the training, ticks (1 + d ≤ 5 is the rig's 5 ms budget).
+    #[arg(long, value_delimiter = ',', default_value = "0,4")]
+    pub delays: Vec<usize>,
+    /// Extra loop delays of the validation set and the report, ticks.
+    #[arg(long, value_delimiter = ',', default_value = "0,2,4")]
+    pub validation_delays: Vec<usize>,
+    /// Valve time constants t_0 of training, validation and report, ms (Eq 9; Table A1's
+    /// 10 ms and twice it).
+    #[arg(long, value_delimiter = ',', default_value = "10,20")]
+    pub valve_time_constants_ms: Vec<f64>,
+    /// Air budget, Nl/min: one value for every signal or one per --signals; a chosen
+    /// design's air (mean over the masses and conditions) stays within it on the training
+    /// and the validation set [default: the paper's gains' air on the training set + 25 %,
+    /// per signal].
+    #[arg(long, value_delimiter = ',')]
+    pub air_budget_nl_min: Option<Vec<f64>>,
+    /// Early rejection: every training run's first this many seconds first; a design that
+    /// touches the shortened stroke there is rejected without its full runs (0: off).
+    #[arg(long, default_value_t = 10.0)]
+    pub screen_s: f64,
+    /// Front designs of each law tried on the validation set, best first.
+    #[arg(long, default_value_t = 6)]
+    pub candidates: usize,
     /// Analysed length of a training run, s.
     #[arg(long, default_value_t = 60.0)]
     pub duration: f64,
@@ -97,6 +139,16 @@ pub struct OptimizeArgs {
     /// beside `seat` is needed for it).
     #[arg(long)]
     pub no_bridge: bool,
+    /// Skip the lab's ISO 7096 test of the chosen designs.
+    #[arg(long)]
+    pub no_lab: bool,
+    /// The ISO 7096 classes of the lab test.
+    #[arg(long, value_delimiter = ',', default_value = "EM3,EM6")]
+    pub lab_classes: Vec<String>,
+    /// The lab test's shortened runs (its [quick] table: not a test to the standard; for
+    /// tests).
+    #[arg(long, hide = true)]
+    pub lab_quick: bool,
 }
 
 /// Settings after validation.
@@ -108,7 +160,17 @@ pub struct Settings {
     pub plant: PlantParams,
     /// Reference law (the paper's gains, or --config's).
     pub reference: LawParams,
+    /// Rig conditions of the training.
+    pub train_conditions: Vec<Condition>,
+    /// Rig conditions of the validation set and the report.
+    pub validation_conditions: Vec<Condition>,
+    /// Air budget per signal, Nl/min (from the flag, else set by [`run`] from the
+    /// reference's training air).
+    pub air_budget_nl_min: Vec<f64>,
 }
+
+/// The default air budget: the reference's air + this share, per signal.
+pub const AIR_BUDGET_MARGIN: f64 = 0.25;
 
 fn check_args(a: &OptimizeArgs) -> anyhow::Result<()> {
     use seat_protocol::config::check_range;
@@ -129,6 +191,9 @@ fn check_args(a: &OptimizeArgs) -> anyhow::Result<()> {
     )?;
     range("--settle", a.settle, 0.0, 60.0, "s")?;
     range("--stroke-margin-mm", a.stroke_margin_mm, 0.0, 50.0, "mm")?;
+    range("--screen-s", a.screen_s, 0.0, 3600.0, "s")?;
+    range("--candidates", a.candidates as f64, 1.0, 1000.0, "designs")?;
+    check_conditions(a)?;
     if a.laws.is_empty() {
         bail!("--laws: give paper, extended or both");
     }
@@ -156,6 +221,9 @@ fn check_args(a: &OptimizeArgs) -> anyhow::Result<()> {
     if a.train_seeds.is_empty() || a.validation_seeds.is_empty() {
         bail!("--train-seeds / --validation-seeds: give at least one seed each");
     }
+    if a.test_seeds.is_empty() {
+        bail!("--test-seeds: give at least one seed");
+    }
     if let Some(s) = a
         .train_seeds
         .iter()
@@ -163,8 +231,57 @@ fn check_args(a: &OptimizeArgs) -> anyhow::Result<()> {
     {
         bail!("--validation-seeds: seed {s} is also a training seed; the two must be disjoint");
     }
+    if let Some(s) = a
+        .test_seeds
+        .iter()
+        .find(|s| a.validation_seeds.contains(s) || a.train_seeds.contains(s))
+    {
+        bail!(
+            "--test-seeds: seed {s} is also a training or validation seed; they must be disjoint"
+        );
+    }
     if a.signals.is_empty() {
         bail!("--signals: give at least one signal");
+    }
+    Ok(())
+}
+
+fn check_conditions(a: &OptimizeArgs) -> anyhow::Result<()> {
+    for (flag, v) in [
+        ("--delays", &a.delays),
+        ("--validation-delays", &a.validation_delays),
+    ] {
+        if v.is_empty() {
+            bail!("{flag}: give at least one delay");
+        }
+        if let Some(d) = v.iter().find(|&&d| d > 100) {
+            bail!("{flag}={d}: must be in [0, 100] ticks");
+        }
+    }
+    if a.valve_time_constants_ms.is_empty() {
+        bail!("--valve-time-constants-ms: give at least one");
+    }
+    if let Some(t) = a
+        .valve_time_constants_ms
+        .iter()
+        .find(|t| !(t.is_finite() && **t > 0.0 && **t <= 1000.0))
+    {
+        bail!("--valve-time-constants-ms={t}: must be in (0, 1000] ms");
+    }
+    if let Some(b) = &a.air_budget_nl_min {
+        if b.len() != 1 && b.len() != a.signals.len() {
+            bail!(
+                "--air-budget-nl-min: {} values; give one, or one per signal of --signals ({})",
+                b.len(),
+                a.signals.len()
+            );
+        }
+        if let Some(x) = b
+            .iter()
+            .find(|x| !(x.is_finite() && **x > 0.0 && **x <= 1e5))
+        {
+            bail!("--air-budget-nl-min={x}: must be in (0, 100000] Nl/min");
+        }
     }
     Ok(())
 }
@@ -192,10 +309,19 @@ pub fn resolve(a: &OptimizeArgs) -> anyhow::Result<Settings> {
         seat_plant::excitation::SignalSpec::by_name(s)
             .map_err(|e| anyhow::anyhow!("signal {s}: {e}"))?;
     }
+    let tau_s: Vec<f64> = a.valve_time_constants_ms.iter().map(|t| t * 1e-3).collect();
+    let air_budget_nl_min = match &a.air_budget_nl_min {
+        Some(b) if b.len() == 1 => vec![b[0]; a.signals.len()],
+        Some(b) => b.clone(),
+        None => Vec::new(),
+    };
     Ok(Settings {
         args: a.clone(),
         plant,
         reference,
+        train_conditions: Condition::grid(&a.delays, &tau_s),
+        validation_conditions: Condition::grid(&a.validation_delays, &tau_s),
+        air_budget_nl_min,
     })
 }
 
@@ -209,7 +335,7 @@ pub fn training(s: &Settings) -> anyhow::Result<Scenarios> {
         settle_s: a.settle,
         duration_s: a.duration,
         plant: s.plant,
-        delay_ticks: 0,
+        conditions: &s.train_conditions,
         stroke_margin_mm: a.stroke_margin_mm,
     })
 }
@@ -225,99 +351,117 @@ pub struct LawRun {
     pub archive: Vec<Design>,
     /// Indices of the Pareto front in `archive`.
     pub front: Vec<usize>,
-    /// Index of the chosen design in `archive`.
+    /// Index of the chosen design in `archive` (one that held on the validation set).
     pub chosen: Option<usize>,
+    /// The candidates tried on the validation set, in order.
+    pub tried: Vec<Tried>,
     /// Settings of the search.
     pub search: SearchSettings,
 }
 
-/// The chosen design of a front. Both laws: only designs with no (signal, mass) cell of
-/// the training set worse in SEAT than the reference (`dominance` ≤ 1) qualify — a mean
-/// over the signals would let a gain on one signal hide a loss on another; among them the
-/// best worst-case SEAT, for the extended law first among those that also halve the
-/// reference's Δ (its purpose is robustness to the mass). When none qualifies, the design
-/// with the smallest dominance ratio (the least loss anywhere).
-pub fn choose(
+/// One law's search and choice.
+struct Law<'a> {
     kind: LawKind,
-    archive: &[Design],
-    front: &[usize],
+    train: &'a Scenarios,
+    reference: &'a Evaluation,
     reference_delta: f64,
-) -> Option<usize> {
-    let best = |pool: Vec<usize>| {
-        pool.into_iter().min_by(|&a, &b| {
-            archive[a]
-                .obj
-                .worst_seat_ratio
-                .total_cmp(&archive[b].obj.worst_seat_ratio)
+    vset: &'a select::ValidationSet,
+}
+
+impl Law<'_> {
+    /// Searches, takes the front and chooses on the validation set.
+    fn run(
+        &self,
+        s: &Settings,
+        settings: SearchSettings,
+        pb: &indicatif::ProgressBar,
+    ) -> anyhow::Result<LawRun> {
+        let a = &s.args;
+        let masses = [
+            a.masses[0],
+            crate::paper::NOMINAL_MASS_KG,
+            a.masses[a.masses.len() - 1],
+        ];
+        let space = Space::new(self.kind, s.reference, &s.plant, masses);
+        let ctx = search::Context {
+            space: &space,
+            train: self.train,
+            reference: self.reference,
+            air_budget_nl_min: &s.air_budget_nl_min,
+            screen_ticks: (a.screen_s * seat_run::report::FS_HZ).round() as usize,
+        };
+        let archive = search(&ctx, &settings, pb)?;
+        let front = pareto_front(&archive);
+        let order = candidates(self.kind, &archive, &front, self.reference_delta);
+        let (chosen, tried) = select(s, self.vset, &archive, &order);
+        Ok(LawRun {
+            kind: self.kind,
+            space,
+            archive,
+            front,
+            chosen,
+            tried,
+            search: settings,
         })
-    };
-    let dominating: Vec<usize> = front
-        .iter()
-        .copied()
-        .filter(|&i| archive[i].obj.dominance <= 1.0)
-        .collect();
-    let robust: Vec<usize> = dominating
-        .iter()
-        .copied()
-        .filter(|&i| archive[i].obj.delta_seat_pct <= 0.5 * reference_delta)
-        .collect();
-    let first = match kind {
-        LawKind::Paper => best(dominating),
-        LawKind::Extended => best(robust).or_else(|| best(dominating)),
-    };
-    first.or_else(|| {
-        front.iter().copied().min_by(|&a, &b| {
-            archive[a]
-                .obj
-                .dominance
-                .total_cmp(&archive[b].obj.dominance)
-        })
-    })
+    }
 }
 
 /// Runs `seat optimize`.
 pub fn run(a: &OptimizeArgs) -> anyhow::Result<()> {
     let t0 = std::time::Instant::now();
-    let s = resolve(a)?;
+    let mut s = resolve(a)?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("--out {}", a.out.display()))?;
     let train = training(&s)?;
     let reference = train.evaluate(&s.reference);
-    let ref_obj = Objectives::of(&reference, &reference);
+    if s.air_budget_nl_min.is_empty() {
+        s.air_budget_nl_min = (0..a.signals.len())
+            .map(|si| reference.signal_air_nl_min(si) * (1.0 + AIR_BUDGET_MARGIN))
+            .collect();
+    }
+    let ref_obj = Objectives::of(&reference, &reference, &s.air_budget_nl_min);
+    let vset = select::validation_set(&s)?;
     let per_law = a.budget / a.laws.len();
     let total = (per_law * a.laws.len()) as u64;
     let pb = crate::calibrate::progress(total, "optimize");
-    let masses = [
-        a.masses[0],
-        crate::paper::NOMINAL_MASS_KG,
-        a.masses[a.masses.len() - 1],
-    ];
     let mut runs = Vec::new();
     for (i, &kind) in a.laws.iter().enumerate() {
-        let space = Space::new(kind, s.reference, &s.plant, masses);
         let settings = SearchSettings {
             budget: per_law,
             population: a.population.min(per_law),
             seed: a.seed.wrapping_add(i as u64),
         };
-        let archive = search(&space, &train, &reference, &settings, &pb)?;
-        let front = pareto_front(&archive);
-        let chosen = choose(kind, &archive, &front, ref_obj.delta_seat_pct);
-        runs.push(LawRun {
+        let law = Law {
             kind,
-            space,
-            archive,
-            front,
-            chosen,
-            search: settings,
-        });
+            train: &train,
+            reference: &reference,
+            reference_delta: ref_obj.delta_seat_pct,
+            vset: &vset,
+        };
+        runs.push(law.run(&s, settings, &pb)?);
     }
     pb.finish_and_clear();
     let search_s = t0.elapsed().as_secs_f64();
     let val = validate(&s, &runs)?;
+    let lab = if a.no_lab {
+        Vec::new()
+    } else {
+        lab::run_all(&s, &val)?
+    };
+    let em6 = em6::limit(&s, &runs)?;
     let wall_s = t0.elapsed().as_secs_f64();
-    output::write_all(&s, &train, &reference, &runs, &val, search_s, wall_s)?;
+    let out = report::Outputs {
+        train: &train,
+        reference: &reference,
+        runs: &runs,
+        val: &val,
+        lab: &lab,
+        em6: &em6,
+        search_s,
+        wall_s,
+    };
+    output::write_all(&s, &out)?;
     println!(
-        "optimize: {} evaluations ({} scenarios each) in {:.1} s, validation {:.1} s → {}",
+        "optimize: {} evaluations ({} scenarios each) in {:.1} s, validation, lab and EM6 {:.1} s → {}",
         runs.iter().map(|r| r.archive.len()).sum::<usize>(),
         train.list.len(),
         search_s,
@@ -325,50 +469,4 @@ pub fn run(a: &OptimizeArgs) -> anyhow::Result<()> {
         a.out.display()
     );
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn design(worst: f64, dominance: f64, delta: f64) -> Design {
-        Design {
-            genes: Vec::new(),
-            law: LawParams::default(),
-            eval: Evaluation {
-                signals: Vec::new(),
-                masses_kg: Vec::new(),
-                cells: Vec::new(),
-            },
-            obj: Objectives {
-                worst_seat_ratio: worst,
-                mean_seat_ratio: worst,
-                dominance,
-                travel_mm: 50.0,
-                air_nl_min: 50.0,
-                delta_seat_pct: delta,
-                endstop_mm: 0.0,
-            },
-        }
-    }
-
-    #[test]
-    fn a_design_worse_anywhere_is_not_chosen_over_one_that_is_not() {
-        // 0: best on average but one cell 20 % worse; 1: no cell worse; 2: no cell worse
-        // and half the reference's Δ (40 %).
-        let a = [
-            design(0.5, 1.2, 10.0),
-            design(0.7, 0.9, 30.0),
-            design(0.8, 0.95, 15.0),
-        ];
-        let front = [0, 1, 2];
-        assert_eq!(choose(LawKind::Paper, &a, &front, 40.0), Some(1));
-        assert_eq!(choose(LawKind::Extended, &a, &front, 40.0), Some(2));
-        // Δ of the reference so small that none halves it: the dominating rule alone.
-        assert_eq!(choose(LawKind::Extended, &a, &front, 1.0), Some(1));
-        // None dominates: the least loss anywhere.
-        let b = [design(0.5, 1.2, 10.0), design(0.6, 1.1, 10.0)];
-        assert_eq!(choose(LawKind::Paper, &b, &[0, 1], 40.0), Some(1));
-        assert_eq!(choose(LawKind::Paper, &b, &[], 40.0), None);
-    }
 }

@@ -2,7 +2,8 @@
 //! and against air consumption, one colour per law, the paper's gains marked.
 
 use super::LawRun;
-use super::eval::{Evaluation, Objectives};
+use super::eval::Evaluation;
+use super::objectives::Objectives;
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -28,7 +29,7 @@ fn span(v: impl Iterator<Item = f64>) -> (f64, f64) {
 /// Draws the fronts of `runs` with the reference point.
 pub fn front_svg(path: &Path, reference: &Evaluation, runs: &[LawRun]) -> anyhow::Result<()> {
     let err = |e: &dyn std::fmt::Display| anyhow::anyhow!("{}: {e}", path.display());
-    let r = Objectives::of(reference, reference);
+    let r = Objectives::of(reference, reference, &[]);
     let pts: Vec<Vec<Objectives>> = runs
         .iter()
         .map(|l| l.front.iter().map(|&i| l.archive[i].obj).collect())
@@ -58,7 +59,7 @@ pub fn front_svg(path: &Path, reference: &Evaluation, runs: &[LawRun]) -> anyhow
         chart
             .configure_mesh()
             .x_desc(label)
-            .y_desc("worst-case SEAT ratio (mean over signals)")
+            .y_desc("worst-case SEAT ratio (mean over signals × conditions)")
             .draw()
             .map_err(|e| err(&e))?;
         for (k, (l, p)) in runs.iter().zip(&pts).enumerate() {

@@ -2,10 +2,13 @@
 //! survival, binary tournaments, SBX crossover, Gaussian mutation) over the genes of a
 //! [`Space`], seeded; each generation's designs are evaluated in parallel (rayon, results
 //! in order, so the run does not depend on the thread count). The end-stop excursion is
-//! the constraint (≤ 0: no contact); every evaluated design is kept in an archive from
+//! the constraint (≤ 0: no contact); a design is rejected at the first training run (or
+//! the screen's prefix of one) that touches the shortened stroke
+//! ([`Scenarios::evaluate_screened`]); every evaluated design is kept in an archive from
 //! which the Pareto front is taken (feasible designs only).
 
-use super::eval::{Evaluation, N_OBJECTIVES, Objectives, Scenarios};
+use super::eval::{Evaluation, Scenarios, Stage};
+use super::objectives::{N_OBJECTIVES, Objectives};
 use super::space::Space;
 use indicatif::ProgressBar;
 use moors::ConstraintsFn;
@@ -25,10 +28,49 @@ pub struct Design {
     pub genes: Vec<f64>,
     /// Its law.
     pub law: seat_controller::LawParams,
-    /// Its results on the training scenarios.
-    pub eval: Evaluation,
+    /// Its results on the training scenarios (none when rejected early).
+    pub eval: Option<Evaluation>,
     /// Its objectives.
     pub obj: Objectives,
+    /// Where its evaluation stopped.
+    pub stage: Stage,
+    /// Ticks simulated for it.
+    pub sim_ticks: u64,
+}
+
+/// What a search evaluates designs with.
+#[derive(Debug, Clone, Copy)]
+pub struct Context<'a> {
+    /// The space.
+    pub space: &'a Space,
+    /// The training scenarios.
+    pub train: &'a Scenarios,
+    /// The reference's results on them.
+    pub reference: &'a Evaluation,
+    /// Air budget per signal, Nl/min.
+    pub air_budget_nl_min: &'a [f64],
+    /// Ticks of the early-rejection screen (0: none).
+    pub screen_ticks: usize,
+}
+
+impl Context<'_> {
+    /// Evaluates the design of `genes`.
+    pub fn design(&self, genes: Vec<f64>) -> Design {
+        let law = self.space.law(&genes);
+        let sc = self.train.evaluate_screened(&law, self.screen_ticks);
+        let obj = match &sc.eval {
+            Some(e) => Objectives::of(e, self.reference, self.air_budget_nl_min),
+            None => Objectives::rejected(sc.excursion_mm),
+        };
+        Design {
+            genes,
+            law,
+            eval: sc.eval,
+            obj,
+            stage: sc.stage,
+            sim_ticks: sc.sim_ticks,
+        }
+    }
 }
 
 impl Design {
@@ -136,9 +178,7 @@ impl ConstraintsFn for EndStop<'_> {
 fn fitness_of(
     genes: &Array2<f64>,
     archive: &Mutex<Archive>,
-    space: &Space,
-    train: &Scenarios,
-    reference: &Evaluation,
+    ctx: &Context<'_>,
     pb: &ProgressBar,
 ) -> Array2<f64> {
     let mut fresh: Vec<Vec<f64>> = Vec::new();
@@ -154,16 +194,9 @@ fn fitness_of(
     let designs: Vec<Design> = fresh
         .into_par_iter()
         .map(|g| {
-            let law = space.law(&g);
-            let eval = train.evaluate_serial(&law);
-            let obj = Objectives::of(&eval, reference);
+            let d = ctx.design(g);
             pb.inc(1);
-            Design {
-                genes: g,
-                law,
-                eval,
-                obj,
-            }
+            d
         })
         .collect();
     let mut a = archive.lock().expect("archive lock");
@@ -180,20 +213,19 @@ fn fitness_of(
     f
 }
 
-/// Runs NSGA-II over `space` on `train` against `reference`; returns every evaluated
-/// design in evaluation order.
+/// Runs NSGA-II over `ctx.space` on `ctx.train` against `ctx.reference`; returns every
+/// evaluated design in evaluation order.
 pub fn search(
-    space: &Space,
-    train: &Scenarios,
-    reference: &Evaluation,
+    ctx: &Context<'_>,
     s: &SearchSettings,
     pb: &ProgressBar,
 ) -> anyhow::Result<Vec<Design>> {
+    let space = ctx.space;
     let archive = Mutex::new(Archive {
         designs: Vec::new(),
         index: HashMap::new(),
     });
-    let fitness = |genes: &Array2<f64>| fitness_of(genes, &archive, space, train, reference, pb);
+    let fitness = |genes: &Array2<f64>| fitness_of(genes, &archive, ctx, pb);
     let generations = s.generations();
     if generations > 0 {
         let mut algo = Nsga2Builder::default()

@@ -1,21 +1,16 @@
-//! Validation of the chosen designs beyond the training set: held-out seeds (disjoint
-//! from the training seeds, longer runs), classes not trained on, valve time constants 5
-//! and 10 ms (Eq 9), the extra loop delay of the 5 ms budget (1 + d = 5 ticks: d = 4, the
-//! largest that is not a budget violation; `seat budget` has the whole curve), and the
-//! three-process lockstep `bridge run --config` against the in-process figures.
+//! The report's figures of the chosen designs beyond the training set: test seeds (used
+//! by neither the search nor the choice, longer runs) under every validation condition
+//! (the extra loop delays up to the 5 ms budget's d = 4, the largest that is not a
+//! budget violation, `seat budget` has the whole curve; the valve time constants of Eq
+//! 9), classes not trained on, and the three-process lockstep `bridge run --config`
+//! against the in-process figures.
 
-use super::eval::{Evaluation, Grid, Scenarios};
+use super::eval::{Condition, Evaluation, Grid, Scenarios};
 use super::{LawRun, Settings};
 use anyhow::Context;
 use seat_controller::LawParams;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
-
-/// Extra loop delay of the 5 ms budget, ticks (1 + d = 5).
-pub const BUDGET_DELAY_TICKS: usize = 4;
-
-/// Valve time constants of the validation, s.
-pub const VALVE_TIME_CONSTANTS_S: [f64; 2] = [0.005, 0.010];
 
 /// One design's lockstep check: the bridge's figures beside the in-process ones.
 #[derive(Debug, Clone, Serialize)]
@@ -41,14 +36,10 @@ pub struct ValidatedDesign {
     pub law: LawParams,
     /// The config file written for it (relative to --out).
     pub config: PathBuf,
-    /// Held-out seeds, training signals.
+    /// Test seeds, training signals, every validation condition (rows condition-major).
     pub heldout: Evaluation,
-    /// Classes not trained on.
+    /// Classes not trained on (nominal condition).
     pub classes: Evaluation,
-    /// Held-out seeds at each valve time constant: (t_0 s, results).
-    pub valve: Vec<(f64, Evaluation)>,
-    /// Held-out seeds with the extra delay of the 5 ms budget.
-    pub delay: Evaluation,
     /// The lockstep checks.
     pub lockstep: Vec<LockstepCheck>,
 }
@@ -60,15 +51,20 @@ pub struct Validation {
     pub designs: Vec<ValidatedDesign>,
 }
 
-fn grid<'a>(s: &'a Settings, signals: &'a [String], masses: &'a [f64]) -> Grid<'a> {
+fn grid<'a>(
+    s: &'a Settings,
+    signals: &'a [String],
+    masses: &'a [f64],
+    conditions: &'a [Condition],
+) -> Grid<'a> {
     Grid {
         signals,
         masses_kg: masses,
-        seeds: &s.args.validation_seeds,
+        seeds: &s.args.test_seeds,
         settle_s: s.args.settle,
         duration_s: s.args.validation_duration,
         plant: s.plant,
-        delay_ticks: 0,
+        conditions,
         stroke_margin_mm: 0.0,
     }
 }
@@ -89,33 +85,17 @@ pub fn validate(s: &Settings, runs: &[LawRun]) -> anyhow::Result<Validation> {
         .filter(|c| !a.signals.iter().any(|t| t.eq_ignore_ascii_case(c)))
         .cloned()
         .collect();
+    let nominal = [Condition::nominal(&s.plant)];
+    let lockstep_sc = Scenarios::new(&grid(s, &a.signals, &a.masses, &nominal))?;
     let ends = [
         a.masses[0],
         crate::paper::NOMINAL_MASS_KG,
         a.masses[a.masses.len() - 1],
     ];
-    let heldout = Scenarios::new(&grid(s, &a.signals, &a.masses))?;
+    let heldout = Scenarios::new(&grid(s, &a.signals, &a.masses, &s.validation_conditions))?;
     let class_sc = Scenarios::new(&Grid {
-        seeds: &a.validation_seeds[..1],
-        ..grid(s, &classes, &ends)
-    })?;
-    let valve_sc: Vec<(f64, Scenarios)> = VALVE_TIME_CONSTANTS_S
-        .iter()
-        .map(|&t0| {
-            let mut plant = s.plant;
-            plant.valve.time_constant_s = t0;
-            Ok((
-                t0,
-                Scenarios::new(&Grid {
-                    plant,
-                    ..grid(s, &a.signals, &ends)
-                })?,
-            ))
-        })
-        .collect::<anyhow::Result<_>>()?;
-    let delay_sc = Scenarios::new(&Grid {
-        delay_ticks: BUDGET_DELAY_TICKS,
-        ..grid(s, &a.signals, &ends)
+        seeds: &a.test_seeds[..1],
+        ..grid(s, &classes, &ends, &nominal)
     })?;
     let dir = a.out.join("chosen");
     std::fs::create_dir_all(&dir).with_context(|| format!("{}", dir.display()))?;
@@ -128,7 +108,7 @@ pub fn validate(s: &Settings, runs: &[LawRun]) -> anyhow::Result<Validation> {
         let lockstep = if a.no_bridge {
             Vec::new()
         } else {
-            lockstep_checks(s, &a.out.join(&rel), &name, &heldout)
+            lockstep_checks(s, &a.out.join(&rel), &name, &lockstep_sc)
         };
         designs.push(ValidatedDesign {
             name,
@@ -136,11 +116,6 @@ pub fn validate(s: &Settings, runs: &[LawRun]) -> anyhow::Result<Validation> {
             config: rel,
             heldout: heldout_e,
             classes: class_sc.evaluate(&law),
-            valve: valve_sc
-                .iter()
-                .map(|(t0, sc)| (*t0, sc.evaluate(&law)))
-                .collect(),
-            delay: delay_sc.evaluate(&law),
             lockstep,
         });
         pb.inc(1);
@@ -162,8 +137,9 @@ fn bridge_binary() -> anyhow::Result<PathBuf> {
     Ok(b)
 }
 
-/// EM3 (or the first signal) at the lightest and the heaviest mass, first held-out seed,
-/// through `bridge run --mode lockstep --config`.
+/// EM3 (or the first signal) at the lightest and the heaviest mass, first test seed, the
+/// nominal condition (the config's valve, no extra delay: what `bridge run --config`
+/// runs), through `bridge run --mode lockstep --config`.
 fn lockstep_checks(s: &Settings, config: &Path, name: &str, sc: &Scenarios) -> Vec<LockstepCheck> {
     let a = &s.args;
     let si = a
