@@ -28,7 +28,7 @@ impl Drop for TempDir {
     }
 }
 
-const TINY: [&str; 31] = [
+const TINY: [&str; 35] = [
     "--budget",
     "12",
     "--population",
@@ -50,6 +50,10 @@ const TINY: [&str; 31] = [
     "--screen-s",
     "3",
     "--lab-quick",
+    "--lab-classes",
+    "EM3",
+    "--valve-time-constants-ms",
+    "10",
     "--duration",
     "8",
     "--validation-duration",
@@ -69,7 +73,7 @@ fn tiny(out: &Path, seed: &str, bridge: bool) {
         .args(["--seed", seed, "--out"])
         .arg(out);
     if !bridge {
-        c.arg("--no-bridge");
+        c.args(["--no-bridge", "--no-lab"]);
     }
     let o = c.output().unwrap();
     assert!(
@@ -115,10 +119,9 @@ fn same_seed_same_front_other_seed_other_front() {
     for s in [
         "Table 3 layout",
         "Δ SEAT % (Table 4)",
-        "d=4 t0=20ms",
+        "d=4 t0=10ms",
         "Air budget",
         "knee",
-        "iso7096",
         "What limits the robustness to the mass on EM6",
     ] {
         assert!(md.contains(s), "report.md lacks {s:?}");
@@ -165,16 +168,8 @@ fn written_configs_reproduce_the_reported_figures() {
         conditions: &[
             Condition::nominal(&seat_plant::params::PlantParams::default()),
             Condition {
-                delay_ticks: 0,
-                valve_time_constant_s: 0.02,
-            },
-            Condition {
                 delay_ticks: 4,
                 valve_time_constant_s: 0.01,
-            },
-            Condition {
-                delay_ticks: 4,
-                valve_time_constant_s: 0.02,
             },
         ],
         stroke_margin_mm: 10.0,
@@ -255,6 +250,20 @@ fn written_configs_reproduce_the_reported_figures() {
     let json: serde_json::Value = serde_json::from_str(&read(&out.join("optimize.json"))).unwrap();
     let designs = json["validation"]["designs"].as_array().unwrap();
     assert_eq!(designs[0]["name"], "paper");
+    // The lab's ISO 7096 test ran for every design, the paper's gains first.
+    let lab = json["lab"].as_array().unwrap();
+    assert_eq!(lab.len(), designs.len());
+    assert_eq!(lab[0]["design"], "paper");
+    for l in lab {
+        assert!(l["error"].is_null(), "{l}");
+        assert!(l["seat_active"][0].as_f64().unwrap() > 0.0, "{l}");
+        assert!(
+            out.join(l["dir"].as_str().unwrap())
+                .join("report.md")
+                .is_file()
+        );
+    }
+    assert!(read(&out.join("report.md")).contains("iso7096"));
     for d in designs {
         for c in d["lockstep"].as_array().unwrap() {
             let ip = c["in_process"][0].as_f64().unwrap();

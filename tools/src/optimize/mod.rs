@@ -51,7 +51,7 @@ pub struct OptimizeArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Evaluations in all (shared equally by the laws of --laws).
-    #[arg(long, default_value_t = 2000)]
+    #[arg(long, default_value_t = 1000)]
     pub budget: usize,
     /// Which laws to design: paper (K1–K3 only), extended (with the extensions).
     #[arg(
@@ -107,13 +107,13 @@ pub struct OptimizeArgs {
     #[arg(long, default_value_t = 10.0)]
     pub screen_s: f64,
     /// Front designs of each law tried on the validation set, best first.
-    #[arg(long, default_value_t = 6)]
+    #[arg(long, default_value_t = 4)]
     pub candidates: usize,
     /// Analysed length of a training run, s.
-    #[arg(long, default_value_t = 60.0)]
+    #[arg(long, default_value_t = 30.0)]
     pub duration: f64,
-    /// Analysed length of a validation run, s.
-    #[arg(long, default_value_t = 120.0)]
+    /// Analysed length of a run of the validation set and the test seeds, s.
+    #[arg(long, default_value_t = 60.0)]
     pub validation_duration: f64,
     /// Time dropped at the start of each run, s.
     #[arg(long, default_value_t = crate::calibrate::DEFAULT_SETTLE_S)]
@@ -441,6 +441,12 @@ pub fn run(a: &OptimizeArgs) -> anyhow::Result<()> {
     }
     pb.finish_and_clear();
     let search_s = t0.elapsed().as_secs_f64();
+    // This process and its reaped children (the lockstep `bridge run`s).
+    let cpu = || {
+        use seat_protocol::sys::{Who, rusage};
+        rusage(Who::Process).cpu_s + rusage(Who::Children).cpu_s
+    };
+    let search_cpu_s = cpu();
     let val = validate(&s, &runs)?;
     let lab = if a.no_lab {
         Vec::new()
@@ -458,6 +464,8 @@ pub fn run(a: &OptimizeArgs) -> anyhow::Result<()> {
         em6: &em6,
         search_s,
         wall_s,
+        search_cpu_s,
+        cpu_s: cpu(),
     };
     output::write_all(&s, &out)?;
     println!(

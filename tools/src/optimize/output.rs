@@ -125,6 +125,8 @@ pub fn write_all(s: &Settings, o: &super::report::Outputs<'_>) -> anyhow::Result
         "em6": o.em6,
         "search_wall_s": o.search_s,
         "wall_s": o.wall_s,
+        "search_cpu_s": o.search_cpu_s,
+        "cpu_s": o.cpu_s,
     });
     std::fs::write(
         out.join("optimize.json"),

@@ -155,6 +155,10 @@ pub struct Outputs<'a> {
     pub search_s: f64,
     /// Total wall time, s.
     pub wall_s: f64,
+    /// CPU time of the process (user + system) at the end of the search, s.
+    pub search_cpu_s: f64,
+    /// CPU time of the process at the end, s.
+    pub cpu_s: f64,
 }
 
 /// What a law's search cost, with the early rejection.
@@ -474,10 +478,12 @@ pub fn report_md(s: &Settings, o: &Outputs<'_>) -> String {
     let _ = writeln!(md, "Command: `{}`  ", command.join(" "));
     let _ = writeln!(
         md,
-        "Wall time: search {:.1} s, total {:.1} s on {} threads (the machine may have been shared: see the issue note).\n",
+        "Wall time: search {:.1} s, total {:.1} s on {} threads; CPU time (user + system): search {:.1} s, total {:.1} s (the machine may have been shared: see the issue note).\n",
         o.search_s,
         o.wall_s,
-        rayon::current_num_threads()
+        rayon::current_num_threads(),
+        o.search_cpu_s,
+        o.cpu_s
     );
     settings_md(&mut md, s, o);
     let _ = writeln!(md, "\n## Chosen designs\n");
