@@ -128,6 +128,14 @@ pub fn parse_changes(args: &[String]) -> Result<Vec<ParamChange>, TuneError> {
         .collect::<Result<_, _>>()?)
 }
 
+/// `bridge set`'s checks of a request before it is sent: who asks (`--source`, as
+/// events.csv records it) and the changes ([`parse_changes`]). The Python package's
+/// `Rig.set` makes the same.
+pub fn checked_changes(source: &str, args: &[String]) -> Result<Vec<ParamChange>, TuneError> {
+    check_source(source)?;
+    parse_changes(args)
+}
+
 /// Sends `changes` (all or nothing) from `source` to run `run`'s controller and waits up
 /// to `timeout` for its answer: one [`Outcome`] per change. No change: only asks (see
 /// [`current`]). Values are checked here first, and again by the controller.
@@ -314,7 +322,7 @@ pub fn set(a: &SetArgs) -> i32 {
             return 2;
         }
     };
-    let changes = match check_source(&a.source).and_then(|()| parse_changes(&a.changes)) {
+    let changes = match checked_changes(&a.source, &a.changes) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("bridge: error: {e}");

@@ -22,6 +22,8 @@ SELECTIONS = [
     ("parquet tests", ["-p", "seat-systests", "--features", "parquet", "-e", "normal,build,dev"]),
     ("zenoh tunnel", ["-p", "seat-tunnel", "--features", "zenoh", "-e", "normal,build,dev"]),
     ("remote tests", ["-p", "seat-systests", "--features", "remote", "-e", "normal,build,dev"]),
+    ("python wheel", ["-p", "seat-python", "--features", "python,pyo3/extension-module",
+                      "-e", "normal,build"]),
 ]
 
 

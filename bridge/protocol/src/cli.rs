@@ -34,33 +34,57 @@ impl RunExit {
 /// print as usual and exit 0. A value may start with `-` where it is a number (`--mass
 /// -inf`, `--seed -5` reach the range check, not "unexpected argument").
 pub fn parse<T: clap::Parser>() -> T {
-    let cmd = negative_numbers(T::command());
-    let parsed = cmd
-        .try_get_matches_from(joined_non_finite(std::env::args_os().collect()))
-        .and_then(|mut m| T::from_arg_matches_mut(&mut m));
-    match parsed {
+    let args: Vec<std::ffi::OsString> = std::env::args_os().collect();
+    let bin = std::env::args()
+        .next()
+        .map(|a| a.rsplit('/').next().unwrap_or("").to_string())
+        .unwrap_or_default();
+    match try_parse_from::<T>(&bin, args) {
         Ok(t) => t,
-        Err(e) => {
-            use clap::error::ErrorKind;
-            if matches!(
-                e.kind(),
-                ErrorKind::DisplayHelp
-                    | ErrorKind::DisplayVersion
-                    | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
-            ) {
-                e.exit();
-            }
-            let bin = std::env::args()
-                .next()
-                .map(|a| a.rsplit('/').next().unwrap_or("").to_string())
-                .unwrap_or_default();
-            match value_line(&e) {
-                Some(l) => eprintln!("{bin}: error: {l}"),
-                None => eprintln!("{bin}: {} (see --help)", clap_line(&e.render().to_string())),
-            }
+        Err(Refused::Shown(e)) => e.exit(),
+        Err(Refused::Bad(l)) => {
+            eprintln!("{l}");
             std::process::exit(RunExit::BadInput.code());
         }
     }
+}
+
+/// Why [`try_parse_from`] gave no value.
+#[derive(Debug)]
+pub enum Refused {
+    /// `--help` or `--version`: clap's text, to print (the binaries exit 0 with it).
+    Shown(clap::Error),
+    /// A bad flag: the one line a binary prints (`BIN: error: --seed -5: must be …`, or
+    /// clap's message folded, with `(see --help)`), the program's name first.
+    Bad(String),
+}
+
+/// [`parse`] without exiting: `args` (the program's name first) parsed by the rules of
+/// [`parse`], a bad flag as the very line `bin` prints for it (the Python package raises
+/// it as its `ValueError`, so a notebook and a shell see one message).
+pub fn try_parse_from<T: clap::Parser>(
+    bin: &str,
+    args: Vec<std::ffi::OsString>,
+) -> Result<T, Refused> {
+    let cmd = negative_numbers(T::command());
+    let parsed = cmd
+        .try_get_matches_from(joined_non_finite(args))
+        .and_then(|mut m| T::from_arg_matches_mut(&mut m));
+    parsed.map_err(|e| {
+        use clap::error::ErrorKind;
+        if matches!(
+            e.kind(),
+            ErrorKind::DisplayHelp
+                | ErrorKind::DisplayVersion
+                | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
+        ) {
+            return Refused::Shown(e);
+        }
+        Refused::Bad(match value_line(&e) {
+            Some(l) => format!("{bin}: error: {l}"),
+            None => format!("{bin}: {} (see --help)", clap_line(&e.render().to_string())),
+        })
+    })
 }
 
 /// A value its parser refused as the range checks say it: `--seed -5: must be a whole

@@ -13,6 +13,9 @@ pub mod latency;
 pub mod law_events;
 pub mod plot;
 pub mod record;
+#[cfg(feature = "parquet")]
+pub mod record_arrow;
 pub mod record_parquet;
 pub mod report;
+pub mod run_dir;
 pub mod segments;

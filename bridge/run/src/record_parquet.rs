@@ -285,9 +285,10 @@ pub fn write_recorder_json(
 #[cfg(feature = "parquet")]
 mod imp {
     use super::{BATCH_ROWS, ParquetStats, ROW_GROUP_ROWS, thread_cpu_s};
-    use crate::record::{COLUMNS, Cell, N_COLUMNS, Row, unit_of};
-    use arrow_array::{ArrayRef, Float64Array, Int64Array, RecordBatch, UInt32Array, UInt64Array};
-    use arrow_schema::{DataType, Field, Schema};
+    use crate::record::{COLUMNS, Row, unit_of};
+    use crate::record_arrow::{Column, schema_and_columns};
+    use arrow_array::{ArrayRef, RecordBatch};
+    use arrow_schema::{DataType, Schema};
     use parquet::arrow::ArrowWriter;
     use parquet::basic::{Compression, Encoding};
     use parquet::file::metadata::KeyValue;
@@ -298,45 +299,6 @@ mod imp {
     use std::path::Path;
     use std::sync::Arc;
 
-    /// One column's values of the batch being gathered.
-    enum Column {
-        U64(Vec<u64>),
-        I64(Vec<i64>),
-        U32(Vec<u32>),
-        F64(Vec<f64>),
-    }
-
-    impl Column {
-        fn of(cell: Cell) -> (Column, DataType) {
-            let n = BATCH_ROWS;
-            match cell {
-                Cell::U64(_) => (Column::U64(Vec::with_capacity(n)), DataType::UInt64),
-                Cell::I64(_) => (Column::I64(Vec::with_capacity(n)), DataType::Int64),
-                Cell::U32(_) => (Column::U32(Vec::with_capacity(n)), DataType::UInt32),
-                Cell::F64(_) => (Column::F64(Vec::with_capacity(n)), DataType::Float64),
-            }
-        }
-
-        fn push(&mut self, cell: Cell) {
-            match (self, cell) {
-                (Column::U64(v), Cell::U64(x)) => v.push(x),
-                (Column::I64(v), Cell::I64(x)) => v.push(x),
-                (Column::U32(v), Cell::U32(x)) => v.push(x),
-                (Column::F64(v), Cell::F64(x)) => v.push(x),
-                _ => unreachable!("a column's type is that of its cell in Row::cells"),
-            }
-        }
-
-        fn take(&mut self) -> ArrayRef {
-            match self {
-                Column::U64(v) => Arc::new(UInt64Array::from(std::mem::take(v))),
-                Column::I64(v) => Arc::new(Int64Array::from(std::mem::take(v))),
-                Column::U32(v) => Arc::new(UInt32Array::from(std::mem::take(v))),
-                Column::F64(v) => Arc::new(Float64Array::from(std::mem::take(v))),
-            }
-        }
-    }
-
     /// The open file: the batch being gathered and the Parquet writer.
     pub(super) struct Writer {
         schema: Arc<Schema>,
@@ -346,19 +308,6 @@ mod imp {
         writer: ArrowWriter<File>,
         cpu_s: f64,
         path: String,
-    }
-
-    /// The Arrow schema of a row, from COLUMNS and the cell types of Row::cells.
-    fn schema_and_columns() -> (Schema, Vec<Column>) {
-        let cells: [Cell; N_COLUMNS] = Row::default().cells();
-        let (mut fields, mut columns) = (Vec::new(), Vec::new());
-        for (name, cell) in COLUMNS.iter().zip(cells) {
-            let (col, ty) = Column::of(cell);
-            let meta = HashMap::from([("unit".to_string(), unit_of(name).to_string())]);
-            fields.push(Field::new(*name, ty, false).with_metadata(meta));
-            columns.push(col);
-        }
-        (Schema::new(fields), columns)
     }
 
     fn metadata(run_toml: &Path) -> Result<Vec<KeyValue>, String> {
@@ -391,7 +340,7 @@ mod imp {
                 path: path.display().to_string(),
                 message,
             };
-            let (schema, columns) = schema_and_columns();
+            let (schema, columns) = schema_and_columns(BATCH_ROWS);
             let kv = metadata(run_toml).map_err(io)?;
             // Both in the file's key-value metadata (parquet readers, MATLAB) and in the
             // Arrow schema's (what pyarrow and pandas show as the table's metadata).
@@ -483,6 +432,50 @@ mod tests {
         assert_eq!(wanted(None).unwrap(), ENABLED);
         assert!(!wanted(Some(false)).unwrap());
         assert_eq!(wanted(Some(true)).is_ok(), ENABLED);
+    }
+
+    /// The CSV and the Parquet file of the same rows read back by `record_arrow` to one
+    /// equal batch, every float bit for bit.
+    #[cfg(feature = "parquet")]
+    #[test]
+    fn csv_and_parquet_read_back_the_rows() {
+        use crate::record::COLUMNS;
+        use crate::record_arrow::{read_csv, read_parquet};
+        use arrow_array::Float64Array;
+        let d = std::env::temp_dir().join(format!("seat-pq-back-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let rs: Vec<Row> = (0..10u64)
+            .map(|k| {
+                let mut r = Row::default();
+                r.telemetry.seq = k;
+                r.telemetry.seat_acc_m_s2 = 0.1 * k as f64 + 0.2;
+                r.telemetry.command_seq_applied = k as i64 - 1;
+                r.command.flags = (k % 3) as u32;
+                r
+            })
+            .collect();
+        let mut text = COLUMNS.join(",").into_bytes();
+        text.push(b'\n');
+        for r in &rs {
+            r.write_csv(&mut text).unwrap();
+        }
+        std::fs::write(d.join("samples.csv"), text).unwrap();
+        std::fs::write(d.join("run.toml"), "[run]\n").unwrap();
+        write_samples_parquet(&d.join("samples.csv"), &rs).unwrap();
+        let c = read_csv(&d.join("samples.csv")).unwrap();
+        let p = read_parquet(&d.join("samples.parquet")).unwrap();
+        let _ = std::fs::remove_dir_all(&d);
+        assert_eq!(c.num_rows(), 10);
+        assert_eq!(c.columns(), p.columns());
+        let seat = c
+            .column_by_name("seat_acc_m_s2")
+            .unwrap()
+            .as_any()
+            .downcast_ref::<Float64Array>()
+            .unwrap();
+        for (k, r) in rs.iter().enumerate() {
+            assert_eq!(seat.value(k).to_bits(), r.telemetry.seat_acc_m_s2.to_bits());
+        }
     }
 
     /// Row groups close every ROW_GROUP_ROWS rows (memory bounded by one group).
