@@ -104,7 +104,7 @@ fn status_dict<'py>(py: Python<'py>, s: &LiveStatus) -> PyResult<Bound<'py, PyDi
 
 /// The law in force, as `bridge set` names its parameters.
 fn law_dict<'py>(py: Python<'py>, s: &LiveStatus) -> PyResult<Bound<'py, PyDict>> {
-    let g = &s.gains;
+    let (live, g) = (&s.gains, &s.gains.gains);
     let d = PyDict::new(py);
     d.set_item("K1", g.k1_v_s2_m)?;
     d.set_item("K2", g.k2_v_s_m)?;
@@ -112,9 +112,16 @@ fn law_dict<'py>(py: Python<'py>, s: &LiveStatus) -> PyResult<Bound<'py, PyDict>
     d.set_item("acc_set", g.acc_set_m_s2)?;
     d.set_item("rel_vel_set", g.rel_vel_set_m_s)?;
     d.set_item("rel_disp_set", g.rel_disp_set_m)?;
-    d.set_item("control", if g.active == 1 { "active" } else { "passive" })?;
-    d.set_item("changes", g.changes)?;
-    d.set_item("changed_at_tick", g.changed_at_tick)?;
+    d.set_item(
+        "control",
+        if live.active == 1 {
+            "active"
+        } else {
+            "passive"
+        },
+    )?;
+    d.set_item("changes", live.changes)?;
+    d.set_item("changed_at_tick", live.changed_at_tick)?;
     Ok(d)
 }
 
