@@ -94,7 +94,7 @@ pub(super) fn judge(c: &Case, probe: &impl ProbeLookup) -> (Cause, Why, bool) {
         && let Some(k) = cpu
         && let Some(h) = probe.holder(k, c.scheduled_ns, c.who)
     {
-        why.held_by = Some(h.name.replace([',', '"', '\n', '\r'], "_"));
+        why.held_by = Some(csv_name(&h));
         let cause = if h.rig {
             Cause::RigContention
         } else {
@@ -132,6 +132,11 @@ pub(super) fn judge(c: &Case, probe: &impl ProbeLookup) -> (Cause, Why, bool) {
     (own, why, probe_late.is_none())
 }
 
+/// A holder's name as one misses.csv field (its separators and quotes replaced).
+fn csv_name(h: &Holder) -> String {
+    h.name.replace([',', '"', '\n', '\r'], "_")
+}
+
 /// Step 1: the rig's clocks over the wait decide whether the rig held the member's CPU
 /// (None: no clocks read around it, or no CPU stamp).
 fn by_rig_clocks(c: &Case, probe: &impl ProbeLookup, why: &mut Why) -> Option<Cause> {
@@ -139,10 +144,9 @@ fn by_rig_clocks(c: &Case, probe: &impl ProbeLookup, why: &mut Why) -> Option<Ca
     let rd = c.run_delay_ns?;
     let rig = probe.rig_cpu(c.who, Some(k), c.window_ns.0, c.window_ns.1)?;
     why.rig_cpu_ns = Some(rig.ns);
-    let name = |h: Holder| h.name.replace([',', '"', '\n', '\r'], "_");
     if rig.ns >= rd / 2 {
         why.held_by = Some(match probe.holder(k, c.scheduled_ns, c.who) {
-            Some(h) if h.rig => name(h),
+            Some(h) if h.rig => csv_name(&h),
             _ => rig.most.as_str().to_string(),
         });
         return Some(Cause::RigContention);
@@ -150,7 +154,7 @@ fn by_rig_clocks(c: &Case, probe: &impl ProbeLookup, why: &mut Why) -> Option<Ca
     if why.steal_jiffies.is_some_and(|s| s > 0) {
         return Some(Cause::HostSteal);
     }
-    why.held_by = probe.other_holder(k, c.scheduled_ns).map(name);
+    why.held_by = probe.other_holder(k, c.scheduled_ns).map(|h| csv_name(&h));
     Some(Cause::HostOtherProcess)
 }
 
