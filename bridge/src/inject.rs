@@ -95,7 +95,7 @@ impl Injector {
         for d in done {
             watch.note(d.line);
             if let Some(pid) = d.restarted {
-                watch.restarted(control.recorded_seq, pid);
+                watch.restarted(asm.recorded_seq(), pid);
                 timing.watch("controller", pid);
             }
         }

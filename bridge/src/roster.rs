@@ -161,6 +161,9 @@ pub struct Roster {
     config_hash: u64,
     /// Mismatches worth a warning at the top of the report, one line each.
     pub warnings: Vec<String>,
+    /// The pid of the newest foreign hello noted in `warnings` (0: none): published as
+    /// [`RunControl::noted_stray_pid`], the refused process's sign that it may leave.
+    pub noted_stray_pid: u32,
     /// Members on another host (no pidfd: see [`crate::remote`]).
     remote: Vec<crate::remote::RemoteMember>,
     /// Config paths as the report names them: (what a member said, what to show).
@@ -239,6 +242,7 @@ impl Roster {
             expect_backend,
             config_hash: fnv1a64(text.as_bytes()),
             warnings: Vec::new(),
+            noted_stray_pid: 0,
             remote: Vec::new(),
             config_shown: Vec::new(),
         })
@@ -402,6 +406,7 @@ impl Roster {
             eprintln!("bridge: {line}");
             self.warnings.push(line);
         }
+        self.noted_stray_pid = h.pid;
     }
 
     /// The run's controller: the process whose commands the plant applies (0: none —
@@ -432,14 +437,20 @@ impl Roster {
         control.controller_pid = self.member_pid(Role::Controller);
         control.excitation_pid = self.member_pid(Role::Excitation);
         control.plant_pid = self.member_pid(Role::Plant);
+        control.noted_stray_pid = self.noted_stray_pid;
         svc.set_rightful(control);
     }
 
     /// During the run: counts floor samples not from the run's excitation
     /// ([`RunServices::watch_floor`]), and a hello from a process that is not the run's
     /// member of that role (a second `excitation --run NAME` refused its publisher)
-    /// becomes a warning in the report, once per pid.
-    pub fn watch_strays(&mut self, svc: &RunServices) -> anyhow::Result<()> {
+    /// becomes a warning in the report, once per pid; `control` then names the pid
+    /// ([`RunControl::noted_stray_pid`]) so the refused process may leave.
+    pub fn watch_strays(
+        &mut self,
+        svc: &RunServices,
+        control: &mut RunControl,
+    ) -> anyhow::Result<()> {
         svc.watch_floor()?;
         let mut foreign = Vec::new();
         svc.drain_hellos(|h| {
@@ -451,6 +462,7 @@ impl Roster {
         for (h, pid) in foreign {
             self.note_foreign_hello(&h, pid);
         }
+        control.noted_stray_pid = self.noted_stray_pid;
         Ok(())
     }
 

@@ -5,6 +5,7 @@
 
 mod args;
 mod finish;
+mod pace;
 
 pub use args::{OnOff, RunArgs};
 
@@ -102,6 +103,8 @@ struct Running {
     recorder: std::thread::JoinHandle<u64>,
     /// Wall clock and the bridge's CPU time at the go.
     started: (Instant, f64),
+    /// `--pace`: the recorded tick published for flow control, held to the pace.
+    pace: pace::Pace,
 }
 
 /// Runs `bridge run`; returns the process exit code. Every input is checked and the
@@ -210,6 +213,7 @@ impl Running {
             sink,
             recorder,
             started,
+            pace: pace::Pace::new(cfg.lockstep_pace),
         })
     }
 
@@ -383,11 +387,11 @@ impl Running {
     fn record(&mut self) -> anyhow::Result<usize> {
         let (got_t, _) = self.asm.poll(&self.svc)?;
         crate::tune::poll(&mut self.sink.tune, &self.svc)?;
-        self.roster.watch_strays(&self.svc)?;
+        self.roster.watch_strays(&self.svc, &mut self.control)?;
         while let Some(r) = self.asm.next_row() {
             self.sink.take(r);
         }
-        self.control.recorded_seq = self.asm.recorded_seq();
+        self.control.recorded_seq = self.pace.cap(self.asm.recorded_seq());
         let sink = &mut self.sink;
         sink.timing.check_overdue(self.asm.max_tele());
         sink.inject.act_noted(
@@ -419,7 +423,7 @@ impl Running {
                 last_ctl = Instant::now();
             }
             if let Some(x) = self.roster.reap_any() {
-                let tick = self.control.recorded_seq.max(self.asm.max_tele());
+                let tick = self.asm.recorded_seq().max(self.asm.max_tele());
                 if self.member_ended(cfg, &x, tick)? == OnExit::Stop {
                     break;
                 }

@@ -4,8 +4,9 @@
     python docs/python/rig_k1_step.py --out rig_k1_step.png [--duration 40]
 
 Needs the bridge binary (the README's first command builds it). The change is stamped
-with the first tick after the request reaches the controller (lockstep runs faster than
-real time, so that tick is a little after 20 s; the report's segments start at it).
+with the first tick after the request reaches the controller (the run is paced at 4 ×
+real time, `--pace`, so that tick is a little after 20 s whatever the machine's speed;
+the report's segments start at it; the samples are those of an unpaced lockstep run).
 """
 
 import argparse
@@ -21,9 +22,10 @@ p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 p.add_argument("--out", default="rig_k1_step.png")
 p.add_argument("--duration", type=float, default=40.0)
 p.add_argument("--k1", type=float, default=0.6)
+p.add_argument("--pace", type=float, default=4.0, help="lockstep at most this many times real time")
 a = p.parse_args()
 
-with seat_hil.Rig(mode="lockstep", excitation="EM3", duration_s=a.duration) as rig:
+with seat_hil.Rig(mode="lockstep", pace=a.pace, excitation="EM3", duration_s=a.duration) as rig:
     while rig.status()["t_s"] < 20.0:
         pass
     tick = rig.set(K1=a.k1)

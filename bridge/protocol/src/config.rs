@@ -251,6 +251,8 @@ pub struct RawRunSection {
     pub pin: Option<bool>,
     /// See [`RunSection::strict_safe_state`].
     pub strict_safe_state: Option<bool>,
+    /// See [`RunSection::lockstep_pace`].
+    pub lockstep_pace: Option<f64>,
 }
 
 /// `[run]`, resolved and validated: every field explicit.
@@ -306,6 +308,12 @@ pub struct RunSection {
     /// gives to the host (its stalls) are reported, not failed.
     #[serde(default)]
     pub strict_safe_state: bool,
+    /// Lockstep no faster than this many times real time: [0.01, 1000] (absent: as fast
+    /// as the machine allows). Lockstep's samples do not depend on its speed; a paced run
+    /// lets a person or a script act on it live (`bridge set`, Python's `Rig`) whatever
+    /// the machine's speed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lockstep_pace: Option<f64>,
 }
 
 pub use crate::clock::DEFAULT_SETTLE_S;
@@ -337,7 +345,8 @@ impl RawRunSection {
             max_controller_restarts,
             host_probe,
             pin,
-            strict_safe_state
+            strict_safe_state,
+            lockstep_pace
         )
     }
 
@@ -386,6 +395,7 @@ impl RawRunSection {
             host_probe: self.host_probe.unwrap_or(true),
             pin: self.pin.unwrap_or(true),
             strict_safe_state: self.strict_safe_state.unwrap_or(false),
+            lockstep_pace: self.lockstep_pace,
         };
         r.validate()?;
         Ok(r)
@@ -442,6 +452,19 @@ impl RunSection {
             0..=1000,
             "",
         )?;
+        if let Some(pace) = self.lockstep_pace {
+            check_range(
+                "--pace (run.lockstep_pace)",
+                pace,
+                0.01..=1000.0,
+                "× real time",
+            )?;
+            if self.mode != Mode::Lockstep {
+                return Err(ConfigError::Conflict(format!(
+                    "--pace {pace}: paces a lockstep run only (use --mode lockstep)"
+                )));
+            }
+        }
         if self.plant_backend != Backend::Sim && self.mode == Mode::Lockstep {
             return Err(ConfigError::Conflict(format!(
                 "--plant-backend {}: runs in real time only (use --mode realtime)",

@@ -227,6 +227,33 @@ impl Member {
         publish(&self.hello, id.hello(self.role, rt_applied)).map(|_| ())
     }
 
+    /// For a member whose publisher the run refused (its stream's one slot is the run's
+    /// member's): says hello, so the bridge's report names this process, and waits until
+    /// the run's control names this pid as noted ([`RunControl::noted_stray_pid`]), a
+    /// signal arrives, the bridge is gone or `timeout` passes; the hello is re-sent every
+    /// 50 ms. True when the bridge noted it. A fixed wait lost the refusal from the report
+    /// when the bridge was slow to drain (issue 21).
+    pub fn refused(&mut self, id: &Identity, timeout: Duration) -> bool {
+        let me = std::process::id();
+        let start = std::time::Instant::now();
+        let mut said: Option<std::time::Instant> = None;
+        while start.elapsed() < timeout && !stop_requested() && !self.bridge_gone(Duration::ZERO) {
+            if said.is_none_or(|t| t.elapsed() >= Duration::from_millis(50)) {
+                let _ = self.hello(id, 0);
+                said = Some(std::time::Instant::now());
+            }
+            let phase = self.poll();
+            if self.last_control.noted_stray_pid == me {
+                return true;
+            }
+            if phase == RunPhase::Stop {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        false
+    }
+
     /// Drains the control stream; returns the newest phase.
     pub fn poll(&mut self) -> RunPhase {
         while let Ok(Some(s)) = self.control.receive() {

@@ -233,7 +233,8 @@ pub enum RunPhase {
 /// bridge → all: run control (start time, stop, who the run's members are).
 /// v2 (protocol 3): `controller_pid` replaces a reserved field; v3 (protocol 4):
 /// `excitation_pid` and `plant_pid` (issue 21: one rightful publisher per stream),
-/// `faults_done` (issue 20: fault injection in loop time).
+/// `faults_done` (issue 20: fault injection in loop time); `noted_stray_pid` replaces the
+/// padding (the layout is v3's).
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("seat-hil/RunControl/v3")]
 #[repr(C)]
@@ -267,8 +268,11 @@ pub struct RunControl {
     /// (`seat_protocol::fault`); in lockstep the plant holds before y_b until every
     /// action at a boundary ≤ b is done.
     pub faults_done: u32,
-    /// Zero (explicit padding).
-    pub reserved: u32,
+    /// The pid of the newest process whose hello, for a role the bridge did not start it
+    /// in, the bridge has noted as a warning of the report (0: none). A refused member
+    /// (a second `excitation --run NAME`) waits until it sees its own pid here before it
+    /// leaves, so its refusal is in the report however slow the machine is (issue 21).
+    pub noted_stray_pid: u32,
 }
 
 /// How the processes keep time.

@@ -76,6 +76,11 @@ pub struct RunArgs {
     /// caused (default: only the rig's own; `[run] strict_safe_state`).
     #[arg(long)]
     pub strict_safe_state: bool,
+    /// Lockstep no faster than this many times real time, 0.01–1000 (`[run]
+    /// lockstep_pace`; default: as fast as the machine allows). The samples are the same
+    /// at any pace; a paced run can be watched and tuned live.
+    #[arg(long, allow_negative_numbers = true)]
+    pub pace: Option<f64>,
     /// Fault injection (tests): the excitation stops publishing after this tick.
     #[arg(long, hide = true)]
     pub inject_excitation_stall_after: Option<u64>,
@@ -132,6 +137,7 @@ impl RunArgs {
             host_probe: self.host_probe.map(OnOff::is_on),
             pin: self.pin.map(OnOff::is_on),
             strict_safe_state: self.strict_safe_state.then_some(true),
+            lockstep_pace: self.pace,
             ..RawRunSection::default()
         }
     }

@@ -115,10 +115,8 @@ fn run(args: &Args) -> anyhow::Result<()> {
         .create()
         .map_err(|e| match e {
             iceoryx2::port::publisher::PublisherCreateError::ExceedsMaxSupportedPublishers => {
-                // One hello, so the bridge's report names this refused process; a moment
-                // for the bridge to take it before this process's node goes.
-                let _ = member.hello(&id, 0);
-                std::thread::sleep(Duration::from_millis(100));
+                // The bridge's report names this refused process before it leaves.
+                member.refused(&id, timeout);
                 anyhow::anyhow!("{}", publisher_taken(&args.run, Stream::Floor))
             }
             e => anyhow::anyhow!("floor publisher: {e:?}"),

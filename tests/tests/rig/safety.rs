@@ -537,7 +537,8 @@ fn columns(out: &Path, prefix: &str) -> Vec<Vec<String>> {
 /// admits one publisher: the stray is refused (exit 2, one line), the report names it
 /// (warnings, report.md), and the floor recorded equals a lockstep run without the
 /// stray bit for bit. The plant is SIGSTOPped while the stray tries, so the stray
-/// meets the run in the middle, whatever the machine's speed (lockstep waits).
+/// meets the run in the middle, whatever the machine's speed (lockstep waits); the bridge
+/// too for 500 ms, so the stray must wait to be noted.
 #[test]
 fn a_stray_excitation_is_refused_and_the_floor_stays_the_runs() {
     let _serial = serial();
@@ -563,7 +564,18 @@ fn a_stray_excitation_is_refused_and_the_floor_stays_the_runs() {
         .spawn()
         .expect("start the stray excitation");
     let stray_pid = stray.id();
-    let (code, err) = Guard(Some(stray)).finish();
+    let mut stray = Guard(Some(stray));
+    // The bridge stopped while the stray is refused: the stray waits for the bridge to
+    // note it (its pid in the run's control) rather than leave after a fixed wait, which
+    // lost the warning when the bridge was slow to drain (issue 21).
+    // SAFETY: kill(2) of this test's bridge; continued below.
+    assert_eq!(unsafe { libc::kill(b.pid(), libc::SIGSTOP) }, 0);
+    std::thread::sleep(Duration::from_millis(500));
+    let waiting = stray.0.as_mut().unwrap().try_wait().unwrap().is_none();
+    // SAFETY: as above.
+    assert_eq!(unsafe { libc::kill(b.pid(), libc::SIGCONT) }, 0);
+    assert!(waiting, "the refused stray left before the bridge noted it");
+    let (code, err) = stray.finish();
     // SAFETY: as above.
     assert_eq!(unsafe { libc::kill(plant, libc::SIGCONT) }, 0);
     assert_eq!(code, Some(2), "{err}");

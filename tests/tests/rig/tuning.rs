@@ -348,3 +348,51 @@ fn a_dense_schedule_is_recorded_whole_every_time() {
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
+
+/// `--pace X`: a lockstep run no faster than X × real time (a script's `set` reaches it
+/// whatever the machine's speed), recording what an unpaced run does, bit for bit. The
+/// wall time's lower bound is the rig's own flow control, not the host's speed: the
+/// plant steps tick k only after k / (X · 1 kHz) s.
+#[test]
+fn a_paced_lockstep_run_takes_its_time_and_records_the_same_samples() {
+    let _serial = serial();
+    let s = Scratch::new("tpace");
+    let args = ["--excitation", "EM3", "--duration", "3", "--seed", "4"];
+    let t0 = Instant::now();
+    let o = lockstep_bridge(&s, "paced", &[&args[..], &["--pace", "2"]].concat());
+    let wall_s = t0.elapsed().as_secs_f64();
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(wall_s >= 1.5, "3 s at 2 × real time took {wall_s:.2} s");
+    let o = lockstep_bridge(&s, "free", &args);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert_same_samples(
+        &s.path("paced"),
+        &s.path("free"),
+        "paced vs unpaced lockstep",
+    );
+    for (extra, want) in [
+        (
+            ["--pace", "0", "--mode", "lockstep"],
+            "--pace (run.lockstep_pace) 0: must be in [0.01, 1000]",
+        ),
+        (
+            ["--pace", "nan", "--mode", "lockstep"],
+            "--pace (run.lockstep_pace) NaN: must be in [0.01, 1000]",
+        ),
+        (
+            ["--pace", "2", "--mode", "realtime"],
+            "--pace 2: paces a lockstep run only (use --mode lockstep)",
+        ),
+    ] {
+        let o = run(Command::new(bin("bridge"))
+            .args(["run", "--quiet", "--run", &s.run, "--out"])
+            .arg(s.path("bad"))
+            .args(args)
+            .args(extra));
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{extra:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{extra:?}: {err}");
+        assert!(err.contains(want), "{extra:?}: {err}");
+        assert!(!s.path("bad").exists(), "{extra:?}: a run folder was made");
+    }
+}

@@ -8,6 +8,11 @@ import seat_hil
 from conftest import cli_error
 
 RUN = dict(excitation="EM3", control="active", duration_s=12, seed=3)
+# Lockstep runs as fast as the host allows (unpaced, a 12 s run ended on a quiet host
+# before the set reached it: stamped at tick 11,839, t = 12.3 s never came). Paced at
+# 1 × real time the run waits for the script whatever the host's speed; its samples are
+# those of any lockstep run.
+PACE = 1.0
 
 
 def wait_for_t(rig, t_s, timeout_s=60):
@@ -20,7 +25,7 @@ def wait_for_t(rig, t_s, timeout_s=60):
 
 
 def test_lockstep_rig_with_a_live_set_equals_simulate(tmp_path, bridge_bin):
-    with seat_hil.Rig(mode="lockstep", out=tmp_path / "rig", bridge=bridge_bin, **RUN) as rig:
+    with seat_hil.Rig(mode="lockstep", pace=PACE, out=tmp_path / "rig", bridge=bridge_bin, **RUN) as rig:
         s = wait_for_t(rig, 4.0)
         assert s["mode"] == "lockstep" and s["phase"] == "run"
         assert s["law"]["K1"] == 0.4 and s["law"]["control"] == "active"
