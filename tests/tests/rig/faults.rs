@@ -505,7 +505,7 @@ fn foreign_protocol_is_refused() {
             "1",
         ],
     );
-    let o = run(Command::new(env!("CARGO_BIN_EXE_fake_peer")).args([&s.run, "payload-layout"]));
+    let o = run(Command::new(bin("fake_peer")).args([&s.run, "payload-layout"]));
     assert_eq!(o.status.code(), Some(2));
     let e = stderr(&o);
     assert!(
@@ -513,7 +513,7 @@ fn foreign_protocol_is_refused() {
             && e.contains(&format!("protocol v{}", seat_protocol::PROTOCOL_VERSION)),
         "{e}"
     );
-    let mut peer = Command::new(env!("CARGO_BIN_EXE_fake_peer"))
+    let mut peer = Command::new(bin("fake_peer"))
         .args([&s.run, "hello-version"])
         .spawn()
         .unwrap();

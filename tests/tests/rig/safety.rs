@@ -173,7 +173,7 @@ fn a_foreign_controller_against_a_running_rig_moves_no_valve() {
     eprintln!("foreign controller pid {fpid}: {n} commands refused, {flagged} ticks flagged");
 }
 
-/// The rogue's table (tests/src/bin/rogue_controller.rs): (u_I, u_E) sent for seq k, and
+/// The rogue's table (tests/peers/src/bin/rogue_controller.rs): (u_I, u_E) sent for seq k, and
 /// whether Eq 11 refuses it (u_max = 1 V, u_min = −1 V).
 fn rogue(k: u64) -> (f64, f64, bool) {
     if k % 100 == 50 {

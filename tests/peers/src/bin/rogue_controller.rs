@@ -26,24 +26,26 @@ fn command_for(k: u64) -> (f64, f64, f64) {
 }
 
 fn main() {
-    let run = std::env::args()
-        .nth(1)
-        .expect("usage: rogue_controller RUN");
+    let args: Vec<String> = std::env::args().collect();
+    let [_, run] = &args[..] else {
+        eprintln!("usage: rogue_controller RUN");
+        std::process::exit(2);
+    };
     let t = Duration::from_secs(15);
-    let mut member = Member::join(&run, Role::Controller, t).expect("join");
+    let mut member = Member::join(run, Role::Controller, t).expect("join");
     let never = || false;
-    let sensors = open_pubsub::<SensorSample>(&member.node, &run, Stream::Sensors, t, &never)
+    let sensors = open_pubsub::<SensorSample>(&member.node, run, Stream::Sensors, t, &never)
         .expect("sensors service")
         .subscriber_builder()
         .buffer_size(64)
         .create()
         .expect("sensors subscriber");
-    let commands = open_pubsub::<CommandSample>(&member.node, &run, Stream::Command, t, &never)
+    let commands = open_pubsub::<CommandSample>(&member.node, run, Stream::Command, t, &never)
         .expect("command service")
         .publisher_builder()
         .create()
         .expect("command publisher");
-    let notify = open_event(&member.node, &run, Stream::Command, t, &never)
+    let notify = open_event(&member.node, run, Stream::Command, t, &never)
         .expect("command event")
         .notifier_builder()
         .create()

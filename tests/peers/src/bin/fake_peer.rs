@@ -22,7 +22,10 @@ struct OtherSensorSample {
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let (run, mode) = (&args[1], &args[2]);
+    let [_, run, mode] = &args[..] else {
+        eprintln!("usage: fake_peer RUN hello-version|payload-layout|sensors-stray");
+        std::process::exit(2);
+    };
     let member = Member::join(run, Role::Plant, Duration::from_secs(10)).expect("join");
     match mode.as_str() {
         "hello-version" => {
