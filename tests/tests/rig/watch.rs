@@ -135,7 +135,9 @@ fn watch_in_tmux_shows_ticks_seat_and_counters_and_never_disturbs_the_run() {
     let mut bridge = Bridge(spawn_bridge(
         &s,
         "out",
-        &["--mode", "realtime", "--duration", "30", "--seed", "7"],
+        // Long enough for every step below on a slow host; cut by SIGTERM once they are
+        // done (a 30 s run to its end was 25 s of this test's 31 s of waiting).
+        &["--mode", "realtime", "--duration", "120", "--seed", "7"],
     ));
     let live = |t: &str| {
         number_after(t, "tick ").is_some_and(|k| k > 0.0)
@@ -193,11 +195,34 @@ fn watch_in_tmux_shows_ticks_seat_and_counters_and_never_disturbs_the_run() {
     }
     assert!(!late.alive(), "q quits the viewer");
 
+    let pid = bridge.0.id() as i32;
+    // SAFETY: kill(2) of the bridge this test started.
+    let sent = unsafe { libc::kill(pid, libc::SIGTERM) };
+    assert_eq!(sent, 0);
     let status = bridge.0.wait().expect("bridge wait");
-    // Undisturbed: complete; exit 4 only for safe-state ticks of this shared host.
-    seat_systests::assert_ran_to_its_end(status.code(), "the run is undisturbed", &s.path("out"));
-    let rows = samples(&s.path("out")).len() - 1;
-    assert_eq!(rows, 30_001, "every tick recorded");
+    // Undisturbed: cut by our signal only, every tick up to the cut recorded in order.
+    let r = seat_systests::report(&s.path("out"));
+    assert_eq!(status.code(), Some(1), "cut short by SIGTERM: {r}");
+    let reason = r["cut_short_reason"].as_str().unwrap_or_default();
+    assert!(
+        reason.contains("signal 15"),
+        "cut only by our SIGTERM: {reason}"
+    );
+    let rows = samples(&s.path("out"));
+    assert!(
+        (rows.len() - 1) as u64 > stamped,
+        "{} rows, K1 changed at {stamped}",
+        rows.len()
+    );
+    assert_eq!(
+        (rows.len() - 1) as u64,
+        r["ticks"]["recorded"].as_u64().unwrap()
+    );
+    for (i, row) in rows[1..].iter().enumerate() {
+        let k: usize = row.split(',').next().unwrap().parse().unwrap();
+        assert_eq!(k, i, "samples.csv not contiguous at row {i}");
+    }
+    assert_eq!(r["ticks"]["gaps"], 0, "{r}");
     let (ok, screen) = early.wait_for(PATIENCE, |t| t.contains("ENDED"));
     assert!(ok, "the viewer says the run ended:\n{screen}");
     assert!(
