@@ -215,9 +215,37 @@ pub fn sweep_dead_runs() -> Vec<String> {
     crate::owner::dead_runs()
         .into_iter()
         .filter(|(run, _)| check_run_name(run).is_ok())
-        .filter(|(run, _)| clean_up_namespace(run, std::time::Duration::from_millis(300)).is_ok())
+        .filter(|(run, _)| sweep_namespace(run).is_ok())
         .map(|(run, _)| run)
         .collect()
+}
+
+/// Cleans a dead run's namespace for as long as each pass removes something (a dead
+/// node's resources): how long it takes depends on what is there, not on how fast the
+/// host is. It stops at the first pass that removes nothing (a node that lives: a
+/// member started by hand that outlived its bridge), leaving the namespace whole. (A
+/// 300 ms bound gave up half-way beside a CPU hog: the dead nodes' resources were gone,
+/// their entries and the root folder were not, and the sweep test failed.)
+fn sweep_namespace(run: &str) -> std::io::Result<()> {
+    let root = std::path::PathBuf::from(run_root_path(run));
+    let count = || {
+        let nodes = std::fs::read_dir(root.join("nodes")).map_or(0, |rd| rd.count());
+        nodes + namespace_leftovers(run).len()
+    };
+    let mut before = usize::MAX;
+    loop {
+        let Err(e) = remove_namespace(run) else {
+            return Ok(());
+        };
+        let now = count();
+        if now >= before {
+            return Err(e);
+        }
+        before = now;
+        if let Ok(sweeper) = run_node(run, "sweeper") {
+            let _ = sweeper.try_cleanup_dead_nodes();
+        }
+    }
 }
 
 /// Creates the node of one process of a run, in the run's namespace: refused when the
