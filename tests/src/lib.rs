@@ -203,6 +203,28 @@ pub fn samples(dir: &Path) -> Vec<String> {
         .collect()
 }
 
+/// The tick column of `DIR/samples.csv`.
+pub fn ticks(dir: &Path) -> Vec<u64> {
+    samples(dir)
+        .iter()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect()
+}
+
+/// samples.csv holds ticks 0, 1, … in order, as many as report.json's recorded count.
+pub fn assert_contiguous(dir: &Path, r: &serde_json::Value) {
+    let t = ticks(dir);
+    assert_eq!(
+        t.len() as u64,
+        r["ticks"]["recorded"].as_u64().unwrap(),
+        "csv rows vs report"
+    );
+    for (i, k) in t.iter().enumerate() {
+        assert_eq!(*k, i as u64, "samples.csv not contiguous at row {i}");
+    }
+}
+
 /// True when a process with this pid exists.
 pub fn pid_alive(pid: i32) -> bool {
     // SAFETY: kill with signal 0 only checks for existence.

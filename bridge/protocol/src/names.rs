@@ -183,9 +183,7 @@ pub fn clean_up_namespace(run: &str, wait: std::time::Duration) -> std::io::Resu
             Ok(_) => return Ok(()),
             Err(e) if start.elapsed() >= wait => return Err(e),
             Err(_) => {
-                if let Ok(sweeper) = run_node(run, "sweeper") {
-                    let _ = sweeper.try_cleanup_dead_nodes();
-                }
+                clean_dead_nodes(run);
                 std::thread::sleep(std::time::Duration::from_millis(20));
             }
         }
@@ -242,9 +240,15 @@ fn sweep_namespace(run: &str) -> std::io::Result<()> {
             return Err(e);
         }
         before = now;
-        if let Ok(sweeper) = run_node(run, "sweeper") {
-            let _ = sweeper.try_cleanup_dead_nodes();
-        }
+        clean_dead_nodes(run);
+    }
+}
+
+/// One cleaning pass: a node created in the namespace makes iceoryx2 remove the stale
+/// resources of the run's dead nodes (the node itself leaves when dropped).
+fn clean_dead_nodes(run: &str) {
+    if let Ok(sweeper) = run_node(run, "sweeper") {
+        let _ = sweeper.try_cleanup_dead_nodes();
     }
 }
 

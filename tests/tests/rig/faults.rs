@@ -51,26 +51,6 @@ fn finish(child: Child) -> (Option<i32>, String) {
 }
 
 /// Tick index (first column) of every data row of samples.csv.
-fn ticks(dir: &Path) -> Vec<u64> {
-    samples(dir)
-        .iter()
-        .skip(1)
-        .map(|l| l.split(',').next().unwrap().parse().unwrap())
-        .collect()
-}
-
-fn assert_contiguous(dir: &Path, r: &serde_json::Value) {
-    let t = ticks(dir);
-    assert_eq!(
-        t.len() as u64,
-        r["ticks"]["recorded"].as_u64().unwrap(),
-        "csv rows vs report"
-    );
-    for (i, k) in t.iter().enumerate() {
-        assert_eq!(*k, i as u64, "samples.csv not contiguous at row {i}");
-    }
-}
-
 fn assert_all_gone(s: &Scratch, r: &serde_json::Value) {
     for p in r["header"]["processes"].as_array().unwrap() {
         let pid = p["pid"].as_i64().unwrap() as i32;

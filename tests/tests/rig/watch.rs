@@ -208,20 +208,12 @@ fn watch_in_tmux_shows_ticks_seat_and_counters_and_never_disturbs_the_run() {
         reason.contains("signal 15"),
         "cut only by our SIGTERM: {reason}"
     );
-    let rows = samples(&s.path("out"));
+    let rows = samples(&s.path("out")).len() - 1;
     assert!(
-        (rows.len() - 1) as u64 > stamped,
-        "{} rows, K1 changed at {stamped}",
-        rows.len()
+        rows as u64 > stamped,
+        "{rows} rows, K1 changed at {stamped}"
     );
-    assert_eq!(
-        (rows.len() - 1) as u64,
-        r["ticks"]["recorded"].as_u64().unwrap()
-    );
-    for (i, row) in rows[1..].iter().enumerate() {
-        let k: usize = row.split(',').next().unwrap().parse().unwrap();
-        assert_eq!(k, i, "samples.csv not contiguous at row {i}");
-    }
+    seat_systests::assert_contiguous(&s.path("out"), &r);
     assert_eq!(r["ticks"]["gaps"], 0, "{r}");
     let (ok, screen) = early.wait_for(PATIENCE, |t| t.contains("ENDED"));
     assert!(ok, "the viewer says the run ended:\n{screen}");
