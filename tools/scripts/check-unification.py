@@ -26,6 +26,15 @@ SELECTIONS = [
                       "-e", "normal,build"]),
 ]
 
+# .ci/run builds the Parquet and the zenoh crates in one cargo invocation, so both cores
+# stay busy through both trees; every heavy step after it must then find each crate it
+# shares with that build compiled with the same features (ahash is in both trees:
+# seat-run's `parquet` feature gives it the zenoh tree's features).
+HEAVY = ("the heavy trees together", [
+    "-p", "seat-bridge", "-p", "seat-tools", "-p", "seat-tunnel", "--features",
+    "seat-bridge/parquet,seat-tools/parquet,seat-tunnel/zenoh", "-e", "normal,build"])
+HEAVY_STEPS = ["parquet binaries", "parquet tests", "zenoh tunnel", "remote tests", "python wheel"]
+
 
 def features(args):
     """Third-party crate (name version) -> its enabled features, for one selection."""
@@ -57,11 +66,22 @@ def main():
                 bad += 1
                 print(f"check-unification: {crate}: {a_name} has {sorted(a[crate])}, "
                       f"{base_name} has {sorted(base[crate])}")
+    heavy_name, heavy = HEAVY[0], features(HEAVY[1])
+    for a_name, a in maps:
+        if a_name not in HEAVY_STEPS:
+            continue
+        for crate in sorted(set(a) & set(heavy)):
+            if a[crate] != heavy[crate]:
+                bad += 1
+                print(f"check-unification: {crate}: {a_name} has {sorted(a[crate])}, "
+                      f"{heavy_name} has {sorted(heavy[crate])} (fix: enable the same "
+                      "features on the step's own path, as seat-run's `parquet` does for ahash)")
     if bad:
         print("check-unification: run `cargo hakari generate && cargo hakari manage-deps` "
               "(cargo install cargo-hakari) and commit bridge/workspace-hack")
         return 1
-    print(f"check-unification: {len(SELECTIONS)} selections, every shared crate alike")
+    print(f"check-unification: {len(SELECTIONS)} selections and {HEAVY[0]}, "
+          "every shared crate alike")
     return 0
 
 
