@@ -90,6 +90,7 @@ use serde::Serialize;
 
 mod cause;
 mod kernel;
+mod peer;
 pub use cause::{ByCause, CAUSES, Cause};
 pub use kernel::Why;
 
@@ -111,6 +112,8 @@ pub struct CommandTimes {
     pub run_delay_ns: u64,
     /// Its CPU ([`seat_protocol::sched::CPU_UNKNOWN`]: none).
     pub cpu: u32,
+    /// Its cumulative time on a CPU at the publish, µs modulo 2³² (`CommandSample::on_cpu_us`).
+    pub on_cpu_us: u32,
 }
 
 /// What attribution needs of one recorded tick k, ns.
@@ -134,6 +137,8 @@ pub struct TickTimes {
     pub run_delay_ns: u64,
     /// Its CPU ([`seat_protocol::sched::CPU_UNKNOWN`]: none).
     pub cpu: u32,
+    /// Its cumulative time on a CPU at the stamp, µs modulo 2³² (`Telemetry::on_cpu_us`).
+    pub on_cpu_us: u32,
 }
 
 impl TickTimes {
@@ -156,10 +161,12 @@ impl TickTimes {
                     compute_ns: c.compute_ns,
                     run_delay_ns: c.run_delay_ns,
                     cpu: c.cpu,
+                    on_cpu_us: c.on_cpu_us,
                 }),
             step_ns: t.step_ns,
             run_delay_ns: t.run_delay_ns,
             cpu: t.cpu,
+            on_cpu_us: t.on_cpu_us,
         }
     }
 

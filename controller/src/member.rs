@@ -149,7 +149,7 @@ fn answer(
             flags,
             protocol_version: PROTOCOL_VERSION,
             cpu: stamp.cpu,
-            reserved: 0,
+            on_cpu_us: seat_protocol::sched::on_cpu_wire_us(&stamp),
         },
     )?;
     let _ = ports.cmd_evt.notify();

@@ -1,6 +1,9 @@
 //! What the kernel knows about the calling thread's wait for a CPU (issue 24): its
 //! run-delay — the time it spent runnable on a runqueue while another task held the
-//! CPU — and the CPU it runs on, stamped by the plant and the controller on every tick.
+//! CPU —, its own time on a CPU, and the CPU it runs on, stamped by the plant and the
+//! controller on every tick. The time on a CPU, with the CPU, is what lets the bridge
+//! count what one member ran on the *other's* CPU while that one waited (the rig's
+//! share of a wait, per CPU, not on any CPU).
 //!
 //! `/proc/thread-self/schedstat` (proc(5), sched-stats.rst) holds three numbers: time
 //! on the CPU (ns), time waiting on a runqueue (ns), timeslices run. The second is the
@@ -24,11 +27,13 @@ pub struct SchedStamp {
     buf: [u8; 96],
 }
 
-/// One stamp: the thread's cumulative run-delay and its CPU now.
+/// One stamp: the thread's cumulative run-delay and time on a CPU, and its CPU now.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Stamp {
     /// Cumulative time spent runnable and waiting for a CPU, ns (0: unknown).
     pub run_delay_ns: u64,
+    /// Cumulative time on a CPU, ns (known when `run_delay_ns` is: the same read).
+    pub on_cpu_ns: u64,
     /// The CPU the thread runs on ([`CPU_UNKNOWN`]: unknown).
     pub cpu: u32,
 }
@@ -37,6 +42,7 @@ impl SchedStamp {
     /// A stamp that carries no evidence.
     pub const UNKNOWN: Stamp = Stamp {
         run_delay_ns: 0,
+        on_cpu_ns: 0,
         cpu: CPU_UNKNOWN,
     };
 
@@ -49,7 +55,8 @@ impl SchedStamp {
         SchedStamp { fd, buf: [0; 96] }
     }
 
-    /// The thread's run-delay and CPU now: one `pread`, one `sched_getcpu`.
+    /// The thread's run-delay, time on a CPU and CPU now: one `pread`, one
+    /// `sched_getcpu`.
     pub fn read(&mut self) -> Stamp {
         let Some(fd) = &self.fd else {
             return SchedStamp::UNKNOWN;
@@ -63,33 +70,49 @@ impl SchedStamp {
                 0,
             )
         };
-        let run_delay_ns = if n > 0 {
-            parse_run_delay(&self.buf[..n as usize]).unwrap_or(0)
+        let (on_cpu_ns, run_delay_ns) = if n > 0 {
+            parse_schedstat(&self.buf[..n as usize]).unwrap_or((0, 0))
         } else {
-            0
+            (0, 0)
         };
         // SAFETY: sched_getcpu(3) takes no arguments and only returns a number.
         let cpu = unsafe { libc::sched_getcpu() };
         Stamp {
             run_delay_ns,
+            on_cpu_ns,
             cpu: u32::try_from(cpu).unwrap_or(CPU_UNKNOWN),
         }
     }
 }
 
-/// The second number of a schedstat text ("on-cpu-ns run-delay-ns slices"), without
-/// allocating; None when it is not there.
-pub fn parse_run_delay(text: &[u8]) -> Option<u64> {
+/// The first two numbers of a schedstat text ("on-cpu-ns run-delay-ns slices"): the
+/// time on a CPU and the run-delay, without allocating; None when they are not there.
+pub fn parse_schedstat(text: &[u8]) -> Option<(u64, u64)> {
     let mut fields = text
         .split(|b| b.is_ascii_whitespace())
-        .filter(|f| !f.is_empty());
-    fields.next()?;
-    let f = fields.next()?;
-    f.iter().try_fold(0u64, |acc, &b| {
-        b.is_ascii_digit()
-            .then(|| acc.checked_mul(10)?.checked_add(u64::from(b - b'0')))
-            .flatten()
-    })
+        .filter(|f| !f.is_empty())
+        .map(|f| {
+            f.iter().try_fold(0u64, |acc, &b| {
+                b.is_ascii_digit()
+                    .then(|| acc.checked_mul(10)?.checked_add(u64::from(b - b'0')))
+                    .flatten()
+            })
+        });
+    let on_cpu = fields.next()??;
+    let run_delay = fields.next()??;
+    Some((on_cpu, run_delay))
+}
+
+/// A stamp's time on a CPU as the wire carries it (`Telemetry::on_cpu_us`,
+/// `CommandSample::on_cpu_us`): µs, modulo 2³² (wraps after 71 min of CPU time; the
+/// bridge takes differences between stamps a few ticks apart, [`on_cpu_grown_ns`]).
+pub fn on_cpu_wire_us(s: &Stamp) -> u32 {
+    (s.on_cpu_ns / 1_000) as u32
+}
+
+/// The time on a CPU between two wire stamps, ns (wrapping, see [`on_cpu_wire_us`]).
+pub fn on_cpu_grown_ns(now_us: u32, before_us: u32) -> u64 {
+    u64::from(now_us.wrapping_sub(before_us)) * 1_000
 }
 
 #[cfg(test)]
@@ -97,11 +120,27 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_second_field_is_the_run_delay() {
-        assert_eq!(parse_run_delay(b"108753 3312231 2\n"), Some(3_312_231));
-        assert_eq!(parse_run_delay(b"1 0 0"), Some(0));
-        assert_eq!(parse_run_delay(b"108753"), None);
-        assert_eq!(parse_run_delay(b"1 x2 3"), None);
+    fn the_first_field_is_the_time_on_a_cpu_the_second_the_run_delay() {
+        assert_eq!(
+            parse_schedstat(b"108753 3312231 2\n"),
+            Some((108_753, 3_312_231))
+        );
+        assert_eq!(parse_schedstat(b"1 0 0"), Some((1, 0)));
+        assert_eq!(parse_schedstat(b"108753"), None);
+        assert_eq!(parse_schedstat(b"1 x2 3"), None);
+        assert_eq!(parse_schedstat(b"x1 2 3"), None);
+    }
+
+    #[test]
+    fn the_wire_time_on_a_cpu_is_microseconds_and_wraps() {
+        let s = |ns| Stamp {
+            on_cpu_ns: ns,
+            ..Stamp::default()
+        };
+        assert_eq!(on_cpu_wire_us(&s(5_000_999)), 5_000);
+        let before = on_cpu_wire_us(&s((u64::from(u32::MAX) - 2) * 1_000));
+        let now = on_cpu_wire_us(&s((u64::from(u32::MAX) + 8) * 1_000));
+        assert_eq!(on_cpu_grown_ns(now, before), 10_000);
     }
 
     #[test]
@@ -118,6 +157,7 @@ mod tests {
         }
         let b = s.read();
         assert!(b.run_delay_ns >= a.run_delay_ns, "{a:?} then {b:?}");
+        assert!(b.on_cpu_ns > a.on_cpu_ns, "{a:?} then {b:?}");
         assert!((b.cpu as usize) < 4096, "{b:?}");
     }
 }

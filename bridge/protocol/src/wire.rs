@@ -3,7 +3,8 @@
 use iceoryx2::prelude::*;
 
 /// Version of the wire protocol; part of every payload's type name.
-pub const PROTOCOL_VERSION: u32 = 5;
+/// 6: `Telemetry::on_cpu_us` and `CommandSample::on_cpu_us` in what was padding (issue 24).
+pub const PROTOCOL_VERSION: u32 = 6;
 
 /// Status flag: the plant holds the valves in the safe state (both closed).
 pub const STATUS_SAFE_STATE: u32 = 1 << 0;
@@ -114,8 +115,10 @@ pub struct CommandSample {
     pub protocol_version: u32,
     /// The CPU the controller published from ([`crate::sched::CPU_UNKNOWN`]: unknown).
     pub cpu: u32,
-    /// Zero (explicit padding).
-    pub reserved: u32,
+    /// The controller thread's cumulative time on a CPU at the same stamp, µs modulo 2³²
+    /// ([`crate::sched::on_cpu_wire_us`]; meaningful when `run_delay_ns` is not 0;
+    /// protocol 6, padding before).
+    pub on_cpu_us: u32,
 }
 
 /// plant → bridge: the full plant state of one tick, for the recording.
@@ -189,8 +192,10 @@ pub struct Telemetry {
     pub protocol_version: u32,
     /// The CPU the plant published y_k from ([`crate::sched::CPU_UNKNOWN`]: unknown).
     pub cpu: u32,
-    /// Zero (explicit padding).
-    pub reserved: u32,
+    /// The plant thread's cumulative time on a CPU at the same stamp, µs modulo 2³²
+    /// ([`crate::sched::on_cpu_wire_us`]; meaningful when `run_delay_ns` is not 0;
+    /// protocol 6, padding before).
+    pub on_cpu_us: u32,
 }
 
 /// [`RunControl::controller_pid`] of a run whose controller is remote (issue 13): the

@@ -155,6 +155,14 @@ pub enum LateMember {
 }
 
 impl LateMember {
+    /// The other one (whose loop thread can hold this one's CPU).
+    pub fn peer(self) -> LateMember {
+        match self {
+            LateMember::Plant => LateMember::Controller,
+            LateMember::Controller => LateMember::Plant,
+        }
+    }
+
     /// Its process's role among the rig's CPU clocks.
     pub fn role(self) -> rig_cpu::RigRole {
         match self {

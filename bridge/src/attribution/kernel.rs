@@ -8,8 +8,13 @@
 //! CPU `c`, with its own work taking `work` ns, in this order:
 //!
 //! 1. `rd ≥ late/2` (it waited for a CPU) and the rig's clocks were read around the
-//!    interval: the rig's *other* processes ran `rig` ns in it, on any CPU (an upper
-//!    bound of what they took from `c`).
+//!    interval: the rig's *other* processes ran `rig` ns in it. The other member's loop
+//!    thread counts only what it ran on `c` (its own per-tick stamps of time on a CPU
+//!    and CPU, [`seat_protocol::sched`]: a catch-up it ran on the other CPU took
+//!    nothing from `c`), the bridge's metered threads likewise
+//!    ([`seat_run::host::rig_cpu`]); the rest of the rig (the excitation, the bridge's
+//!    other threads, a member's other threads, a member without stamps) counts on any
+//!    CPU, an upper bound of what it took from `c`.
 //!    * `rig ≥ rd/2` → **rig_contention**, `held_by` the rig's thread a scan names on
 //!      `c`, else the rig's process that ran most;
 //!    * otherwise the rig did not hold the CPU: steal on `c` → **host_steal**; else
@@ -73,8 +78,21 @@ pub(super) struct Case {
     pub work_ns: u64,
 }
 
+/// What the other member's loop thread ran over a span, from its stamps, ns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) struct PeerTime {
+    /// On any CPU.
+    pub all_ns: u64,
+    /// On the late member's CPU.
+    pub here_ns: u64,
+}
+
+/// The other member's loop thread over `span_ns` on CPU `cpu` (None: its stamps do not
+/// cover the span).
+pub(super) type PeerLookup<'a> = &'a dyn Fn((u64, u64), u32) -> Option<PeerTime>;
+
 /// The cause of a case, its evidence, and whether the probe had no sample.
-pub(super) fn judge(c: &Case, probe: &impl ProbeLookup) -> (Cause, Why, bool) {
+pub(super) fn judge(c: &Case, probe: &impl ProbeLookup, peer: PeerLookup) -> (Cause, Why, bool) {
     let half = c.late_ns / 2;
     let cpu = (c.cpu != CPU_UNKNOWN && c.run_delay_ns.is_some()).then_some(c.cpu);
     let last_tick = c.tick + c.late_ns.div_ceil(TICK_NS);
@@ -87,7 +105,7 @@ pub(super) fn judge(c: &Case, probe: &impl ProbeLookup) -> (Cause, Why, bool) {
         rig_cpu_ns: None,
     };
     let waited = c.run_delay_ns.is_some_and(|rd| rd >= half);
-    if waited && let Some(cause) = by_rig_clocks(c, probe, &mut why) {
+    if waited && let Some(cause) = by_rig_clocks(c, probe, peer, &mut why) {
         return (cause, why, false);
     }
     if waited
@@ -139,10 +157,18 @@ fn csv_name(h: &Holder) -> String {
 
 /// Step 1: the rig's clocks over the wait decide whether the rig held the member's CPU
 /// (None: no clocks read around it, or no CPU stamp).
-fn by_rig_clocks(c: &Case, probe: &impl ProbeLookup, why: &mut Why) -> Option<Cause> {
+fn by_rig_clocks(
+    c: &Case,
+    probe: &impl ProbeLookup,
+    peer: PeerLookup,
+    why: &mut Why,
+) -> Option<Cause> {
     let k = why.cpu?;
     let rd = c.run_delay_ns?;
-    let rig = probe.rig_cpu(c.who, Some(k), c.window_ns.0, c.window_ns.1)?;
+    let mut rig = probe.rig_cpu(c.who, Some(k), c.window_ns.0, c.window_ns.1)?;
+    if let Some(p) = peer(rig.span_ns, k) {
+        rig = rig.with_thread_on_cpu(c.who.peer().role(), p.all_ns, p.here_ns);
+    }
     why.rig_cpu_ns = Some(rig.ns);
     if rig.ns >= rd / 2 {
         why.held_by = Some(match probe.holder(k, c.scheduled_ns, c.who) {

@@ -24,7 +24,8 @@ impl Attribution {
             cpu: c.cpu,
             work_ns: c.compute_ns,
         };
-        let (cause, why, no_probe) = kernel::judge(&case, probe);
+        let peer = |span, cpu| self.peer_time(LateMember::Controller, span, cpu);
+        let (cause, why, no_probe) = kernel::judge(&case, probe, &peer);
         self.out.misses_without_probe += u64::from(no_probe);
         (cause, why)
     }
@@ -55,7 +56,8 @@ impl Attribution {
             cpu: a.cpu,
             work_ns: a.compute_ns,
         };
-        let (cause, why, no_probe) = kernel::judge(&case, probe);
+        let peer = |span, cpu| self.peer_time(LateMember::Controller, span, cpu);
+        let (cause, why, no_probe) = kernel::judge(&case, probe, &peer);
         self.out.misses_without_probe += u64::from(no_probe);
         (cause, why)
     }
@@ -128,7 +130,8 @@ impl Attribution {
             cpu: t.cpu,
             work_ns: t.step_ns,
         };
-        let (cause, why, no_probe) = kernel::judge(&case, probe);
+        let peer = |span, cpu| self.peer_time(LateMember::Plant, span, cpu);
+        let (cause, why, no_probe) = kernel::judge(&case, probe, &peer);
         PlantLate {
             seq: k,
             cause,

@@ -332,6 +332,7 @@ fn read_and_publish(
         command_seq_applied: a.seq,
         run_delay_ns: stamp.run_delay_ns,
         cpu: stamp.cpu,
+        on_cpu_us: seat_protocol::sched::on_cpu_wire_us(&stamp),
         u_v: a.u_v,
         u_i_v: a.input.u_i_v,
         u_e_v: a.input.u_e_v,

@@ -135,6 +135,46 @@ pub struct RigCpu {
     pub ns: u64,
     /// The one that ran most.
     pub most: RigRole,
+    /// Each role's share of `ns`, ns (the late member's own role: 0).
+    pub by_role: [u64; ROLES],
+    /// The readings it lies between: (at or before the window, at or after it), ns.
+    pub span_ns: (u64, u64),
+}
+
+impl RigCpu {
+    fn of(by_role: [u64; ROLES], span_ns: (u64, u64)) -> RigCpu {
+        let most = ALL
+            .iter()
+            .copied()
+            .max_by_key(|r| by_role[r.index()])
+            .unwrap_or(RigRole::Bridge);
+        RigCpu {
+            ns: by_role.iter().sum(),
+            most,
+            by_role,
+            span_ns,
+        }
+    }
+
+    /// With `role`'s loop thread counted on the member's CPU only: of `role`'s time,
+    /// `thread_all_ns` (what its loop thread ran over [`RigCpu::span_ns`], on any CPU) is
+    /// replaced by `thread_here_ns` (what it ran on the member's CPU), the rest of the
+    /// process still counted on any CPU. The loop thread's time comes from its own
+    /// per-tick stamps (`seat_protocol::sched`), which say on which CPU it ran.
+    pub fn with_thread_on_cpu(
+        self,
+        role: RigRole,
+        thread_all_ns: u64,
+        thread_here_ns: u64,
+    ) -> RigCpu {
+        let mut by_role = self.by_role;
+        let i = role.index();
+        // Never above the process's own clock over the span (the upper bound): a span the
+        // stamps overshoot by a tick, or a process whose clock is not read here.
+        let here = thread_here_ns.min(thread_all_ns);
+        by_role[i] = by_role[i].min(by_role[i].saturating_sub(thread_all_ns) + here);
+        RigCpu::of(by_role, self.span_ns)
+    }
 }
 
 /// The clocks of the rig's processes, read by the probe thread.
@@ -351,12 +391,8 @@ impl RigCpuRing {
                 _ => all,
             }
         };
-        let others = ALL.iter().copied().filter(|r| *r != who);
-        let most = others.clone().max_by_key(|r| grown(*r))?;
-        Some(RigCpu {
-            ns: others.map(grown).sum(),
-            most,
-        })
+        let by_role = ALL.map(|r| if r == who { 0 } else { grown(r) });
+        Some(RigCpu::of(by_role, (before.0, after.0)))
     }
 }
 
@@ -401,6 +437,29 @@ mod tests {
             ring.others_ns(RigRole::Plant, None, from, T0 + 200 * TICK_NS),
             None
         );
+    }
+
+    #[test]
+    fn a_loop_thread_counted_on_one_cpu_never_exceeds_its_process() {
+        let by_role = [20, 0, 500, 7, 0];
+        let r = RigCpu::of(by_role, (1, 2));
+        assert_eq!((r.ns, r.most), (527, RigRole::Controller));
+        // Its loop thread ran 450 of the controller's 500, 100 of it on this CPU.
+        let on = r.with_thread_on_cpu(RigRole::Controller, 450, 100);
+        assert_eq!(
+            (on.ns, on.most, on.by_role[2]),
+            (177, RigRole::Controller, 150)
+        );
+        // None of it here: the bridge's 20 and the controller's other threads' 50.
+        let none = r.with_thread_on_cpu(RigRole::Controller, 450, 0);
+        assert_eq!((none.ns, none.most), (77, RigRole::Controller));
+        // Stamps that overshoot the span, or a process not read here: never above it.
+        assert_eq!(
+            r.with_thread_on_cpu(RigRole::Controller, 900, 800).by_role[2],
+            500
+        );
+        assert_eq!(r.with_thread_on_cpu(RigRole::Plant, 50, 50).by_role[1], 0);
+        assert_eq!(on.span_ns, (1, 2));
     }
 
     #[test]

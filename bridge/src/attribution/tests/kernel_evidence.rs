@@ -402,3 +402,50 @@ fn a_wait_the_rigs_clocks_cover_is_the_rigs_and_names_who_ran() {
     assert_eq!(e[0].why.held_by.as_deref(), Some("bridge[5]/holder-scan"));
     assert_eq!(RigRole::of("excitation"), RigRole::Excitation);
 }
+
+/// The controller's answers stamped on CPU `cpu(k)`: its run-delay growing, its time
+/// on a CPU 30 µs a tick and `burst_us` more in tick 9 (its process's clock, in the
+/// machine's readings, the same).
+fn with_controller_stamps(
+    t: impl Fn(u64) -> TickTimes,
+    cpu: impl Fn(u64) -> u32,
+    burst_us: u32,
+) -> impl Fn(u64) -> TickTimes {
+    move |k| {
+        let mut x = t(k);
+        if let Some(c) = x.command.as_mut() {
+            c.run_delay_ns = 5_000_000 + k * US;
+            c.cpu = cpu(k);
+            c.on_cpu_us = 30 * k as u32 + if k >= 9 { burst_us } else { 0 };
+        }
+        x
+    }
+}
+
+#[test]
+fn a_burst_of_the_controller_on_the_other_cpu_is_not_the_rigs() {
+    // The plant (CPU 1) waited 2.9 ms; the controller ran 2 ms more in tick 9, on CPU 0:
+    // its process's clock alone (any CPU) would have put the wait on the rig.
+    let m = machine(400);
+    let mut r = Reading::default();
+    for k in 0..400 {
+        m.rig.put(k, T0 + k * TICK_NS + 3 * US, &r);
+        r.sums[0] += 20 * US;
+        r.sums[2] += 30 * US + if k == 9 { 2_000 * US } else { 0 };
+    }
+    let base = stamped(3_000 * US, 2_900 * US, 10 * US);
+    let (rep, e) = attribute(400, &m, with_controller_stamps(&base, |_| 0, 2_000));
+    assert_eq!(
+        rep.deadline_misses_by_cause,
+        only(Cause::HostOtherProcess, 1)
+    );
+    // The bridge's 6 ticks × 20 µs; of the controller's, nothing ran on CPU 1.
+    assert_eq!(e[0].why.rig_cpu_ns, Some(6 * 20 * US));
+    // The same burst on the plant's CPU is the rig's, and names the controller.
+    let (rep, e) = attribute(400, &m, with_controller_stamps(&base, |_| 1, 2_000));
+    assert_eq!(rep.deadline_misses_by_cause, only(Cause::RigContention, 1));
+    assert_eq!(e[0].why.held_by.as_deref(), Some("controller"));
+    // Stamps without evidence (no run-delay): the process's clock on any CPU, as before.
+    let (rep, _) = attribute(400, &m, &base);
+    assert_eq!(rep.deadline_misses_by_cause, only(Cause::RigContention, 1));
+}
