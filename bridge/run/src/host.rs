@@ -34,6 +34,8 @@ pub mod procfs;
 pub mod rig_cpu;
 pub mod steal;
 
+pub use rig_cpu::LateMember;
+
 use crate::latency::{LatencyHist, LatencySummary, fmt_us};
 use procfs::{ProcError, ProcessSwitches, SwitchWatch, Switches, steal_pct};
 use seat_protocol::clock::{TICK_NS, now_ns, tick_time_ns, wait_until_ns};
@@ -142,33 +144,6 @@ pub trait ProbeLookup {
         _to_ns: u64,
     ) -> Option<rig_cpu::RigCpu> {
         None
-    }
-}
-
-/// Whose late tick a [`ProbeLookup::holder`] question is about.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum LateMember {
-    /// The plant's loop thread.
-    Plant,
-    /// The controller's loop thread.
-    Controller,
-}
-
-impl LateMember {
-    /// The other one (whose loop thread can hold this one's CPU).
-    pub fn peer(self) -> LateMember {
-        match self {
-            LateMember::Plant => LateMember::Controller,
-            LateMember::Controller => LateMember::Plant,
-        }
-    }
-
-    /// Its process's role among the rig's CPU clocks.
-    pub fn role(self) -> rig_cpu::RigRole {
-        match self {
-            LateMember::Plant => rig_cpu::RigRole::Plant,
-            LateMember::Controller => rig_cpu::RigRole::Controller,
-        }
     }
 }
 

@@ -128,6 +128,33 @@ impl RigRole {
     }
 }
 
+/// Whose late tick a [`super::ProbeLookup::holder`] question is about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LateMember {
+    /// The plant's loop thread.
+    Plant,
+    /// The controller's loop thread.
+    Controller,
+}
+
+impl LateMember {
+    /// The other one (whose loop thread can hold this one's CPU).
+    pub fn peer(self) -> LateMember {
+        match self {
+            LateMember::Plant => LateMember::Controller,
+            LateMember::Controller => LateMember::Plant,
+        }
+    }
+
+    /// Its process's role among the rig's CPU clocks.
+    pub fn role(self) -> RigRole {
+        match self {
+            LateMember::Plant => RigRole::Plant,
+            LateMember::Controller => RigRole::Controller,
+        }
+    }
+}
+
 /// What the rig's other processes ran over a window.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct RigCpu {
