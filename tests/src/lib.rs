@@ -30,6 +30,23 @@ pub fn bin(name: &str) -> PathBuf {
     p
 }
 
+/// Copies the executable `from` to `to` (mode 0755) in a child process (`cp`), never in
+/// this one: a file this process had open for writing can be inherited, for the moment
+/// between fork and exec, by a child another test thread is spawning, and exec of the
+/// copy then fails with ETXTBSY ("Text file busy") — the longer, the busier the host
+/// (seen beside a CPU hog). `cp`'s descriptor is never in this process's table.
+pub fn copy_executable(from: &Path, to: &Path) {
+    let st = Command::new("cp")
+        .arg("--")
+        .arg(from)
+        .arg(to)
+        .status()
+        .expect("run cp");
+    assert!(st.success(), "cp {} {}: {st}", from.display(), to.display());
+    std::fs::set_permissions(to, std::os::unix::fs::PermissionsExt::from_mode(0o755))
+        .expect("chmod 0755");
+}
+
 static COUNTER: AtomicU32 = AtomicU32::new(0);
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 

@@ -3,12 +3,14 @@
 //! bench.md. The iceoryx2 case runs the rig, so the workspace must be built (`bridge`
 //! beside `seat`).
 
+use std::path::Path;
 use std::process::Command;
 
 #[test]
 fn bench_smoke_writes_json_hlog_svg_md() {
-    let dir = std::env::temp_dir().join(format!("seat-bench-smoke-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    // Removed on drop, a failed assertion included.
+    let scratch = seat_systests::Scratch::new("bench-smoke");
+    let dir = scratch.path("out");
     let out = Command::new(env!("CARGO_BIN_EXE_seat"))
         .args([
             "bench",
@@ -161,8 +163,6 @@ fn bench_smoke_writes_json_hlog_svg_md() {
     let err = String::from_utf8_lossy(&bad.stderr);
     assert_eq!(err.trim().lines().count(), 1, "{err}");
     assert!(err.contains("--duration-s 5"), "{err}");
-
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Two slices, both ok, and a host floor over exactly the case's ticks (the bench's
@@ -209,11 +209,10 @@ fn check_slices_and_host(case: &str, r: &serde_json::Value) {
 /// the `bridge` beside it), the other cases still run, and the exit is non-zero.
 #[test]
 fn a_failed_slice_names_its_case_slice_and_reason() {
-    let dir = std::env::temp_dir().join(format!("seat-bench-fail-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let scratch = seat_systests::Scratch::new("bench-fail");
+    let dir = scratch.dir.clone();
     let seat = dir.join("seat");
-    std::fs::copy(env!("CARGO_BIN_EXE_seat"), &seat).expect("copy seat");
+    seat_systests::copy_executable(Path::new(env!("CARGO_BIN_EXE_seat")), &seat);
     let out = Command::new(&seat)
         .args(["bench", "--slice-s", "0.2", "--rounds", "2"])
         .args(["--cases", "iox-event,bare", "--variants", "plain", "--out"])
@@ -232,5 +231,4 @@ fn a_failed_slice_names_its_case_slice_and_reason() {
     assert!(md.contains("Failed slices:"), "{md}");
     assert!(md.contains("| iox-event | plain | 0/2 |"), "{md}");
     assert!(md.contains("| bare | plain | 2/2 | 400 |"), "{md}");
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -137,7 +137,7 @@ fn as_nobody(args: &[&str], env: &[(&str, &Path)]) -> Option<Output> {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir(&dir).unwrap();
     let exe = dir.join("bridge");
-    std::fs::copy(bin("bridge"), &exe).unwrap();
+    seat_systests::copy_executable(&bin("bridge"), &exe);
     for (p, m) in [(&dir, 0o755), (&exe, 0o755)] {
         std::fs::set_permissions(p, std::os::unix::fs::PermissionsExt::from_mode(m)).unwrap();
     }

@@ -401,7 +401,7 @@ fn the_bridge_alone_runs_a_run_and_names_real_paths() {
     let s = Scratch::new("alone");
     let lone = s.path("bin");
     std::fs::create_dir_all(&lone).unwrap();
-    std::fs::copy(bin("bridge"), lone.join("bridge")).unwrap();
+    seat_systests::copy_executable(&bin("bridge"), &lone.join("bridge"));
     let out = s.path("out");
     let o = run(Command::new(lone.join("bridge"))
         .args(["run", "--quiet", "--mode", "lockstep", "--run", &s.run])
