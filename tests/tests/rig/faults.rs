@@ -50,7 +50,6 @@ fn finish(child: Child) -> (Option<i32>, String) {
     )
 }
 
-/// Tick index (first column) of every data row of samples.csv.
 fn assert_all_gone(s: &Scratch, r: &serde_json::Value) {
     for p in r["header"]["processes"].as_array().unwrap() {
         let pid = p["pid"].as_i64().unwrap() as i32;

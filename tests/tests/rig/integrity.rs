@@ -137,10 +137,8 @@ fn as_nobody(args: &[&str], env: &[(&str, &Path)]) -> Option<Output> {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir(&dir).unwrap();
     let exe = dir.join("bridge");
-    seat_systests::copy_executable(&bin("bridge"), &exe);
-    for (p, m) in [(&dir, 0o755), (&exe, 0o755)] {
-        std::fs::set_permissions(p, std::os::unix::fs::PermissionsExt::from_mode(m)).unwrap();
-    }
+    seat_systests::copy_executable(&bin("bridge"), &exe); // mode 0755
+    std::fs::set_permissions(&dir, std::os::unix::fs::PermissionsExt::from_mode(0o755)).unwrap();
     let mut c = Command::new("/usr/bin/setpriv");
     c.args(["--reuid=65534", "--regid=65534", "--clear-groups"])
         .arg(&exe)
