@@ -17,24 +17,34 @@ fn probe_wakes_once_per_tick_and_reports() {
     s.pids = vec![("self".into(), std::process::id())];
     let probe = HostProbe::start(s).unwrap();
     let ring = probe.ring();
-    // Wait for the last tick, then stop (stop also ends a probe still running).
-    while ring.newest() != Some(199) {
+    // Wait for the last tick, then stop (stop also ends a probe still running). The
+    // probe begins at the first tick not yet past when its thread starts: tick 0 unless
+    // the host kept the thread off a CPU for the 5 ms of lead (seen once beside the test
+    // command's other tests), so the ticks asserted are the ones from its first on.
+    let give_up = seat_protocol::clock::tick_time_ns(t0, 199) + 10_000_000_000;
+    while ring.newest() != Some(199) && now_ns() < give_up {
         std::thread::sleep(std::time::Duration::from_millis(5));
     }
     let run = probe.stop().unwrap();
     let r = &run.report;
-    assert_eq!(r.first_tick, 0);
-    assert_eq!(r.lateness_ns.count, 200);
-    assert_eq!(run.hist.count(), 200);
+    let first = r.first_tick;
+    assert!(first <= 199, "the probe began after its last tick: {first}");
+    let n = 200 - first;
+    assert_eq!(r.lateness_ns.count, n);
+    assert_eq!(run.hist.count(), n);
     assert!(r.lateness_ns.p50 <= r.lateness_ns.p99 && r.lateness_ns.p99 <= r.lateness_ns.max);
-    for k in 0..200 {
+    for k in 0..first {
+        assert_eq!(ring.get(k), None, "tick {k} before the first");
+    }
+    for k in first..200 {
         let l = ring.lateness_ns(k).expect("every tick recorded");
         assert!(l as i64 <= r.lateness_ns.max + r.lateness_ns.max / 500 + 1);
     }
     assert_eq!(ring.get(200), None);
+    let span_s = (199 - first) as f64 * 1e-3;
     assert!(
-        r.probe.wall_s > 0.19 && r.probe.wall_s < 60.0,
-        "{}",
+        r.probe.wall_s >= span_s * 0.95 && r.probe.wall_s < 60.0,
+        "{} over ticks {first}..=199",
         r.probe.wall_s
     );
     assert!(r.probe.cpu_s >= 0.0 && r.probe.cpu_s <= r.probe.wall_s + 0.05);
