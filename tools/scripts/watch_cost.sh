@@ -4,8 +4,8 @@
 # session, as an operator's terminal would hold it), cyclictest beside each run as an
 # independent host floor, the rig's own host probe from report.json. Prints one line per
 # run (misses, budget violations, safe ticks, latencies, host floors, the viewer's CPU)
-# and the medians per variant; the terminal's (tmux server's) CPU beside the viewer's, misses by cause
-# (host/plant/controller/loop) and the run's steal.
+# and the medians per variant; the terminal's (tmux server's) CPU beside the viewer's, misses split
+# into the rig's causes and the machine's, and the run's steal.
 # Usage: B=target/release D=30 N=4 OUT=/tmp/watch-cost [VIEWER_WRAP="chrt -i 0"] tools/scripts/watch_cost.sh
 set -u
 here=$(cd "$(dirname "$0")" && pwd)
@@ -56,11 +56,15 @@ us = lambda x: f"{x/1e3:.0f}"
 s2c, late = l['sensor_to_command'], l['tick_lateness']
 host = r.get('host') or {}
 probe = host.get('lateness_ns') or {}
+# The rig's own causes and the machine's (seat_bridge::attribution::Cause).
+RIG = {"rig_contention", "plant", "plant_compute", "controller", "controller_compute", "loop"}
+MACHINE = {"host", "host_steal", "host_other_process"}
 print(f"{v:7} {i} misses {r['deadline_misses']:5} budget {r['budget_violations']:5} "
       f"safe {r['safe_state']['ticks']:5} s2c p50/p99/p99.9 {us(s2c['p50'])}/{us(s2c['p99'])}/{us(s2c['p999'])} µs "
       f"tick-late p99 {us(late['p99'])} µs probe p99 {us(probe.get('p99', 0))} µs "
       f"viewer cpu {wcpu} % terminal cpu {tcpu} % "
-      f"by cause {'/'.join(str(r['deadline_misses_by_cause'][k]) for k in ('host', 'plant', 'controller', 'loop'))} "
+      f"rig {sum(v for k, v in r['deadline_misses_by_cause'].items() if k in RIG)} "
+      f"machine {sum(v for k, v in r['deadline_misses_by_cause'].items() if k in MACHINE)} "
       f"steal {host.get('steal_pct', 0):.2f} % | cyclictest {ct}")
 PY
   done
@@ -74,7 +78,8 @@ for v in ("without", "with"):
     m = lambda k: statistics.median(float(r[r.index(k) + 1]) for r in rs)
     cpu = [float(r[r.index('cpu') + 1]) for r in rs if r[r.index('cpu') + 1] != '-']
     term = [float(r[r.index('terminal') + 2]) for r in rs if 'terminal' in r and r[r.index('terminal') + 2] != '-']
-    print(f"median {v:7}: misses {m('misses'):.0f} budget {m('budget'):.0f} safe {m('safe'):.0f} "
+    print(f"median {v:7}: misses {m('misses'):.0f} (rig {m('rig'):.0f}, machine {m('machine'):.0f}) "
+          f"budget {m('budget'):.0f} safe {m('safe'):.0f} "
           + (f"viewer cpu {statistics.median(cpu):.2f} % of one core" if cpu else "")
           + (f", its terminal (tmux server) {statistics.median(term):.2f} %" if term else ""))
 PY

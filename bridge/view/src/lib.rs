@@ -88,18 +88,29 @@ impl Drop for Screen {
     }
 }
 
-/// How much the viewer defers to the rig: nice +10 for the viewer's thread. A viewer
-/// that wakes 20 times a second at normal priority preempts the plant or the controller
-/// on a busy 2-core host (measured: tools/scripts/watch_cost.sh); at +10 the scheduler
-/// lets them finish first, and the viewer still gets enough of a loaded host to follow
-/// the run and leave its node at the end (SCHED_IDLE could starve it for seconds).
+/// The nice value of the viewer's thread where SCHED_IDLE is refused (a kernel without
+/// it): +10.
 pub const VIEWER_NICE: i32 = 10;
 
-/// Lowers the calling thread's priority to [`VIEWER_NICE`] (Linux: the nice value is per
-/// thread); false: refused (the view runs at the priority it has).
-fn defer_to_the_rig() -> bool {
+/// How the viewer defers to the rig (issue 24, item 4): its thread — the process of
+/// `bridge watch`, the `tui` thread of `bridge run --tui`, never the bridge's own — runs
+/// at SCHED_IDLE, so it gets a CPU only when neither the rig nor anything else wants it.
+/// At nice +10 a viewer waking 20 times a second still preempted the plant on this
+/// 2-core host (tools/scripts/watch_cost.sh: the plant's misses ×3.7 at the median of 6
+/// pairs); an idle-class thread cannot preempt a normal one. On a host with both CPUs
+/// busy the view may lag by seconds: the bridge's clean-up of the run's namespace waits
+/// at most 3 s for the viewer's node to leave (`seat_bridge::services`), and the run's
+/// data never waits for a viewer.
+/// Returns the policy it got (`"SCHED_IDLE"`, `"nice +10"`) or None: both refused.
+fn defer_to_the_rig() -> Option<&'static str> {
+    let p = libc::sched_param { sched_priority: 0 };
+    // SAFETY: p is a valid sched_param; pid 0 is the calling thread (Linux).
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &p) } == 0 {
+        return Some("SCHED_IDLE");
+    }
     // SAFETY: setpriority has no memory preconditions; `who` 0 is the calling thread.
-    unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, VIEWER_NICE) == 0 }
+    let niced = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, VIEWER_NICE) } == 0;
+    niced.then_some("nice +10")
 }
 
 /// `bridge watch RUN`: returns the exit code (0: quit by key; 2: bad input).

@@ -107,6 +107,40 @@ fn number_after(screen: &str, word: &str) -> Option<f64> {
     rest[..end].parse().ok()
 }
 
+/// Every thread of process `pid`: (thread id, name, scheduling policy) from
+/// `/proc/PID/task/TID/stat` field 41 (0 SCHED_OTHER, 1 FIFO, 5 SCHED_IDLE).
+fn thread_policies(pid: u32) -> Vec<(u32, String, u32)> {
+    let mut out = Vec::new();
+    let tasks = std::fs::read_dir(format!("/proc/{pid}/task")).expect("/proc/PID/task");
+    for t in tasks.flatten() {
+        let stat = std::fs::read_to_string(t.path().join("stat")).unwrap_or_default();
+        let comm = std::fs::read_to_string(t.path().join("comm")).unwrap_or_default();
+        let Some((_, rest)) = stat.rsplit_once(") ") else {
+            continue;
+        };
+        let policy = rest.split(' ').nth(41 - 3).and_then(|f| f.parse().ok());
+        let tid = t.file_name().to_string_lossy().parse().ok();
+        if let (Some(tid), Some(policy)) = (tid, policy) {
+            out.push((tid, comm.trim().to_string(), policy));
+        }
+    }
+    out
+}
+
+const SCHED_IDLE: u32 = 5;
+
+/// The process a tmux session's pane runs.
+fn pane_pid(socket: &str, name: &str) -> u32 {
+    let o = Command::new("tmux")
+        .args(["-L", socket, "display", "-p", "-t", name, "#{pane_pid}"])
+        .output()
+        .expect("tmux display");
+    let text = String::from_utf8_lossy(&o.stdout);
+    text.trim()
+        .parse()
+        .unwrap_or_else(|_| panic!("pane pid: {text:?}"))
+}
+
 fn tmux_present() -> bool {
     Command::new("tmux").arg("-V").output().is_ok()
 }
@@ -153,6 +187,14 @@ fn watch_in_tmux_shows_ticks_seat_and_counters_and_never_disturbs_the_run() {
     assert!(
         first.contains("budget") && first.contains("safe"),
         "{first}"
+    );
+    // Issue 24, item 4: the viewer's thread is of the idle class.
+    let viewer = pane_pid(&socket, &format!("{}-a", s.run));
+    let threads = thread_policies(viewer);
+    let main = threads.iter().find(|t| t.0 == viewer);
+    assert!(
+        main.is_some_and(|t| t.2 == SCHED_IDLE),
+        "bridge watch's thread at SCHED_IDLE: {threads:?}"
     );
     let k1 = number_after(&first, "tick ").unwrap();
     let (ok, second) = early.wait_for(PATIENCE, |t| {
@@ -230,4 +272,61 @@ fn watch_in_tmux_shows_ticks_seat_and_counters_and_never_disturbs_the_run() {
     let left = seat_protocol::namespace_leftovers(&s.run);
     assert!(left.is_empty(), "nothing left in the namespace: {left:?}");
     early.keys(&["q"]);
+}
+
+/// `bridge run --tui` (issue 24, item 4): the view's thread runs at SCHED_IDLE, the
+/// bridge's own threads do not; Ctrl-C in the view stops the run, which ends recorded.
+#[test]
+fn run_tui_puts_only_the_view_thread_at_idle_class() {
+    if !tmux_present() {
+        assert!(std::env::var_os("CI").is_none(), "tmux is missing on CI");
+        eprintln!("SKIPPED: tmux is not installed (.ci/run installs it)");
+        return;
+    }
+    let _one = serial();
+    let s = Scratch::new("tui");
+    let socket = format!("seat-hil-{}", s.run);
+    let out = s.path("out");
+    let cmd = format!(
+        "{} run --tui --run {} --out {} --mode realtime --duration 120 --seed 7",
+        bin("bridge").display(),
+        s.run,
+        out.display()
+    );
+    let name = format!("{}-t", s.run);
+    let view = Tmux::start(&socket, &name, &cmd);
+    let (ok, screen) = view.wait_for(PATIENCE, |t| {
+        number_after(t, "tick ").is_some_and(|k| k > 0.0)
+    });
+    assert!(ok, "the view inside the run shows ticks:\n{screen}");
+    let bridge = pane_pid(&socket, &name);
+    let threads = thread_policies(bridge);
+    let tui: Vec<_> = threads.iter().filter(|t| t.1 == "tui").collect();
+    assert!(
+        tui.len() == 1 && tui[0].2 == SCHED_IDLE,
+        "one `tui` thread, at SCHED_IDLE: {threads:?}"
+    );
+    let main = threads.iter().find(|t| t.0 == bridge);
+    assert!(
+        main.is_some_and(|t| t.2 != SCHED_IDLE),
+        "the bridge's own thread keeps its class: {threads:?}"
+    );
+    view.keys(&["C-c"]);
+    let start = Instant::now();
+    while view.alive() && start.elapsed() < PATIENCE {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(
+        !view.alive(),
+        "Ctrl-C in the view ends the run and the bridge"
+    );
+    let r = seat_systests::report(&out);
+    let reason = r["cut_short_reason"].as_str().unwrap_or_default();
+    assert!(
+        reason.contains("signal 2"),
+        "cut by the view's Ctrl-C: {reason}"
+    );
+    seat_systests::assert_contiguous(&out, &r);
+    let left = seat_protocol::namespace_leftovers(&s.run);
+    assert!(left.is_empty(), "nothing left in the namespace: {left:?}");
 }
