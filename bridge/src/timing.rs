@@ -24,16 +24,18 @@ use std::sync::Arc;
 /// The columns of misses.csv: the flagged tick j, the event kind (miss, budget, safe =
 /// first tick of a safe-state episode), the cause, the sensor tick w = j − 1 − d the
 /// event is about, P = the plant's publish of y_w after t_w, the probe's lateness at w,
-/// C = u_w's publish after y_w's (empty: not recorded); then what the kernel said of
+/// the lateness of the late member's CPU's witness at w, C = u_w's publish after y_w's
+/// (empty: not recorded); then what the kernel said of
 /// the late member ([`crate::attribution::Why`]): its CPU, its run-delay over the tick,
 /// the steal of that CPU around it (jiffies), the thread that held the CPU.
-pub const MISSES_COLUMNS: [&str; 12] = [
+pub const MISSES_COLUMNS: [&str; 13] = [
     "tick",
     "kind",
     "cause",
     "sensor_tick",
     "plant_late_us",
     "probe_late_us",
+    "witness_late_us",
     "controller_us",
     "cpu",
     "run_delay_us",
@@ -117,6 +119,12 @@ impl Timing {
             let mut s = ProbeSettings::new(t0_ns, cfg.spin_us * 1000, rt_request(cfg.rt, cpu));
             s.last_tick = Some(cfg.n_ticks());
             s.pids = pids.iter().filter(|(_, p)| *p > 0).cloned().collect();
+            let pinned = if cfg.rt && cfg.pin {
+                vec![cfg.plant_cpu, cfg.controller_cpu]
+            } else {
+                Vec::new()
+            };
+            s.witness_cpus = seat_run::host::witness::witness_cpus(&pinned);
             let probe = HostProbe::start(s)?;
             let scanner = HolderScanner::start().context("starting the holder scan")?;
             if let Some(clock) = scanner.idle_clock() {
@@ -128,6 +136,7 @@ impl Timing {
             };
             t.ring = Some(Arc::new(Evidence {
                 lateness: probe.ring(),
+                witnesses: probe.witnesses(),
                 steal: probe.steal(),
                 holders: scanner.holders(),
                 rig_cpu: probe.rig_cpu(),
@@ -411,13 +420,14 @@ fn write_event(w: &mut impl Write, e: &Event) -> std::io::Result<()> {
     let opt = |v: Option<u64>| v.map(|v| v.to_string()).unwrap_or_default();
     writeln!(
         w,
-        "{},{},{},{},{},{},{},{},{},{},{},{}",
+        "{},{},{},{},{},{},{},{},{},{},{},{},{}",
         e.tick,
         e.kind.as_str(),
         e.cause.as_str(),
         opt(e.sensor_tick),
         us(e.plant_late_ns),
         us(e.probe_late_ns),
+        us(e.why.witness_late_ns),
         us(e.controller_ns),
         opt(e.why.cpu.map(u64::from)),
         us(e.why.run_delay_ns),
@@ -449,13 +459,14 @@ mod tests {
                 steal_jiffies: Some(0),
                 rig_cpu_ns: Some(250_000),
                 held_by: Some("sh[42]".into()),
+                witness_late_ns: Some(1_500),
             },
         };
         write_event(&mut buf, &e).unwrap();
         let line = String::from_utf8(buf).unwrap();
         assert_eq!(
             line,
-            "11,miss,controller,10,42.0,,,1,3000.0,0,250.0,sh[42]\n"
+            "11,miss,controller,10,42.0,,1.5,,1,3000.0,0,250.0,sh[42]\n"
         );
         assert_eq!(line.trim_end().split(',').count(), MISSES_COLUMNS.len());
     }

@@ -30,10 +30,13 @@
 //! of the report's timing section, `hist` the histogram for latency.hlog).
 
 pub mod holders;
+pub mod lookup;
 pub mod procfs;
 pub mod rig_cpu;
 pub mod steal;
+pub mod witness;
 
+pub use lookup::{Evidence, NoProbe, ProbeLookup};
 pub use rig_cpu::LateMember;
 
 use crate::latency::{LatencyHist, LatencySummary, fmt_us};
@@ -110,139 +113,6 @@ impl LatenessRing {
     }
 }
 
-/// "How late was the host at tick k", ns — what the attribution (`seat_bridge::attribution`) asks.
-pub trait ProbeLookup {
-    /// The probe's lateness at tick `k`, ns (None: not recorded, or no probe).
-    fn lateness_ns(&self, k: u64) -> Option<u64>;
-
-    /// Steal jiffies of CPU `cpu` around ticks `from..=to` ([`steal::StealRing`]; None:
-    /// not sampled).
-    fn steal_jiffies(&self, _cpu: u32, _from: u64, _to: u64) -> Option<u64> {
-        None
-    }
-
-    /// The thread that ran most on `cpu` near `at_ns`, other than `member`'s own
-    /// ([`holders::Holders`]; None: no scan near, or nobody ran there).
-    fn holder(&self, _cpu: u32, _at_ns: u64, _member: LateMember) -> Option<holders::Holder> {
-        None
-    }
-
-    /// The thread outside the rig that ran most on `cpu` near `at_ns` (None: no scan
-    /// near, or only the rig's threads ran there).
-    fn other_holder(&self, _cpu: u32, _at_ns: u64) -> Option<holders::Holder> {
-        None
-    }
-
-    /// What the rig's processes other than `member`'s ran from `from_ns` to `to_ns`
-    /// ([`rig_cpu::RigCpuRing::others_ns`]; None: not read).
-    /// (`cpu`: the member's CPU, on which the bridge's metered threads are counted.)
-    fn rig_cpu(
-        &self,
-        _member: LateMember,
-        _cpu: Option<u32>,
-        _from_ns: u64,
-        _to_ns: u64,
-    ) -> Option<rig_cpu::RigCpu> {
-        None
-    }
-}
-
-/// Everything the attribution asks of the machine: the probe's lateness, the steal per
-/// CPU, the holder scans, and the pids of the late members (their loop thread is their
-/// main thread, tid = pid, never its own holder).
-#[derive(Debug)]
-pub struct Evidence {
-    /// The probe's ring.
-    pub lateness: Arc<LatenessRing>,
-    /// Steal per CPU (written by the probe).
-    pub steal: Arc<steal::StealRing>,
-    /// The holder scans.
-    pub holders: Arc<holders::Holders>,
-    /// The rig's CPU clocks (written by the probe).
-    pub rig_cpu: Arc<rig_cpu::RigCpuRing>,
-    /// The plant's pid.
-    pub plant_pid: AtomicU64,
-    /// The controller's pid (updated when it is restarted).
-    pub controller_pid: AtomicU64,
-}
-
-impl ProbeLookup for Evidence {
-    fn lateness_ns(&self, k: u64) -> Option<u64> {
-        self.lateness.get(k)
-    }
-
-    fn steal_jiffies(&self, cpu: u32, from: u64, to: u64) -> Option<u64> {
-        self.steal.steal_jiffies(cpu, from, to)
-    }
-
-    fn holder(&self, cpu: u32, at_ns: u64, member: LateMember) -> Option<holders::Holder> {
-        let pid = match member {
-            LateMember::Plant => &self.plant_pid,
-            LateMember::Controller => &self.controller_pid,
-        };
-        self.holders
-            .holder(cpu, at_ns, pid.load(Ordering::Relaxed) as u32)
-    }
-
-    fn other_holder(&self, cpu: u32, at_ns: u64) -> Option<holders::Holder> {
-        self.holders.other_holder(cpu, at_ns)
-    }
-
-    fn rig_cpu(
-        &self,
-        member: LateMember,
-        cpu: Option<u32>,
-        from_ns: u64,
-        to_ns: u64,
-    ) -> Option<rig_cpu::RigCpu> {
-        self.rig_cpu.others_ns(member.role(), cpu, from_ns, to_ns)
-    }
-}
-
-impl ProbeLookup for LatenessRing {
-    fn lateness_ns(&self, k: u64) -> Option<u64> {
-        self.get(k)
-    }
-}
-
-impl<T: ProbeLookup + ?Sized> ProbeLookup for Arc<T> {
-    fn lateness_ns(&self, k: u64) -> Option<u64> {
-        (**self).lateness_ns(k)
-    }
-
-    fn steal_jiffies(&self, cpu: u32, from: u64, to: u64) -> Option<u64> {
-        (**self).steal_jiffies(cpu, from, to)
-    }
-
-    fn holder(&self, cpu: u32, at_ns: u64, member: LateMember) -> Option<holders::Holder> {
-        (**self).holder(cpu, at_ns, member)
-    }
-
-    fn other_holder(&self, cpu: u32, at_ns: u64) -> Option<holders::Holder> {
-        (**self).other_holder(cpu, at_ns)
-    }
-
-    fn rig_cpu(
-        &self,
-        member: LateMember,
-        cpu: Option<u32>,
-        from_ns: u64,
-        to_ns: u64,
-    ) -> Option<rig_cpu::RigCpu> {
-        (**self).rig_cpu(member, cpu, from_ns, to_ns)
-    }
-}
-
-/// No probe in this run: every lookup is None.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct NoProbe;
-
-impl ProbeLookup for NoProbe {
-    fn lateness_ns(&self, _k: u64) -> Option<u64> {
-        None
-    }
-}
-
 /// How the probe runs.
 #[derive(Debug, Clone)]
 pub struct ProbeSettings {
@@ -261,6 +131,8 @@ pub struct ProbeSettings {
     pub ring_ticks: usize,
     /// Processes whose context switches to report: (name, pid).
     pub pids: Vec<(String, u32)>,
+    /// CPUs to run a [`witness`] on ([`witness::witness_cpus`]; empty: none).
+    pub witness_cpus: Vec<u32>,
 }
 
 impl ProbeSettings {
@@ -273,6 +145,7 @@ impl ProbeSettings {
             last_tick: None,
             ring_ticks: RING_TICKS,
             pids: Vec::new(),
+            witness_cpus: Vec::new(),
         }
     }
 }
@@ -327,6 +200,8 @@ pub struct HostReport {
     pub probe_context_switches: Switches,
     /// What the probe cost.
     pub probe: ProbeCost,
+    /// The witness of each CPU ([`witness`]; empty: none ran).
+    pub witnesses: Vec<witness::WitnessReport>,
 }
 
 /// Everything a stopped probe hands back.
@@ -387,6 +262,30 @@ impl HostReport {
             pct,
             r.steal_pct,
             r.probe.cpu_pct_of_core,
+        ) + &self.witness_line()
+    }
+
+    /// The witnesses' part of the summary line ("" without witnesses).
+    fn witness_line(&self) -> String {
+        if self.witnesses.is_empty() {
+            return String::new();
+        }
+        let each: Vec<String> = self
+            .witnesses
+            .iter()
+            .map(|w| {
+                let pinned = if w.pinned { "" } else { " (not pinned)" };
+                format!(
+                    "CPU {} p99 {} µs{pinned}",
+                    w.cpu,
+                    fmt_us(w.lateness_ns.p99 as f64)
+                )
+            })
+            .collect();
+        let cost: f64 = self.witnesses.iter().map(|w| w.cpu_pct_of_core).sum();
+        format!(
+            " Witness per CPU (no spin): {}; witnesses CPU {cost:.2} % of a core.",
+            each.join(", ")
         )
     }
 }
@@ -418,6 +317,7 @@ pub struct HostProbe {
     add_pid: crossbeam::channel::Sender<Watch>,
     stat_start: BTreeMap<String, procfs::CpuJiffies>,
     handle: JoinHandle<ThreadOut>,
+    witnesses: witness::Witnesses,
 }
 
 impl HostProbe {
@@ -429,6 +329,8 @@ impl HostProbe {
         let rig_cpu = Arc::new(rig_cpu::RigCpuRing::new(s.ring_ticks, s.t0_ns));
         let stop = Arc::new(AtomicBool::new(false));
         let (tx, rx) = crossbeam::channel::unbounded();
+        let witnesses =
+            witness::Witnesses::start(&s.witness_cpus, s.t0_ns, s.last_tick, s.ring_ticks, &s.rt)?;
         let (r, st, sr, rc) = (ring.clone(), stop.clone(), steal.clone(), rig_cpu.clone());
         let handle = std::thread::Builder::new()
             .name("host-probe".into())
@@ -442,6 +344,7 @@ impl HostProbe {
             add_pid: tx,
             stat_start,
             handle,
+            witnesses,
         })
     }
 
@@ -453,6 +356,11 @@ impl HostProbe {
     /// The steal per CPU the probe samples (outlives the probe).
     pub fn steal(&self) -> Arc<steal::StealRing> {
         self.steal.clone()
+    }
+
+    /// The witnesses' rings (outlive the witnesses).
+    pub fn witnesses(&self) -> Arc<witness::WitnessRings> {
+        self.witnesses.rings()
     }
 
     /// The rig's CPU clocks the probe reads (outlives the probe).
@@ -475,6 +383,7 @@ impl HostProbe {
     pub fn stop(self) -> Result<HostRun, HostError> {
         self.stop.store(true, Ordering::Release);
         let out = self.handle.join().map_err(|_| HostError::Panicked)?;
+        let witnesses = self.witnesses.stop()?;
         let steal = steal_pct(&self.stat_start, &procfs::read_proc_stat()?);
         let report = HostReport {
             lateness_ns: out.hist.summary(),
@@ -485,6 +394,7 @@ impl HostProbe {
             context_switches: out.watch.result(),
             probe_context_switches: out.switches,
             probe: out.cost,
+            witnesses,
         };
         Ok(HostRun {
             report,

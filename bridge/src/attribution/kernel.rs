@@ -25,13 +25,17 @@
 //!    thread that ran most on `c` nearby: another of the rig's processes or threads →
 //!    **rig_contention**; any other → **host_other_process**;
 //! 3. steal on `c` grew around the tick → **host_steal**;
-//! 4. `rd ≥ late/2` and no scan names anyone: the probe late at the same tick by
-//!    `≥ late/2` → **host**, otherwise **rig_contention** (unnamed: against the rig);
+//! 4. `rd ≥ late/2` and no scan names anyone: the probe, or the witness of `c`
+//!    ([`seat_run::host::witness`]), late at the same tick by `≥ late/2` → **host**,
+//!    otherwise **rig_contention** (unnamed: against the rig);
 //! 5. `work ≥ late/2` → **plant_compute** / **controller_compute**;
-//! 6. the probe late by `≥ late/2` → **host** (the machine woke both late);
+//! 6. the probe or the witness of `c` late by `≥ late/2` → **host**: the machine woke
+//!    them late too — for the witness, on the member's own CPU, which then ran no timer
+//!    in time for anyone (a vCPU not run, interrupt work: below a jiffy of steal);
 //! 7. otherwise the member's own (**plant** / **controller**): not waiting for a CPU,
-//!    not working, no steal — stopped, or it did not ask to wake in time. Without a
-//!    probe sample the delay counts as the member's (`misses_without_probe`).
+//!    not working, no steal, its CPU's witness on time — stopped, or it did not ask to
+//!    wake in time. Without a probe or witness sample the delay counts as the member's
+//!    (`misses_without_probe`).
 //!
 //! Without a stamp (run-delay 0: a kernel without schedstat, an older member) steps
 //! 1–4 are skipped.
@@ -55,6 +59,8 @@ pub struct Why {
     pub held_by: Option<String>,
     /// What the rig's other processes ran over the wait, ns (None: not read).
     pub rig_cpu_ns: Option<u64>,
+    /// How late the witness of its CPU woke at the tick, ns (None: no witness there).
+    pub witness_late_ns: Option<u64>,
 }
 
 /// One late member's case, in ns and ticks.
@@ -103,6 +109,7 @@ pub(super) fn judge(c: &Case, probe: &impl ProbeLookup, peer: PeerLookup) -> (Ca
             .and_then(|k| probe.steal_jiffies(k, c.tick.saturating_sub(1), last_tick)),
         held_by: None,
         rig_cpu_ns: None,
+        witness_late_ns: cpu.and_then(|k| probe.lateness_on_cpu(k, c.tick)),
     };
     let waited = c.run_delay_ns.is_some_and(|rd| rd >= half);
     if waited && let Some(cause) = by_rig_clocks(c, probe, peer, &mut why) {
@@ -124,7 +131,10 @@ pub(super) fn judge(c: &Case, probe: &impl ProbeLookup, peer: PeerLookup) -> (Ca
         return (Cause::HostSteal, why, false);
     }
     let probe_late = probe.lateness_ns(c.tick);
-    let host = probe_late.is_some_and(|l| l >= half);
+    // The machine woke the probe late, or the witness of the member's own CPU: that
+    // CPU ran no timer in time for anyone.
+    let host =
+        probe_late.is_some_and(|l| l >= half) || why.witness_late_ns.is_some_and(|l| l >= half);
     if waited {
         let cause = if host {
             Cause::Host
@@ -147,7 +157,8 @@ pub(super) fn judge(c: &Case, probe: &impl ProbeLookup, peer: PeerLookup) -> (Ca
         LateMember::Plant => Cause::Plant,
         LateMember::Controller => Cause::Controller,
     };
-    (own, why, probe_late.is_none())
+    let unjudged = probe_late.is_none() && why.witness_late_ns.is_none();
+    (own, why, unjudged)
 }
 
 /// A holder's name as one misses.csv field (its separators and quotes replaced).

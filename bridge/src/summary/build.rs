@@ -70,8 +70,11 @@ fn cpu(x: &Ended) -> Cpu {
             .sum::<f64>()
     };
     let total = x.bridge_cpu_s + x.roster.procs.iter().map(|p| p.cpu_s).sum::<f64>();
-    // The probe is a thread of the bridge: its CPU is inside bridge_pct_of_core.
-    let probe_s = x.timing.host.as_ref().map(|h| h.report.probe.cpu_s);
+    // The probe and its witnesses are threads of the bridge: inside bridge_pct_of_core.
+    let probe_s =
+        x.timing.host.as_ref().map(|h| {
+            h.report.probe.cpu_s + h.report.witnesses.iter().map(|w| w.cpu_s).sum::<f64>()
+        });
     Cpu {
         plant_pct_of_core: pct(of(Role::Plant)),
         controller_pct_of_core: pct(of(Role::Controller)),

@@ -72,19 +72,19 @@ fn misses(dir: &Path) -> Vec<Line> {
     assert_eq!(
         lines.next(),
         Some(
-            "tick,kind,cause,sensor_tick,plant_late_us,probe_late_us,controller_us,\
-             cpu,run_delay_us,steal_jiffies,rig_cpu_us,held_by"
+            "tick,kind,cause,sensor_tick,plant_late_us,probe_late_us,witness_late_us,\
+             controller_us,cpu,run_delay_us,steal_jiffies,rig_cpu_us,held_by"
         )
     );
     lines
         .map(|l| {
             let f: Vec<&str> = l.split(',').collect();
-            assert_eq!(f.len(), 12, "{l}");
+            assert_eq!(f.len(), 13, "{l}");
             Line {
                 kind: f[1].into(),
                 cause: f[2].into(),
                 sensor_tick: f[3].parse().ok(),
-                held_by: f[11].into(),
+                held_by: f[12].into(),
             }
         })
         .collect()

@@ -294,7 +294,7 @@ pub struct Cpu {
     pub bridge_pct_of_core: f64,
     /// All of them.
     pub total_pct_of_core: f64,
-    /// The host probe's thread alone (null: no probe).
+    /// The host probe's thread and its witnesses per CPU (null: no probe).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub host_probe_pct_of_core: Option<f64>,
     /// All without the probe.
@@ -302,6 +302,25 @@ pub struct Cpu {
     pub total_without_probe_pct_of_core: Option<f64>,
     /// How it was measured.
     pub note: String,
+}
+
+impl Cpu {
+    /// report.md's line of the rig's CPU: the total, each process, the probe's share.
+    pub fn line(&self) -> String {
+        let probe = self
+            .host_probe_pct_of_core
+            .map(|p| format!(" — of which the host probe and its witnesses {p:.1} %"))
+            .unwrap_or_default();
+        format!(
+            "Rig CPU {:.1} % of one core: plant {:.1}, controller {:.1}, excitation {:.1}, \
+             bridge {:.1}{probe}.",
+            self.total_pct_of_core,
+            self.plant_pct_of_core,
+            self.controller_pct_of_core,
+            self.excitation_pct_of_core,
+            self.bridge_pct_of_core,
+        )
+    }
 }
 
 /// Peak resident size of each process, MB (null: not known).

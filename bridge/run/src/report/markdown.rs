@@ -119,7 +119,7 @@ impl<A: Serialize + AttributionMarkdown> Report<A> {
         };
         let t = &self.ticks;
         format!(
-            "## Timing ({} mode, controller wake `{}`)\n\n{top}Ticks expected {}, recorded {}, gaps {}, unrecorded tail {}; deadline misses {}; budget violations {}; floor underruns {}; safe-state ticks {}. Wall time {:.2} s ({:.1}× real time).\n\n```\n{}```\n\n![latency percentiles](latency.svg)\n\nRun header: backend {}, plant {}, controller {}, kernel {}.\n\n## Faults\n\n{faults}\n",
+            "## Timing ({} mode, controller wake `{}`)\n\n{top}Ticks expected {}, recorded {}, gaps {}, unrecorded tail {}; deadline misses {}; budget violations {}; floor underruns {}; safe-state ticks {}. Wall time {:.2} s ({:.1}× real time). {}\n\n```\n{}```\n\n![latency percentiles](latency.svg)\n\nRun header: backend {}, plant {}, controller {}, kernel {}.\n\n## Faults\n\n{faults}\n",
             match h.mode {
                 Mode::Realtime => "real-time",
                 Mode::Lockstep => "lockstep",
@@ -135,6 +135,7 @@ impl<A: Serialize + AttributionMarkdown> Report<A> {
             x.safe_state.ticks,
             self.wall_time_s,
             x.speed_x_real_time,
+            x.cpu.line(),
             x.latency_table(),
             h.plant_member,
             h.plant_sched,

@@ -11,6 +11,8 @@ use seat_run::host::{LateMember, ProbeLookup};
 /// A machine: the probe's ring, steal per CPU, holder scans, the rig's clocks.
 struct Machine {
     ring: LatenessRing,
+    /// The witness of CPU 1 (the plant's in [`stamped`]).
+    witness_1: LatenessRing,
     steal: StealRing,
     holders: Holders,
     rig: RigCpuRing,
@@ -19,6 +21,9 @@ struct Machine {
 impl ProbeLookup for Machine {
     fn lateness_ns(&self, k: u64) -> Option<u64> {
         self.ring.get(k)
+    }
+    fn lateness_on_cpu(&self, cpu: u32, k: u64) -> Option<u64> {
+        (cpu == 1).then(|| self.witness_1.get(k)).flatten()
     }
     fn steal_jiffies(&self, cpu: u32, from: u64, to: u64) -> Option<u64> {
         self.steal.steal_jiffies(cpu, from, to)
@@ -38,12 +43,14 @@ impl ProbeLookup for Machine {
 fn machine(n: u64) -> Machine {
     let m = Machine {
         ring: LatenessRing::new(4096),
+        witness_1: LatenessRing::new(4096),
         steal: StealRing::new(),
         holders: Holders::default(),
         rig: RigCpuRing::new(4096, T0),
     };
     for k in 0..n {
         m.ring.put(k, 2 * US);
+        m.witness_1.put(k, 3 * US);
     }
     m.steal_from(n, |_, _| 0);
     m
@@ -198,6 +205,32 @@ fn a_long_step_is_the_plants_compute_and_a_stopped_plant_its_own() {
     let (r, e) = attribute(400, &m, stamped(3_000 * US, 0, 10 * US));
     assert_eq!(r.deadline_misses_by_cause, only(Cause::Plant, 1));
     assert_eq!(e[0].why.run_delay_ns, Some(2 * US));
+}
+
+/// A late wake with no run-delay, no work and no steal, the probe (on the other CPU) on
+/// time: the witness of the plant's own CPU decides — late too, that CPU ran no timer in
+/// time (the host's); on time, the CPU was there and the plant did not take it.
+#[test]
+fn the_witness_of_the_members_cpu_tells_a_late_timer_from_a_stopped_member() {
+    let m = machine(400);
+    m.witness_1.put(10, 2_400 * US);
+    let (r, e) = attribute(400, &m, stamped(3_000 * US, 0, 10 * US));
+    assert_eq!(r.deadline_misses_by_cause, only(Cause::Host, 1));
+    assert_eq!(e[0].why.witness_late_ns, Some(2_400 * US));
+    // Late by less than half the plant's lateness: not the CPU's timers.
+    m.witness_1.put(10, 1_000 * US);
+    let (r, _) = attribute(400, &m, stamped(3_000 * US, 0, 10 * US));
+    assert_eq!(r.deadline_misses_by_cause, only(Cause::Plant, 1));
+    // The plant on CPU 0, which has no witness: the probe alone, on time.
+    m.witness_1.put(10, 2_400 * US);
+    let on_0 = |k: u64| {
+        let mut t = stamped(3_000 * US, 0, 10 * US)(k);
+        t.cpu = 0;
+        t
+    };
+    let (r, e) = attribute(400, &m, on_0);
+    assert_eq!(r.deadline_misses_by_cause, only(Cause::Plant, 1));
+    assert_eq!(e[0].why.witness_late_ns, None);
 }
 
 #[test]
