@@ -131,7 +131,9 @@ pub struct ProbeSettings {
     pub ring_ticks: usize,
     /// Processes whose context switches to report: (name, pid).
     pub pids: Vec<(String, u32)>,
-    /// CPUs to run a [`witness`] on ([`witness::witness_cpus`]; empty: none).
+    /// A probe per CPU ([`witness::witness_cpus`]): the probe pinned to the first, with no
+    /// spin tail, a witness on each other (empty: the probe alone, with the plant's
+    /// scheduling and spin tail).
     pub witness_cpus: Vec<u32>,
 }
 
@@ -184,7 +186,8 @@ pub struct ProbeCost {
 /// report.json's `host` object.
 #[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct HostReport {
-    /// The probe's wake-up lateness, ns (count, p50 … p9999, max, …).
+    /// The probe's wake-up lateness, ns (count, p50 … p9999, max, …); with a probe per
+    /// CPU ([`witness`]), every CPU's wakes together.
     pub lateness_ns: LatencySummary,
     /// First tick the probe woke for.
     pub first_tick: u64,
@@ -200,7 +203,8 @@ pub struct HostReport {
     pub probe_context_switches: Switches,
     /// What the probe cost.
     pub probe: ProbeCost,
-    /// The witness of each CPU ([`witness`]; empty: none ran).
+    /// The witness of each CPU other than the probe's own ([`witness`]; empty: the probe
+    /// alone, floating).
     pub witnesses: Vec<witness::WitnessReport>,
 }
 
@@ -249,10 +253,15 @@ impl HostReport {
         let l = &r.lateness_ns;
         let pct = 100.0 * r.wakes_over_900us as f64 / l.count.max(1) as f64;
         format!(
-            "Host floor ({} probe on the plant's 1 ms grid, spin {} µs): wake-up lateness p50 {} µs, \
-             p99 {} µs, p99.9 {} µs, max {} µs over {} ticks; {:.2} % of wake-ups > 0.9 ms late; \
+            "Host floor ({} probe{} on the plant's 1 ms grid, spin {} µs): wake-up lateness p50 {} µs, \
+             p99 {} µs, p99.9 {} µs, max {} µs over {} wake-ups; {:.2} % of wake-ups > 0.9 ms late; \
              steal {:.2} %; probe CPU {:.2} % of a core.",
             r.probe.sched,
+            if self.witnesses.is_empty() {
+                ""
+            } else {
+                " and a witness on each other CPU"
+            },
             r.probe.spin_tail_us,
             fmt_us(l.p50 as f64),
             fmt_us(l.p99 as f64),
@@ -284,7 +293,7 @@ impl HostReport {
             .collect();
         let cost: f64 = self.witnesses.iter().map(|w| w.cpu_pct_of_core).sum();
         format!(
-            " Witness per CPU (no spin): {}; witnesses CPU {cost:.2} % of a core.",
+            " Witnesses of the other CPUs (no spin): {}; witnesses CPU {cost:.2} % of a core.",
             each.join(", ")
         )
     }
@@ -329,12 +338,26 @@ impl HostProbe {
         let rig_cpu = Arc::new(rig_cpu::RigCpuRing::new(s.ring_ticks, s.t0_ns));
         let stop = Arc::new(AtomicBool::new(false));
         let (tx, rx) = crossbeam::channel::unbounded();
+        // Per CPU: the probe itself is the first CPU's witness (pinned there, no spin
+        // tail), a bare witness runs on each other CPU.
+        let mut s = s;
+        if let Some(&first) = s.witness_cpus.first() {
+            s.rt.cpu = Some(first as usize);
+            s.spin_ns = 0;
+        }
+        let others = s.witness_cpus.get(1..).unwrap_or_default();
         let witnesses =
-            witness::Witnesses::start(&s.witness_cpus, s.t0_ns, s.last_tick, s.ring_ticks, &s.rt)?;
+            witness::Witnesses::start(others, s.t0_ns, s.last_tick, s.ring_ticks, &s.rt)?;
+        let probe_timer = s
+            .witness_cpus
+            .first()
+            .map(|_| Arc::new(LatenessRing::new(s.ring_ticks)));
+        let own = s.witness_cpus.first().zip(probe_timer.clone());
+        let witnesses = witnesses.with_probe(own.map(|(&c, t)| (c, ring.clone(), t)));
         let (r, st, sr, rc) = (ring.clone(), stop.clone(), steal.clone(), rig_cpu.clone());
         let handle = std::thread::Builder::new()
             .name("host-probe".into())
-            .spawn(move || probe_loop(&s, (&*r, &*sr, &*rc), &st, &rx))
+            .spawn(move || probe_loop(&s, (&*r, &*sr, &*rc), probe_timer, &st, &rx))
             .map_err(HostError::Spawn)?;
         Ok(HostProbe {
             ring,
@@ -383,10 +406,15 @@ impl HostProbe {
     pub fn stop(self) -> Result<HostRun, HostError> {
         self.stop.store(true, Ordering::Release);
         let out = self.handle.join().map_err(|_| HostError::Panicked)?;
-        let witnesses = self.witnesses.stop()?;
+        let mut hist = out.hist;
+        let mut witnesses = Vec::new();
+        for (w, h) in self.witnesses.stop()? {
+            hist.merge(&h);
+            witnesses.push(w);
+        }
         let steal = steal_pct(&self.stat_start, &procfs::read_proc_stat()?);
         let report = HostReport {
-            lateness_ns: out.hist.summary(),
+            lateness_ns: hist.summary(),
             first_tick: out.first_tick,
             wakes_over_900us: out.over,
             steal_pct: steal.get("cpu").copied().unwrap_or(0.0),
@@ -396,10 +424,7 @@ impl HostProbe {
             probe: out.cost,
             witnesses,
         };
-        Ok(HostRun {
-            report,
-            hist: out.hist,
-        })
+        Ok(HostRun { report, hist })
     }
 }
 
@@ -413,6 +438,7 @@ impl ProbeLookup for HostProbe {
 fn probe_loop(
     s: &ProbeSettings,
     (ring, steal, rig): (&LatenessRing, &steal::StealRing, &rig_cpu::RigCpuRing),
+    timer: Option<Arc<LatenessRing>>,
     stop: &AtomicBool,
     add: &crossbeam::channel::Receiver<Watch>,
 ) -> ThreadOut {
@@ -420,6 +446,8 @@ fn probe_loop(
         mlock: false,
         ..s.rt
     });
+    // As the first CPU's witness: its timer lateness too.
+    let mut timer = timer.map(witness::TimerLateness::open);
     let mut watch = SwitchWatch::default();
     let mut clocks = rig_cpu::RigClocks::new();
     let mut meter = rig_cpu::CpuMeter::new();
@@ -440,6 +468,9 @@ fn probe_loop(
         last_wake = wait_until_ns(t_k, s.spin_ns);
         let late = last_wake - t_k;
         ring.put(k, late);
+        if let Some(t) = &mut timer {
+            t.put(k, late);
+        }
         meter.turn();
         rig.put(k, now_ns(), &clocks.read());
         hist.record(late);

@@ -74,7 +74,46 @@ fn probe_wakes_once_per_tick_and_reports() {
     assert!(v["probe"]["cpu_pct_of_core"].is_number());
     let line = run.report.summary_line();
     assert!(line.starts_with("Host floor (SCHED_OTHER"), "{line}");
-    assert!(line.contains("over 200 ticks"), "{line}");
+    assert!(line.contains("over 200 wake-ups"), "{line}");
+}
+
+/// A probe per CPU (issue 24): the probe pinned to the first CPU with no spin tail, a
+/// witness on each other; the report's lateness counts every CPU's wakes.
+#[test]
+fn a_probe_per_cpu_pins_the_probe_and_adds_a_witness_per_other_cpu() {
+    let cpus = seat_run::host::witness::witness_cpus(&[]);
+    let t0 = now_ns() + 5 * TICK_NS;
+    let mut s = ProbeSettings::new(t0, 30_000, rt_request(false, None));
+    s.last_tick = Some(99);
+    s.witness_cpus = cpus.clone();
+    let probe = HostProbe::start(s).unwrap();
+    let rings = probe.witnesses();
+    let give_up = seat_protocol::clock::tick_time_ns(t0, 99) + 10_000_000_000;
+    while cpus.iter().any(|&c| rings.lateness_on(c, 99).is_none()) && now_ns() < give_up {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    let run = probe.stop().unwrap();
+    let r = &run.report;
+    assert_eq!(
+        rings.cpus(),
+        cpus,
+        "every CPU has its ring, the probe's first"
+    );
+    let others: Vec<u32> = r.witnesses.iter().map(|w| w.cpu).collect();
+    assert_eq!(others, cpus[1..].to_vec());
+    assert!(r.probe.sched.contains("pinned"), "{}", r.probe.sched);
+    assert_eq!(r.probe.spin_tail_us, 0.0);
+    let own = 100 - r.first_tick;
+    let theirs: u64 = r.witnesses.iter().map(|w| w.lateness_ns.count).sum();
+    assert_eq!(r.lateness_ns.count, own + theirs);
+    for w in &r.witnesses {
+        assert!(w.pinned && w.first_tick <= 99, "{w:?}");
+        assert_eq!(w.lateness_ns.count, 100 - w.first_tick, "{w:?}");
+    }
+    let line = r.summary_line();
+    if cpus.len() > 1 {
+        assert!(line.contains("Witnesses of the other CPUs"), "{line}");
+    }
 }
 
 #[test]

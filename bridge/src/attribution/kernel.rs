@@ -25,12 +25,13 @@
 //!    thread that ran most on `c` nearby: another of the rig's processes or threads →
 //!    **rig_contention**; any other → **host_other_process**;
 //! 3. steal on `c` grew around the tick → **host_steal**;
-//! 4. `rd ≥ late/2` and no scan names anyone: the probe, or the witness of `c`
-//!    ([`seat_run::host::witness`]), late at the same tick by `≥ late/2` → **host**,
-//!    otherwise **rig_contention** (unnamed: against the rig);
+//! 4. `rd ≥ late/2` and no scan names anyone: the probe late at the same tick by
+//!    `≥ late/2` (with a probe per CPU: every CPU's — the witness of `c` waited behind
+//!    the same holder, so it says nothing of who) → **host**, otherwise
+//!    **rig_contention** (unnamed: against the rig);
 //! 5. `work ≥ late/2` → **plant_compute** / **controller_compute**;
-//! 6. the probe or the witness of `c` late by `≥ late/2` → **host**: the machine woke
-//!    them late too — for the witness, on the member's own CPU, which then ran no timer
+//! 6. the probe or the witness of `c` ([`seat_run::host::witness`]) late by
+//!    `≥ late/2` → **host**: the machine woke them late too — for the witness, on the member's own CPU, which then ran no timer
 //!    in time for anyone (a vCPU not run, interrupt work: below a jiffy of steal);
 //! 7. otherwise the member's own (**plant** / **controller**): not waiting for a CPU,
 //!    not working, no steal, its CPU's witness on time — stopped, or it did not ask to
@@ -131,11 +132,9 @@ pub(super) fn judge(c: &Case, probe: &impl ProbeLookup, peer: PeerLookup) -> (Ca
         return (Cause::HostSteal, why, false);
     }
     let probe_late = probe.lateness_ns(c.tick);
-    // The machine woke the probe late, or the witness of the member's own CPU: that
-    // CPU ran no timer in time for anyone.
-    let host =
-        probe_late.is_some_and(|l| l >= half) || why.witness_late_ns.is_some_and(|l| l >= half);
+    let host = probe_late.is_some_and(|l| l >= half);
     if waited {
+        // Its CPU's witness waited too, behind whoever held the CPU: no evidence of who.
         let cause = if host {
             Cause::Host
         } else {
@@ -150,7 +149,9 @@ pub(super) fn judge(c: &Case, probe: &impl ProbeLookup, peer: PeerLookup) -> (Ca
         };
         return (cause, why, false);
     }
-    if host {
+    // The machine woke the probe late, or the witness of the member's own CPU: that
+    // CPU ran no timer in time for anyone.
+    if host || why.witness_late_ns.is_some_and(|l| l >= half) {
         return (Cause::Host, why, false);
     }
     let own = match c.who {

@@ -8,7 +8,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 /// "How late was the host at tick k", ns — what the attribution (`seat_bridge::attribution`) asks.
 pub trait ProbeLookup {
-    /// The probe's lateness at tick `k`, ns (None: not recorded, or no probe).
+    /// The probe's lateness at tick `k`, ns (None: not recorded, or no probe); with a
+    /// probe per CPU, the least of the CPUs' (how late the machine let any thread wake).
     fn lateness_ns(&self, k: u64) -> Option<u64>;
 
     /// The lateness of CPU `cpu`'s witness at tick `k`, ns ([`witness`]; None: no
@@ -72,7 +73,11 @@ pub struct Evidence {
 
 impl ProbeLookup for Evidence {
     fn lateness_ns(&self, k: u64) -> Option<u64> {
-        self.lateness.get(k)
+        if self.witnesses.is_empty() {
+            self.lateness.get(k)
+        } else {
+            self.witnesses.least_lateness(k)
+        }
     }
 
     fn lateness_on_cpu(&self, cpu: u32, k: u64) -> Option<u64> {

@@ -5,21 +5,31 @@
 //! one CPU that wakes on the plant's 1 ms grid and records how late it woke, nothing
 //! else (no spin tail: its lateness is the timer's own, and it costs one wake a tick).
 //!
-//! If the witness of the member's CPU woke late at the same tick by at least half the
-//! member's lateness, that CPU did not run its timers in time for anyone — the host's
+//! Each witness reads its own run-delay at every wake (one `pread` of its schedstat) and
+//! keeps, besides its lateness, its *timer* lateness: the lateness less the time it
+//! waited for its CPU since the last wake. A witness that waited behind another thread
+//! on that CPU (a hog, the rig) says nothing of the CPU's timers; one that was not even
+//! runnable in time does. If the witness of the member's CPU's timer woke late at the
+//! same tick by at least half the member's lateness, that CPU did not run its timers in
+//! time for anyone — the host's
 //! (a vCPU the hypervisor did not run, interrupt work), never the rig's user-space
 //! processes, which delay a member only by holding its CPU (run-delay) or by the
 //! member's own work. If it woke in time, the CPU was there and the member did not
 //! take it: the member's own (a SIGSTOP, a wait it did not ask to end in time).
 //!
-//! Witnesses run where the members' CPUs are known: on every CPU the bridge may use
-//! when there are at most [`MAX_WITNESSES`] (this project's 2-core hosts), else only
-//! on the CPUs the plant and the controller are pinned to (`--rt`), else none.
+//! A probe per CPU runs where the members' CPUs are known: on every CPU the bridge may
+//! use when there are at most [`MAX_WITNESSES`] (this project's 2-core hosts), else
+//! only on the CPUs the plant and the controller are pinned to (`--rt`), else none (the
+//! probe alone, floating). The host probe itself is the first CPU's witness (pinned,
+//! no spin tail; it alone also reads the rig's clocks and the steal); a bare witness
+//! runs on each other CPU. One wake per CPU and tick in all: a wake costs about 20 µs
+//! of CPU on this project's 2-vCPU host (cyclictest at 1 kHz: 2 % of a core).
 
 use super::{HostError, LATE_COUNT_NS, LatenessRing};
 use crate::latency::{LatencyHist, LatencySummary};
 use seat_protocol::clock::{TICK_NS, now_ns, tick_time_ns, wait_until_ns};
 use seat_protocol::process::{RtRequest, apply_rt};
+use seat_protocol::sched::SchedStamp;
 use serde::Serialize;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -58,21 +68,36 @@ fn allowed_cpus() -> Vec<u32> {
     }
 }
 
+/// One CPU's rings: its lateness, and its timer lateness (the lateness less its own wait
+/// for the CPU).
+type CpuRings = (u32, Arc<LatenessRing>, Arc<LatenessRing>);
+
 /// The witnesses' rings, by CPU (outlives the witnesses).
 #[derive(Debug, Default)]
-pub struct WitnessRings(Vec<(u32, Arc<LatenessRing>)>);
+pub struct WitnessRings(Vec<CpuRings>);
 
 impl WitnessRings {
-    /// The lateness of CPU `cpu`'s witness at tick `k`, ns (None: no witness there, or
-    /// not recorded).
+    /// The timer lateness of CPU `cpu`'s witness at tick `k`, ns: how late it became
+    /// runnable (None: no witness there, or not recorded).
     pub fn lateness_on(&self, cpu: u32, k: u64) -> Option<u64> {
-        let (_, ring) = self.0.iter().find(|(c, _)| *c == cpu)?;
-        ring.get(k)
+        let (_, _, timer) = self.0.iter().find(|(c, _, _)| *c == cpu)?;
+        timer.get(k)
+    }
+
+    /// The least lateness of any CPU at tick `k`: how late the machine let *any* thread
+    /// wake (what one floating probe measures; None: no CPU recorded it).
+    pub fn least_lateness(&self, k: u64) -> Option<u64> {
+        self.0.iter().filter_map(|(_, r, _)| r.get(k)).min()
+    }
+
+    /// True when no CPU is witnessed.
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
     }
 
     /// The CPUs witnessed.
     pub fn cpus(&self) -> Vec<u32> {
-        self.0.iter().map(|(c, _)| *c).collect()
+        self.0.iter().map(|(c, _, _)| *c).collect()
     }
 }
 
@@ -84,6 +109,8 @@ pub struct WitnessReport {
     /// False: the kernel refused the pinning (its lateness is then any CPU's, and the
     /// attribution does not use it).
     pub pinned: bool,
+    /// First tick it woke for (it begins at the first not yet due when it started).
+    pub first_tick: u64,
     /// Its wake-up lateness, ns (no spin tail: the timer's own).
     pub lateness_ns: LatencySummary,
     /// Wake-ups more than 0.9 ms late.
@@ -98,7 +125,7 @@ pub struct WitnessReport {
 pub struct Witnesses {
     rings: Arc<WitnessRings>,
     stop: Arc<AtomicBool>,
-    handles: Vec<JoinHandle<WitnessReport>>,
+    handles: Vec<JoinHandle<(WitnessReport, LatencyHist)>>,
 }
 
 impl Witnesses {
@@ -117,17 +144,18 @@ impl Witnesses {
         let mut handles = Vec::new();
         for &cpu in cpus {
             let ring = Arc::new(LatenessRing::new(ring_ticks));
+            let timer = Arc::new(LatenessRing::new(ring_ticks));
             let req = RtRequest {
                 mlock: false,
                 cpu: Some(cpu as usize),
                 ..*rt
             };
-            let (r, st) = (ring.clone(), stop.clone());
+            let (r, tr, st) = (ring.clone(), timer.clone(), stop.clone());
             let h = std::thread::Builder::new()
                 .name(format!("witness-{cpu}"))
-                .spawn(move || witness_loop(cpu, &req, (t0_ns, last_tick), &r, &st))
+                .spawn(move || witness_loop(cpu, &req, (t0_ns, last_tick), (&r, tr), &st))
                 .map_err(HostError::Spawn)?;
-            rings.push((cpu, ring));
+            rings.push((cpu, ring, timer));
             handles.push(h);
         }
         Ok(Witnesses {
@@ -142,13 +170,66 @@ impl Witnesses {
         self.rings.clone()
     }
 
-    /// Stops every witness (within a tick) and reports each.
-    pub fn stop(self) -> Result<Vec<WitnessReport>, HostError> {
+    /// The same, with the probe's own CPU and ring first (the probe is that CPU's
+    /// witness).
+    pub fn with_probe(mut self, probe: Option<CpuRings>) -> Witnesses {
+        let mut all: Vec<_> = probe.into_iter().collect();
+        all.extend(self.rings.0.iter().cloned());
+        self.rings = Arc::new(WitnessRings(all));
+        self
+    }
+
+    /// Waits for every witness to pass its last tick (`last_tick` given at start).
+    #[cfg(test)]
+    fn stop_after_last(self) -> Vec<(WitnessReport, LatencyHist)> {
+        self.handles
+            .into_iter()
+            .map(|h| h.join().unwrap())
+            .collect()
+    }
+
+    /// Stops every witness (within a tick): each one's report and histogram.
+    pub fn stop(self) -> Result<Vec<(WitnessReport, LatencyHist)>, HostError> {
         self.stop.store(true, Ordering::Release);
         self.handles
             .into_iter()
             .map(|h| h.join().map_err(|_| HostError::Panicked))
             .collect()
+    }
+}
+
+/// A thread's timer lateness per tick: its lateness less the growth of its own
+/// run-delay since its last wake (open it on the thread it measures).
+pub struct TimerLateness {
+    sched: SchedStamp,
+    run_delay_ns: u64,
+    ring: Arc<LatenessRing>,
+}
+
+impl TimerLateness {
+    /// Opens the calling thread's schedstat; `ring` receives the timer lateness.
+    pub fn open(ring: Arc<LatenessRing>) -> TimerLateness {
+        let mut sched = SchedStamp::open();
+        let run_delay_ns = sched.read().run_delay_ns;
+        TimerLateness {
+            sched,
+            run_delay_ns,
+            ring,
+        }
+    }
+
+    /// Records tick `k`, woken `late_ns` late (a thread without schedstat: its lateness).
+    pub fn put(&mut self, k: u64, late_ns: u64) {
+        let now = self.sched.read().run_delay_ns;
+        self.record(k, late_ns, now);
+    }
+
+    /// Records tick `k`, woken `late_ns` late, with the thread's cumulative run-delay
+    /// `run_delay_ns` now.
+    fn record(&mut self, k: u64, late_ns: u64, run_delay_ns: u64) {
+        let waited = run_delay_ns.saturating_sub(self.run_delay_ns);
+        self.run_delay_ns = run_delay_ns;
+        self.ring.put(k, late_ns.saturating_sub(waited));
     }
 }
 
@@ -158,15 +239,17 @@ fn witness_loop(
     cpu: u32,
     rt: &RtRequest,
     (t0_ns, last_tick): (u64, Option<u64>),
-    ring: &LatenessRing,
+    (ring, timer): (&LatenessRing, Arc<LatenessRing>),
     stop: &AtomicBool,
-) -> WitnessReport {
+) -> (WitnessReport, LatencyHist) {
     let (bits, _) = apply_rt(rt);
+    let mut timer = TimerLateness::open(timer);
     let pinned = bits & seat_protocol::sys::RT_PINNED != 0;
     let cpu0 = seat_protocol::sys::rusage(seat_protocol::sys::Who::Thread).cpu_s;
     let mut hist = LatencyHist::new();
     let start = now_ns();
-    let mut k = start.saturating_sub(t0_ns).div_ceil(TICK_NS);
+    let first_tick = start.saturating_sub(t0_ns).div_ceil(TICK_NS);
+    let mut k = first_tick;
     let (mut over, mut last_wake) = (0u64, start);
     while !stop.load(Ordering::Acquire) && last_tick.is_none_or(|n| k <= n) {
         let t_k = tick_time_ns(t0_ns, k);
@@ -174,6 +257,7 @@ fn witness_loop(
         let late = last_wake - t_k;
         if pinned {
             ring.put(k, late);
+            timer.put(k, late);
         }
         hist.record(late);
         over += u64::from(late > LATE_COUNT_NS);
@@ -181,9 +265,10 @@ fn witness_loop(
     }
     let cpu_s = seat_protocol::sys::rusage(seat_protocol::sys::Who::Thread).cpu_s - cpu0;
     let wall_s = last_wake.saturating_sub(start) as f64 * 1e-9;
-    WitnessReport {
+    let report = WitnessReport {
         cpu,
         pinned,
+        first_tick,
         lateness_ns: hist.summary(),
         wakes_over_900us: over,
         cpu_s,
@@ -192,5 +277,66 @@ fn witness_loop(
         } else {
             0.0
         },
+    };
+    (report, hist)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_cpus_lateness_is_its_own_and_the_least_is_the_machines() {
+        let ring = || Arc::new(LatenessRing::new(64));
+        let (a, b, ta, tb) = (ring(), ring(), ring(), ring());
+        a.put(5, 2_000_000);
+        ta.put(5, 1_900_000);
+        b.put(5, 30_000);
+        tb.put(5, 20_000);
+        b.put(6, 40_000);
+        let w = WitnessRings(vec![(0, a, ta), (1, b, tb)]);
+        assert_eq!(w.lateness_on(0, 5), Some(1_900_000), "the timer's lateness");
+        assert_eq!(w.lateness_on(1, 5), Some(20_000));
+        assert_eq!(w.lateness_on(2, 5), None, "no witness on CPU 2");
+        assert_eq!(w.least_lateness(5), Some(30_000));
+        assert_eq!(
+            w.least_lateness(6),
+            Some(40_000),
+            "CPU 0 did not record tick 6"
+        );
+        assert_eq!(w.least_lateness(7), None);
+        assert_eq!(w.cpus(), vec![0, 1]);
+    }
+
+    #[test]
+    fn a_wait_for_the_cpu_is_taken_out_of_the_timer_lateness() {
+        let ring = Arc::new(LatenessRing::new(64));
+        let mut t = TimerLateness::open(ring.clone());
+        t.run_delay_ns = 1_000_000;
+        // Woken 500 µs late after waiting 300 µs for the CPU: the timer was 200 µs late.
+        t.record(1, 500_000, 1_300_000);
+        assert_eq!(ring.get(1), Some(200_000));
+        // Late only by its wait (a hog on its CPU): the timer was on time.
+        t.record(2, 2_000_000, 3_400_000);
+        assert_eq!(ring.get(2), Some(0));
+        // Not waiting at all (its CPU ran no timer in time): all of it.
+        t.record(3, 1_500_000, 3_400_000);
+        assert_eq!(ring.get(3), Some(1_500_000));
+    }
+
+    #[test]
+    fn witnesses_pin_and_record_every_tick_to_the_last() {
+        let cpus = witness_cpus(&[]);
+        assert!(!cpus.is_empty() && cpus.len() <= MAX_WITNESSES, "{cpus:?}");
+        let t0 = now_ns() + 20_000_000;
+        let w = Witnesses::start(&cpus, t0, Some(20), 64, &RtRequest::default()).unwrap();
+        let rings = w.rings();
+        let out = w.stop_after_last();
+        for (r, h) in &out {
+            assert!(r.pinned, "{r:?}");
+            assert!(r.first_tick <= 20, "{r:?}");
+            assert_eq!(h.count(), 21 - r.first_tick, "ticks to 20 on CPU {}", r.cpu);
+            assert!(rings.lateness_on(r.cpu, 20).is_some());
+        }
     }
 }

@@ -174,6 +174,10 @@ fn waiting_for_a_cpu_nobody_was_seen_on_goes_by_the_probe() {
     let m = machine(400);
     let (r, _) = attribute(400, &m, stamped(3_000 * US, 2_900 * US, 10 * US));
     assert_eq!(r.deadline_misses_by_cause, only(Cause::RigContention, 1));
+    // Its own CPU's witness late too: it waited behind the same holder — no evidence.
+    m.witness_1.put(10, 2_000 * US);
+    let (r, _) = attribute(400, &m, stamped(3_000 * US, 2_900 * US, 10 * US));
+    assert_eq!(r.deadline_misses_by_cause, only(Cause::RigContention, 1));
     m.ring.put(10, 2_000 * US);
     let (r, _) = attribute(400, &m, stamped(3_000 * US, 2_900 * US, 10 * US));
     assert_eq!(r.deadline_misses_by_cause, only(Cause::Host, 1));
