@@ -13,7 +13,8 @@
 //! in between, on any CPU — an upper bound of what they can have taken from the
 //! member's CPU. When that is under half the member's wait, the rig did not hold it.
 //!
-//! The bridge's own busy threads (the row assembler, the samples.csv writer, the probe)
+//! The bridge's own busy threads (the row assembler, the samples.csv writer, the probe
+//! and its witnesses)
 //! are finer: each carries a [`CpuMeter`] that, at every turn of its loop, adds the CPU
 //! time it ran since the last turn to the CPU it is on ([`sched_getcpu(3)`]), so for a
 //! member on CPU c the bridge counts what those threads ran on c, plus the rest of the

@@ -244,6 +244,9 @@ fn witness_loop(
 ) -> (WitnessReport, LatencyHist) {
     let (bits, _) = apply_rt(rt);
     let mut timer = TimerLateness::open(timer);
+    // Its CPU time counted on its CPU, as the bridge's other busy threads
+    // ([`super::rig_cpu::CpuMeter`]): a witness takes nothing from another CPU.
+    let mut meter = super::rig_cpu::CpuMeter::new();
     let pinned = bits & seat_protocol::sys::RT_PINNED != 0;
     let cpu0 = seat_protocol::sys::rusage(seat_protocol::sys::Who::Thread).cpu_s;
     let mut hist = LatencyHist::new();
@@ -259,6 +262,7 @@ fn witness_loop(
             ring.put(k, late);
             timer.put(k, late);
         }
+        meter.turn();
         hist.record(late);
         over += u64::from(late > LATE_COUNT_NS);
         k += 1;
