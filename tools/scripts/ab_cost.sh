@@ -5,16 +5,19 @@
 # and without the probe), the probe's, per member, misses by cause; then the NEW/OLD ratios
 # of each pair and their median.
 #   OLD=/path/main/target/release NEW=target/release tools/scripts/ab_cost.sh OUT
+# OLD_ARGS / NEW_ARGS: extra flags of each variant's `bridge run` (e.g. NEW_ARGS="--spin-us 0",
+# OLD=NEW: one build, two settings).
 set -u
 here=$(cd "$(dirname "$0")" && pwd)
 out=${1:?output folder}; D=${D:-60}; PAIRS=${PAIRS:-3}
 mkdir -p "$out"
 for i in $(seq 1 "$PAIRS"); do
   for v in old new; do
-    if [ $v = old ]; then B=$OLD; else B=$NEW; fi
+    if [ $v = old ]; then B=$OLD; X=${OLD_ARGS:-}; else B=$NEW; X=${NEW_ARGS:-}; fi
     cyclictest -t1 -i1000 -l$((D*1000)) -q -h 20000 --histfile="$out/ct-$v-$i.hist" >/dev/null 2>&1 &
     ct=$!
-    "$B/bridge" run --excitation EM3 --control active --duration "$D" --out "$out/$v-$i" --quiet >"$out/$v-$i.log" 2>&1
+    # shellcheck disable=SC2086 # the extra flags split into words on purpose
+    "$B/bridge" run --excitation EM3 --control active --duration "$D" --out "$out/$v-$i" --quiet $X >"$out/$v-$i.log" 2>&1
     echo "exit $?" >> "$out/$v-$i.log"
     wait $ct
     echo "$v $i cyclictest: $(python3 "$here/cyclictest_hist.py" "$out/ct-$v-$i.hist")"
