@@ -426,8 +426,13 @@ fn a_design_failing_at_the_budget_delay_is_rejected() {
             stage: s.stage,
             sim_ticks: s.sim_ticks,
         };
-        let candidate =
-            !candidates(LawKind::Extended, std::slice::from_ref(&design), &[0], 80.0).is_empty();
+        let candidate = !candidates(
+            LawKind::Extended,
+            std::slice::from_ref(&design),
+            &paper,
+            80.0,
+        )
+        .is_empty();
         (candidate, design)
     };
     let (candidate, at_d0) = design_on(&[d0]);

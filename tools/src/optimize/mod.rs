@@ -10,10 +10,12 @@
 //! end-stop contact is a hard constraint. Decision variables ([`space`]): K1–K3 of the
 //! paper's law; with `--laws extended` also the extensions beyond the paper
 //! ([`seat_controller::ext`]). The search ([`search`]) is NSGA-II of `moors`, seeded and
-//! parallel, with early rejection of designs that touch the shortened stroke. The choice
-//! ([`select`]): front designs no worse than the paper's gains in any training cell and
-//! within the air budget, tried in order on an in-run validation set (its own seeds, every
-//! validation condition); the first that holds there is chosen, else none. The chosen
+//! parallel, with early rejection of designs that touch the shortened stroke; the
+//! choice's requirements (no end-stop contact, no training cell worse than the paper's
+//! gains, air within the budget) are its constraints (issue 26). The choice ([`select`]):
+//! every archive design within those constraints (the paper's gains excepted), tried in
+//! order on an in-run validation set (its own seeds, every validation condition); the
+//! first that holds there is chosen, else none. The chosen
 //! designs are then reported on test seeds used by neither ([`validate`]), ISO 7096
 //! classes not trained on, the three-process lockstep `bridge run --config`, and the
 //! lab's ISO 7096 test ([`lab`]); [`em6`] measures what limits the robustness to the mass
@@ -392,7 +394,7 @@ impl Law<'_> {
         };
         let archive = search(&ctx, &settings, pb)?;
         let front = pareto_front(&archive);
-        let order = candidates(self.kind, &archive, &front, self.reference_delta);
+        let order = candidates(self.kind, &archive, &s.reference, self.reference_delta);
         let (chosen, tried) = select(s, self.vset, &archive, &order);
         Ok(LawRun {
             kind: self.kind,

@@ -1,5 +1,7 @@
 //! The objectives of a design against the reference (the paper's gains on the same
-//! scenarios), and the air budget.
+//! scenarios), the air budget, and the constraints of the search (issue 26): the choice's
+//! requirements (no end-stop contact, no cell worse than the reference, air within the
+//! budget) as constraints, so the search steers into the region the choice takes from.
 
 use super::eval::{Evaluation, mean_of};
 use serde::Serialize;
@@ -31,6 +33,24 @@ pub struct Objectives {
 
 /// Number of objectives handed to the optimiser.
 pub const N_OBJECTIVES: usize = 6;
+
+/// Number of constraints handed to the optimiser: end stop, dominance, air.
+pub const N_CONSTRAINTS: usize = 3;
+
+/// End-stop excursion that counts as one unit of violation, mm: 1 mm beyond the shortened
+/// stroke weighs as much as a cell 10 % worse than the reference or 10 % over the air
+/// budget (the weights only order infeasible designs among themselves).
+pub const ENDSTOP_SCALE_MM: f64 = 10.0;
+
+/// Largest violation of one constraint (an unknown or infinite one: a design rejected at
+/// the end stop has no dominance or air, so it counts as this on both and stays behind
+/// every design evaluated in full).
+pub const VIOLATION_CAP: f64 = 100.0;
+
+/// What the optimiser sees of a constraint-infeasible design on every objective: this
+/// plus its violation, above any feasible design's objective (issue 26; see
+/// [`Objectives::for_search`]).
+pub const INFEASIBLE_OBJECTIVE: f64 = 1e6;
 
 impl Objectives {
     /// The objectives of `e` against `reference` (same scenarios), with the air budget
@@ -88,6 +108,47 @@ impl Objectives {
             delta_seat_pct: inf,
             endstop_mm,
             air_ratio: inf,
+        }
+    }
+
+    /// The constraints (≤ 0: satisfied), each normalised and capped at
+    /// [`VIOLATION_CAP`]: the end-stop excursion / [`ENDSTOP_SCALE_MM`], the largest cell
+    /// ratio − 1 (`dominance`), the air ratio − 1 (`air_ratio`). Issue 26: the choice's
+    /// requirements, so the search is steered where the choice takes its candidates from.
+    pub fn constraints(&self) -> [f64; N_CONSTRAINTS] {
+        let c = |v: f64| {
+            if v.is_finite() {
+                v.min(VIOLATION_CAP)
+            } else {
+                VIOLATION_CAP
+            }
+        };
+        [
+            c(self.endstop_mm / ENDSTOP_SCALE_MM),
+            c(self.dominance - 1.0),
+            c(self.air_ratio - 1.0),
+        ]
+    }
+
+    /// The total violation: the sum of the positive parts of [`Objectives::constraints`]
+    /// (what `moors` sums for a multi-column constraint); 0 exactly when no end-stop
+    /// contact, no cell worse than the reference and the air within the budget.
+    pub fn violation(&self) -> f64 {
+        self.constraints().iter().map(|v| v.max(0.0)).sum()
+    }
+
+    /// The objectives as the optimiser's survival sees them (issue 26). `moors` 0.2.11
+    /// ranks survivors on the objectives alone (its constraint handling is in the mating
+    /// tournament only), so a constraint-infeasible design is shown as
+    /// [`INFEASIBLE_OBJECTIVE`] + its violation on every objective: every feasible design
+    /// dominates it, and of two infeasible ones the less violating dominates, which is
+    /// Deb's constraint-domination (feasible before infeasible, less violation first).
+    pub fn for_search(&self) -> [f64; N_OBJECTIVES] {
+        let v = self.violation();
+        if v > 0.0 {
+            [INFEASIBLE_OBJECTIVE + v; N_OBJECTIVES]
+        } else {
+            self.as_array().map(|x| x.min(INFEASIBLE_OBJECTIVE))
         }
     }
 

@@ -225,7 +225,7 @@ fn choice_md(md: &mut String, o: &Outputs<'_>) {
     );
     let _ = writeln!(
         md,
-        "A candidate is a front design with no training cell worse than the paper's gains and its air within the budget; the first (best worst-case SEAT) that also holds on the validation set (no cell worse, no end-stop contact, air within the budget) is chosen.\n"
+        "The candidates come from every design the search evaluated (its archive), not only its Pareto front (front.csv, front.md: the end-stop-feasible designs non-dominated in the six objectives; the design column says whether a candidate is on it): each within all three constraints of the search on the training set (no end-stop contact, no training cell worse than the paper's gains, air within the budget), better than the paper's gains in at least one cell, and not the paper's gains themselves. The first (best worst-case SEAT; for the extended law first those that halve the paper's Δ SEAT) that also holds on the validation set (no cell worse, no end-stop contact, air within the budget) is chosen.\n"
     );
     let _ = writeln!(
         md,
@@ -236,17 +236,22 @@ fn choice_md(md: &mut String, o: &Outputs<'_>) {
         if r.tried.is_empty() {
             let _ = writeln!(
                 md,
-                "| {} | (no candidate: no front design is no worse than the paper's gains everywhere within the air budget) | | | | | | | | |",
+                "| {} | (no candidate: no evaluated design is within the three constraints and better than the paper's gains somewhere) | | | | | | | | |",
                 r.kind.key()
             );
         }
         for t in &r.tried {
             let _ = writeln!(
                 md,
-                "| {} | {}-{} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.1} | {:.3} | {} |",
+                "| {} | {}-{} ({}) | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.1} | {:.3} | {} |",
                 r.kind.key(),
                 r.kind.key(),
                 t.index,
+                if r.front.contains(&t.index) {
+                    "on the front"
+                } else {
+                    "off the front"
+                },
                 t.train.worst_seat_ratio,
                 t.train.dominance,
                 t.train.air_ratio,
@@ -454,17 +459,18 @@ fn settings_md(md: &mut String, s: &Settings, o: &Outputs<'_>) {
     );
     let _ = writeln!(
         md,
-        "- Optimiser: NSGA-II (`moors` 0.2.11), seed {}, population {}, budget {} evaluations; objectives (minimised): mean over signals × conditions of worst-case SEAT / paper's, mean SEAT ratio, largest SEAT ratio of any (condition, signal, mass), max travel, mean air, mean Δ SEAT; constraint: no excursion within {} mm of either end stop.",
+        "- Optimiser: NSGA-II (`moors` 0.2.11), seed {}, population {}, budget {} evaluations; objectives (minimised): mean over signals × conditions of worst-case SEAT / paper's, mean SEAT ratio, largest SEAT ratio of any (condition, signal, mass), max travel, mean air, mean Δ SEAT; constraints (constraint-domination: feasible before infeasible, less violation first): no excursion within {} mm of either end stop, no (condition, signal, mass) cell with SEAT worse than the paper's gains, air within the budget of every signal.",
         a.seed, a.population, a.budget, a.stroke_margin_mm
     );
     for r in o.runs {
         let _ = writeln!(
             md,
-            "- `{}`: {} evaluations, {} on the front, {} feasible.",
+            "- `{}`: {} evaluations, {} on the front, {} clear of the end stops, {} within all three constraints.",
             r.kind.key(),
             r.archive.len(),
             r.front.len(),
-            r.archive.iter().filter(|d| d.feasible()).count()
+            r.archive.iter().filter(|d| d.feasible()).count(),
+            r.archive.iter().filter(|d| d.within_constraints()).count()
         );
     }
 }

@@ -1,14 +1,23 @@
 //! The search: NSGA-II of the `moors` crate (Deb et al. 2002: rank + crowding
 //! survival, binary tournaments, SBX crossover, Gaussian mutation) over the genes of a
 //! [`Space`], seeded; each generation's designs are evaluated in parallel (rayon, results
-//! in order, so the run does not depend on the thread count). The end-stop excursion is
-//! the constraint (≤ 0: no contact); a design is rejected at the first training run (or
-//! the screen's prefix of one) that touches the shortened stroke
-//! ([`Scenarios::evaluate_screened`]); every evaluated design is kept in an archive from
-//! which the Pareto front is taken (feasible designs only).
+//! in order, so the run does not depend on the thread count). A design is rejected at the
+//! first training run (or the screen's prefix of one) that touches the shortened stroke
+//! ([`Scenarios::evaluate_screened`]).
+//!
+//! Constraints (issue 26): the choice's requirements on the training set, one column each
+//! ([`Objectives::constraints`], ≤ 0 satisfied): no end-stop contact, no (condition,
+//! signal, mass) cell with SEAT worse than the reference's, air within the budget of
+//! every signal. They are handled by constraint-domination (feasible before infeasible,
+//! less violation first): in the mating tournament by `moors` itself (it sums the
+//! positive parts of the columns), in the survival through the objectives the optimiser
+//! sees ([`Objectives::for_search`]), since `moors` 0.2.11 sorts survivors on the
+//! objectives alone. Every evaluated design is kept in an archive (`keep_infeasible`),
+//! from which the Pareto front is taken (end-stop-feasible designs, by their true
+//! objectives) and the choice's candidates (every design within all three constraints).
 
 use super::eval::{Evaluation, Scenarios, Stage};
-use super::objectives::{N_OBJECTIVES, Objectives};
+use super::objectives::{N_CONSTRAINTS, N_OBJECTIVES, Objectives};
 use super::space::Space;
 use indicatif::ProgressBar;
 use moors::ConstraintsFn;
@@ -77,6 +86,12 @@ impl Design {
     /// No end-stop contact and no fault.
     pub fn feasible(&self) -> bool {
         self.obj.endstop_mm == 0.0
+    }
+
+    /// Within every constraint of the search (issue 26): no end-stop contact, no training
+    /// cell worse than the reference, air within the budget.
+    pub fn within_constraints(&self) -> bool {
+        self.obj.violation() == 0.0
     }
 }
 
@@ -150,20 +165,21 @@ impl Archive {
     }
 }
 
-/// The end-stop constraint (≤ 0: no contact) of designs already in the archive, with the
-/// genes bounded to [0, 1] for the operators.
-struct EndStop<'a> {
+/// The constraints of designs already in the archive, one column each
+/// ([`Objectives::constraints`]: end stop, dominance, air; ≤ 0 satisfied), with the genes
+/// bounded to [0, 1] for the operators (issue 26).
+pub(crate) struct Constraints<'a> {
     archive: &'a Mutex<Archive>,
 }
 
-impl ConstraintsFn for EndStop<'_> {
-    type Dim = ndarray::Ix1;
-    fn call(&self, genes: &Array2<f64>) -> Array1<f64> {
+impl ConstraintsFn for Constraints<'_> {
+    type Dim = ndarray::Ix2;
+    fn call(&self, genes: &Array2<f64>) -> Array2<f64> {
         let a = self.archive.lock().expect("archive lock");
-        a.objectives(genes, |d| vec![d.obj.endstop_mm.min(1e9)])
-            .into_iter()
-            .map(|v| v[0])
-            .collect()
+        rows_of(
+            &a.objectives(genes, |d| d.obj.constraints().to_vec()),
+            N_CONSTRAINTS,
+        )
     }
     fn lower_bound(&self) -> Option<f64> {
         Some(0.0)
@@ -173,8 +189,18 @@ impl ConstraintsFn for EndStop<'_> {
     }
 }
 
-/// The objectives of each row of `genes`; designs not yet in `archive` are evaluated
-/// (in parallel, in row order) and added to it.
+/// `rows` as an `rows.len()` × `n` array.
+fn rows_of(rows: &[Vec<f64>], n: usize) -> Array2<f64> {
+    let mut f = Array2::zeros((rows.len(), n));
+    for (i, r) in rows.iter().enumerate() {
+        f.row_mut(i).assign(&Array1::from(r.clone()));
+    }
+    f
+}
+
+/// The objectives the optimiser sees ([`Objectives::for_search`]) of each row of
+/// `genes`; designs not yet in `archive` are evaluated (in parallel, in row order) and
+/// added to it.
 fn fitness_of(
     genes: &Array2<f64>,
     archive: &Mutex<Archive>,
@@ -205,12 +231,10 @@ fn fitness_of(
         a.index.insert(key(&d.genes), i);
         a.designs.push(d);
     }
-    let rows = a.objectives(genes, |d| d.obj.as_array().to_vec());
-    let mut f = Array2::zeros((rows.len(), N_OBJECTIVES));
-    for (i, r) in rows.into_iter().enumerate() {
-        f.row_mut(i).assign(&Array1::from(r));
-    }
-    f
+    rows_of(
+        &a.objectives(genes, |d| d.obj.for_search().to_vec()),
+        N_OBJECTIVES,
+    )
 }
 
 /// Runs NSGA-II over `ctx.space` on `ctx.train` against `ctx.reference`; returns every
@@ -230,7 +254,7 @@ pub fn search(
     if generations > 0 {
         let mut algo = Nsga2Builder::default()
             .fitness_fn(fitness)
-            .constraints_fn(EndStop { archive: &archive })
+            .constraints_fn(Constraints { archive: &archive })
             .sampler(SeededSampling {
                 first: space.genes_of_base(),
             })
@@ -288,4 +312,80 @@ pub fn pareto_front(archive: &[Design]) -> Vec<usize> {
         !dup
     });
     front
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::optimize::objectives::VIOLATION_CAP;
+    use moors::{Nsga2RankCrowdingSurvival, SurvivalOperator};
+
+    fn design(gene: f64, worst: f64, dominance: f64, air_ratio: f64) -> Design {
+        Design {
+            genes: vec![gene],
+            law: seat_controller::LawParams::default(),
+            eval: None,
+            obj: Objectives {
+                worst_seat_ratio: worst,
+                mean_seat_ratio: worst,
+                dominance,
+                travel_mm: 60.0 * worst,
+                air_nl_min: 50.0 * air_ratio,
+                delta_seat_pct: 40.0 * worst,
+                endstop_mm: 0.0,
+                air_ratio,
+            },
+            stage: Stage::Passed,
+            sim_ticks: 0,
+        }
+    }
+
+    /// Issue 26: a design with a cell worse than the reference's, or over the air budget,
+    /// is constraint-infeasible to the search however good its objectives: `moors` counts
+    /// its violation, and its survival keeps every feasible design first, then the less
+    /// violating.
+    #[test]
+    fn a_design_worse_in_a_cell_or_over_the_air_budget_is_infeasible_to_the_search() {
+        let mut rejected = design(0.4, 0.0, 0.0, 0.0);
+        rejected.obj = Objectives::rejected(2.0);
+        let designs = vec![
+            design(0.0, 0.6, 1.05, 0.9),  // best, one cell 5 % worse
+            design(0.1, 0.7, 0.95, 1.10), // good, 10 % over the air budget
+            design(0.2, 0.98, 0.99, 0.9), // feasible
+            design(0.3, 1.0, 1.0, 0.8),   // feasible: the reference's figures
+            rejected,                     // 2 mm beyond the shortened stroke
+        ];
+        let archive = Mutex::new(Archive {
+            index: designs
+                .iter()
+                .enumerate()
+                .map(|(i, d)| (key(&d.genes), i))
+                .collect(),
+            designs,
+        });
+        let genes = Array2::from_shape_vec((5, 1), vec![0.0, 0.1, 0.2, 0.3, 0.4]).unwrap();
+        let c = Constraints { archive: &archive }.call(&genes);
+        assert_eq!(c.dim(), (5, N_CONSTRAINTS));
+        assert!((c[[0, 1]] - 0.05).abs() < 1e-12 && c[[0, 0]] == 0.0 && c[[0, 2]] < 0.0);
+        assert!((c[[1, 2]] - 0.10).abs() < 1e-12 && c[[1, 1]] < 0.0);
+        assert!(c[[4, 0]] == 0.2 && c[[4, 1]] == VIOLATION_CAP);
+        let a = archive.lock().unwrap();
+        let f = rows_of(&a.objectives(&genes, |d| d.obj.for_search().to_vec()), 6);
+        let pop = moors::PopulationMOO::new(genes.clone(), f, c);
+        let cv = pop.constraint_violation_totals.clone().unwrap();
+        assert!(cv[0] > 0.0 && cv[1] > 0.0 && cv[4] > cv[1] && cv[1] > cv[0]);
+        assert!(!pop.get(0).is_feasible() && !pop.get(1).is_feasible());
+        assert!(pop.get(2).is_feasible() && pop.get(3).is_feasible());
+        // moors' NSGA-II survival: the two feasible first, then the one violating least.
+        let survivors = |n: usize| {
+            let mut rng = moors::MOORandomGenerator::new_from_seed(Some(1));
+            let s = Nsga2RankCrowdingSurvival::new().operate(pop.clone(), n, &mut rng);
+            let mut g: Vec<f64> = s.genes.column(0).to_vec();
+            g.sort_by(f64::total_cmp);
+            g
+        };
+        assert_eq!(survivors(2), vec![0.2, 0.3]);
+        assert_eq!(survivors(3), vec![0.0, 0.2, 0.3]);
+        assert_eq!(survivors(4), vec![0.0, 0.1, 0.2, 0.3]);
+    }
 }

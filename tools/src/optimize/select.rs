@@ -1,16 +1,21 @@
-//! The choice of a law's design (issue 26): the front's designs that are no worse than
-//! the reference (the paper's gains) in any training cell (condition × signal × mass) and
-//! within the air budget of every signal are candidates, best worst-case SEAT first (the
-//! extended law first among those that also halve the reference's Δ SEAT); each is tried
-//! on the in-run validation set (its own seeds, every validation condition, longer runs)
-//! and the first that holds there is chosen: no validation cell worse than the
-//! reference's, no end-stop contact, air within the budget. None holding: no choice (the
-//! paper's gains stay), at any budget.
+//! The choice of a law's design (issue 26): every design of the law's archive within all
+//! three constraints of the search on the training set (no end-stop contact, no training
+//! cell (condition × signal × mass) worse than the reference, the paper's gains, and air
+//! within the budget of every signal) and better than the reference in at least one cell
+//! is a candidate, the reference itself excepted; best worst-case SEAT first (the extended
+//! law first among those that also halve the reference's Δ SEAT). Each is tried on the
+//! in-run validation set (its own seeds, every validation condition, longer runs) and the
+//! first that holds there is chosen: no validation cell worse than the reference's, no
+//! end-stop contact, air within the budget. None holding: no choice (the paper's gains
+//! stay), at any budget. The candidates come from the whole archive, not only the
+//! end-stop front: the search's constraints put most of its designs near their boundary,
+//! where a design can be dominated in the six objectives by one that breaks a constraint.
 
 use super::eval::{Grid, Scenarios};
 use super::objectives::Objectives;
 use super::search::Design;
 use super::{LawKind, Settings};
+use seat_controller::LawParams;
 use serde::Serialize;
 
 /// The in-run validation set: every validation condition × signal × mass ×
@@ -57,25 +62,42 @@ pub struct Tried {
 }
 
 /// True when `o` is no worse than the reference anywhere, clear of the stops and within
-/// the air budget.
+/// the air budget: within every constraint of the search ([`Objectives::violation`] 0).
 pub fn holds(o: &Objectives) -> bool {
-    o.dominance <= 1.0 && o.endstop_mm == 0.0 && o.air_ratio <= 1.0
+    o.violation() == 0.0
 }
 
-/// The candidates of a law's front in the order they are tried: feasible, no training
-/// cell worse than the reference, within the air budget; by worst-case SEAT, for the
-/// extended law first those that also halve the reference's Δ SEAT (its purpose is
-/// robustness to the mass).
+/// The paper's own gains (`reference`) under another name: K1–K3 within 1e-9 of its,
+/// everything else equal (the search's seed maps back to them through the genes).
+fn is_reference(law: &LawParams, reference: &LawParams) -> bool {
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * b.abs().max(1e-12);
+    close(law.k1_v_s2_m, reference.k1_v_s2_m)
+        && close(law.k2_v_s_m, reference.k2_v_s_m)
+        && close(law.k3_v_m, reference.k3_v_m)
+        && LawParams {
+            k1_v_s2_m: reference.k1_v_s2_m,
+            k2_v_s_m: reference.k2_v_s_m,
+            k3_v_m: reference.k3_v_m,
+            ..*law
+        } == *reference
+}
+
+/// The candidates of a law's archive in the order they are tried: every design within
+/// the three training constraints ([`holds`]), better than `reference` in at least one
+/// training cell (mean SEAT ratio below 1), not `reference` itself; by worst-case SEAT,
+/// for the extended law first those that also halve the reference's Δ SEAT (its purpose
+/// is robustness to the mass).
 pub fn candidates(
     kind: LawKind,
     archive: &[Design],
-    front: &[usize],
+    reference: &LawParams,
     reference_delta: f64,
 ) -> Vec<usize> {
-    let mut pool: Vec<usize> = front
-        .iter()
-        .copied()
-        .filter(|&i| archive[i].feasible() && holds(&archive[i].obj))
+    let mut pool: Vec<usize> = (0..archive.len())
+        .filter(|&i| {
+            let d = &archive[i];
+            holds(&d.obj) && d.obj.mean_seat_ratio < 1.0 && !is_reference(&d.law, reference)
+        })
         .collect();
     let robust = |i: usize| {
         kind == LawKind::Extended && archive[i].obj.delta_seat_pct <= 0.5 * reference_delta
@@ -121,12 +143,14 @@ pub fn select(
 mod tests {
     use super::*;
     use crate::optimize::Stage;
-    use seat_controller::LawParams;
 
     fn design(worst: f64, dominance: f64, delta: f64, air_ratio: f64) -> Design {
         Design {
             genes: Vec::new(),
-            law: LawParams::default(),
+            law: LawParams {
+                k1_v_s2_m: 0.5,
+                ..LawParams::default()
+            },
             eval: None,
             obj: Objectives {
                 worst_seat_ratio: worst,
@@ -152,14 +176,32 @@ mod tests {
             design(0.7, 0.9, 30.0, 0.9),
             design(0.8, 0.95, 15.0, 0.9),
         ];
-        let front = [0, 1, 2];
-        assert_eq!(candidates(LawKind::Paper, &a, &front, 40.0), vec![1, 2]);
-        assert_eq!(candidates(LawKind::Extended, &a, &front, 40.0), vec![2, 1]);
+        let paper = LawParams::default();
+        assert_eq!(candidates(LawKind::Paper, &a, &paper, 40.0), vec![1, 2]);
+        assert_eq!(candidates(LawKind::Extended, &a, &paper, 40.0), vec![2, 1]);
         // Δ of the reference so small that none halves it: SEAT order alone.
-        assert_eq!(candidates(LawKind::Extended, &a, &front, 1.0), vec![1, 2]);
+        assert_eq!(candidates(LawKind::Extended, &a, &paper, 1.0), vec![1, 2]);
         // None dominates: no candidate, so no choice (the paper's gains stay).
         let b = [design(0.5, 1.2, 10.0, 0.9), design(0.6, 1.1, 10.0, 0.9)];
-        assert!(candidates(LawKind::Paper, &b, &[0, 1], 40.0).is_empty());
+        assert!(candidates(LawKind::Paper, &b, &paper, 40.0).is_empty());
+    }
+
+    #[test]
+    fn the_paper_gains_are_not_a_candidate() {
+        let paper = LawParams::default();
+        // 0: the search's seed, the paper's gains through the genes (K1 off by rounding);
+        // 1: no cell better nor worse; 2: better somewhere, worse nowhere.
+        let mut a = [
+            design(0.9, 1.0, 10.0, 0.8),
+            design(1.0, 1.0, 10.0, 0.8),
+            design(0.95, 1.0, 10.0, 0.8),
+        ];
+        a[0].law = LawParams {
+            k1_v_s2_m: paper.k1_v_s2_m * (1.0 + 1e-13),
+            ..paper
+        };
+        assert!(holds(&a[0].obj) && holds(&a[1].obj));
+        assert_eq!(candidates(LawKind::Paper, &a, &paper, 40.0), vec![2]);
     }
 
     #[test]
@@ -168,7 +210,8 @@ mod tests {
         // one signal; 1 is within it.
         let a = [design(0.5, 0.8, 10.0, 1.3), design(0.7, 0.9, 10.0, 1.0)];
         for kind in [LawKind::Paper, LawKind::Extended] {
-            assert_eq!(candidates(kind, &a, &[0, 1], 40.0), vec![1], "{kind:?}");
+            let paper = LawParams::default();
+            assert_eq!(candidates(kind, &a, &paper, 40.0), vec![1], "{kind:?}");
         }
         // Over the budget on the validation set only: it does not hold.
         let over = Objectives {
