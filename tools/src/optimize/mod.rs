@@ -12,7 +12,8 @@
 //! ([`seat_controller::ext`]). The search ([`search`]) is NSGA-II of `moors`, seeded and
 //! parallel, with early rejection of designs that touch the shortened stroke; the
 //! choice's requirements (no end-stop contact, no training cell worse than the paper's
-//! gains, air within the budget) are its constraints (issue 26). The choice ([`select`]):
+//! gains, air within the budget) are its constraints (issue 26), and the extended search
+//! starts from the paper-law search's candidates. The choice ([`select`]):
 //! every archive design within those constraints (the paper's gains excepted), tried in
 //! order on an in-run validation set (its own seeds, every validation condition); the
 //! first that holds there is chosen, else none. The chosen
@@ -55,7 +56,9 @@ pub struct OptimizeArgs {
     /// Evaluations in all (shared equally by the laws of --laws).
     #[arg(long, default_value_t = 1000)]
     pub budget: usize,
-    /// Which laws to design: paper (K1–K3 only), extended (with the extensions).
+    /// Which laws to design: paper (K1–K3 only), extended (with the extensions). A
+    /// paper-law search run before the extended one gives it its best candidates to start
+    /// from (issue 26).
     #[arg(
         long,
         value_enum,
@@ -359,6 +362,8 @@ pub struct LawRun {
     pub tried: Vec<Tried>,
     /// Settings of the search.
     pub search: SearchSettings,
+    /// Designs of an earlier paper-law search its initial population started from.
+    pub started_from: usize,
 }
 
 /// One law's search and choice.
@@ -368,6 +373,8 @@ struct Law<'a> {
     reference: &'a Evaluation,
     reference_delta: f64,
     vset: &'a select::ValidationSet,
+    /// Paper-law genes (K1–K3) to start from, lifted into this law's space.
+    starts: &'a [Vec<f64>],
 }
 
 impl Law<'_> {
@@ -385,12 +392,14 @@ impl Law<'_> {
             a.masses[a.masses.len() - 1],
         ];
         let space = Space::new(self.kind, s.reference, &s.plant, masses);
+        let starts: Vec<Vec<f64>> = self.starts.iter().map(|g| space.lift(g)).collect();
         let ctx = search::Context {
             space: &space,
             train: self.train,
             reference: self.reference,
             air_budget_nl_min: &s.air_budget_nl_min,
             screen_ticks: (a.screen_s * seat_run::report::FS_HZ).round() as usize,
+            starts: &starts,
         };
         let archive = search(&ctx, &settings, pb)?;
         let front = pareto_front(&archive);
@@ -404,8 +413,41 @@ impl Law<'_> {
             chosen,
             tried,
             search: settings,
+            started_from: starts.len(),
         })
     }
+}
+
+/// Share of the population the extended search starts from the paper-law candidates.
+pub const STARTS_SHARE: f64 = 0.25;
+
+/// The genes the extended law's search starts from (issue 26): the best candidates of a
+/// paper-law search run before it (within every training constraint, in the choice's
+/// order), at most a quarter of the population. The extended law contains the paper's
+/// (neutral extensions), but its own search, started from the paper's gains (which touch
+/// the shortened stroke at 50 kg), spent the issue's default run converging on violation
+/// alone to designs with a cell 0.9 % worse than the paper's and EM6's air 0.5 % over the
+/// budget; started where the paper-law search got within the constraints, it searches
+/// from feasible designs. None for the paper law, or when no paper-law search ran first.
+fn extended_starts(
+    kind: LawKind,
+    runs: &[LawRun],
+    s: &Settings,
+    population: usize,
+    delta: f64,
+) -> Vec<Vec<f64>> {
+    let Some(p) = runs.iter().find(|r| r.kind == LawKind::Paper) else {
+        return Vec::new();
+    };
+    if kind != LawKind::Extended {
+        return Vec::new();
+    }
+    let n = (population as f64 * STARTS_SHARE).floor() as usize;
+    candidates(LawKind::Paper, &p.archive, &s.reference, delta)
+        .into_iter()
+        .take(n)
+        .map(|i| p.archive[i].genes.clone())
+        .collect()
 }
 
 /// Runs `seat optimize`.
@@ -425,19 +467,21 @@ pub fn run(a: &OptimizeArgs) -> anyhow::Result<()> {
     let per_law = a.budget / a.laws.len();
     let total = (per_law * a.laws.len()) as u64;
     let pb = crate::calibrate::progress(total, "optimize");
-    let mut runs = Vec::new();
+    let mut runs: Vec<LawRun> = Vec::new();
     for (i, &kind) in a.laws.iter().enumerate() {
         let settings = SearchSettings {
             budget: per_law,
             population: a.population.min(per_law),
             seed: a.seed.wrapping_add(i as u64),
         };
+        let starts = extended_starts(kind, &runs, &s, settings.population, ref_obj.delta_seat_pct);
         let law = Law {
             kind,
             train: &train,
             reference: &reference,
             reference_delta: ref_obj.delta_seat_pct,
             vset: &vset,
+            starts: &starts,
         };
         runs.push(law.run(&s, settings, &pb)?);
     }

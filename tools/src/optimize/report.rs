@@ -465,12 +465,20 @@ fn settings_md(md: &mut String, s: &Settings, o: &Outputs<'_>) {
     for r in o.runs {
         let _ = writeln!(
             md,
-            "- `{}`: {} evaluations, {} on the front, {} clear of the end stops, {} within all three constraints.",
+            "- `{}`: {} evaluations, {} on the front, {} clear of the end stops, {} within all three constraints{}.",
             r.kind.key(),
             r.archive.len(),
             r.front.len(),
             r.archive.iter().filter(|d| d.feasible()).count(),
-            r.archive.iter().filter(|d| d.within_constraints()).count()
+            r.archive.iter().filter(|d| d.within_constraints()).count(),
+            if r.started_from > 0 {
+                format!(
+                    "; its initial population started from the paper's gains and the {} best candidates of the paper-law search (neutral extensions)",
+                    r.started_from
+                )
+            } else {
+                String::new()
+            }
         );
     }
 }

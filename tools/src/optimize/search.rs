@@ -60,6 +60,9 @@ pub struct Context<'a> {
     pub air_budget_nl_min: &'a [f64],
     /// Ticks of the early-rejection screen (0: none).
     pub screen_ticks: usize,
+    /// Genes of designs the initial population starts from after the base design (issue
+    /// 26: the extended search starts from the paper-law search's candidates).
+    pub starts: &'a [Vec<f64>],
 }
 
 impl Context<'_> {
@@ -118,10 +121,19 @@ impl SearchSettings {
     }
 }
 
-/// Uniform sampling in [0, 1] with the base design (the paper's gains) as the first
-/// individual, so the search starts from the point it must beat.
+/// Uniform sampling in [0, 1] after the designs of `first` (the base design, the paper's
+/// gains, then [`Context::starts`]), so the search starts from the point it must beat and
+/// from designs already known to be within the constraints.
 struct SeededSampling {
-    first: Vec<f64>,
+    first: Vec<Vec<f64>>,
+}
+
+impl SeededSampling {
+    fn of(ctx: &Context<'_>) -> SeededSampling {
+        let mut first = vec![ctx.space.genes_of_base()];
+        first.extend(ctx.starts.iter().cloned());
+        SeededSampling { first }
+    }
 }
 
 impl SamplingOperator for SeededSampling {
@@ -132,10 +144,9 @@ impl SamplingOperator for SeededSampling {
     fn operate(&self, n: usize, num_vars: usize, rng: &mut impl RandomGenerator) -> Array2<f64> {
         let mut out = Array2::zeros((n, num_vars));
         for i in 0..n {
-            let row = if i == 0 {
-                Array1::from(self.first.clone())
-            } else {
-                self.sample_individual(num_vars, rng)
+            let row = match self.first.get(i) {
+                Some(g) => Array1::from(g.clone()),
+                None => self.sample_individual(num_vars, rng),
             };
             out.row_mut(i).assign(&row);
         }
@@ -255,9 +266,7 @@ pub fn search(
         let mut algo = Nsga2Builder::default()
             .fitness_fn(fitness)
             .constraints_fn(Constraints { archive: &archive })
-            .sampler(SeededSampling {
-                first: space.genes_of_base(),
-            })
+            .sampler(SeededSampling::of(ctx))
             .crossover(SimulatedBinaryCrossover::new(15.0))
             .mutation(GaussianMutation::new(0.2, 0.1))
             .duplicates_cleaner(CloseDuplicatesCleaner::new(1e-6))
@@ -275,10 +284,7 @@ pub fn search(
     } else {
         // Budget for the initial population only: evaluate it as the optimiser would.
         let mut rng = moors::random::MOORandomGenerator::new_from_seed(Some(s.seed));
-        let genes = SeededSampling {
-            first: space.genes_of_base(),
-        }
-        .operate(s.budget.max(1), space.n_vars(), &mut rng);
+        let genes = SeededSampling::of(ctx).operate(s.budget.max(1), space.n_vars(), &mut rng);
         fitness(&genes);
     }
     Ok(archive.into_inner().expect("archive lock").designs)

@@ -197,6 +197,16 @@ impl Space {
             .map(|(v, x)| inv(v.1, x))
             .collect()
     }
+
+    /// The genes in this space of a paper-law design's `genes` (K1–K3): the same K1–K3
+    /// with the neutral extensions of [`Space::genes_of_base`] (issue 26: the extended
+    /// search starts from the paper-law search's candidates).
+    pub fn lift(&self, genes: &[f64]) -> Vec<f64> {
+        let mut g = self.genes_of_base();
+        let n = PAPER_VARS.len().min(genes.len());
+        g[..n].copy_from_slice(&genes[..n]);
+        g
+    }
 }
 
 /// Writes a config file with `[plant]` and `[controller]` for `law`.
@@ -228,4 +238,34 @@ pub fn write_config(
         std::fs::create_dir_all(d).with_context(|| format!("{}", d.display()))?;
     }
     std::fs::write(path, text).with_context(|| format!("{}: cannot write", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Issue 26: a paper-law design lifted into the extended space keeps its K1–K3 and
+    /// has the neutral extensions (unit schedule scales, the weakest integral, no dead
+    /// band).
+    #[test]
+    fn a_lifted_paper_law_design_keeps_its_gains() {
+        let plant = PlantParams::default();
+        let masses = [50.0, 100.0, 150.0];
+        let base = LawParams::default();
+        let paper = Space::new(LawKind::Paper, base, &plant, masses);
+        let ext = Space::new(LawKind::Extended, base, &plant, masses);
+        let genes = [0.3, 0.6, 0.8];
+        let lifted = ext.lift(&genes);
+        assert_eq!(lifted.len(), ext.n_vars());
+        let (p, e) = (paper.law(&genes), ext.law(&lifted));
+        assert_eq!(
+            (p.k1_v_s2_m, p.k2_v_s_m, p.k3_v_m),
+            (e.k1_v_s2_m, e.k2_v_s_m, e.k3_v_m)
+        );
+        let neutral = ext.law(&ext.genes_of_base());
+        assert_eq!(e.schedule.light_k1_scale, neutral.schedule.light_k1_scale);
+        assert!((e.schedule.heavy_k3_scale - 1.0).abs() < 1e-12);
+        assert_eq!(e.integral, neutral.integral);
+        assert_eq!(e.dead_band_v, 0.0);
+    }
 }
