@@ -31,10 +31,11 @@
 //!    **rig_contention** (unnamed: against the rig);
 //! 5. `work ≥ late/2` → **plant_compute** / **controller_compute**;
 //! 6. the probe or the witness of `c` ([`seat_run::host::witness`]) late by
-//!    `≥ late/2` → **host**: the machine woke them late too — for the witness, on the member's own CPU, which then ran no timer
-//!    in time for anyone (a vCPU not run, interrupt work: below a jiffy of steal);
+//!    `≥ late/2` → **host**: the machine woke them late too — for the witness, of the
+//!    CPU the member slept on (its timer's) or woke on, which then ran no timer in time
+//!    for anyone (a vCPU not run, interrupt work: below a jiffy of steal);
 //! 7. otherwise the member's own (**plant** / **controller**): not waiting for a CPU,
-//!    not working, no steal, its CPU's witness on time — stopped, or it did not ask to
+//!    not working, no steal, those CPUs' witnesses on time — stopped, or it did not ask to
 //!    wake in time. Without a probe or witness sample the delay counts as the member's
 //!    (`misses_without_probe`).
 //!
@@ -81,6 +82,9 @@ pub(super) struct Case {
     pub run_delay_ns: Option<u64>,
     /// Its CPU (CPU_UNKNOWN: none).
     pub cpu: u32,
+    /// The CPU of its stamp before the wait, where it went to sleep and its timer was
+    /// (CPU_UNKNOWN: none). A member woken on one CPU may run on the other.
+    pub slept_on: u32,
     /// Its own work in the interval, ns.
     pub work_ns: u64,
 }
@@ -110,7 +114,7 @@ pub(super) fn judge(c: &Case, probe: &impl ProbeLookup, peer: PeerLookup) -> (Ca
             .and_then(|k| probe.steal_jiffies(k, c.tick.saturating_sub(1), last_tick)),
         held_by: None,
         rig_cpu_ns: None,
-        witness_late_ns: cpu.and_then(|k| probe.lateness_on_cpu(k, c.tick)),
+        witness_late_ns: witness_late(c, cpu, probe),
     };
     let waited = c.run_delay_ns.is_some_and(|rd| rd >= half);
     if waited && let Some(cause) = by_rig_clocks(c, probe, peer, &mut why) {
@@ -160,6 +164,20 @@ pub(super) fn judge(c: &Case, probe: &impl ProbeLookup, peer: PeerLookup) -> (Ca
     };
     let unjudged = probe_late.is_none() && why.witness_late_ns.is_none();
     (own, why, unjudged)
+}
+
+/// The timer lateness at the case's tick of the witness of the CPU the member slept on
+/// and of the one it woke on, the larger (None: neither witnessed). Its timer was on the
+/// first (a member woken there can be run on the other: the trace of such a miss showed
+/// the plant's CPU silent for 3 ms — no timer, no witness — and the plant then run on
+/// the other CPU).
+fn witness_late(c: &Case, woke_on: Option<u32>, probe: &impl ProbeLookup) -> Option<u64> {
+    let slept_on = (c.slept_on != CPU_UNKNOWN).then_some(c.slept_on);
+    [slept_on, woke_on]
+        .into_iter()
+        .flatten()
+        .filter_map(|k| probe.lateness_on_cpu(k, c.tick))
+        .max()
 }
 
 /// A holder's name as one misses.csv field (its separators and quotes replaced).

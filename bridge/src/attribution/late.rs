@@ -2,6 +2,7 @@
 //! stamps): the methods of [`Attribution`] that read the ring around a late tick.
 
 use super::{Attribution, Cause, CommandTimes, PlantLate, TickTimes, Why, kernel};
+use seat_protocol::sched::CPU_UNKNOWN;
 use seat_run::host::{LateMember, ProbeLookup};
 
 impl Attribution {
@@ -22,6 +23,7 @@ impl Attribution {
             late_ns: c.publish_ns.saturating_sub(tw.publish_ns),
             run_delay_ns: before.and_then(|b| kernel::grown(c.run_delay_ns, b.run_delay_ns)),
             cpu: c.cpu,
+            slept_on: before.map_or(CPU_UNKNOWN, |b| b.cpu),
             work_ns: c.compute_ns,
         };
         let peer = |span, cpu| self.peer_time(LateMember::Controller, span, cpu);
@@ -54,6 +56,7 @@ impl Attribution {
             late_ns: a.publish_ns.saturating_sub(tw.publish_ns),
             run_delay_ns: kernel::grown(a.run_delay_ns, b.run_delay_ns),
             cpu: a.cpu,
+            slept_on: b.cpu,
             work_ns: a.compute_ns,
         };
         let peer = |span, cpu| self.peer_time(LateMember::Controller, span, cpu);
@@ -116,18 +119,16 @@ impl Attribution {
                 no_probe: false,
             };
         };
+        let base = self.plant_wait_base(&t);
         let case = kernel::Case {
             who: LateMember::Plant,
             tick: k,
             scheduled_ns: t.scheduled_ns,
-            window_ns: (
-                self.plant_wait_base(&t)
-                    .map_or(t.scheduled_ns, |b| b.publish_ns),
-                t.publish_ns,
-            ),
+            window_ns: (base.map_or(t.scheduled_ns, |b| b.publish_ns), t.publish_ns),
             late_ns: t.publish_ns.saturating_sub(t.scheduled_ns),
             run_delay_ns: self.plant_waited(&t),
             cpu: t.cpu,
+            slept_on: base.map_or(CPU_UNKNOWN, |b| b.cpu),
             work_ns: t.step_ns,
         };
         let peer = |span, cpu| self.peer_time(LateMember::Plant, span, cpu);

@@ -235,6 +235,18 @@ fn the_witness_of_the_members_cpu_tells_a_late_timer_from_a_stopped_member() {
     let (r, e) = attribute(400, &m, on_0);
     assert_eq!(r.deadline_misses_by_cause, only(Cause::Plant, 1));
     assert_eq!(e[0].why.witness_late_ns, None);
+    // Slept on CPU 1 (its stamp before the wait), woken there and run on CPU 0: its
+    // timer was CPU 1's, whose witness was late too (a trace of such a miss: CPU 1
+    // silent for 3 ms).
+    let moved = |k: u64| {
+        let mut t = stamped(3_000 * US, 0, 10 * US)(k);
+        t.cpu = if k >= 10 { 0 } else { 1 };
+        t
+    };
+    let (r, e) = attribute(400, &m, moved);
+    assert_eq!(r.deadline_misses_by_cause, only(Cause::Host, 1));
+    assert_eq!(e[0].why.witness_late_ns, Some(2_400 * US));
+    assert_eq!(e[0].why.cpu, Some(0));
 }
 
 #[test]
