@@ -95,13 +95,21 @@ impl Cause {
     /// What it means, in a user's words (report.md).
     pub fn words(self) -> &'static str {
         match self {
-            Cause::Host => "the machine waking the loop late (timer or interrupt latency)",
+            Cause::Host => {
+                "the machine waking the loop late: its CPU ran no timer in time for anyone \
+                 (a vCPU the hypervisor did not run, interrupt work)"
+            }
             Cause::HostSteal => "the hypervisor taking the vCPU (steal)",
             Cause::HostOtherProcess => "another process of the machine holding the CPU",
             Cause::RigContention => "another of the rig's threads holding the CPU",
-            Cause::Plant => "the plant not running, for no reason the kernel shows (stopped?)",
+            Cause::Plant => {
+                "the plant not running while its CPU was free (its CPU's witness on time: \
+                 stopped?)"
+            }
             Cause::PlantCompute => "the plant's own step taking long",
-            Cause::Controller => "the controller waking or answering late, or not at all",
+            Cause::Controller => {
+                "the controller waking or answering late while its CPU was free, or not at all"
+            }
             Cause::ControllerCompute => "the control law's own compute taking long",
             Cause::Loop => "the loop itself (both ends on time, the command still late)",
             Cause::Link => "the link to the remote controller (cut, slow, or the far side gone)",
