@@ -11,6 +11,10 @@
 //! tick: after a stall of s ms it catches up, recording lateness s, s − 1, … ms
 //! (cyclictest instead skips the periods it overran, so its tail counts a stall once).
 //!
+//! With a CPU to witness ([`ProbeSettings::witness_cpus`], issue 24) the probe is pinned
+//! to the first such CPU with no spin tail, and a [`witness`] runs on each other one:
+//! every CPU's lateness, and its timer lateness, per tick.
+//!
 //! Where the lateness goes:
 //! * a [`LatenessRing`] indexed by tick (lock-free, fixed size, written by the probe
 //!   only), so the bridge's row assembler can ask "how late was the host at tick k" a few
