@@ -208,7 +208,7 @@ impl Timing {
             s.request(false);
         }
         match &self.ring {
-            Some(ring) => a.push(t, ring),
+            Some(ring) => a.push(t, &**ring),
             None => a.push(t, &NoProbe),
         }
         self.write_events();
@@ -235,7 +235,7 @@ impl Timing {
         }
         if let Some(a) = &mut self.attribution {
             match &self.ring {
-                Some(ring) => a.flush(ring),
+                Some(ring) => a.flush(&**ring),
                 None => a.flush(&NoProbe),
             }
         }
@@ -251,7 +251,7 @@ impl Timing {
         let host = self.probe.map(HostProbe::stop).transpose()?;
         let holder_scans = self.ring.as_ref().map_or((0, 0.0), |e| e.holders.cost());
         let attribution = match (self.attribution, &self.ring) {
-            (Some(a), Some(ring)) => Some(a.finish(ring)),
+            (Some(a), Some(ring)) => Some(a.finish(&**ring)),
             (Some(a), None) => Some(a.finish(&NoProbe)),
             (None, _) => None,
         };

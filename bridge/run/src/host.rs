@@ -2,9 +2,10 @@
 //! on the plant's own grid and records how late the machine let it wake, plus what the
 //! kernel reports about the run's time.
 //!
-//! The probe wakes at t_k = t_0 + k·T (T = [`TICK_NS`], 1 ms) with the plant's wait:
-//! [`wait_until_ns`]`(t_k, spin_ns)` (absolute `clock_nanosleep` to t_k − spin, then a
-//! spin to t_k) under the plant's scheduling (the same [`RtRequest`]: SCHED_FIFO and the
+//! The probe wakes at t_k = t_0 + k·T (T = [`TICK_NS`](seat_protocol::TICK_NS), 1 ms)
+//! with the plant's wait: [`wait_until_ns`](seat_protocol::clock::wait_until_ns)`(t_k,
+//! spin_ns)` (absolute `clock_nanosleep` to t_k − spin, then a spin to t_k) under the
+//! plant's scheduling (the same [`RtRequest`]: SCHED_FIFO and the
 //! CPU when the run uses `--rt`, timer slack 1 ns). It does nothing else per tick but
 //! record `lateness_k = wake_k − t_k`, so its lateness is the floor any 1 kHz loop with
 //! those settings meets on this host at that moment. Like the plant it never skips a
@@ -45,7 +46,7 @@ pub use rig_cpu::LateMember;
 
 use crate::latency::{LatencyHist, LatencySummary, fmt_us};
 use procfs::{ProcError, ProcessSwitches, SwitchWatch, Switches, steal_pct};
-use seat_protocol::clock::{TICK_NS, now_ns, tick_time_ns, wait_until_ns};
+use seat_protocol::clock::now_ns;
 use seat_protocol::process::{RtRequest, apply_rt, describe_rt};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -349,15 +350,20 @@ impl HostProbe {
             s.rt.cpu = Some(first as usize);
             s.spin_ns = 0;
         }
-        let others = s.witness_cpus.get(1..).unwrap_or_default();
-        let witnesses =
-            witness::Witnesses::start(others, s.t0_ns, s.last_tick, s.ring_ticks, &s.rt)?;
         let probe_timer = s
             .witness_cpus
             .first()
             .map(|_| Arc::new(LatenessRing::new(s.ring_ticks)));
         let own = s.witness_cpus.first().zip(probe_timer.clone());
-        let witnesses = witnesses.with_probe(own.map(|(&c, t)| (c, ring.clone(), t)));
+        let others = s.witness_cpus.get(1..).unwrap_or_default();
+        let witnesses = witness::Witnesses::start(
+            own.map(|(&c, t)| (c, ring.clone(), t)),
+            others,
+            s.t0_ns,
+            s.last_tick,
+            s.ring_ticks,
+            &s.rt,
+        )?;
         let (r, st, sr, rc) = (ring.clone(), stop.clone(), steal.clone(), rig_cpu.clone());
         let handle = std::thread::Builder::new()
             .name("host-probe".into())
@@ -459,26 +465,16 @@ fn probe_loop(
         watch.add(name, *pid);
         clocks.add(name, *pid);
     }
-    let mut hist = LatencyHist::new();
     let mut stat = steal::StatReader::open();
-    let now = now_ns();
-    let first_tick = now.saturating_sub(s.t0_ns).div_ceil(TICK_NS);
     let (cpu0, sw0) = procfs::thread_usage();
-    let (mut over, mut k) = (0u64, first_tick);
-    let mut last_wake = now;
-    let first_wake = tick_time_ns(s.t0_ns, first_tick);
-    while !stop.load(Ordering::Acquire) && s.last_tick.is_none_or(|n| k <= n) {
-        let t_k = tick_time_ns(s.t0_ns, k);
-        last_wake = wait_until_ns(t_k, s.spin_ns);
-        let late = last_wake - t_k;
+    let mut grid = witness::Grid::new(s.t0_ns, s.spin_ns, s.last_tick);
+    while let Some((k, late)) = grid.wake(stop) {
         ring.put(k, late);
         if let Some(t) = &mut timer {
             t.put(k, late);
         }
         meter.turn();
         rig.put(k, now_ns(), &clocks.read());
-        hist.record(late);
-        over += u64::from(late > LATE_COUNT_NS);
         if k.is_multiple_of(steal::STEAL_SAMPLE_TICKS) {
             steal.put(k, stat.read());
         }
@@ -491,30 +487,24 @@ fn probe_loop(
                 Watch::IdleThread(c) => clocks.exclude(rig_cpu::RigRole::Bridge, c),
             }
         }
-        if (k - first_tick).is_multiple_of(PID_SAMPLE_TICKS) {
+        if (k - grid.first_tick).is_multiple_of(PID_SAMPLE_TICKS) {
             watch.sample();
         }
-        k += 1;
     }
     watch.sample();
     let (cpu1, sw1) = procfs::thread_usage();
-    let wall_s = last_wake.saturating_sub(first_wake) as f64 * 1e-9;
     ThreadOut {
-        hist,
-        first_tick,
-        over,
         cost: ProbeCost {
             sched: describe_rt(bits),
             refused,
             spin_tail_us: s.spin_ns as f64 / 1000.0,
             cpu_s: cpu1 - cpu0,
-            cpu_pct_of_core: if wall_s > 0.0 {
-                100.0 * (cpu1 - cpu0) / wall_s
-            } else {
-                0.0
-            },
-            wall_s,
+            cpu_pct_of_core: grid.pct_of_core(cpu1 - cpu0),
+            wall_s: grid.wall_s(),
         },
+        hist: grid.hist,
+        first_tick: grid.first_tick,
+        over: grid.over,
         switches: sw1.since(&sw0),
         watch,
     }

@@ -101,16 +101,14 @@ pub const VIEWER_NICE: i32 = 10;
 /// busy the view may lag by seconds: the bridge's clean-up of the run's namespace waits
 /// at most 3 s for the viewer's node to leave (`seat_bridge::services`), and the run's
 /// data never waits for a viewer.
-/// Returns the policy it got (`"SCHED_IDLE"`, `"nice +10"`) or None: both refused.
-fn defer_to_the_rig() -> Option<&'static str> {
+/// Both refused: the view runs at the priority it has.
+fn defer_to_the_rig() {
     let p = libc::sched_param { sched_priority: 0 };
     // SAFETY: p is a valid sched_param; pid 0 is the calling thread (Linux).
-    if unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &p) } == 0 {
-        return Some("SCHED_IDLE");
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &p) } != 0 {
+        // SAFETY: setpriority has no memory preconditions; `who` 0 is the calling thread.
+        unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, VIEWER_NICE) };
     }
-    // SAFETY: setpriority has no memory preconditions; `who` 0 is the calling thread.
-    let niced = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, VIEWER_NICE) } == 0;
-    niced.then_some("nice +10")
 }
 
 /// `bridge watch RUN`: returns the exit code (0: quit by key; 2: bad input).

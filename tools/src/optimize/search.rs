@@ -296,14 +296,14 @@ pub fn pareto_front(archive: &[Design]) -> Vec<usize> {
     let feasible: Vec<usize> = (0..archive.len())
         .filter(|&i| archive[i].feasible())
         .collect();
-    let mut f = Array2::zeros((feasible.len(), N_OBJECTIVES));
-    for (r, &i) in feasible.iter().enumerate() {
-        f.row_mut(r)
-            .assign(&Array1::from(archive[i].obj.as_array().to_vec()));
-    }
     if feasible.is_empty() {
         return Vec::new();
     }
+    let rows: Vec<Vec<f64>> = feasible
+        .iter()
+        .map(|&i| archive[i].obj.as_array().to_vec())
+        .collect();
+    let f = rows_of(&rows, N_OBJECTIVES);
     let fronts = moors::non_dominated_sorting::fast_non_dominated_sorting(&f, 1);
     let mut front: Vec<usize> = fronts
         .first()

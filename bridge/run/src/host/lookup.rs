@@ -118,38 +118,6 @@ impl ProbeLookup for LatenessRing {
     }
 }
 
-impl<T: ProbeLookup + ?Sized> ProbeLookup for Arc<T> {
-    fn lateness_ns(&self, k: u64) -> Option<u64> {
-        (**self).lateness_ns(k)
-    }
-
-    fn lateness_on_cpu(&self, cpu: u32, k: u64) -> Option<u64> {
-        (**self).lateness_on_cpu(cpu, k)
-    }
-
-    fn steal_jiffies(&self, cpu: u32, from: u64, to: u64) -> Option<u64> {
-        (**self).steal_jiffies(cpu, from, to)
-    }
-
-    fn holder(&self, cpu: u32, at_ns: u64, member: LateMember) -> Option<holders::Holder> {
-        (**self).holder(cpu, at_ns, member)
-    }
-
-    fn other_holder(&self, cpu: u32, at_ns: u64) -> Option<holders::Holder> {
-        (**self).other_holder(cpu, at_ns)
-    }
-
-    fn rig_cpu(
-        &self,
-        member: LateMember,
-        cpu: Option<u32>,
-        from_ns: u64,
-        to_ns: u64,
-    ) -> Option<rig_cpu::RigCpu> {
-        (**self).rig_cpu(member, cpu, from_ns, to_ns)
-    }
-}
-
 /// No probe in this run: every lookup is None.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct NoProbe;

@@ -131,8 +131,10 @@ pub struct Witnesses {
 impl Witnesses {
     /// Starts one witness per CPU of `cpus` on the grid of `t0_ns`, under `rt`'s class
     /// (the plant's: SCHED_FIFO with `--rt`, timer slack 1 ns), until `last_tick` or
-    /// [`Witnesses::stop`].
+    /// [`Witnesses::stop`]; `probe`: the probe's own CPU and rings, first among the rings
+    /// (the probe is that CPU's witness).
     pub fn start(
+        probe: Option<CpuRings>,
         cpus: &[u32],
         t0_ns: u64,
         last_tick: Option<u64>,
@@ -140,7 +142,7 @@ impl Witnesses {
         rt: &RtRequest,
     ) -> Result<Witnesses, HostError> {
         let stop = Arc::new(AtomicBool::new(false));
-        let mut rings = Vec::new();
+        let mut rings: Vec<CpuRings> = probe.into_iter().collect();
         let mut handles = Vec::new();
         for &cpu in cpus {
             let ring = Arc::new(LatenessRing::new(ring_ticks));
@@ -168,15 +170,6 @@ impl Witnesses {
     /// The rings, for the attribution's lookups.
     pub fn rings(&self) -> Arc<WitnessRings> {
         self.rings.clone()
-    }
-
-    /// The same, with the probe's own CPU and ring first (the probe is that CPU's
-    /// witness).
-    pub fn with_probe(mut self, probe: Option<CpuRings>) -> Witnesses {
-        let mut all: Vec<_> = probe.into_iter().collect();
-        all.extend(self.rings.0.iter().cloned());
-        self.rings = Arc::new(WitnessRings(all));
-        self
     }
 
     /// Waits for every witness to pass its last tick (`last_tick` given at start).
@@ -249,40 +242,92 @@ fn witness_loop(
     let mut meter = super::rig_cpu::CpuMeter::new();
     let pinned = bits & seat_protocol::sys::RT_PINNED != 0;
     let cpu0 = seat_protocol::sys::rusage(seat_protocol::sys::Who::Thread).cpu_s;
-    let mut hist = LatencyHist::new();
-    let start = now_ns();
-    let first_tick = start.saturating_sub(t0_ns).div_ceil(TICK_NS);
-    let mut k = first_tick;
-    let (mut over, mut last_wake) = (0u64, start);
-    while !stop.load(Ordering::Acquire) && last_tick.is_none_or(|n| k <= n) {
-        let t_k = tick_time_ns(t0_ns, k);
-        last_wake = wait_until_ns(t_k, 0);
-        let late = last_wake - t_k;
+    let mut grid = Grid::new(t0_ns, 0, last_tick);
+    while let Some((k, late)) = grid.wake(stop) {
         if pinned {
             ring.put(k, late);
             timer.put(k, late);
         }
         meter.turn();
-        hist.record(late);
-        over += u64::from(late > LATE_COUNT_NS);
-        k += 1;
     }
     let cpu_s = seat_protocol::sys::rusage(seat_protocol::sys::Who::Thread).cpu_s - cpu0;
-    let wall_s = last_wake.saturating_sub(start) as f64 * 1e-9;
     let report = WitnessReport {
         cpu,
         pinned,
-        first_tick,
-        lateness_ns: hist.summary(),
-        wakes_over_900us: over,
+        first_tick: grid.first_tick,
+        lateness_ns: grid.hist.summary(),
+        wakes_over_900us: grid.over,
         cpu_s,
-        cpu_pct_of_core: if wall_s > 0.0 {
+        cpu_pct_of_core: grid.pct_of_core(cpu_s),
+    };
+    (report, grid.hist)
+}
+
+/// The probe's and every witness's wake (one rule): from the first tick not yet due when
+/// it starts, every tick of the grid to `last_tick` (or a stop), never skipping one —
+/// after a stall of s ms it records s, s − 1, … ms — each wake's lateness recorded.
+pub(super) struct Grid {
+    t0_ns: u64,
+    spin_ns: u64,
+    last_tick: Option<u64>,
+    next: u64,
+    last_wake_ns: u64,
+    /// First tick woken for.
+    pub first_tick: u64,
+    /// Every wake's lateness, ns.
+    pub hist: LatencyHist,
+    /// Wakes later than [`LATE_COUNT_NS`].
+    pub over: u64,
+}
+
+impl Grid {
+    /// The grid of `t0_ns`, woken by [`wait_until_ns`] with a spin tail of `spin_ns`.
+    pub(super) fn new(t0_ns: u64, spin_ns: u64, last_tick: Option<u64>) -> Grid {
+        let now = now_ns();
+        let first_tick = now.saturating_sub(t0_ns).div_ceil(TICK_NS);
+        Grid {
+            t0_ns,
+            spin_ns,
+            last_tick,
+            next: first_tick,
+            last_wake_ns: now,
+            first_tick,
+            hist: LatencyHist::new(),
+            over: 0,
+        }
+    }
+
+    /// Waits for the next tick: (its index, how late it woke, ns); None after the last
+    /// tick or once `stop` is set.
+    pub(super) fn wake(&mut self, stop: &AtomicBool) -> Option<(u64, u64)> {
+        if stop.load(Ordering::Acquire) || self.last_tick.is_some_and(|n| self.next > n) {
+            return None;
+        }
+        let k = self.next;
+        let t_k = tick_time_ns(self.t0_ns, k);
+        self.last_wake_ns = wait_until_ns(t_k, self.spin_ns);
+        let late = self.last_wake_ns - t_k;
+        self.hist.record(late);
+        self.over += u64::from(late > LATE_COUNT_NS);
+        self.next += 1;
+        Some((k, late))
+    }
+
+    /// From the first tick's due time to the last wake, s.
+    pub(super) fn wall_s(&self) -> f64 {
+        let first = tick_time_ns(self.t0_ns, self.first_tick);
+        self.last_wake_ns.saturating_sub(first) as f64 * 1e-9
+    }
+
+    /// `cpu_s` of CPU time over [`Grid::wall_s`], % of one core (0 before a wake).
+    pub(super) fn pct_of_core(&self, cpu_s: f64) -> f64 {
+        let wall_s = self.wall_s();
+        if wall_s > 0.0 {
             100.0 * cpu_s / wall_s
         } else {
             0.0
-        },
-    };
-    (report, hist)
+        }
+    }
 }
 
 #[cfg(test)]
@@ -333,7 +378,7 @@ mod tests {
         let cpus = witness_cpus(&[]);
         assert!(!cpus.is_empty() && cpus.len() <= MAX_WITNESSES, "{cpus:?}");
         let t0 = now_ns() + 20_000_000;
-        let w = Witnesses::start(&cpus, t0, Some(20), 64, &RtRequest::default()).unwrap();
+        let w = Witnesses::start(None, &cpus, t0, Some(20), 64, &RtRequest::default()).unwrap();
         let rings = w.rings();
         let out = w.stop_after_last();
         for (r, h) in &out {
