@@ -112,7 +112,14 @@ pub fn tunnel_config(run: &str) -> Result<Config, BadRunName> {
 
 /// The zenoh session of one tunnel: peer mode, no multicast scouting (the peers are
 /// named by `--listen` / `--connect`, so a tunnel never joins another rig's run on the
-/// same network).
+/// same network), and zenoh's low-latency unicast transport (issue 23, item 2: no
+/// batching queue and its transmit task between a put and the socket; it needs QoS off,
+/// and takes no fragmentation — every sample of the run is far below the 64 KiB batch).
+/// Both ends must set it (the establish picks it only when both do): seat-tunnel and
+/// seat-link-ping take this one config. Measured with seat-link-ping over the veth pair,
+/// 3 interleaved pairs of 10,000 round trips, load 4 (2026-12-25): p50 222/149,
+/// 257/220, 224/170 µs and p99 4,225/3,626, 4,811/4,023, 5,690/4,593 µs
+/// (default/low-latency), ratio 0.67–0.86.
 #[cfg(feature = "zenoh")]
 pub fn zenoh_config(listen: &[String], connect: &[String]) -> Result<zenoh::Config, String> {
     let mut c = zenoh::Config::default();
@@ -121,6 +128,8 @@ pub fn zenoh_config(listen: &[String], connect: &[String]) -> Result<zenoh::Conf
         ("mode", "\"peer\"".to_string()),
         ("scouting/multicast/enabled", "false".to_string()),
         ("scouting/gossip/enabled", "false".to_string()),
+        ("transport/unicast/lowlatency", "true".to_string()),
+        ("transport/unicast/qos/enabled", "false".to_string()),
         ("listen/endpoints", list(listen)),
         ("connect/endpoints", list(connect)),
     ];
