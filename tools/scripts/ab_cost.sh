@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The rig's cost and misses, two builds interleaved (issue 24): PAIRS pairs (default 3) of
 # D-second runs (default 60) of the README's main job, OLD then NEW, each with cyclictest
-# (rt-tests) beside it as an independent host floor. Per run: misses, the rig's CPU (with
+# (rt-tests) beside it as an independent host floor, and its own CPU time: what one bare
+# 1 kHz waker costs on this host, the unit of the rig's cost. Per run: misses, the rig's CPU (with
 # and without the probe), the probe's, per member, misses by cause; then the NEW/OLD ratios
 # of each pair and their median.
 #   OLD=/path/main/target/release NEW=target/release tools/scripts/ab_cost.sh OUT
@@ -14,13 +15,19 @@ mkdir -p "$out"
 for i in $(seq 1 "$PAIRS"); do
   for v in old new; do
     if [ $v = old ]; then B=$OLD; X=${OLD_ARGS:-}; else B=$NEW; X=${NEW_ARGS:-}; fi
-    cyclictest -t1 -i1000 -l$((D*1000)) -q -h 20000 --histfile="$out/ct-$v-$i.hist" >/dev/null 2>&1 &
+    # cyclictest's own CPU time (its children's rusage, s) into ct-V-I.cpu: what one bare
+    # 1 kHz waker costs on this host in the same window, the floor of the rig's cost.
+    python3 -c 'import resource, subprocess, sys
+subprocess.run(sys.argv[2:], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+r = resource.getrusage(resource.RUSAGE_CHILDREN)
+open(sys.argv[1], "w").write(f"{r.ru_utime + r.ru_stime}\n")' "$out/ct-$v-$i.cpu" \
+      cyclictest -t1 -i1000 -l$((D*1000)) -q -h 20000 --histfile="$out/ct-$v-$i.hist" &
     ct=$!
     # shellcheck disable=SC2086 # the extra flags split into words on purpose
     "$B/bridge" run --excitation EM3 --control active --duration "$D" --out "$out/$v-$i" --quiet $X >"$out/$v-$i.log" 2>&1
     echo "exit $?" >> "$out/$v-$i.log"
     wait $ct
-    echo "$v $i cyclictest: $(python3 "$here/cyclictest_hist.py" "$out/ct-$v-$i.hist")"
+    echo "$v $i cyclictest: $(python3 "$here/cyclictest_hist.py" "$out/ct-$v-$i.hist"); its CPU $(python3 -c "print(f'{100 * float(open(\"$out/ct-$v-$i.cpu\").read()) / $D:.2f}')") % of a core"
   done
 done
 python3 - "$out" "$PAIRS" <<'PY'
@@ -36,6 +43,9 @@ def row(v, i):
           f"controller {c.get('controller_pct_of_core', 0):.2f} excitation {c.get('excitation_pct_of_core', 0):.2f} "
           f"bridge {c['bridge_pct_of_core']:.2f}) host p99 {r['host']['lateness_ns']['p99']/1e3:.0f} µs "
           f"steal {r['host']['steal_pct']:.2f} % by cause {by}")
+    ct = 100.0 * float(open(f"{out}/ct-{v}-{i}.cpu").read()) / r["wall_time_s"]
+    print(f"{v} {i}: rig cpu / one bare 1 kHz waker (cyclictest beside it, {ct:.2f} %): "
+          f"{c['total_pct_of_core'] / ct:.1f} wakers")
     return r["deadline_misses"], c["total_pct_of_core"]
 ratios_m, ratios_c = [], []
 for i in range(1, pairs + 1):
