@@ -40,6 +40,12 @@ impl<T: Copy> Ring<T> {
     fn put(&mut self, seq: u64, v: T) {
         self.slots[seq as usize % WINDOW] = Some((seq, v));
     }
+    /// As [`Ring::put`], but a seq already held keeps what came first.
+    fn put_first(&mut self, seq: u64, v: T) {
+        if self.get(seq).is_none() {
+            self.put(seq, v);
+        }
+    }
     fn get(&self, seq: u64) -> Option<T> {
         match self.slots[seq as usize % WINDOW] {
             Some((s, v)) if s == seq => Some(v),
@@ -113,10 +119,14 @@ impl Assembler {
         }
     }
 
-    /// Takes the controller's command of one tick.
+    /// Takes the controller's command of one tick. A second command of a seq (a sensor
+    /// sample answered twice, e.g. delivered twice by a link) is not recorded: the plant
+    /// applies the first that came (`seat_plant::tick::CommandRing::put`), and the row
+    /// records what it applied — with the second's stamps beside the first's arrival the
+    /// link's clock filter saw a negative return time and an offset outside its bound.
     pub fn take_command(&mut self, c: CommandSample) {
         if self.in_window(c.seq) && !self.absent.controller_absent(c.seq) {
-            self.cmds.put(c.seq, c);
+            self.cmds.put_first(c.seq, c);
         }
     }
 
@@ -210,6 +220,22 @@ mod tests {
             seq,
             ..CommandSample::default()
         }
+    }
+
+    #[test]
+    fn a_seq_answered_twice_records_the_first_command() {
+        let mut a = Assembler::new(10);
+        let first = CommandSample {
+            publish_ns: 1_000,
+            ..cmd(0)
+        };
+        a.take_command(first);
+        a.take_command(CommandSample {
+            publish_ns: 2_000,
+            ..cmd(0)
+        });
+        a.take_telemetry(tele(0, 0));
+        assert_eq!(a.next_row().expect("row 0").command, first);
     }
 
     #[test]
