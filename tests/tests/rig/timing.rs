@@ -154,9 +154,33 @@ fn a_stopped_plant_is_blamed_on_the_plant() {
     );
     assert!(
         plant >= 1,
-        "{plant} of {n} misses in {stop}..={cont} the plant's: {:?}",
-        histogram(&lines, stop.saturating_sub(1), cont + 1)
+        "{plant} of {n} misses in {stop}..={cont} the plant's: {:?}; {}",
+        histogram(&lines, stop.saturating_sub(1), cont + 1),
+        near_the_window(&s.path("out"), stop, cont)
     );
+}
+
+/// For a failure message: the run's miss count and every misses.csv line within 200
+/// ticks of the stop window (a CI run on a loaded machine once saw no miss in it at all,
+/// 2026-12-25, unexplained: the next one must say more).
+fn near_the_window(dir: &Path, stop: u64, cont: u64) -> String {
+    let text = std::fs::read_to_string(dir.join("misses.csv")).unwrap_or_default();
+    let near: Vec<&str> = text
+        .lines()
+        .skip(1)
+        .filter(|l| {
+            l.split(',')
+                .next()
+                .and_then(|t| t.parse::<u64>().ok())
+                .is_some_and(|t| t + 200 >= stop && t <= cont + 200)
+        })
+        .collect();
+    format!(
+        "deadline_misses {}, lines of ticks {}..={}: {near:?}",
+        report(dir)["deadline_misses"],
+        stop.saturating_sub(200),
+        cont + 200
+    )
 }
 
 /// The controller stopped for 10 ticks by the bridge (`--fault controller-stop@1500+10`)
