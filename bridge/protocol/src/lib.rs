@@ -19,6 +19,7 @@ pub mod fault;
 pub mod files;
 pub mod gains;
 pub mod live;
+pub mod member_state;
 pub mod names;
 pub mod owner;
 pub mod ports;

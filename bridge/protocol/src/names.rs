@@ -35,6 +35,8 @@ pub enum Stream {
     Tune,
     /// controller → bridge: every change the law made (`tuning.rs`)
     LawEvents,
+    /// a remote member's host → bridge: the member alive or dead (`member_state.rs`)
+    MemberState,
 }
 
 impl Stream {
@@ -50,6 +52,7 @@ impl Stream {
             Stream::Status => "status",
             Stream::Tune => "tune",
             Stream::LawEvents => "law-events",
+            Stream::MemberState => "member-state",
         }
     }
 }

@@ -50,6 +50,7 @@ pub fn max_buffer(stream: Stream) -> usize {
         // a bridge the lockstep window lets fall behind still has them; a gap in
         // `LawEvent::seq` is counted as lost (a fault) all the same.
         Stream::LawEvents => RECORD_BUFFER,
+        Stream::MemberState => 16,
     }
 }
 
@@ -79,6 +80,7 @@ pub fn rightful_publisher(stream: Stream) -> &'static str {
         Stream::Command | Stream::LawEvents => "controller",
         Stream::Control | Stream::Status => "bridge",
         Stream::Hello | Stream::Tune => "any member",
+        Stream::MemberState => "a remote member's tunnel",
     }
 }
 
