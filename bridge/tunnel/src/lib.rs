@@ -25,10 +25,15 @@
 //! member built from another protocol version is refused there exactly as locally
 //! (iceoryx2's `IncompatibleTypes`, or the bridge's hello check for a foreign version).
 //!
+//! On the member's host the tunnel also watches the member's node ([`member`]): a
+//! remote controller's death and restart cross to the bridge as such (issue 23), and
+//! the dead node is cleaned up so the restart can take the command publisher's slot.
+//!
 //! The loop ([`pump::run`]) sleeps in ppoll on the link's wake listener (data or offers
 //! from the other side) and on listeners of the run's own events (data from this side),
 //! so a sample crosses as soon as it is published, not on a polling period.
 
+pub mod member;
 #[cfg(feature = "zenoh")]
 pub mod ping;
 #[cfg(feature = "zenoh")]
@@ -61,7 +66,8 @@ impl Remote {
     }
 
     /// The streams the member reads or writes (every member also reads the run control
-    /// and writes its hello).
+    /// and writes its hello; the controller's host's tunnel tells its life,
+    /// [`crate::member`]).
     pub fn streams(self) -> &'static [Stream] {
         match self {
             Remote::Controller => &[
@@ -70,6 +76,7 @@ impl Remote {
                 Stream::Control,
                 Stream::Hello,
                 Stream::LawEvents,
+                Stream::MemberState,
             ],
             Remote::Excitation => &[Stream::Floor, Stream::Control, Stream::Hello],
             Remote::Plant => &[
@@ -200,7 +207,8 @@ mod tests {
                 "seat-hil/r1/command",
                 "seat-hil/r1/control",
                 "seat-hil/r1/hello",
-                "seat-hil/r1/law-events"
+                "seat-hil/r1/law-events",
+                "seat-hil/r1/member-state"
             ]
         );
         assert!(

@@ -80,7 +80,8 @@ pub enum TunnelError {
         /// The carrier's error.
         reason: String,
     },
-    /// The run's tuning service could not be created on the member's host.
+    /// The member's host's own services (the run's tuning service, the member-state
+    /// thread, [`crate::member`]) could not be made.
     #[error("run '{run}': --member-host: {reason}")]
     Tune {
         /// Run name.
@@ -320,14 +321,27 @@ pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
     })?;
     let _tune = match a.member_host {
         true => Some(
-            seat_protocol::tuning::create_tune(link.node(), &a.run).map_err(|e| {
-                TunnelError::Tune {
-                    run: a.run.clone(),
-                    reason: e.to_string(),
-                }
+            crate::member::hold_tune(link.node(), &a.run).map_err(|reason| TunnelError::Tune {
+                run: a.run.clone(),
+                reason,
             })?,
         ),
         false => None,
+    };
+    let _life = match (a.member_host, a.remote) {
+        (true, Remote::Controller) => {
+            let config = tunnel_config(&a.run)?;
+            let role = seat_protocol::ports::Role::Controller;
+            Some(
+                crate::member::MemberWatch::start(config, a.run.clone(), role).map_err(|e| {
+                    TunnelError::Tune {
+                        run: a.run.clone(),
+                        reason: format!("the member-state thread: {e}"),
+                    }
+                })?,
+            )
+        }
+        _ => None,
     };
     seat_protocol::owner::seal_shm(&a.run);
     let mut local = Local {
