@@ -42,7 +42,9 @@
 //! With the controller on another host (`bridge run --remote controller`,
 //! [`crate::remote`]) its stamps are of another clock, so step 3 uses only what one
 //! clock measures: a command never recorded (it did not cross the link, or the remote
-//! controller died: the bridge cannot tell them apart without a pidfd) is **link**;
+//! controller died, and its host's tunnel did not say so) is **link**, and
+//! **remote_member_died** for a sensor tick while its host's tunnel said its process
+//! was dead ([`death`]);
 //! one whose own time `publish_ns(u_w) − receive_ns(u_w)` exceeds (W − P)/2 is
 //! **controller**; otherwise the time went to the link: **link** (step 4 does not arise).
 //!
@@ -227,6 +229,8 @@ pub struct Attribution {
     plant_memo: Vec<Option<PlantLate>>,
     /// The evidence of the newest miss (budget violations and episodes inherit it).
     last_why: Why,
+    /// A remote controller's deaths ([`death`]).
+    deaths: death::Deaths,
 }
 
 /// The judged lateness of the plant at one tick (a catch-up inherits its root's).
@@ -325,6 +329,7 @@ impl Attribution {
             remote_controller: false,
             plant_memo: vec![None; len],
             last_why: Why::default(),
+            deaths: death::Deaths::default(),
         }
     }
 
@@ -339,6 +344,7 @@ impl Attribution {
         let len = self.ring.len();
         self.ring[t.seq as usize % len] = Some(t);
         self.newest = Some(t.seq);
+        self.deaths.pushed(&t);
     }
 
     /// Says whether the controller is on another host (module docs).
@@ -473,7 +479,9 @@ impl Attribution {
                 {
                     (Cause::Controller, Why::default())
                 }
-                _ => (Cause::Link, Why::default()),
+                Some(_) => (Cause::Link, Why::default()),
+                None if self.deaths.cover(w) => (Cause::RemoteMemberDied, Why::default()),
+                None => (Cause::Link, Why::default()),
             };
         }
         match tw.command {
@@ -488,6 +496,7 @@ impl Attribution {
     }
 }
 
+mod death;
 mod late;
 mod markdown;
 

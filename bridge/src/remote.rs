@@ -3,8 +3,10 @@
 //!
 //! A remote member is attached like a member started by hand, but the bridge holds no
 //! pidfd of it (its pid names a process of another host): its death, like a cut link,
-//! is seen by the plant's watchdog (the valves go safe within `watchdog_ticks`) and in
-//! the recording (safe-state episodes with cause `link`, `crate::attribution`).
+//! is seen by the plant's watchdog (the valves go safe within `watchdog_ticks`). Its
+//! host's tunnel names it ([`member_states`], issue 23): the death and the restart's
+//! rejoin are fault lines, and the death's missing commands and safe-state episodes
+//! cause `remote_member_died`; a cut link's stay `link` (`crate::attribution`).
 //!
 //! # Timing across two clocks
 //!
@@ -95,6 +97,23 @@ pub fn start_timing(
     let mut t = crate::timing::Timing::start(cfg, t0_ns, &pids, out)?;
     t.remote_controller(remote.iter().any(|m| m.role == Role::Controller));
     Ok(t)
+}
+
+/// What the remote members' hosts said of their lives since the last call (issue 23):
+/// a death and a rejoin become fault lines (`tick K: …`, K the newest tick recorded or
+/// seen), and the attribution gives the death's missing commands their own cause.
+pub fn member_states(
+    svc: &crate::services::RunServices,
+    timing: &mut crate::timing::Timing,
+    watch: &mut crate::watch::FaultWatch,
+    tick: i64,
+) -> anyhow::Result<()> {
+    let mut lines = Vec::new();
+    svc.drain_member_states(|m| lines.extend(timing.member_state(&m)))?;
+    for what in lines {
+        watch.note(format!("tick {tick}: {what}"));
+    }
+    Ok(())
 }
 
 /// The link's share of a remote controller's loop and the clock offset, row by row.

@@ -9,6 +9,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use seat_protocol::live::LiveStatus;
+use seat_protocol::member_state::MemberState;
 use seat_protocol::ports::{
     CreateError, Origins, PubSub, create_event, create_pubsub, drain, drain_with_origin, publish,
 };
@@ -65,6 +66,7 @@ struct Held {
     command_evt: ports::Event,
     tune: seat_protocol::tuning::TuneService,
     law_events: PubSub<seat_protocol::tuning::LawEvent>,
+    member_state: PubSub<MemberState>,
 }
 
 /// The run's services and the bridge's ports. Fields drop in declaration order: ports,
@@ -75,6 +77,7 @@ pub struct RunServices {
     hello_sub: Subscriber<ipc::Service, Hello, ()>,
     law_sub: Subscriber<ipc::Service, seat_protocol::tuning::LawEvent, ()>,
     floor_sub: Subscriber<ipc::Service, FloorSample, ()>,
+    member_sub: Subscriber<ipc::Service, MemberState, ()>,
     ctl_pub: Publisher<ipc::Service, RunControl, ()>,
     status: StatusPort,
     _held: Held,
@@ -160,6 +163,7 @@ impl RunServices {
             command_evt: create_event(&node, run, Stream::Command)?,
             tune: seat_protocol::tuning::create_tune(&node, run)?,
             law_events: create_pubsub(&node, run, Stream::LawEvents)?,
+            member_state: create_pubsub(&node, run, Stream::MemberState)?,
         };
         // The folders iceoryx2 made for the services: owner-only (issue 15, item 2).
         seat_protocol::owner::seal_shm(run);
@@ -194,6 +198,12 @@ impl RunServices {
                 .buffer_size(ports::FLOOR_BUFFER)
                 .create()
                 .map_err(|e| port("floor subscriber", &e))?,
+            member_sub: held
+                .member_state
+                .subscriber_builder()
+                .buffer_size(ports::max_buffer(Stream::MemberState))
+                .create()
+                .map_err(|e| port("member-state subscriber", &e))?,
             ctl_pub: held
                 .control
                 .publisher_builder()
@@ -217,6 +227,12 @@ impl RunServices {
     /// The live status service's port (`bridge watch`).
     pub fn status(&self) -> &StatusPort {
         &self.status
+    }
+
+    /// Hands every change of a remote member's life its host's tunnel announced
+    /// (`seat_protocol::member_state`) to `f`.
+    pub fn drain_member_states(&self, f: impl FnMut(MemberState)) -> anyhow::Result<usize> {
+        Ok(drain(&self.member_sub, f)?)
     }
 
     /// Hands every waiting hello to `f`.

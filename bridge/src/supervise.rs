@@ -388,6 +388,9 @@ impl Running {
         let (got_t, _) = self.asm.poll(&self.svc)?;
         crate::tune::poll(&mut self.sink.tune, &self.svc)?;
         self.roster.watch_strays(&self.svc, &mut self.control)?;
+        let tick = self.asm.recorded_seq().max(self.asm.max_tele());
+        let sink = &mut self.sink;
+        crate::remote::member_states(&self.svc, &mut sink.timing, &mut sink.watch, tick)?;
         while let Some(r) = self.asm.next_row() {
             self.sink.take(r);
         }

@@ -183,6 +183,25 @@ impl Timing {
         }
     }
 
+    /// A change of the remote controller's life its host's tunnel announced
+    /// (`seat_protocol::member_state`): the attribution names a death's misses; returns
+    /// the fault line it makes (None: nothing new — the first member alive, a death
+    /// heard twice).
+    pub fn member_state(&mut self, m: &seat_protocol::member_state::MemberState) -> Option<String> {
+        let a = self.attribution.as_mut();
+        if m.state == seat_protocol::member_state::MEMBER_DIED {
+            a.is_none_or(|a| a.remote_member_died()).then(|| {
+                format!(
+                    "the remote controller died (pid {} on its host: its host's tunnel saw its node dead)",
+                    m.pid
+                )
+            })
+        } else {
+            a.is_some_and(|a| a.remote_member_alive())
+                .then(|| format!("the remote controller rejoined (pid {} on its host)", m.pid))
+        }
+    }
+
     /// The plant's newest telemetry is `newest` (−1: none yet): when it is more than
     /// [`OVERDUE_TICKS`] behind the clock the plant is being held now, so a holder scan
     /// is asked for while the holder still runs.

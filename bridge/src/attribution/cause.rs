@@ -34,10 +34,14 @@ pub enum Cause {
     PlantCompute,
     /// The control law's own compute took most of the delay.
     ControllerCompute,
+    /// A remote controller's command missing while its process was dead: its host's
+    /// tunnel saw its node die (`seat_protocol::member_state`), from its last answer
+    /// to its restart's first.
+    RemoteMemberDied,
 }
 
 /// Every cause, in report order.
-pub const CAUSES: [Cause; 11] = [
+pub const CAUSES: [Cause; 12] = [
     Cause::Host,
     Cause::HostSteal,
     Cause::HostOtherProcess,
@@ -48,6 +52,7 @@ pub const CAUSES: [Cause; 11] = [
     Cause::ControllerCompute,
     Cause::Loop,
     Cause::Link,
+    Cause::RemoteMemberDied,
     Cause::Unattributed,
 ];
 
@@ -60,6 +65,7 @@ impl Cause {
                 | Cause::Controller
                 | Cause::Loop
                 | Cause::Link
+                | Cause::RemoteMemberDied
                 | Cause::RigContention
                 | Cause::PlantCompute
                 | Cause::ControllerCompute
@@ -89,6 +95,7 @@ impl Cause {
             Cause::RigContention => "rig_contention",
             Cause::PlantCompute => "plant_compute",
             Cause::ControllerCompute => "controller_compute",
+            Cause::RemoteMemberDied => "remote_member_died",
         }
     }
 
@@ -113,12 +120,17 @@ impl Cause {
             Cause::ControllerCompute => "the control law's own compute taking long",
             Cause::Loop => "the loop itself (both ends on time, the command still late)",
             Cause::Link => "the link to the remote controller (cut, slow, or the far side gone)",
+            Cause::RemoteMemberDied => {
+                "the remote controller's process dead (its host's tunnel saw it die), until \
+                 its restart answered"
+            }
             Cause::Unattributed => "not attributable (the tick it depends on was not recorded)",
         }
     }
 }
 
-/// Counts per cause; serialises every cause's key (`link` only when nonzero).
+/// Counts per cause; serialises every cause's key (`link` and `remote_member_died` only
+/// when nonzero).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, JsonSchema)]
 pub struct ByCause {
     /// The machine's: timer or interrupt latency.
@@ -145,6 +157,9 @@ pub struct ByCause {
     /// The link's (remote controller only; absent from the JSON when 0).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub link: u64,
+    /// The rig's: a remote controller's process dead (absent from the JSON when 0).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub remote_member_died: u64,
 }
 
 fn is_zero(n: &u64) -> bool {
@@ -165,6 +180,7 @@ impl ByCause {
             Cause::Loop => &mut self.loop_,
             Cause::Unattributed => &mut self.unattributed,
             Cause::Link => &mut self.link,
+            Cause::RemoteMemberDied => &mut self.remote_member_died,
         }
     }
 

@@ -468,4 +468,5 @@ fn link_for_a_remote_controller() {
     assert_eq!(r.deadline_misses_by_cause, only(Cause::Controller, 1));
 }
 
+mod death;
 mod kernel_evidence;
