@@ -30,7 +30,7 @@ pub(crate) fn remote_run(n: u32, tag: &str, cut: bool) -> Option<Remote> {
     let s = Scratch::new(tag);
     let out = s.path("out");
     let via = format!("controller=seat-tunnel zenoh {}", h.endpoint());
-    let bridge = Group(Some(spawn_bridge(
+    let bridge = Group::of(spawn_bridge(
         &s,
         "out",
         &[
@@ -41,7 +41,7 @@ pub(crate) fn remote_run(n: u32, tag: &str, cut: bool) -> Option<Remote> {
             "--connect-timeout-s",
             "40",
         ],
-    )));
+    ));
     // The plant host's watcher slowed down by 500 ms a look: the loop must not notice
     // (discovery is off the data path, issue 23).
     let tunnel_a = plant_tunnel(&h, &s.run, &["--watch-stall-ms", "500"]);
@@ -224,4 +224,50 @@ pub(crate) fn check_schema(report_json: &Path) {
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
+}
+
+/// The misses flagged in ticks `(after, after + 180]` whose plant published on time
+/// (within half the loop's window, 500 µs at `--delay-ticks 0`; 0.1 µs short of it, for
+/// misses.csv's rounding), as (tick, cause): on a loaded host a late plant's miss is the
+/// host's or the plant's whatever the link did, so only these are the fault's to name.
+pub(crate) fn on_time_misses(misses_csv: &str, after: u64) -> Vec<(u64, String)> {
+    misses_in(misses_csv, after, after + 180)
+        .into_iter()
+        .filter(|m| m.2)
+        .map(|(t, c, _)| (t, c))
+        .collect()
+}
+
+/// Every miss flagged in ticks `(after, until]`: (tick, cause, the plant on time).
+pub(crate) fn misses_in(misses_csv: &str, after: u64, until: u64) -> Vec<(u64, String, bool)> {
+    let mut lines = misses_csv.lines();
+    let head: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).expect(name);
+    let (tick, kind, cause, late) = (col("tick"), col("kind"), col("cause"), col("plant_late_us"));
+    let mut out = Vec::new();
+    for l in lines {
+        let f: Vec<&str> = l.split(',').collect();
+        let t: u64 = f[tick].parse().expect("tick");
+        let on_time = f[late].parse::<f64>().is_ok_and(|us| us < 499.9);
+        if f[kind] == "miss" && t > after && t <= until {
+            out.push((t, f[cause].to_string(), on_time));
+        }
+    }
+    out
+}
+
+/// The safe-state episode of report.json that holds tick `t`, as (start, ticks, cause).
+pub(crate) fn episode_holding(r: &serde_json::Value, t: u64) -> Option<(u64, u64, String)> {
+    r["safe_state_episodes"]
+        .as_array()
+        .expect("episodes")
+        .iter()
+        .map(|e| {
+            (
+                e["start_tick"].as_u64().expect("start_tick"),
+                e["ticks"].as_u64().expect("ticks"),
+                e["cause"].as_str().expect("cause").to_string(),
+            )
+        })
+        .find(|(s, n, _)| *s <= t && t < s + n)
 }

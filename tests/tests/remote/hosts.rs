@@ -103,13 +103,41 @@ impl Drop for Hosts {
 }
 
 /// A process group this test started (nsenter / unshare / sh and what they run):
-/// SIGKILLed as a group and reaped when dropped.
-pub(crate) struct Group(pub(crate) Option<Child>);
+/// SIGKILLed as a group and reaped when dropped. Its piped stdout and stderr are read
+/// as they come (threads of its own): a pipe nobody reads fills at 64 KiB, and then
+/// every thread of the child that writes to it stops — a tunnel's loop among them.
+pub(crate) struct Group(
+    pub(crate) Option<Child>,
+    Vec<std::thread::JoinHandle<String>>,
+);
+
+/// Reads `r` to its end in a thread of its own.
+fn drain(r: Option<impl Read + Send + 'static>) -> std::thread::JoinHandle<String> {
+    std::thread::spawn(move || {
+        let mut bytes = Vec::new();
+        if let Some(mut r) = r {
+            let _ = r.read_to_end(&mut bytes);
+        }
+        String::from_utf8_lossy(&bytes).into_owned()
+    })
+}
 
 impl Group {
     pub(crate) fn spawn(cmd: &mut Command) -> Group {
         use std::os::unix::process::CommandExt;
-        Group(Some(cmd.process_group(0).spawn().expect("spawn")))
+        Group::of(cmd.process_group(0).spawn().expect("spawn"))
+    }
+
+    /// Takes `c` over (its pipes read as they come).
+    pub(crate) fn of(mut c: Child) -> Group {
+        let readers = vec![drain(c.stdout.take()), drain(c.stderr.take())];
+        Group(Some(c), readers)
+    }
+
+    /// The pid of the process it started (for the other host: its shell, whose network
+    /// and mount namespaces [`on_the_other_host`] enters).
+    pub(crate) fn pid(&self) -> u32 {
+        self.0.as_ref().expect("child").id()
     }
 
     /// Waits up to `max` for it to end; returns (exit code, stdout, stderr).
@@ -121,14 +149,11 @@ impl Group {
         }
         kill_group(&c);
         let status = c.wait().expect("wait");
-        let mut out = String::new();
-        let mut err = String::new();
-        if let Some(mut o) = c.stdout.take() {
-            let _ = o.read_to_string(&mut out);
-        }
-        if let Some(mut e) = c.stderr.take() {
-            let _ = e.read_to_string(&mut err);
-        }
+        let mut texts = std::mem::take(&mut self.1)
+            .into_iter()
+            .map(|t| t.join().unwrap_or_default());
+        let out = texts.next().unwrap_or_default();
+        let err = texts.next().unwrap_or_default();
         (status.code(), out, err)
     }
 }
@@ -197,16 +222,37 @@ mount -t tmpfs tmpfs /dev/shm && mount -t tmpfs tmpfs /tmp || exit 97
 
 /// The other host running `member` (shell lines) beside its tunnel.
 pub(crate) fn remote_host_running(h: &Hosts, run: &str, run_toml: &Path, member: &str) -> Group {
+    remote_host_with(h, run, run_toml, member, &h.endpoint(), None)
+}
+
+/// [`remote_host_running`] with the tunnel connecting to `connect` (a proxy's endpoint,
+/// say) and, with `pids`, a file of this host where the shell writes `tunnel PID` and
+/// what `member` writes to descriptor 9 (`echo "controller $C" >&9`): opened before the
+/// fresh tmpfs hides it, so the test can kill the other host's processes by pid.
+pub(crate) fn remote_host_with(
+    h: &Hosts,
+    run: &str,
+    run_toml: &Path,
+    member: &str,
+    connect: &str,
+    pids: Option<&Path>,
+) -> Group {
+    let pid_fd = match pids {
+        Some(p) => format!("exec 9> '{}' || exit 95\n", p.display()),
+        None => "exec 9> /dev/null\n".into(),
+    };
     let script = format!(
-        "{handover}
+        "{pid_fd}{handover}
 echo \"shm-before $(ls -A /dev/shm | wc -l)\"
 echo \"shm-dev $(stat -c %d /dev/shm)\"
-/tmp/seat-tunnel --quiet --member-host --run {run} --connect {ep} & T=$!
+/tmp/seat-tunnel {quiet}--member-host --run {run} --connect {connect} & T=$!
+echo \"tunnel $T\" >&9
 {member}
 wait $T; echo \"tunnel-exit $?\"
 ",
         handover = handover(run_toml, &["seat-tunnel", "controller", "fake_peer"]),
-        ep = h.endpoint(),
+        // A fault's test shows what the tunnel said when it fails.
+        quiet = if pids.is_some() { "" } else { "--quiet " },
     );
     Group::spawn(
         Command::new("nsenter")
@@ -258,4 +304,46 @@ pub(crate) fn t0_ns(out: &Path) -> u64 {
     let text = std::fs::read_to_string(live(out).join("processes.json")).expect("processes.json");
     let v: serde_json::Value = serde_json::from_str(&text).expect("processes.json parses");
     v["t0_ns"].as_u64().expect("t0_ns")
+}
+
+/// `argv` started on the other host, in the namespaces of its shell `shell_pid` (a
+/// restarted tunnel or controller: its binaries are on that host's /tmp), stdout
+/// dropped, stderr piped.
+pub(crate) fn on_the_other_host(shell_pid: u32, argv: &[&str]) -> Group {
+    Group::spawn(
+        Command::new("nsenter")
+            .args(["-t", &shell_pid.to_string(), "-n", "-m", "--"])
+            .args(argv)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped()),
+    )
+}
+
+/// The pid the other host wrote as `NAME PID` to `pids`, waiting for it (up to
+/// [`PATIENCE`]); the last such line when there are several.
+pub(crate) fn pid_of(pids: &Path, name: &str) -> i32 {
+    let start = Instant::now();
+    loop {
+        let text = std::fs::read_to_string(pids).unwrap_or_default();
+        let found = text
+            .lines()
+            .rev()
+            .find_map(|l| l.strip_prefix(name)?.strip_prefix(' ')?.trim().parse().ok());
+        if let Some(pid) = found {
+            return pid;
+        }
+        assert!(
+            start.elapsed() < PATIENCE,
+            "no '{name} PID' in {}: {text}",
+            pids.display()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// SIGKILL to `pid`, a process of the other host this test started (through its shell).
+pub(crate) fn kill_pid(pid: i32) {
+    // SAFETY: kill(2) of a pid the other host's shell of this test reported.
+    let r = unsafe { libc::kill(pid, libc::SIGKILL) };
+    assert_eq!(r, 0, "kill({pid}): {}", std::io::Error::last_os_error());
 }

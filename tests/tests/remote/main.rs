@@ -10,7 +10,9 @@
 //! returns. Each test removes its namespaces and processes in Drop guards.
 
 mod checks;
+mod faults;
 mod hosts;
+mod proxy;
 
 use checks::*;
 use hosts::*;
@@ -101,19 +103,9 @@ fn cable_pulled_for_200_ms_goes_safe_and_resumes() {
 /// streak it starts in, which on a loaded host may have begun before the pull). Returns
 /// (the link's count, the other causes found, which must be none).
 fn cut_misses(misses_csv: &str, down_done_tick: u64) -> (usize, Vec<String>) {
-    let mut lines = misses_csv.lines();
-    let head: Vec<&str> = lines.next().expect("header").split(',').collect();
-    let col = |name: &str| head.iter().position(|h| *h == name).expect(name);
-    let (tick, kind, cause, late) = (col("tick"), col("kind"), col("cause"), col("plant_late_us"));
     let (mut link, mut others) = (0, Vec::new());
-    for l in lines {
-        let f: Vec<&str> = l.split(',').collect();
-        let t: u64 = f[tick].parse().expect("tick");
-        let on_time = f[late].parse::<f64>().is_ok_and(|us| us < 499.9);
-        if f[kind] != "miss" || !on_time || t <= down_done_tick || t > down_done_tick + 180 {
-            continue;
-        }
-        match f[cause] {
+    for (t, c) in on_time_misses(misses_csv, down_done_tick) {
+        match c.as_str() {
             "link" => link += 1,
             c => others.push(format!("tick {t}: {c}")),
         }
@@ -137,7 +129,7 @@ fn foreign_protocol_is_refused_across_the_link() {
     };
     let s = Scratch::new("rproto");
     let out = s.path("out");
-    let bridge = Group(Some(spawn_bridge(
+    let bridge = Group::of(spawn_bridge(
         &s,
         "out",
         &[
@@ -150,7 +142,7 @@ fn foreign_protocol_is_refused_across_the_link() {
             "--connect-timeout-s",
             "20",
         ],
-    )));
+    ));
     let tunnel_a = plant_tunnel(&h, &s.run, &["--quiet"]);
     wait_for(&live(&out).join("run.toml"));
     let member = format!(
