@@ -5,9 +5,11 @@
 //! tunnel lists the run's nodes every [`LOOK_PERIOD`] and follows the member's (by its
 //! node name, the role). A node iceoryx2 finds dead — its process ended without leaving
 //! (SIGKILL, a crash) — is announced as [`MEMBER_DIED`] and its stale resources removed
-//! at once: nobody else on this host cleans dead nodes up, and until someone does, a dead
-//! controller's publisher holds the command service's single publisher slot, so its
-//! restart could not publish. A new node of the member (its restart) is [`MEMBER_ALIVE`].
+//! at once: until someone does, a dead controller's publisher holds the command
+//! service's single publisher slot. (A restart's own node creation cleans dead nodes up
+//! too, iceoryx2's default; done here, the slot is free whenever and however the member
+//! comes back, and no dead subscriber is left on the sensors meanwhile.) A new node of
+//! the member (its restart) is [`MEMBER_ALIVE`].
 //!
 //! The announcements travel on the run's member-state service
 //! ([`Stream::MemberState`]), which crosses the link to the bridge: the thread's own

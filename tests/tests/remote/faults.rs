@@ -247,9 +247,10 @@ fn check_fault(r: &Remote, f: &Fault, resumed_by_tick: u64) -> (u64, u64) {
     (start, end)
 }
 
-/// The cable pulled for 2 s, then a link that delays every byte 20 ms each way for 1 s
-/// (a proxy of the test's own: [`Proxy`]), then the other host's tunnel SIGKILLed and
-/// started again 0.5 s later: three episodes, each of cause `link`.
+/// The other host's tunnel SIGKILLed and started again 0.5 s later, then the cable
+/// pulled for 2 s, then a link that delays every byte 20 ms each way for 1 s (a proxy
+/// of the test's own: [`Proxy`]): three episodes, each of cause `link`. The tunnel goes
+/// first: its successor's first discovery cycle took 3–4 s here.
 #[test]
 fn cable_2_s_delay_and_remote_tunnel_killed_each_go_safe_and_resume() {
     let _serial = serial();
@@ -258,7 +259,15 @@ fn cable_2_s_delay_and_remote_tunnel_killed_each_go_safe_and_resume() {
     };
     let proxy = proxy.expect("proxy");
     let mut faults = Vec::new();
-    rig.at(4.0);
+    rig.at(3.0);
+    faults.push(Fault {
+        name: "remote tunnel killed, restarted after 0.5 s",
+        begun_ns: rig.kill("tunnel"),
+        cause: "link",
+    });
+    std::thread::sleep(Duration::from_millis(500));
+    rig.restart_tunnel();
+    rig.at(10.0);
     rig.h.cable(false);
     faults.push(Fault {
         name: "cable pulled 2 s",
@@ -267,7 +276,7 @@ fn cable_2_s_delay_and_remote_tunnel_killed_each_go_safe_and_resume() {
     });
     std::thread::sleep(Duration::from_secs(2));
     rig.h.cable(true);
-    rig.at(10.0);
+    rig.at(16.0);
     proxy.set_delay(Duration::from_millis(20));
     faults.push(Fault {
         name: "link delaying 20 ms each way for 1 s",
@@ -276,15 +285,7 @@ fn cable_2_s_delay_and_remote_tunnel_killed_each_go_safe_and_resume() {
     });
     std::thread::sleep(Duration::from_secs(1));
     proxy.set_delay(Duration::ZERO);
-    rig.at(14.0);
-    faults.push(Fault {
-        name: "remote tunnel killed, restarted after 0.5 s",
-        begun_ns: rig.kill("tunnel"),
-        cause: "link",
-    });
-    std::thread::sleep(Duration::from_millis(500));
-    rig.restart_tunnel();
-    let t_kill = rig.tick(faults[2].begun_ns);
+    let t_kill = rig.tick(faults[0].begun_ns);
     let (r, remote, restarted) = rig.finish();
     drop(proxy);
     check_link_figures(&r.report);
@@ -370,5 +371,9 @@ fn remote_controller_killed_and_restarted_is_named_and_rejoins() {
     // Two restarts were killed in turn; the last ended with the run.
     let codes: Vec<Option<i32>> = restarted.iter().map(|(_, c, _)| *c).collect();
     assert_eq!(codes, [None, None, Some(0)], "{restarted:?}");
-    eprintln!("rejoin, ticks from the restart to the first fresh command: {rejoin:?}");
+    let member_tunnel = remote.lines().rev().find(|l| l.contains("ended ("));
+    eprintln!(
+        "rejoin, ticks from the restart to the first fresh command: {rejoin:?}; member host's tunnel: {}",
+        member_tunnel.unwrap_or("-")
+    );
 }
