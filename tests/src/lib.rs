@@ -9,6 +9,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::atomic::{AtomicU32, Ordering};
 
+pub mod tmux;
+
 /// The folder holding `bridge`, `plant`, `controller`, `excitation` and `seat`.
 pub fn bin_dir() -> PathBuf {
     if let Ok(d) = std::env::var("SEAT_HIL_BIN_DIR") {

@@ -8,82 +8,10 @@
 //! Skipped (with a line saying so) when tmux is not installed, except on CI (`CI` set),
 //! where `.ci/run` installs it and a missing tmux fails.
 
+use seat_systests::tmux::{Tmux, tmux_present};
 use seat_systests::{PATIENCE, Scratch, bin, samples, serial, spawn_bridge};
 use std::process::Command;
 use std::time::{Duration, Instant};
-
-/// A tmux session of its own (own server socket too), killed when dropped.
-struct Tmux {
-    socket: String,
-    name: String,
-}
-
-impl Tmux {
-    fn start(socket: &str, name: &str, cmd: &str) -> Tmux {
-        let ok = Command::new("tmux")
-            .args(["-L", socket, "new-session", "-d", "-s", name])
-            .args(["-x", "80", "-y", "24", cmd])
-            .status()
-            .expect("tmux new-session")
-            .success();
-        assert!(ok, "tmux new-session {name} failed");
-        Tmux {
-            socket: socket.into(),
-            name: name.into(),
-        }
-    }
-
-    fn capture(&self) -> String {
-        let o = Command::new("tmux")
-            .args(["-L", &self.socket, "capture-pane", "-p", "-t", &self.name])
-            .output()
-            .expect("tmux capture-pane");
-        String::from_utf8_lossy(&o.stdout).into_owned()
-    }
-
-    fn keys(&self, keys: &[&str]) {
-        let ok = Command::new("tmux")
-            .args(["-L", &self.socket, "send-keys", "-t", &self.name])
-            .args(keys)
-            .status()
-            .expect("tmux send-keys")
-            .success();
-        assert!(ok, "send-keys to {}", self.name);
-    }
-
-    fn alive(&self) -> bool {
-        Command::new("tmux")
-            .args(["-L", &self.socket, "has-session", "-t", &self.name])
-            .stderr(std::process::Stdio::null())
-            .status()
-            .map(|s| s.success())
-            .unwrap_or(false)
-    }
-
-    /// Captures until `pred` holds (or `limit` passes); returns the last screen.
-    fn wait_for(&self, limit: Duration, pred: impl Fn(&str) -> bool) -> (bool, String) {
-        let start = Instant::now();
-        loop {
-            let s = self.capture();
-            if pred(&s) {
-                return (true, s);
-            }
-            if start.elapsed() > limit {
-                return (false, s);
-            }
-            std::thread::sleep(Duration::from_millis(100));
-        }
-    }
-}
-
-impl Drop for Tmux {
-    fn drop(&mut self) {
-        let _ = Command::new("tmux")
-            .args(["-L", &self.socket, "kill-session", "-t", &self.name])
-            .stderr(std::process::Stdio::null())
-            .status();
-    }
-}
 
 /// Kills the bridge if the test fails before it ended.
 struct Bridge(std::process::Child);
@@ -139,10 +67,6 @@ fn pane_pid(socket: &str, name: &str) -> u32 {
     text.trim()
         .parse()
         .unwrap_or_else(|_| panic!("pane pid: {text:?}"))
-}
-
-fn tmux_present() -> bool {
-    Command::new("tmux").arg("-V").output().is_ok()
 }
 
 #[test]
