@@ -12,7 +12,7 @@ pub use seat_controller::tuning::{
     Applied, ChangeError, Param, ParamChange, ParamValue, Schedule, TunedLaw,
 };
 use seat_protocol::names::{BadRunName, check_run_name, run_node, run_root_path};
-use seat_protocol::tuning::{TUNE_REFUSED, TuneResponse, get_text, open_tune};
+use seat_protocol::tuning::{TUNE_REFUSED, TUNE_UNANSWERED, TuneResponse, get_text, open_tune};
 use seat_run::law_events::{RunTuning, schedule_of_events};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -97,6 +97,15 @@ pub enum TuneError {
         waited_s: f64,
         /// What was waited for.
         what: &'static str,
+    },
+    /// The controller is on another host and did not answer across the link in time:
+    /// the tunnel answered in its place (`seat-tunnel`'s relay, `TUNE_UNANSWERED`).
+    #[error("run '{run}': no answer from the controller across the link: {reason}")]
+    Unanswered {
+        /// Run name.
+        run: String,
+        /// Why, as the tunnel said it.
+        reason: String,
     },
     /// iceoryx2 failed.
     #[error("run '{run}': {what}: {message}")]
@@ -219,7 +228,14 @@ fn exchange(
             .receive()
             .map_err(|e| ipc(run, "receive")(format!("{e:?}")))?
         {
-            return Ok(*r.payload());
+            let r = *r.payload();
+            if r.status == TUNE_UNANSWERED {
+                return Err(TuneError::Unanswered {
+                    run: run.into(),
+                    reason: get_text(&r.reason),
+                });
+            }
+            return Ok(r);
         }
         if start.elapsed() >= timeout {
             return Err(timed_out("an answer; the run may not be ticking"));
@@ -313,7 +329,7 @@ pub struct SetArgs {
 }
 
 /// Runs `bridge set`: prints each outcome; returns the exit code (0 applied, 1 refused by
-/// the controller, 2 bad input or no run).
+/// the controller, 2 bad input, no run, or no answer — across a link too).
 pub fn set(a: &SetArgs) -> i32 {
     let timeout = match seat_protocol::config::check_connect_timeout("--timeout-s", a.timeout_s) {
         Ok(t) => t,

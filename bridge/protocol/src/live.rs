@@ -244,3 +244,53 @@ impl LiveStatus {
         LivePhase::from_u32(self.phase)
     }
 }
+
+/// plant host's tunnel → viewers: the link to a member on another host as this host sees
+/// it, every [`LIVE_PERIOD_MS`] (issue 23, item 3). Published by `seat-tunnel` on
+/// [`crate::Stream::Link`], beside the bridge's [`LiveStatus`], so the bridge's loop
+/// carries nothing more; `bridge watch` shows it when the service exists.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("seat-hil/LiveLink/v1")]
+#[repr(C)]
+pub struct LiveLink {
+    /// [`crate::PROTOCOL_VERSION`] of the tunnel.
+    pub protocol_version: u32,
+    /// 0.
+    pub reserved: u32,
+    /// Status number, from 0.
+    pub frame: u64,
+    /// The member on the other host, NUL-padded ("controller").
+    pub remote: [u8; 16],
+    /// What carries it, NUL-padded ("seat-tunnel zenoh listen tcp/10.0.0.1:7447").
+    pub via: [u8; 96],
+    /// ms since the member's last command reached this host; -1: none yet.
+    pub command_ago_ms: i64,
+    /// That command's tick (its `seq`); -1: none yet.
+    pub command_tick: i64,
+    /// ms since anything last came from the other host (samples or offers); -1: never.
+    pub heard_ago_ms: i64,
+    /// Tuning requests relayed to the other host.
+    pub tune_asks: u64,
+    /// Of them, answered from there (applied or refused by the controller).
+    pub tune_answered: u64,
+    /// Of them, answered by a tunnel in the controller's place (no answer in time).
+    pub tune_unanswered: u64,
+}
+
+impl Default for LiveLink {
+    fn default() -> Self {
+        LiveLink {
+            protocol_version: crate::PROTOCOL_VERSION,
+            reserved: 0,
+            frame: 0,
+            remote: [0; 16],
+            via: [0; 96],
+            command_ago_ms: -1,
+            command_tick: -1,
+            heard_ago_ms: -1,
+            tune_asks: 0,
+            tune_answered: 0,
+            tune_unanswered: 0,
+        }
+    }
+}

@@ -37,6 +37,14 @@ pub enum Stream {
     LawEvents,
     /// a remote member's host → bridge: the member alive or dead (`member_state.rs`)
     MemberState,
+    /// plant host's tunnel → controller host's tunnel: a tuning request relayed across
+    /// the link, which carries no request–response service (`tuning::TuneAsk`, issue 23)
+    TuneAsk,
+    /// controller host's tunnel → plant host's tunnel: the controller's answer to a
+    /// relayed request (`tuning::TuneAnswer`)
+    TuneAnswer,
+    /// plant host's tunnel → viewers: the link's state (`live::LiveLink`, `bridge watch`)
+    Link,
 }
 
 impl Stream {
@@ -53,6 +61,9 @@ impl Stream {
             Stream::Tune => "tune",
             Stream::LawEvents => "law-events",
             Stream::MemberState => "member-state",
+            Stream::TuneAsk => "tune-ask",
+            Stream::TuneAnswer => "tune-answer",
+            Stream::Link => "link",
         }
     }
 }

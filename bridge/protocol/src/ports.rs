@@ -45,7 +45,8 @@ pub fn max_buffer(stream: Stream) -> usize {
         Stream::Control => 4,
         Stream::Hello => 16,
         Stream::Status => 16,
-        Stream::Tune => 64,
+        Stream::Tune | Stream::TuneAsk | Stream::TuneAnswer => 64,
+        Stream::Link => 16,
         // Every announcement is recorded (issue 21): as deep as the recorded streams, so
         // a bridge the lockstep window lets fall behind still has them; a gap in
         // `LawEvent::seq` is counted as lost (a fault) all the same.
@@ -81,6 +82,7 @@ pub fn rightful_publisher(stream: Stream) -> &'static str {
         Stream::Control | Stream::Status => "bridge",
         Stream::Hello | Stream::Tune => "any member",
         Stream::MemberState => "a remote member's tunnel",
+        Stream::TuneAsk | Stream::TuneAnswer | Stream::Link => "tunnel",
     }
 }
 

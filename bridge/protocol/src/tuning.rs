@@ -32,6 +32,10 @@ pub const N_PARAMS: usize = 7;
 pub const TUNE_APPLIED: u32 = 0;
 /// Answer status: refused, nothing applied ([`TuneResponse::reason`]).
 pub const TUNE_REFUSED: u32 = 1;
+/// Answer status: no answer from the controller (a tunnel's relay answered in its
+/// place, [`TuneResponse::reason`] says why): whether the change was applied is not
+/// known — events.csv records it if it was.
+pub const TUNE_UNANSWERED: u32 = 2;
 
 /// The tuning service of a run.
 pub type TuneService = ReqResFactory<ipc::Service, TuneRequest, (), TuneResponse, ()>;
@@ -109,6 +113,36 @@ impl Default for TuneResponse {
             reason: [0; REASON_LEN],
         }
     }
+}
+
+/// A tuning request relayed across hosts (issue 23): iceoryx2's link carries
+/// publish–subscribe only, so the plant host's tunnel serves the run's tuning service and
+/// publishes each request it receives as one of these, and the controller host's tunnel
+/// replays it to the controller as a client.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("seat-hil/TuneAsk/v1")]
+#[repr(C)]
+pub struct TuneAsk {
+    /// The relay's number of the request (from 1; the answer carries it back).
+    pub id: u64,
+    /// How long the plant host's tunnel waits for the answer, ms: the controller's host's
+    /// tunnel gives the controller two thirds of it, so its own reason gets back in time.
+    pub timeout_ms: u32,
+    /// 0.
+    pub reserved: u32,
+    /// The request as the client sent it.
+    pub request: TuneRequest,
+}
+
+/// The answer to a [`TuneAsk`], relayed back.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("seat-hil/TuneAnswer/v1")]
+#[repr(C)]
+pub struct TuneAnswer {
+    /// [`TuneAsk::id`] of the request answered.
+    pub id: u64,
+    /// The controller's answer (or the controller host's tunnel's [`TUNE_UNANSWERED`]).
+    pub response: TuneResponse,
 }
 
 /// controller → bridge: one change made, in effect from tick `tick` on. v2 (protocol

@@ -17,10 +17,10 @@
 //! Only the services the remote member needs cross ([`crossing`]; for the controller:
 //! sensors, command, control, hello, law events and the sensors / command events).
 //! iceoryx2's link carries publish-subscribe and event services only: the
-//! request-response tuning service (`bridge set`, issue 11) does not cross. On the
-//! member's host (`--member-host`) the tunnel holds a tuning service of its own so the
-//! controller opens one as it does locally; a remote controller follows the run's
-//! schedule, live tuning reaches it only from its own host. On the remote
+//! request-response tuning service (`bridge set`, issue 11) is relayed over two
+//! pub/sub services that cross, `tune-ask` and `tune-answer` ([`relay`]): the plant
+//! host's tunnel serves the run's tuning service, the member host's (`--member-host`)
+//! holds one there and replays each request to the controller. On the remote
 //! host the tunnel mirrors them with the payload types the plant host offers, so a
 //! member built from another protocol version is refused there exactly as locally
 //! (iceoryx2's `IncompatibleTypes`, or the bridge's hello check for a foreign version).
@@ -38,6 +38,10 @@ pub mod member;
 pub mod ping;
 #[cfg(feature = "zenoh")]
 pub mod pump;
+#[cfg(feature = "zenoh")]
+pub mod relay;
+#[cfg(feature = "zenoh")]
+pub mod status;
 #[cfg(feature = "zenoh")]
 pub mod watch;
 
@@ -77,6 +81,8 @@ impl Remote {
                 Stream::Hello,
                 Stream::LawEvents,
                 Stream::MemberState,
+                Stream::TuneAsk,
+                Stream::TuneAnswer,
             ],
             Remote::Excitation => &[Stream::Floor, Stream::Control, Stream::Hello],
             Remote::Plant => &[
@@ -208,7 +214,9 @@ mod tests {
                 "seat-hil/r1/control",
                 "seat-hil/r1/hello",
                 "seat-hil/r1/law-events",
-                "seat-hil/r1/member-state"
+                "seat-hil/r1/member-state",
+                "seat-hil/r1/tune-ask",
+                "seat-hil/r1/tune-answer"
             ]
         );
         assert!(

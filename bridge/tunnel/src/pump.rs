@@ -1,6 +1,7 @@
 //! The tunnel's loop: discover what both sides offer, move every pending sample and
 //! notification, sleep until either side has something new.
 
+use crate::relay::Relay;
 use crate::watch::{Findings, Watcher};
 use crate::{Remote, check_endpoint, crossing, tunnel_config, zenoh_config};
 use iceoryx2::port::listener::Listener;
@@ -43,9 +44,15 @@ pub struct TunnelArgs {
     #[arg(long)]
     pub quiet: bool,
     /// This is the remote member's host (no bridge here): hold the run's tuning service
-    /// here, which the link cannot carry (request-response), so the member opens it.
+    /// here, which the link cannot carry (request-response), so the controller opens it,
+    /// and replay there the requests the plant host's tunnel relays ([`crate::relay`]).
     #[arg(long)]
     pub member_host: bool,
+    /// How long this host's tunnel waits for the answer to a live-tuning request it
+    /// relayed to the controller's host, ms (then it answers that the link did not; keep
+    /// it below `bridge set --timeout-s`) [100, 60000].
+    #[arg(long, default_value_t = crate::relay::DEFAULT_TIMEOUT_MS)]
+    pub tune_timeout_ms: u32,
     /// Test only: the discovery watcher sleeps this much longer in every look, ms (a
     /// watcher this slow must not slow the loop down: discovery is off the data path).
     #[arg(long, default_value_t = 0, hide = true)]
@@ -80,9 +87,10 @@ pub enum TunnelError {
         /// The carrier's error.
         reason: String,
     },
-    /// The member's host's own services (the run's tuning service, the member-state
-    /// thread, [`crate::member`]) could not be made.
-    #[error("run '{run}': --member-host: {reason}")]
+    /// The tuning relay's ports ([`crate::relay`]; on the member's host the run's tuning
+    /// service, [`crate::member::hold_tune`]) or the member-state thread
+    /// ([`crate::member`]) could not be made.
+    #[error("run '{run}': {reason}")]
     Tune {
         /// Run name.
         run: String,
@@ -123,6 +131,8 @@ pub struct Outcome {
     /// True when it ended because the other host's tunnel left after the run went (the
     /// member's host only: its run is over).
     pub peer_left: bool,
+    /// What the tuning relay did (a remote controller only).
+    pub tune: crate::relay::Counts,
 }
 
 /// Checks the flags: a run name, at least one endpoint, each `PROTO/ADDRESS`.
@@ -143,6 +153,12 @@ pub fn check(a: &TunnelArgs) -> Result<(), TunnelError> {
         return Err(TunnelError::Flag(format!(
             "--watch-stall-ms {}: allowed: 0 to 60000",
             a.watch_stall_ms
+        )));
+    }
+    if !(100..=60_000).contains(&a.tune_timeout_ms) {
+        return Err(TunnelError::Flag(format!(
+            "--tune-timeout-ms {}: allowed: 100 to 60000",
+            a.tune_timeout_ms
         )));
     }
     if a.linger_ms > 60_000 {
@@ -319,15 +335,6 @@ pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
         run: a.run.clone(),
         reason: e.to_string(),
     })?;
-    let _tune = match a.member_host {
-        true => Some(
-            crate::member::hold_tune(link.node(), &a.run).map_err(|reason| TunnelError::Tune {
-                run: a.run.clone(),
-                reason,
-            })?,
-        ),
-        false => None,
-    };
     let _life = match (a.member_host, a.remote) {
         (true, Remote::Controller) => {
             let config = tunnel_config(&a.run)?;
@@ -336,13 +343,14 @@ pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
                 crate::member::MemberWatch::start(config, a.run.clone(), role).map_err(|e| {
                     TunnelError::Tune {
                         run: a.run.clone(),
-                        reason: format!("the member-state thread: {e}"),
+                        reason: format!("--member-host: the member-state thread: {e}"),
                     }
                 })?,
             )
         }
         _ => None,
     };
+    let mut relay = Relay::of_tunnel(a)?;
     seat_protocol::owner::seal_shm(&a.run);
     let mut local = Local {
         run: a.run.clone(),
@@ -378,6 +386,9 @@ pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
         }
         out.cycles += 1;
         out.failed_cycles += link.propagate().is_err() as u64;
+        if let Some(r) = relay.as_mut() {
+            r.poll();
+        }
         match local.phase_seen() {
             Some(p) if p == RunPhase::Stop as u32 && stop_at.is_none() => {
                 stop_at = Some(Instant::now() + Duration::from_millis(a.linger_ms));
@@ -397,10 +408,15 @@ pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
         // SAFETY: the wake listener outlives this cycle's ppoll.
         fds.push(unsafe { wake.file_descriptor().native_handle() });
         wait_any(&fds, IDLE_WAIT);
-        let _ = wake.try_wait(|_| {});
+        let mut heard = false;
+        let _ = wake.try_wait(|_| heard = true);
         local.drain();
+        if let Some(r) = relay.as_mut() {
+            r.heard(heard);
+        }
     }
     out.watcher = (watcher.findings().changes(), watcher.findings().listings());
+    out.tune = relay.as_ref().map(Relay::counts).unwrap_or_default();
     say(out.to_string());
     Ok(out)
 }
@@ -494,8 +510,13 @@ impl std::fmt::Display for Outcome {
         )?;
         write!(
             f,
-            "; watcher: {} changes, {} listings",
-            self.watcher.0, self.watcher.1
+            "; watcher: {} changes, {} listings; tuning relay: {} asked, {} answered, {} unanswered, {} late",
+            self.watcher.0,
+            self.watcher.1,
+            self.tune.asks,
+            self.tune.answered,
+            self.tune.unanswered,
+            self.tune.late
         )
     }
 }

@@ -61,6 +61,23 @@ fn linger_out_of_range_is_refused() {
 }
 
 #[test]
+fn a_tuning_relay_timeout_out_of_range_is_refused() {
+    for bad in ["99", "60001"] {
+        assert_refused(
+            &[
+                "--run",
+                "t1",
+                "--listen",
+                "tcp/127.0.0.1:1",
+                "--tune-timeout-ms",
+                bad,
+            ],
+            &["--tune-timeout-ms", bad, "100 to 60000"],
+        );
+    }
+}
+
+#[test]
 fn a_run_name_that_cannot_name_a_namespace_is_refused() {
     let (code, err) = tunnel(&["--run", "a/b", "--listen", "tcp/127.0.0.1:1"]);
     assert_eq!(code, Some(2), "exit {code:?}, stderr: {err}");

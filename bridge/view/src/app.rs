@@ -3,8 +3,9 @@
 //! in-process by the unit tests (ratatui's `TestBackend`).
 
 use crossterm::event::{KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
-use seat_protocol::live::{LivePhase, LiveStatus};
+use seat_protocol::live::{LiveLink, LivePhase, LiveStatus};
 use std::collections::VecDeque;
+use std::time::Instant;
 
 /// Seconds of strip chart the viewer keeps.
 pub const STRIP_S: f64 = 10.0;
@@ -81,6 +82,8 @@ pub struct App {
     pub message: Option<String>,
     /// Whether tuning keys are offered.
     pub can_tune: bool,
+    /// The newest link status (a member on another host) and when it came.
+    pub link: Option<(LiveLink, Instant)>,
 }
 
 impl App {
@@ -96,7 +99,13 @@ impl App {
             input: None,
             message: None,
             can_tune,
+            link: None,
         }
+    }
+
+    /// Takes the plant host's tunnel's newest link status.
+    pub fn on_link(&mut self, l: LiveLink) {
+        self.link = Some((l, Instant::now()));
     }
 
     /// Takes one status: the figures replace the last ones, the strip rows are appended

@@ -109,7 +109,7 @@ fn footer_text(app: &App) -> Line<'static> {
 fn overview(f: &mut Frame, app: &App, s: &LiveStatus, area: Rect) {
     let (w, h) = CHARTS_MIN;
     if area.width < w || area.height < h {
-        f.render_widget(Paragraph::new(figure_lines(s, area.width)), area);
+        f.render_widget(Paragraph::new(figure_lines(app, s, area.width)), area);
         return;
     }
     let [charts, side] =
@@ -132,7 +132,7 @@ fn overview(f: &mut Frame, app: &App, s: &LiveStatus, area: Rect) {
     let block = Block::new().borders(Borders::LEFT);
     let inner = block.inner(side);
     f.render_widget(block, side);
-    f.render_widget(Paragraph::new(figure_lines(s, inner.width)), inner);
+    f.render_widget(Paragraph::new(figure_lines(app, s, inner.width)), inner);
 }
 
 /// Min and max of each of `cols` buckets over the last [`STRIP_S`], as (t − t_newest in
@@ -228,8 +228,10 @@ fn causes_short(c: &[u64; LIVE_CAUSES]) -> String {
     }
 }
 
-/// The figures of the overview's side panel (also the whole body when small).
-fn figure_lines(s: &LiveStatus, width: u16) -> Vec<Line<'static>> {
+/// The figures of the overview's side panel (also the whole body when small); with a
+/// member on another host, the link's lines ([`crate::remote`]).
+fn figure_lines(app: &App, s: &LiveStatus, width: u16) -> Vec<Line<'static>> {
+    let link = app.link.as_ref();
     let bold = Style::new().add_modifier(Modifier::BOLD);
     let mut v = vec![
         Line::styled(
@@ -262,11 +264,17 @@ fn figure_lines(s: &LiveStatus, width: u16) -> Vec<Line<'static>> {
         )),
         Line::from(format!("underruns {}", s.underruns)),
     ];
-    v.push(Line::from(latency_line("s→c", &s.sensor_to_command)));
+    v.push(Line::from(match link {
+        Some(_) => crate::remote::round_trip_line(s),
+        None => latency_line("s→c", &s.sensor_to_command),
+    }));
     v.push(Line::from(latency_line("late", &s.tick_lateness)));
     v.extend(gain_lines(s));
     for p in s.procs() {
         v.push(Line::from(proc_line(p)));
+    }
+    if let Some((l, at)) = link {
+        v.extend(crate::remote::link_lines(l, at.elapsed(), width));
     }
     if width < 24 {
         v.truncate(3);

@@ -6,6 +6,7 @@
 
 pub mod app;
 pub mod draw;
+pub mod remote;
 pub mod source;
 
 use anyhow::Context;
@@ -202,6 +203,9 @@ fn view_loop(
             app.on_status(s);
             dirty = true;
         })?;
+        if let Some(l) = source.poll_link() {
+            app.on_link(l);
+        }
         dirty |= note_feed(app, polled, &host);
         if dirty || last_draw.is_none_or(|t| t.elapsed() >= Duration::from_secs(1)) {
             screen.term.draw(|f| draw::draw(f, app))?;

@@ -8,7 +8,7 @@
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::port_factory::PortFactory;
-use seat_protocol::live::{LivePhase, LiveStatus};
+use seat_protocol::live::{LiveLink, LivePhase, LiveStatus};
 use seat_protocol::ports::PubSub;
 use seat_protocol::{Stream, run_config, run_node, service_name};
 use std::time::{Duration, Instant};
@@ -30,6 +30,13 @@ pub enum Polled {
 }
 
 struct Open {
+    /// The plant host's tunnel's link status (a run with a remote member; opened once
+    /// the tunnel made it, looked for every [`ALIVE_POLL`]).
+    link: Option<(
+        iceoryx2::port::subscriber::Subscriber<ipc::Service, LiveLink, ()>,
+        PubSub<LiveLink>,
+    )>,
+    link_check: Option<Instant>,
     sub: iceoryx2::port::subscriber::Subscriber<ipc::Service, LiveStatus, ()>,
     service: PubSub<LiveStatus>,
     _node: Node<ipc::Service>,
@@ -107,6 +114,34 @@ impl StatusSource {
         }
     }
 
+    /// The newest link status of the plant host's tunnel since the last call (a run
+    /// whose controller is on another host, `seat-tunnel`), once attached to the run.
+    /// Read-only like the status: the service is opened, never created.
+    pub fn poll_link(&mut self) -> Option<LiveLink> {
+        let run = self.run.clone();
+        let o = self.open.as_mut()?;
+        if o.link.is_none() && o.link_check.is_none_or(|t| t.elapsed() >= ALIVE_POLL) {
+            o.link_check = Some(Instant::now());
+            let full = service_name(&run, Stream::Link);
+            let opened = ServiceName::new(&full).ok().and_then(|name| {
+                let svc = o
+                    ._node
+                    .service_builder(&name)
+                    .publish_subscribe::<LiveLink>()
+                    .open()
+                    .ok()?;
+                Some((svc.subscriber_builder().create().ok()?, svc))
+            });
+            o.link = opened;
+        }
+        let (sub, _) = o.link.as_ref()?;
+        let mut newest = None;
+        while let Ok(Some(s)) = sub.receive() {
+            newest = Some(*s);
+        }
+        newest
+    }
+
     /// Opens the service if it exists now; false: not yet.
     fn try_open(&mut self) -> anyhow::Result<bool> {
         if self
@@ -147,6 +182,8 @@ impl StatusSource {
             .create()
             .map_err(|e| anyhow::anyhow!("run '{}': status subscriber: {e:?}", self.run))?;
         self.open = Some(Open {
+            link: None,
+            link_check: None,
             sub,
             service,
             _node: node,

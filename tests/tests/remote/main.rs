@@ -13,6 +13,7 @@ mod checks;
 mod faults;
 mod hosts;
 mod proxy;
+mod set;
 
 use checks::*;
 use hosts::*;
