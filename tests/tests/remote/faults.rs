@@ -207,10 +207,11 @@ impl Rig {
 /// What every fault must show in the records: the valves safe within the watchdog of
 /// its action (the episode holding tick begun + W + 2), that episode over before
 /// `resumed_by_tick` (the next fault, or the run's end), its on-time misses all of the
-/// fault's cause, and the episode's cause the fault's too — unless the host had a hand
-/// in the streak it starts in (an episode takes the cause of most of its streak's
-/// misses so far): it began before the fault (a stall the fault prolonged), or a miss
-/// from the fault to its start had the plant late (this shared host's).
+/// fault's cause, and the episode's cause the fault's too — unless something else had a
+/// hand in the streak of misses it starts in (an episode takes the cause of most of its
+/// streak's misses so far): the streak began before the fault (a stall, or link jitter,
+/// the fault then prolonged), or a miss of it up to the episode had the plant late
+/// (this shared host's).
 fn check_fault(r: &Remote, f: &Fault, resumed_by_tick: u64) -> (u64, u64) {
     let begun = (f.begun_ns - r.t0) / seat_protocol::TICK_NS;
     let must_be_safe = begun + WATCHDOG_TICKS + 2;
@@ -234,13 +235,25 @@ fn check_fault(r: &Remote, f: &Fault, resumed_by_tick: u64) -> (u64, u64) {
         f.name,
         f.cause
     );
-    let host_in_it = misses_in(&r.misses_csv, begun, start).iter().any(|m| !m.2);
-    if start >= begun && !host_in_it {
+    // The streak the episode starts in: consecutive missed ticks up to its start.
+    let before = misses_in(&r.misses_csv, start.saturating_sub(5000), start);
+    let mut streak_start = start;
+    while before.iter().any(|m| m.0 + 1 == streak_start) {
+        streak_start -= 1;
+    }
+    let streak = before.iter().filter(|m| m.0 >= streak_start);
+    let others_in_it = streak_start <= begun || streak.clone().any(|m| !m.2);
+    if !others_in_it {
         assert_eq!(cause, f.cause, "{}: the episode's cause", f.name);
     }
     eprintln!(
-        "{}: at tick {begun}, safe {start}..{end} ({ticks} ticks), episode cause {cause}; {} on-time misses in its first 180 ticks, all {}",
+        "{}: at tick {begun}, safe {start}..{end} ({ticks} ticks), episode cause {cause} ({}); {} on-time misses in its first 180 ticks, all {}",
         f.name,
+        if others_in_it {
+            "not checked: its streak began before the fault or had the host's misses"
+        } else {
+            "checked"
+        },
         misses.len(),
         f.cause
     );
