@@ -441,3 +441,6 @@ impl MemberSide {
         });
     }
 }
+
+#[cfg(test)]
+mod tests;
