@@ -326,6 +326,22 @@ impl Drop for LeaveOnDrop<'_> {
     }
 }
 
+/// On the member's host of a remote controller: the thread that follows the controller's
+/// node and tells the plant's host ([`crate::member`]); elsewhere none.
+fn member_watch(a: &TunnelArgs) -> Result<Option<crate::member::MemberWatch>, TunnelError> {
+    if !(a.member_host && a.remote == Remote::Controller) {
+        return Ok(None);
+    }
+    let config = tunnel_config(&a.run)?;
+    let role = seat_protocol::ports::Role::Controller;
+    crate::member::MemberWatch::start(config, a.run.clone(), role)
+        .map(Some)
+        .map_err(|e| TunnelError::Tune {
+            run: a.run.clone(),
+            reason: format!("--member-host: the member-state thread: {e}"),
+        })
+}
+
 /// Runs the tunnel until the bridge says stop (plus `--linger-ms`) or a signal.
 pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
     check(a)?;
@@ -335,21 +351,7 @@ pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
         run: a.run.clone(),
         reason: e.to_string(),
     })?;
-    let _life = match (a.member_host, a.remote) {
-        (true, Remote::Controller) => {
-            let config = tunnel_config(&a.run)?;
-            let role = seat_protocol::ports::Role::Controller;
-            Some(
-                crate::member::MemberWatch::start(config, a.run.clone(), role).map_err(|e| {
-                    TunnelError::Tune {
-                        run: a.run.clone(),
-                        reason: format!("--member-host: the member-state thread: {e}"),
-                    }
-                })?,
-            )
-        }
-        _ => None,
-    };
+    let _life = member_watch(a)?;
     let mut relay = Relay::of_tunnel(a)?;
     seat_protocol::owner::seal_shm(&a.run);
     let mut local = Local {

@@ -23,25 +23,10 @@ pub(crate) struct Remote {
 /// pulled for 200 ms at 8 s.
 pub(crate) fn remote_run(n: u32, tag: &str, cut: bool) -> Option<Remote> {
     let _serial = serial();
-    let Some(h) = Hosts::new(n) else {
-        eprintln!("skipped: `ip netns add` refused here (needs root)");
-        return None;
-    };
+    let h = Hosts::or_skip(n)?;
     let s = Scratch::new(tag);
     let out = s.path("out");
-    let via = format!("controller=seat-tunnel zenoh {}", h.endpoint());
-    let bridge = Group::of(spawn_bridge(
-        &s,
-        "out",
-        &[
-            "--remote",
-            &via,
-            "--duration",
-            DURATION_S,
-            "--connect-timeout-s",
-            "40",
-        ],
-    ));
+    let bridge = h.remote_bridge(&s, &["--duration", DURATION_S]);
     // The plant host's watcher slowed down by 500 ms a look: the loop must not notice
     // (discovery is off the data path, issue 23).
     let tunnel_a = plant_tunnel(&h, &s.run, &["--watch-stall-ms", "500"]);

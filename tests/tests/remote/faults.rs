@@ -50,25 +50,10 @@ impl Rig {
     /// Starts the run; with `proxy`, the other host reaches the plant host's tunnel
     /// through a [`Proxy`] in namespace A (returned with it).
     fn start(n: u32, tag: &str, proxy: bool) -> Option<(Rig, Option<Proxy>)> {
-        let Some(h) = Hosts::new(n) else {
-            eprintln!("skipped: `ip netns add` refused here (needs root)");
-            return None;
-        };
+        let h = Hosts::or_skip(n)?;
         let s = Scratch::new(tag);
         let out = s.path("out");
-        let via = format!("controller=seat-tunnel zenoh {}", h.endpoint());
-        let bridge = Group::of(spawn_bridge(
-            &s,
-            "out",
-            &[
-                "--remote",
-                &via,
-                "--duration",
-                DURATION_S,
-                "--connect-timeout-s",
-                "40",
-            ],
-        ));
+        let bridge = h.remote_bridge(&s, &["--duration", DURATION_S]);
         let tunnel_a = plant_tunnel(&h, &s.run, &[]);
         let proxy = proxy.then(|| {
             let at = |port: u16| format!("{}:{port}", h.addr_a).parse().expect("address");

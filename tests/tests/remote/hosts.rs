@@ -32,6 +32,24 @@ pub(crate) struct Hosts {
 }
 
 impl Hosts {
+    /// [`Hosts::new`], saying why a test that gets None is skipped.
+    pub(crate) fn or_skip(n: u32) -> Option<Hosts> {
+        let h = Hosts::new(n);
+        if h.is_none() {
+            eprintln!("skipped: `ip netns add` refused here (needs root)");
+        }
+        h
+    }
+
+    /// The bridge of a run whose controller is across the link to these hosts
+    /// (`--remote controller=seat-tunnel zenoh ENDPOINT`, 40 s to connect), with `extra`.
+    pub(crate) fn remote_bridge(&self, s: &Scratch, extra: &[&str]) -> Group {
+        let via = format!("controller=seat-tunnel zenoh {}", self.endpoint());
+        let mut args = vec!["--remote", &via, "--connect-timeout-s", "40"];
+        args.extend_from_slice(extra);
+        Group::of(spawn_bridge(s, "out", &args))
+    }
+
     /// None when this machine refuses network namespaces (not root).
     pub(crate) fn new(n: u32) -> Option<Hosts> {
         let id = std::process::id() % 100_000;

@@ -124,8 +124,7 @@ fn cut_misses(misses_csv: &str, down_done_tick: u64) -> (usize, Vec<String>) {
 #[test]
 fn foreign_protocol_is_refused_across_the_link() {
     let _serial = serial();
-    let Some(h) = Hosts::new(2) else {
-        eprintln!("skipped: `ip netns add` refused here (needs root)");
+    let Some(h) = Hosts::or_skip(2) else {
         return;
     };
     let s = Scratch::new("rproto");

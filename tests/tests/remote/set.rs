@@ -112,27 +112,12 @@ fn assert_unanswered(o: &Output, took: Duration, at_least: Duration, why: &[&str
 #[test]
 fn bridge_set_reaches_the_remote_controller_and_is_answered_as_locally() {
     let _serial = serial();
-    let Some(h) = Hosts::new(3) else {
-        eprintln!("skipped: `ip netns add` refused here (needs root)");
+    let Some(h) = Hosts::or_skip(3) else {
         return;
     };
     let s = Scratch::new("rset");
     let out = s.path("out");
-    let via = format!("controller=seat-tunnel zenoh {}", h.endpoint());
-    let bridge = Group::of(spawn_bridge(
-        &s,
-        "out",
-        &[
-            "--remote",
-            &via,
-            "--excitation",
-            "EM3",
-            "--duration",
-            DURATION_S,
-            "--connect-timeout-s",
-            "40",
-        ],
-    ));
+    let bridge = h.remote_bridge(&s, &["--excitation", "EM3", "--duration", DURATION_S]);
     let timeout = RELAY_TIMEOUT_MS.to_string();
     let tunnel_a = plant_tunnel(&h, &s.run, &["--tune-timeout-ms", &timeout]);
     wait_for(&live(&out).join("run.toml"));
@@ -248,31 +233,18 @@ fn watch_shows_the_remote_controller_and_the_links_round_trip() {
         return;
     }
     let _serial = serial();
-    let Some(h) = Hosts::new(4) else {
-        eprintln!("skipped: `ip netns add` refused here (needs root)");
+    let Some(h) = Hosts::or_skip(4) else {
         return;
     };
     let s = Scratch::new("rwatch");
     let out = s.path("out");
-    let via = format!("controller=seat-tunnel zenoh {}", h.endpoint());
     let socket = format!("seat-hil-{}", s.run);
     let view = Tmux::start(
         &socket,
         &s.run,
         &format!("{} watch {}", bin("bridge").display(), s.run),
     );
-    let bridge = Group::of(spawn_bridge(
-        &s,
-        "out",
-        &[
-            "--remote",
-            &via,
-            "--duration",
-            "12",
-            "--connect-timeout-s",
-            "40",
-        ],
-    ));
+    let bridge = h.remote_bridge(&s, &["--duration", "12"]);
     let timeout = RELAY_TIMEOUT_MS.to_string();
     let tunnel_a = plant_tunnel(&h, &s.run, &["--tune-timeout-ms", &timeout]);
     wait_for(&live(&out).join("run.toml"));
