@@ -13,6 +13,11 @@
 # echo on the remote "host", the pinger on the plant's, over the same veth pair and a
 # zenoh session configured as the tunnel's; its summary line goes to OUT_DIR/ping.txt:
 #   bridge/tunnel/scripts/two-hosts.sh OUT_DIR --ping [seat-link-ping flags…]
+# With TUNNEL_LOG=1 both tunnels say what they do (not --quiet) into OUT_DIR.tunnel-plant.log
+# and OUT_DIR.tunnel-member.log beside the run's folder (the controller's lines too; the
+# bridge makes OUT_DIR itself and refuses one that exists); each
+# tunnel's last line gives its discovery cycles after the go, the longest, the watcher's
+# changes.
 set -euo pipefail
 out=$1; shift
 bin=${SEAT_HIL_BIN_DIR:-$(cd "$(dirname "$0")/../../.." && pwd)/target/release}
@@ -51,7 +56,11 @@ if [ "${1:-}" = "--ping" ]; then
 fi
 setsid "$bin/bridge" run --quiet --run "$run" --out "$out" --remote "controller=seat-tunnel zenoh $ep" "$@" &
 bridge=$!; pids+=("$bridge")
-setsid nsenter --net="/run/netns/$a" "$bin/seat-tunnel" --quiet --run "$run" --listen "$ep" &
+quiet=--quiet; tlog_a=/dev/stderr; tlog_b=/dev/stderr
+if [ "${TUNNEL_LOG:-}" = 1 ]; then
+  quiet=; tlog_a="$out.tunnel-plant.log"; tlog_b="$out.tunnel-member.log"
+fi
+setsid nsenter --net="/run/netns/$a" "$bin/seat-tunnel" $quiet --run "$run" --listen "$ep" 2>"$tlog_a" &
 pids+=($!)
 # While the run goes, its folder is the staging folder behind PARENT/.NAME.live.
 live="$(dirname "$out")/.$(basename "$out").live"
@@ -63,7 +72,7 @@ mount -t tmpfs tmpfs /dev/shm && mount -t tmpfs tmpfs /tmp || exit 97
 # opened above and are copied onto the new tmpfs.
 cat <&3 > /tmp/run.toml && cat <&4 > /tmp/seat-tunnel && cat <&5 > /tmp/controller || exit 98
 chmod 700 /tmp/seat-tunnel /tmp/controller
-/tmp/seat-tunnel --quiet --member-host --run $run --connect $ep & T=\$!
-/tmp/controller --run $run --config /tmp/run.toml; wait \$T" &
+/tmp/seat-tunnel $quiet --member-host --run $run --connect $ep & T=\$!
+/tmp/controller --run $run --config /tmp/run.toml; wait \$T" 2>"$tlog_b" &
 pids+=($!)
 wait "$bridge"
