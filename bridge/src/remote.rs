@@ -100,20 +100,19 @@ pub fn start_timing(
 }
 
 /// What the remote members' hosts said of their lives since the last call (issue 23):
-/// a death and a rejoin become fault lines (`tick K: …`, K the newest tick recorded or
-/// seen), and the attribution gives the death's missing commands their own cause.
+/// a death and a rejoin as fault lines for the report (`tick K: …`, K the newest tick
+/// recorded or seen); the attribution gives the death's missing commands their own cause.
 pub fn member_states(
     svc: &crate::services::RunServices,
     timing: &mut crate::timing::Timing,
-    watch: &mut crate::watch::FaultWatch,
     tick: i64,
-) -> anyhow::Result<()> {
+) -> anyhow::Result<Vec<String>> {
     let mut lines = Vec::new();
     svc.drain_member_states(|m| lines.extend(timing.member_state(&m)))?;
-    for what in lines {
-        watch.note(format!("tick {tick}: {what}"));
-    }
-    Ok(())
+    Ok(lines
+        .into_iter()
+        .map(|what| format!("tick {tick}: {what}"))
+        .collect())
 }
 
 /// The link's share of a remote controller's loop and the clock offset, row by row.

@@ -390,7 +390,9 @@ impl Running {
         self.roster.watch_strays(&self.svc, &mut self.control)?;
         let tick = self.asm.recorded_seq().max(self.asm.max_tele());
         let sink = &mut self.sink;
-        crate::remote::member_states(&self.svc, &mut sink.timing, &mut sink.watch, tick)?;
+        for line in crate::remote::member_states(&self.svc, &mut sink.timing, tick)? {
+            sink.watch.note(line);
+        }
         while let Some(r) = self.asm.next_row() {
             self.sink.take(r);
         }

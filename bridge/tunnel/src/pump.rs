@@ -326,6 +326,33 @@ impl Drop for LeaveOnDrop<'_> {
     }
 }
 
+/// The relay of tunnel `a`: for a remote controller only (no other member opens the
+/// tuning service).
+fn relay_of(a: &TunnelArgs) -> Result<Option<Relay>, TunnelError> {
+    if a.remote != Remote::Controller {
+        return Ok(None);
+    }
+    let config = tunnel_config(&a.run)?;
+    Relay::start(&config, &a.run, a.member_host, &via(a), a.tune_timeout_ms)
+        .map(Some)
+        .map_err(|reason| TunnelError::Tune {
+            run: a.run.clone(),
+            reason: format!("the tuning relay: {reason}"),
+        })
+}
+
+/// What carries the link, as the live view shows it.
+fn via(a: &TunnelArgs) -> String {
+    let mut v = String::from("seat-tunnel zenoh");
+    for e in &a.listen {
+        v += &format!(" listen {e}");
+    }
+    for e in &a.connect {
+        v += &format!(" connect {e}");
+    }
+    v
+}
+
 /// On the member's host of a remote controller: the thread that follows the controller's
 /// node and tells the plant's host ([`crate::member`]); elsewhere none.
 fn member_watch(a: &TunnelArgs) -> Result<Option<crate::member::MemberWatch>, TunnelError> {
@@ -352,7 +379,7 @@ pub fn run(a: &TunnelArgs) -> Result<Outcome, TunnelError> {
         reason: e.to_string(),
     })?;
     let _life = member_watch(a)?;
-    let mut relay = Relay::of_tunnel(a)?;
+    let mut relay = relay_of(a)?;
     seat_protocol::owner::seal_shm(&a.run);
     let mut local = Local {
         run: a.run.clone(),

@@ -27,9 +27,8 @@
 //! cycle. The relay's ports live on a node of their own: the link does not carry what
 //! its own node publishes (it takes that for what it brought from the other side).
 
-use crate::pump::{TunnelArgs, TunnelError};
+pub use crate::status::Counts;
 use crate::status::LinkStatus;
-use crate::{Remote, tunnel_config};
 use iceoryx2::active_request::ActiveRequest;
 use iceoryx2::pending_response::PendingResponse;
 use iceoryx2::port::client::Client;
@@ -76,19 +75,6 @@ pub fn unanswered(req: &TuneRequest, reason: &str) -> TuneResponse {
     }
 }
 
-/// Counts of the relay, for the tunnel's last line and the live view.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct Counts {
-    /// Requests relayed.
-    pub asks: u64,
-    /// Answered by the controller (applied or refused).
-    pub answered: u64,
-    /// Answered by a tunnel in the controller's place (no answer from it in time).
-    pub unanswered: u64,
-    /// Answers that came after their request was given up.
-    pub late: u64,
-}
-
 /// The relay of one tunnel: the plant host's side, or the controller host's.
 pub enum Relay {
     /// The bridge's host: serves `tune`, publishes `tune-ask`, reads `tune-answer`.
@@ -98,21 +84,6 @@ pub enum Relay {
 }
 
 impl Relay {
-    /// The relay of tunnel `a`: for a remote controller only (no other member opens the
-    /// tuning service).
-    pub fn of_tunnel(a: &TunnelArgs) -> Result<Option<Relay>, TunnelError> {
-        if a.remote != Remote::Controller {
-            return Ok(None);
-        }
-        let config = tunnel_config(&a.run)?;
-        Relay::start(&config, &a.run, a.member_host, &via(a), a.tune_timeout_ms)
-            .map(Some)
-            .map_err(|reason| TunnelError::Tune {
-                run: a.run.clone(),
-                reason: format!("the tuning relay: {reason}"),
-            })
-    }
-
     /// The relay of run `run` on a node of its own; `member_host`: the controller's side.
     /// `via` says what carries the link (the live view shows it).
     pub fn start(
@@ -159,18 +130,6 @@ impl Relay {
             Relay::Member(m) => m.counts,
         }
     }
-}
-
-/// What carries the link, as the live view shows it.
-fn via(a: &TunnelArgs) -> String {
-    let mut v = String::from("seat-tunnel zenoh");
-    for e in &a.listen {
-        v += &format!(" listen {e}");
-    }
-    for e in &a.connect {
-        v += &format!(" connect {e}");
-    }
-    v
 }
 
 /// One request waiting for its answer from the other host.

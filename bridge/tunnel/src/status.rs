@@ -11,7 +11,6 @@
 //! per command — and the link does not notify listeners of its own node, so the loop's
 //! own listeners never see the commands it brings.)
 
-use crate::relay::Counts;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -23,6 +22,19 @@ use std::time::{Duration, Instant};
 
 /// How often the command service is looked for until it is there.
 const RETRY: Duration = Duration::from_millis(100);
+
+/// Counts of the relay, for the tunnel's last line and the live view.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Counts {
+    /// Requests relayed.
+    pub asks: u64,
+    /// Answered by the controller (applied or refused).
+    pub answered: u64,
+    /// Answered by a tunnel in the controller's place (no answer from it in time).
+    pub unanswered: u64,
+    /// Answers that came after their request was given up.
+    pub late: u64,
+}
 
 /// The publisher of the link's status and what it has seen.
 pub struct LinkStatus {
