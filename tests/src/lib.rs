@@ -364,3 +364,13 @@ pub fn assert_every_tick_recorded_and_attributed(dir: &Path) {
         assert_eq!(Some(sum(by)), total.as_u64(), "{by} vs {total}");
     }
 }
+
+/// The tick `bridge set` stamped a change with: the number after the first `at tick ` in
+/// its output (panics naming the output when there is none).
+pub fn stamped_tick(said: &str) -> u64 {
+    said.split("at tick ")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("no stamped tick in: {said}"))
+}

@@ -10,6 +10,21 @@ pub fn tmux_present() -> bool {
     Command::new("tmux").arg("-V").output().is_ok()
 }
 
+/// For a test that drives a terminal: true when tmux is here; else it says the test is
+/// skipped and returns false — on CI (`CI` set) a missing tmux fails instead
+/// (.ci/run installs it).
+pub fn tmux_or_skip() -> bool {
+    if tmux_present() {
+        return true;
+    }
+    assert!(
+        std::env::var_os("CI").is_none(),
+        "tmux is missing on CI (.ci/run installs it)"
+    );
+    eprintln!("SKIPPED: tmux is not installed (.ci/run installs it)");
+    false
+}
+
 /// A tmux session of its own (own server socket too), killed when dropped.
 pub struct Tmux {
     socket: String,

@@ -7,7 +7,7 @@
 //! controller, over what, its last command and the link's round trip, in tmux.
 
 use super::hosts::*;
-use seat_systests::tmux::{Tmux, tmux_present};
+use seat_systests::tmux::{Tmux, tmux_or_skip};
 use seat_systests::*;
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
@@ -138,12 +138,7 @@ fn bridge_set_reaches_the_remote_controller_and_is_answered_as_locally() {
     let said = String::from_utf8_lossy(&o.stdout).into_owned();
     assert!(o.status.success(), "{said} {}", stderr(&o));
     assert!(said.contains("K1 0.4 -> 0.7 at tick "), "{said}");
-    let tick: u64 = said
-        .split("at tick ")
-        .nth(1)
-        .and_then(|t| t.split_whitespace().next())
-        .and_then(|t| t.parse().ok())
-        .expect("stamped tick");
+    let tick = stamped_tick(&said);
     assert!(
         said.contains(&format!("K3 4.444 -> 5.5 at tick {tick} ")),
         "{said}"
@@ -224,12 +219,7 @@ fn round_trip_p50(screen: &str) -> Option<f64> {
 /// link's round trip; a tuning line typed into the view crosses and is answered.
 #[test]
 fn watch_shows_the_remote_controller_and_the_links_round_trip() {
-    if !tmux_present() {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "tmux is missing on CI (.ci/run installs it)"
-        );
-        eprintln!("SKIPPED: tmux is not installed (.ci/run installs it)");
+    if !tmux_or_skip() {
         return;
     }
     let _serial = serial();

@@ -199,12 +199,7 @@ fn bridge_set_in_a_running_rig() {
     let out = String::from_utf8_lossy(&o.stdout).into_owned();
     assert!(o.status.success(), "{out} {}", stderr(&o));
     assert!(out.contains("K1 0.4 -> 0.7 at tick "), "{out}");
-    let tick: u64 = out
-        .split("at tick ")
-        .nth(1)
-        .and_then(|t| t.split_whitespace().next())
-        .and_then(|t| t.parse().ok())
-        .expect("stamped tick");
+    let tick = stamped_tick(&out);
     let (code, err) = bridge.finish();
     // A real-time run on a non-RT host: 0, or 4 for safe-state ticks only (a clean-clone
     // CI run had 31 such ticks here).

@@ -8,7 +8,7 @@
 //! Skipped (with a line saying so) when tmux is not installed, except on CI (`CI` set),
 //! where `.ci/run` installs it and a missing tmux fails.
 
-use seat_systests::tmux::{Tmux, tmux_present};
+use seat_systests::tmux::{Tmux, tmux_or_skip};
 use seat_systests::{PATIENCE, Scratch, bin, samples, serial, spawn_bridge};
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -71,12 +71,7 @@ fn pane_pid(socket: &str, name: &str) -> u32 {
 
 #[test]
 fn watch_in_tmux_shows_ticks_seat_and_counters_and_never_disturbs_the_run() {
-    if !tmux_present() {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "tmux is missing on CI (.ci/run installs it)"
-        );
-        eprintln!("SKIPPED: tmux is not installed (.ci/run installs it)");
+    if !tmux_or_skip() {
         return;
     }
     let _one = serial();
@@ -202,9 +197,7 @@ fn watch_in_tmux_shows_ticks_seat_and_counters_and_never_disturbs_the_run() {
 /// bridge's own threads do not; Ctrl-C in the view stops the run, which ends recorded.
 #[test]
 fn run_tui_puts_only_the_view_thread_at_idle_class() {
-    if !tmux_present() {
-        assert!(std::env::var_os("CI").is_none(), "tmux is missing on CI");
-        eprintln!("SKIPPED: tmux is not installed (.ci/run installs it)");
+    if !tmux_or_skip() {
         return;
     }
     let _one = serial();
